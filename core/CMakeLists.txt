@@ -1,0 +1,9 @@
+# avm_core: the on-car pipeline. OpenCV and Eigen only; never GL, never sim.
+add_library(avm_core
+  camera/kannala_brandt.cc
+  camera/rig.cc
+  geometry/pose.cc
+  birdseye/bev_geometry.cc
+)
+target_include_directories(avm_core PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(avm_core PUBLIC ${OpenCV_LIBS} Eigen3::Eigen)

@@ -1,0 +1,26 @@
+# avm_sim: GL context, scenarios, scene, renderer, truth. Uses avm_core.
+find_package(TinyGLTF REQUIRED)
+add_library(avm_sim
+  gl/osmesa_context.cc
+  gl/gl_util.cc
+  gl/gl_loader.cc
+  scenario/json_reader.cc
+  scenario/scenario.cc
+  scenario/trajectory.cc
+  scene/mesh.cc
+  scene/textures.cc
+  scene/primitives.cc
+  scene/gltf_io.cc
+  scene/world.cc
+  render/renderer.cc
+  truth/frame_truth.cc
+  cli/render_command.cc
+  cli/assets_command.cc
+)
+target_include_directories(avm_sim PUBLIC ${CMAKE_SOURCE_DIR} ${OSMESA_INCLUDE_DIR})
+target_link_libraries(avm_sim PUBLIC avm_core nlohmann_json::nlohmann_json glm::glm TinyGLTF::TinyGLTF
+  ${OSMESA_LIBRARY} CLI11::CLI11)
+target_compile_definitions(avm_sim PUBLIC GLM_FORCE_CXX17)
+
+add_executable(avmbench cli/main.cc)
+target_link_libraries(avmbench PRIVATE avm_sim)

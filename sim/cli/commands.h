@@ -1,0 +1,11 @@
+#pragma once
+// The avmbench verbs.
+
+#include <CLI/CLI.hpp>
+
+namespace avm::sim {
+
+void RegisterRenderCommand(CLI::App& app);
+void RegisterAssetsCommand(CLI::App& app);
+
+}  // namespace avm::sim

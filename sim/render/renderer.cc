@@ -1,0 +1,491 @@
+#include "sim/render/renderer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <map>
+#include <stdexcept>
+
+#include <glm/glm.hpp>
+#include <glm/gtc/matrix_transform.hpp>
+
+#include "sim/gl/gl.h"
+#include "sim/gl/gl_util.h"
+#include "sim/render/shaders.h"
+
+namespace avm::sim {
+namespace {
+
+constexpr double kNear = 0.02;   // [m]
+constexpr double kFar = 400.0;   // [m]
+constexpr int kScissorMargin = 16;  // texels kept around each face's used area (mip footprint)
+
+// A GL-ready 4x4 float matrix from Eigen (column-major, as GL wants).
+struct Mat4f {
+  float m[16];
+};
+Mat4f ToGl(const Eigen::Matrix4d& in) {
+  Mat4f out;
+  const Eigen::Matrix4f f = in.cast<float>();
+  std::memcpy(out.m, f.data(), sizeof(out.m));
+  return out;
+}
+Eigen::Matrix4d FromGlm(const glm::dmat4& g) {
+  Eigen::Matrix4d m;
+  for (int c = 0; c < 4; ++c)
+    for (int r = 0; r < 4; ++r) m(r, c) = g[c][r];
+  return m;
+}
+
+// The six cube faces in GL order, as eye matrices in cube space (the camera's
+// OpenCV frame), following the GL cube-map face orientation table.
+Eigen::Matrix4d FaceView(int face) {
+  static const glm::dvec3 kTarget[6] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}};
+  static const glm::dvec3 kUp[6] = {{0, -1, 0}, {0, -1, 0}, {0, 0, 1}, {0, 0, -1}, {0, -1, 0}, {0, -1, 0}};
+  return FromGlm(glm::lookAt(glm::dvec3(0), kTarget[face], kUp[face]));
+}
+
+// Face index and texture coordinates (s, t) in [0, 1] of a direction (GL spec table 8.19).
+int CubeFace(const Eigen::Vector3d& d, double* s, double* t) {
+  const double ax = std::abs(d.x()), ay = std::abs(d.y()), az = std::abs(d.z());
+  int face;
+  double sc, tc, ma;
+  if (ax >= ay && ax >= az) {
+    face = d.x() > 0 ? 0 : 1;
+    sc = d.x() > 0 ? -d.z() : d.z();
+    tc = -d.y();
+    ma = ax;
+  } else if (ay >= az) {
+    face = d.y() > 0 ? 2 : 3;
+    sc = d.x();
+    tc = d.y() > 0 ? d.z() : -d.z();
+    ma = ay;
+  } else {
+    face = d.z() > 0 ? 4 : 5;
+    sc = d.z() > 0 ? d.x() : -d.x();
+    tc = -d.y();
+    ma = az;
+  }
+  *s = 0.5 * (sc / ma + 1.0);
+  *t = 0.5 * (tc / ma + 1.0);
+  return face;
+}
+
+struct GpuPrimitive {
+  GlVertexArray vao;
+  GlBuffer vbo;
+  GLsizei count = 0;
+  Material material;
+  int texture = -1;  // index into GpuModel::textures
+};
+
+struct GpuModel {
+  std::vector<GpuPrimitive> primitives;
+  std::vector<GlTexture> textures;
+};
+
+struct CameraTarget {
+  int width = 0, height = 0;
+  GlTexture rays;  // RGBA32F
+  GlTexture color, distance, id;
+  GlFramebuffer fbo;
+  std::array<std::array<int, 4>, 6> scissor{};  // x, y, w, h per face; w = 0: face unused
+};
+
+struct TopViewTarget {
+  GlTexture color, id;
+  GlRenderbuffer depth;
+  GlFramebuffer fbo;
+};
+
+GlTexture UploadTexture(const Texture& tex, int anisotropy) {
+  GlTexture t = MakeTexture(GL_TEXTURE_2D);
+  const int w = tex.rgba.cols, h = tex.rgba.rows;
+  const int levels = 1 + static_cast<int>(std::floor(std::log2(std::max(w, h))));
+  glTextureStorage2D(t.get(), levels, GL_RGBA8, w, h);
+  const cv::Mat rgba = tex.rgba.isContinuous() ? tex.rgba : tex.rgba.clone();
+  glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
+  glTextureSubImage2D(t.get(), 0, 0, 0, w, h, GL_RGBA, GL_UNSIGNED_BYTE, rgba.data);
+  glGenerateTextureMipmap(t.get());
+  glTextureParameteri(t.get(), GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+  glTextureParameteri(t.get(), GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+  const GLint wrap = tex.repeat ? GL_REPEAT : GL_CLAMP_TO_EDGE;
+  glTextureParameteri(t.get(), GL_TEXTURE_WRAP_S, wrap);
+  glTextureParameteri(t.get(), GL_TEXTURE_WRAP_T, wrap);
+  glTextureParameterf(t.get(), GL_TEXTURE_MAX_ANISOTROPY, static_cast<float>(anisotropy));
+  return t;
+}
+
+GpuModel UploadModel(const Model& model, int anisotropy) {
+  GpuModel g;
+  for (const Texture& t : model.textures) g.textures.push_back(UploadTexture(t, anisotropy));
+  for (const Primitive& p : model.primitives) {
+    if (p.vertices.empty()) continue;
+    GpuPrimitive gp;
+    gp.vao = MakeVertexArray();
+    gp.vbo = MakeBuffer();
+    glNamedBufferStorage(gp.vbo.get(), static_cast<GLsizeiptr>(p.vertices.size() * sizeof(Vertex)),
+                         p.vertices.data(), 0);
+    glVertexArrayVertexBuffer(gp.vao.get(), 0, gp.vbo.get(), 0, sizeof(Vertex));
+    const GLuint offsets[4] = {offsetof(Vertex, position), offsetof(Vertex, normal), offsetof(Vertex, uv),
+                               offsetof(Vertex, face_normal)};
+    const GLint sizes[4] = {3, 3, 2, 3};
+    for (GLuint a = 0; a < 4; ++a) {
+      glEnableVertexArrayAttrib(gp.vao.get(), a);
+      glVertexArrayAttribFormat(gp.vao.get(), a, sizes[a], GL_FLOAT, GL_FALSE, offsets[a]);
+      glVertexArrayAttribBinding(gp.vao.get(), a, 0);
+    }
+    gp.count = static_cast<GLsizei>(p.vertices.size());
+    gp.material = p.material >= 0 && p.material < static_cast<int>(model.materials.size())
+                      ? model.materials[p.material]
+                      : Material{};
+    gp.texture = gp.material.texture;
+    g.primitives.push_back(std::move(gp));
+  }
+  return g;
+}
+
+}  // namespace
+
+RendererOptions RendererOptions::From(const RenderSpec& spec) {
+  RendererOptions o;
+  o.cube_face_px = spec.cube_face_px;
+  o.anisotropy = spec.anisotropy;
+  o.sky_rgb = spec.sky_rgb;
+  return o;
+}
+
+struct Renderer::Impl {
+  GlContext& context;
+  const World& world;
+  Rig rig;
+  LightingSpec lighting;
+  RendererOptions options;
+  int face_px = 0;
+
+  GlProgram scene_program, lookup_program;
+  GlVertexArray empty_vao;
+  GpuModel ground;
+  std::vector<GpuModel> objects;
+
+  GlTexture cube_color, cube_plane, cube_id;
+  GlRenderbuffer cube_depth;
+  GlFramebuffer cube_fbo;
+  std::array<CameraTarget, 4> cameras;
+  std::map<std::pair<int, int>, TopViewTarget> topviews;
+
+  struct SceneUniforms {
+    GLint clip_from_object, cam_from_object, cam_normal_from_object, world_from_object,
+        world_normal_from_object, base_color, has_texture, texture, unlit, sun, sun_strength, ambient,
+        eye, id;
+  } su{};
+
+  Impl(GlContext& ctx, const World& w, const Rig& r, const LightingSpec& l, const RendererOptions& o)
+      : context(ctx), world(w), rig(r), lighting(l), options(o) {
+    context.MakeCurrent();
+    rig.Check();
+    scene_program = CompileProgram("scene", shaders::kSceneVertex, shaders::kSceneFragment);
+    lookup_program = CompileProgram("lookup", shaders::kLookupVertex, shaders::kLookupFragment);
+    const GLuint sp = scene_program.get();
+    su = {glGetUniformLocation(sp, "u_clip_from_object"), glGetUniformLocation(sp, "u_cam_from_object"),
+          glGetUniformLocation(sp, "u_cam_normal_from_object"), glGetUniformLocation(sp, "u_world_from_object"),
+          glGetUniformLocation(sp, "u_world_normal_from_object"), glGetUniformLocation(sp, "u_base_color"),
+          glGetUniformLocation(sp, "u_has_texture"), glGetUniformLocation(sp, "u_texture"),
+          glGetUniformLocation(sp, "u_unlit"), glGetUniformLocation(sp, "u_sun_world"),
+          glGetUniformLocation(sp, "u_sun_strength"), glGetUniformLocation(sp, "u_ambient"),
+          glGetUniformLocation(sp, "u_eye_world"), glGetUniformLocation(sp, "u_id")};
+    empty_vao = MakeVertexArray();
+    ground = UploadModel(world.ground, options.anisotropy);
+    for (const Model& m : world.object_models) objects.push_back(UploadModel(m, options.anisotropy));
+    glEnable(GL_TEXTURE_CUBE_MAP_SEAMLESS);
+    SetUpCube();
+    for (CameraId id : kAllCameras) SetUpCamera(id);
+    CheckGl("Renderer setup");
+  }
+
+  void SetUpCube() {
+    double max_f = 0;
+    for (const RigCamera& c : rig.cameras) max_f = std::max({max_f, c.lens.fx, c.lens.fy});
+    // At the cube face centre a face of N texels spans N/2 texels per radian; the
+    // lens centre spans f px per radian. 1.2x oversampling keeps the centre sharp.
+    face_px = options.cube_face_px > 0 ? options.cube_face_px
+                                       : static_cast<int>(std::ceil(2.4 * max_f / 32.0)) * 32;
+    const int n = face_px;
+    const int levels = 1 + static_cast<int>(std::floor(std::log2(n)));
+    cube_color = MakeTexture(GL_TEXTURE_CUBE_MAP);
+    glTextureStorage2D(cube_color.get(), levels, GL_RGBA8, n, n);
+    glTextureParameteri(cube_color.get(), GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+    glTextureParameteri(cube_color.get(), GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTextureParameterf(cube_color.get(), GL_TEXTURE_MAX_ANISOTROPY, 1.0f);
+    cube_plane = MakeTexture(GL_TEXTURE_CUBE_MAP);
+    glTextureStorage2D(cube_plane.get(), 1, GL_RGBA32F, n, n);
+    cube_id = MakeTexture(GL_TEXTURE_CUBE_MAP);
+    glTextureStorage2D(cube_id.get(), 1, GL_R16UI, n, n);
+    for (GLuint t : {cube_plane.get(), cube_id.get()}) {
+      glTextureParameteri(t, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+      glTextureParameteri(t, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+    }
+    cube_depth = MakeRenderbuffer();
+    glNamedRenderbufferStorage(cube_depth.get(), GL_DEPTH_COMPONENT32F, n, n);
+    cube_fbo = MakeFramebuffer();
+    glNamedFramebufferRenderbuffer(cube_fbo.get(), GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, cube_depth.get());
+    const GLenum bufs[3] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2};
+    glNamedFramebufferDrawBuffers(cube_fbo.get(), 3, bufs);
+  }
+
+  void SetUpCamera(CameraId id) {
+    const KannalaBrandtCamera& lens = rig.camera(id).lens;
+    CameraTarget& c = cameras[Index(id)];
+    c.width = lens.width;
+    c.height = lens.height;
+    std::vector<float> rays(static_cast<size_t>(c.width) * c.height * 4, 0.f);
+    std::array<std::array<double, 4>, 6> box;  // s0, t0, s1, t1
+    for (auto& b : box) b = {2, 2, -1, -1};
+    for (int v = 0; v < c.height; ++v) {
+      for (int u = 0; u < c.width; ++u) {
+        const auto ray = lens.Unproject(Eigen::Vector2d(u, v));
+        if (!ray) continue;
+        float* out = &rays[(static_cast<size_t>(v) * c.width + u) * 4];
+        out[0] = static_cast<float>(ray->x());
+        out[1] = static_cast<float>(ray->y());
+        out[2] = static_cast<float>(ray->z());
+        out[3] = 1.f;
+        double s, t;
+        const int f = CubeFace(*ray, &s, &t);
+        box[f] = {std::min(box[f][0], s), std::min(box[f][1], t), std::max(box[f][2], s), std::max(box[f][3], t)};
+      }
+    }
+    for (int f = 0; f < 6; ++f) {
+      if (box[f][2] < box[f][0]) {
+        c.scissor[f] = {0, 0, 0, 0};
+        continue;
+      }
+      const int x0 = std::max(0, static_cast<int>(std::floor(box[f][0] * face_px)) - kScissorMargin);
+      const int y0 = std::max(0, static_cast<int>(std::floor(box[f][1] * face_px)) - kScissorMargin);
+      const int x1 = std::min(face_px, static_cast<int>(std::ceil(box[f][2] * face_px)) + kScissorMargin);
+      const int y1 = std::min(face_px, static_cast<int>(std::ceil(box[f][3] * face_px)) + kScissorMargin);
+      c.scissor[f] = {x0, y0, x1 - x0, y1 - y0};
+    }
+    c.rays = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(c.rays.get(), 1, GL_RGBA32F, c.width, c.height);
+    glTextureSubImage2D(c.rays.get(), 0, 0, 0, c.width, c.height, GL_RGBA, GL_FLOAT, rays.data());
+    c.color = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(c.color.get(), 1, GL_RGBA8, c.width, c.height);
+    c.distance = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(c.distance.get(), 1, GL_R32F, c.width, c.height);
+    c.id = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(c.id.get(), 1, GL_R16UI, c.width, c.height);
+    c.fbo = MakeFramebuffer();
+    glNamedFramebufferTexture(c.fbo.get(), GL_COLOR_ATTACHMENT0, c.color.get(), 0);
+    glNamedFramebufferTexture(c.fbo.get(), GL_COLOR_ATTACHMENT1, c.distance.get(), 0);
+    glNamedFramebufferTexture(c.fbo.get(), GL_COLOR_ATTACHMENT2, c.id.get(), 0);
+    const GLenum bufs[3] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2};
+    glNamedFramebufferDrawBuffers(c.fbo.get(), 3, bufs);
+  }
+
+  void SetLighting(const Eigen::Vector4d& eye) {
+    const Eigen::Vector3f sun = lighting.SunDirectionInWorld().cast<float>();
+    glUniform3f(su.sun, sun.x(), sun.y(), sun.z());
+    glUniform1f(su.sun_strength, static_cast<float>(lighting.sun_strength));
+    glUniform1f(su.ambient, static_cast<float>(lighting.ambient));
+    glUniform4f(su.eye, static_cast<float>(eye.x()), static_cast<float>(eye.y()), static_cast<float>(eye.z()),
+                static_cast<float>(eye.w()));
+  }
+
+  void DrawModel(const GpuModel& model, uint16_t id, const Eigen::Matrix4d& clip_from_world,
+                 const Eigen::Isometry3d& cam_from_world, const Eigen::Isometry3d& world_from_object) {
+    const Mat4f clip = ToGl(clip_from_world * world_from_object.matrix());
+    const Eigen::Isometry3d cam_from_object = cam_from_world * world_from_object;
+    const Mat4f cam = ToGl(cam_from_object.matrix());
+    const Mat4f world_m = ToGl(world_from_object.matrix());
+    const Eigen::Matrix3f cam_normal = cam_from_object.linear().inverse().transpose().cast<float>();
+    const Eigen::Matrix3f world_normal = world_from_object.linear().inverse().transpose().cast<float>();
+    glUniformMatrix4fv(su.clip_from_object, 1, GL_FALSE, clip.m);
+    glUniformMatrix4fv(su.cam_from_object, 1, GL_FALSE, cam.m);
+    glUniformMatrix3fv(su.cam_normal_from_object, 1, GL_FALSE, cam_normal.data());
+    glUniformMatrix4fv(su.world_from_object, 1, GL_FALSE, world_m.m);
+    glUniformMatrix3fv(su.world_normal_from_object, 1, GL_FALSE, world_normal.data());
+    glUniform1ui(su.id, id);
+    for (const GpuPrimitive& p : model.primitives) {
+      glUniform4fv(su.base_color, 1, p.material.base_color);
+      glUniform1i(su.unlit, p.material.unlit ? 1 : 0);
+      const bool textured = p.texture >= 0 && p.texture < static_cast<int>(model.textures.size());
+      glUniform1i(su.has_texture, textured ? 1 : 0);
+      if (textured) glBindTextureUnit(0, model.textures[p.texture].get());
+      glBindVertexArray(p.vao.get());
+      glDrawArrays(GL_TRIANGLES, 0, p.count);
+    }
+  }
+
+  void DrawWorld(const Eigen::Matrix4d& clip_from_world, const Eigen::Isometry3d& cam_from_world, double t,
+                 bool with_objects) {
+    DrawModel(ground, kGroundId, clip_from_world, cam_from_world, Eigen::Isometry3d::Identity());
+    if (!with_objects) return;
+    for (size_t i = 0; i < objects.size(); ++i) {
+      DrawModel(objects[i], static_cast<uint16_t>(world.objects[i].id), clip_from_world, cam_from_world,
+                world.objects[i].WorldFromObjectAt(t));
+    }
+  }
+
+  void ClearTarget(bool with_plane) {
+    const float sky[4] = {static_cast<float>(options.sky_rgb[0]), static_cast<float>(options.sky_rgb[1]),
+                          static_cast<float>(options.sky_rgb[2]), 1.f};
+    const float zero[4] = {0, 0, 0, 0};
+    const GLuint none[4] = {kSkyId, 0, 0, 0};
+    const float one = 1.f;
+    glClearBufferfv(GL_COLOR, 0, sky);
+    if (with_plane) glClearBufferfv(GL_COLOR, 1, zero);
+    glClearBufferuiv(GL_COLOR, 2, none);
+    glClearBufferfv(GL_DEPTH, 0, &one);
+  }
+
+  CameraImages RenderCamera(CameraId id, const Eigen::Isometry3d& world_from_vehicle, double t) {
+    context.MakeCurrent();
+    CameraTarget& c = cameras[Index(id)];
+    const Eigen::Isometry3d world_from_cam = world_from_vehicle * rig.camera(id).vehicle_from_camera;
+    const Eigen::Isometry3d cam_from_world = world_from_cam.inverse();
+    const Eigen::Matrix4d proj = FromGlm(glm::perspective(M_PI / 2, 1.0, kNear, kFar));
+
+    glUseProgram(scene_program.get());
+    glUniform1i(su.texture, 0);
+    const Eigen::Vector3d eye = world_from_cam.translation();
+    SetLighting(Eigen::Vector4d(eye.x(), eye.y(), eye.z(), 1.0));
+    glBindFramebuffer(GL_FRAMEBUFFER, cube_fbo.get());
+    glViewport(0, 0, face_px, face_px);
+    glEnable(GL_DEPTH_TEST);
+    glDepthFunc(GL_LESS);
+    glDisable(GL_CULL_FACE);
+    glEnable(GL_SCISSOR_TEST);
+    for (int f = 0; f < 6; ++f) {
+      const auto& sc = c.scissor[f];
+      if (sc[2] == 0) continue;
+      glNamedFramebufferTextureLayer(cube_fbo.get(), GL_COLOR_ATTACHMENT0, cube_color.get(), 0, f);
+      glNamedFramebufferTextureLayer(cube_fbo.get(), GL_COLOR_ATTACHMENT1, cube_plane.get(), 0, f);
+      glNamedFramebufferTextureLayer(cube_fbo.get(), GL_COLOR_ATTACHMENT2, cube_id.get(), 0, f);
+      glScissor(sc[0], sc[1], sc[2], sc[3]);
+      ClearTarget(true);
+      DrawWorld(proj * FaceView(f) * cam_from_world.matrix(), cam_from_world, t, true);
+    }
+    glDisable(GL_SCISSOR_TEST);
+    glGenerateTextureMipmap(cube_color.get());
+
+    glBindFramebuffer(GL_FRAMEBUFFER, c.fbo.get());
+    glViewport(0, 0, c.width, c.height);
+    glDisable(GL_DEPTH_TEST);
+    glUseProgram(lookup_program.get());
+    glBindTextureUnit(0, c.rays.get());
+    glBindTextureUnit(1, cube_color.get());
+    glBindTextureUnit(2, cube_plane.get());
+    glBindTextureUnit(3, cube_id.get());
+    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_rays"), 0);
+    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_color"), 1);
+    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_plane"), 2);
+    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_id"), 3);
+    glBindVertexArray(empty_vao.get());
+    glDrawArrays(GL_TRIANGLES, 0, 3);
+
+    CameraImages out;
+    out.bgr.create(c.height, c.width, CV_8UC3);
+    out.distance_m.create(c.height, c.width, CV_32F);
+    out.instance_id.create(c.height, c.width, CV_16U);
+    glPixelStorei(GL_PACK_ALIGNMENT, 1);
+    glGetTextureImage(c.color.get(), 0, GL_BGR, GL_UNSIGNED_BYTE, static_cast<GLsizei>(out.bgr.total() * 3), out.bgr.data);
+    glGetTextureImage(c.distance.get(), 0, GL_RED, GL_FLOAT, static_cast<GLsizei>(out.distance_m.total() * 4),
+                      out.distance_m.data);
+    glGetTextureImage(c.id.get(), 0, GL_RED_INTEGER, GL_UNSIGNED_SHORT, static_cast<GLsizei>(out.instance_id.total() * 2),
+                      out.instance_id.data);
+    CheckGl("Renderer::RenderCamera");
+    return out;
+  }
+
+  TopViewTarget& TopViewFor(int w, int h) {
+    auto it = topviews.find({w, h});
+    if (it != topviews.end()) return it->second;
+    TopViewTarget t;
+    t.color = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(t.color.get(), 1, GL_RGBA8, w, h);
+    t.id = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(t.id.get(), 1, GL_R16UI, w, h);
+    t.depth = MakeRenderbuffer();
+    glNamedRenderbufferStorage(t.depth.get(), GL_DEPTH_COMPONENT32F, w, h);
+    t.fbo = MakeFramebuffer();
+    glNamedFramebufferTexture(t.fbo.get(), GL_COLOR_ATTACHMENT0, t.color.get(), 0);
+    glNamedFramebufferTexture(t.fbo.get(), GL_COLOR_ATTACHMENT2, t.id.get(), 0);
+    glNamedFramebufferRenderbuffer(t.fbo.get(), GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, t.depth.get());
+    const GLenum bufs[3] = {GL_COLOR_ATTACHMENT0, GL_NONE, GL_COLOR_ATTACHMENT2};
+    glNamedFramebufferDrawBuffers(t.fbo.get(), 3, bufs);
+    return topviews.emplace(std::make_pair(w, h), std::move(t)).first->second;
+  }
+
+  TopView RenderTopView(const BevGeometry& bev, const Eigen::Isometry3d& world_from_vehicle, double t,
+                        bool with_objects) {
+    bev.Check();
+    context.MakeCurrent();
+    const int w = bev.width_px(), h = bev.height_px();
+    TopViewTarget& target = TopViewFor(w, h);
+    // The vehicle's ground frame: its planar pose (x, y, yaw) on z = 0.
+    const Pose6 p = ToPose6(world_from_vehicle);
+    Pose6 planar;
+    planar.x_m = p.x_m;
+    planar.y_m = p.y_m;
+    planar.yaw_rad = p.yaw_rad;
+    const Eigen::Isometry3d ground_from_world = ToIsometry(planar).inverse();
+    // Ground frame -> NDC: image column u grows to the right (-y), framebuffer row
+    // v grows with image row (towards -x); depth falls with height.
+    constexpr double kZTop = 30.0, kZBottom = -1.0;
+    Eigen::Matrix4d ndc_from_ground = Eigen::Matrix4d::Zero();
+    ndc_from_ground(0, 1) = -2.0 / (w * bev.m_per_px);
+    ndc_from_ground(0, 3) = 2.0 * bev.y_max_m / (w * bev.m_per_px) - 1.0;
+    ndc_from_ground(1, 0) = -2.0 / (h * bev.m_per_px);
+    ndc_from_ground(1, 3) = 2.0 * bev.x_max_m / (h * bev.m_per_px) - 1.0;
+    ndc_from_ground(2, 2) = -2.0 / (kZTop - kZBottom);
+    ndc_from_ground(2, 3) = (kZTop + kZBottom) / (kZTop - kZBottom);
+    ndc_from_ground(3, 3) = 1.0;
+
+    glUseProgram(scene_program.get());
+    glUniform1i(su.texture, 0);
+    SetLighting(Eigen::Vector4d(0, 0, 1, 0));
+    glBindFramebuffer(GL_FRAMEBUFFER, target.fbo.get());
+    glViewport(0, 0, w, h);
+    glEnable(GL_DEPTH_TEST);
+    glDepthFunc(GL_LESS);
+    glDisable(GL_CULL_FACE);
+    ClearTarget(false);
+    DrawWorld(ndc_from_ground * ground_from_world.matrix(), ground_from_world, t, with_objects);
+
+    TopView out;
+    out.bgr.create(h, w, CV_8UC3);
+    out.instance_id.create(h, w, CV_16U);
+    glPixelStorei(GL_PACK_ALIGNMENT, 1);
+    glGetTextureImage(target.color.get(), 0, GL_BGR, GL_UNSIGNED_BYTE, static_cast<GLsizei>(out.bgr.total() * 3),
+                      out.bgr.data);
+    glGetTextureImage(target.id.get(), 0, GL_RED_INTEGER, GL_UNSIGNED_SHORT,
+                      static_cast<GLsizei>(out.instance_id.total() * 2), out.instance_id.data);
+    CheckGl("Renderer::RenderTopView");
+    return out;
+  }
+};
+
+Renderer::Renderer(GlContext& context, const World& world, const Rig& rig, const LightingSpec& lighting,
+                   const RendererOptions& options)
+    : impl_(std::make_unique<Impl>(context, world, rig, lighting, options)) {}
+Renderer::~Renderer() = default;
+
+CameraImages Renderer::RenderCamera(CameraId camera, const Eigen::Isometry3d& world_from_vehicle, double t) {
+  return impl_->RenderCamera(camera, world_from_vehicle, t);
+}
+
+std::array<CameraImages, 4> Renderer::RenderRig(const Eigen::Isometry3d& world_from_vehicle, double t) {
+  std::array<CameraImages, 4> out;
+  for (CameraId id : kAllCameras) out[Index(id)] = RenderCamera(id, world_from_vehicle, t);
+  return out;
+}
+
+TopView Renderer::RenderTopView(const BevGeometry& bev, const Eigen::Isometry3d& world_from_vehicle, double t,
+                                bool with_objects) {
+  return impl_->RenderTopView(bev, world_from_vehicle, t, with_objects);
+}
+
+int Renderer::cube_face_px() const { return impl_->face_px; }
+
+}  // namespace avm::sim

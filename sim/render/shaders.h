@@ -1,0 +1,109 @@
+#pragma once
+// GLSL sources of the renderer.
+
+namespace avm::sim::shaders {
+
+// Scene pass: lit, textured triangles; also writes each texel's exact surface
+// plane in the camera frame (n, d with n.p = d) and the instance id.
+inline constexpr const char* kSceneVertex = R"(#version 450 core
+layout(location = 0) in vec3 a_position;
+layout(location = 1) in vec3 a_normal;
+layout(location = 2) in vec2 a_uv;
+layout(location = 3) in vec3 a_face_normal;
+uniform mat4 u_clip_from_object;
+uniform mat4 u_cam_from_object;
+uniform mat3 u_cam_normal_from_object;
+uniform mat4 u_world_from_object;
+uniform mat3 u_world_normal_from_object;
+out vec3 v_position_world;
+out vec3 v_normal_world;
+out vec2 v_uv;
+flat out vec4 v_plane;
+void main() {
+  vec3 p_cam = (u_cam_from_object * vec4(a_position, 1.0)).xyz;
+  vec3 n_cam = normalize(u_cam_normal_from_object * a_face_normal);
+  v_plane = vec4(n_cam, dot(n_cam, p_cam));
+  v_position_world = (u_world_from_object * vec4(a_position, 1.0)).xyz;
+  v_normal_world = u_world_normal_from_object * a_normal;
+  v_uv = a_uv;
+  gl_Position = u_clip_from_object * vec4(a_position, 1.0);
+}
+)";
+
+inline constexpr const char* kSceneFragment = R"(#version 450 core
+in vec3 v_position_world;
+in vec3 v_normal_world;
+in vec2 v_uv;
+flat in vec4 v_plane;
+uniform vec4 u_base_color;
+uniform bool u_has_texture;
+uniform sampler2D u_texture;
+uniform bool u_unlit;
+uniform vec3 u_sun_world;    // unit vector towards the sun
+uniform float u_sun_strength;
+uniform float u_ambient;
+uniform vec4 u_eye_world;    // w = 1: eye point; w = 0: direction towards the eye
+uniform uint u_id;
+layout(location = 0) out vec4 o_color;
+layout(location = 1) out vec4 o_plane;
+layout(location = 2) out uint o_id;
+void main() {
+  vec4 c = u_base_color;
+  if (u_has_texture) c *= texture(u_texture, v_uv);
+  if (!u_unlit) {
+    vec3 n = normalize(v_normal_world);
+    vec3 to_eye = u_eye_world.w > 0.5 ? u_eye_world.xyz - v_position_world : u_eye_world.xyz;
+    if (dot(n, to_eye) < 0.0) n = -n;  // two-sided: light the side we see
+    c.rgb *= u_ambient + u_sun_strength * max(dot(n, u_sun_world), 0.0);
+  }
+  o_color = vec4(clamp(c.rgb, 0.0, 1.0), 1.0);
+  o_plane = v_plane;
+  o_id = u_id;
+}
+)";
+
+// Lookup pass: every output pixel fetches its ray and samples the cube along it.
+inline constexpr const char* kLookupVertex = R"(#version 450 core
+void main() {
+  vec2 p = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);
+  gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}
+)";
+
+inline constexpr const char* kLookupFragment = R"(#version 450 core
+uniform sampler2D u_rays;       // xyz: unit ray in the camera frame, w: 1 inside the lens
+uniform samplerCube u_color;    // filtered, mipmapped
+uniform samplerCube u_plane;    // nearest
+uniform usamplerCube u_id;      // nearest
+layout(location = 0) out vec4 o_color;
+layout(location = 1) out float o_distance;
+layout(location = 2) out uint o_id;
+vec3 RayAt(ivec2 p) { return texelFetch(u_rays, p, 0).xyz; }
+void main() {
+  // Image row r is framebuffer row r: glReadPixels then returns rows top-down.
+  ivec2 p = ivec2(gl_FragCoord.xy);
+  ivec2 size = textureSize(u_rays, 0);
+  vec4 ray = texelFetch(u_rays, p, 0);
+  vec3 d = ray.w > 0.5 ? ray.xyz : vec3(0.0, 0.0, 1.0);
+  // Explicit ray derivatives from the neighbouring pixels: implicit derivatives
+  // jump where neighbours fall on different cube faces and would pick a far too
+  // coarse mip level along every face seam.
+  ivec2 px = ivec2(p.x < size.x - 1 ? p.x + 1 : p.x - 1, p.y);
+  ivec2 py = ivec2(p.x, p.y < size.y - 1 ? p.y + 1 : p.y - 1);
+  vec4 rx = texelFetch(u_rays, px, 0);
+  vec4 ry = texelFetch(u_rays, py, 0);
+  vec3 ddx = rx.w > 0.5 ? rx.xyz - d : vec3(0.0);
+  vec3 ddy = ry.w > 0.5 ? ry.xyz - d : vec3(0.0);
+  vec4 c = textureGrad(u_color, d, ddx, ddy);
+  vec4 plane = texture(u_plane, d);
+  uint id = texture(u_id, d).r;
+  float denom = dot(plane.xyz, d);
+  float t = abs(denom) > 1e-12 ? plane.w / denom : 0.0;
+  bool inside = ray.w > 0.5;
+  o_color = inside ? vec4(c.rgb, 1.0) : vec4(0.0, 0.0, 0.0, 1.0);
+  o_distance = (inside && t > 0.0) ? t : 0.0;
+  o_id = inside ? id : 65535u;
+}
+)";
+
+}  // namespace avm::sim::shaders

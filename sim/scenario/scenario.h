@@ -1,0 +1,90 @@
+#pragma once
+// A scenario file: the world, the ego trajectory, the rig, rendering settings and
+// the thresholds the run must meet. JSON, validated on load.
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/camera/rig.h"
+#include "core/geometry/pose.h"
+#include "sim/scenario/json_reader.h"
+#include "sim/scenario/trajectory.h"
+
+namespace avm::sim {
+
+// A posed object; static (one keyframe) or moving along timed keyframes.
+struct ObjectSpec {
+  enum class Shape { kAsset, kBox, kSphere, kDisc, kCheckerboard };
+  int id = 0;                 // instance id in the truth buffers, 1..65534
+  std::string class_name;     // "cone", "checkerboard", ...
+  Shape shape = Shape::kBox;
+  std::string asset_path;     // kAsset: glTF file (resolved against the scenario's folder)
+  std::array<double, 3> size_m = {1, 1, 1};         // kBox: x, y, z extent [m]
+  double radius_m = 0.1;                            // kSphere, kDisc [m]
+  int cols = 10, rows = 7;                          // kCheckerboard: squares
+  double square_m = 0.08;                           // kCheckerboard: square size [m]
+  std::array<double, 3> color_rgb = {0.8, 0.8, 0.8};  // linear 0..1
+  bool unlit = false;         // emit color_rgb regardless of lighting
+  double scale = 1.0;         // uniform scale of the model
+  struct Keyframe {
+    double t_s = 0;
+    Pose6 world_from_object;
+  };
+  std::vector<Keyframe> keyframes;  // sorted by time, at least one
+
+  // Pose at time t: linear in position, slerp in rotation, held outside the keyframes.
+  Eigen::Isometry3d WorldFromObjectAt(double t_s) const;
+};
+
+struct GroundSpec {
+  std::string material = "asphalt";  // "asphalt" | "flat"
+  double tile_m = 4.0;               // texture repeat period [m]
+  double m_per_px = 0.002;           // texture resolution [m/texel]
+  double half_size_m = 150.0;        // the plane spans +-half_size around the start
+  std::array<double, 3> color_rgb = {0.5, 0.5, 0.5};  // "flat" colour
+};
+
+struct LightingSpec {
+  double sun_azimuth_rad = 0.6;     // direction towards the sun, from world +x towards +y [rad]
+  double sun_elevation_rad = 0.9;   // above the horizon [rad]
+  double sun_strength = 0.75;       // diffuse sun term
+  double ambient = 0.45;            // sky ambient term
+  Eigen::Vector3d SunDirectionInWorld() const;  // unit vector towards the sun
+};
+
+struct RenderSpec {
+  double resolution_scale = 1.0;  // camera images scaled from the rig's resolution
+  int cube_face_px = 0;           // cube face size; 0 = enough for the lens centre
+  int anisotropy = 8;             // max anisotropic filtering of textures
+  std::array<double, 3> sky_rgb = {0.70, 0.78, 0.88};
+};
+
+struct Scenario {
+  std::string file;  // path it was loaded from
+  std::string name;
+  std::string description;
+  uint32_t seed = 1;
+  double frame_rate_hz = 10.0;
+  double duration_s = 0.0;
+  Rig rig;  // already scaled by render.resolution_scale
+  GroundSpec ground;
+  LightingSpec lighting;
+  RenderSpec render;
+  std::vector<ObjectSpec> objects;
+  Trajectory trajectory{TrajectoryOptions{}, {}};
+  nlohmann::json expect = nlohmann::json::object();  // thresholds, read by the evaluator
+
+  int FrameCount() const;
+  double FrameTime(int frame) const { return frame / frame_rate_hz; }
+  // Exact ego pose: rear-axle centre on the ground, ISO 8855 axes.
+  Eigen::Isometry3d WorldFromVehicleAt(double t_s) const;
+};
+
+// Loads and validates a scenario; throws ScenarioError naming the file and JSON path.
+Scenario LoadScenario(const std::string& path);
+
+}  // namespace avm::sim

@@ -1,0 +1,96 @@
+#include "sim/scene/textures.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace avm::sim {
+namespace {
+
+// White noise low-passed by a Gaussian of sigma_px, filtered in the frequency
+// domain so that the result is exactly periodic (a seamless tile) whatever the
+// blur radius; zero mean, unit standard deviation.
+cv::Mat TileableNoise(cv::RNG& rng, int size, double sigma_px) {
+  cv::Mat noise(size, size, CV_32F);
+  rng.fill(noise, cv::RNG::NORMAL, 0.0, 1.0);
+  if (sigma_px > 0) {
+    cv::Mat spectrum;
+    cv::dft(noise, spectrum, cv::DFT_COMPLEX_OUTPUT);
+    std::vector<float> gain(size);
+    for (int k = 0; k < size; ++k) {
+      const double f = (k <= size / 2 ? k : k - size) / static_cast<double>(size);  // cycles per texel
+      gain[k] = static_cast<float>(std::exp(-2.0 * M_PI * M_PI * sigma_px * sigma_px * f * f));
+    }
+    for (int y = 0; y < size; ++y) {
+      auto* row = spectrum.ptr<cv::Vec2f>(y);
+      for (int x = 0; x < size; ++x) row[x] *= gain[x] * gain[y];
+    }
+    cv::dft(spectrum, noise, cv::DFT_INVERSE | cv::DFT_REAL_OUTPUT | cv::DFT_SCALE);
+  }
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(noise, mean, stddev);
+  noise = (noise - mean[0]) / std::max(stddev[0], 1e-9);
+  return noise;
+}
+
+cv::Mat ToRgba(const cv::Mat& grey01, double r, double g, double b) {
+  std::vector<cv::Mat> ch = {grey01 * r * 255.0, grey01 * g * 255.0, grey01 * b * 255.0};
+  cv::Mat rgb;
+  cv::merge(ch, rgb);
+  cv::Mat out8;
+  rgb.convertTo(out8, CV_8UC3);
+  cv::Mat rgba;
+  cv::cvtColor(out8, rgba, cv::COLOR_RGB2RGBA);
+  return rgba;
+}
+
+}  // namespace
+
+cv::Mat MakeAsphaltTexture(uint32_t seed, int size_px, double m_per_px) {
+  cv::RNG rng(seed);
+  const double stone_px = 0.004 / m_per_px;  // ~4 mm aggregate
+  cv::Mat tone(size_px, size_px, CV_32F, cv::Scalar(0.33));
+  tone += 0.045 * TileableNoise(rng, size_px, 0.6 / m_per_px);        // wear, ~0.6 m blotches
+  tone += 0.030 * TileableNoise(rng, size_px, 0.05 / m_per_px);       // patches, ~5 cm
+  tone += 0.060 * TileableNoise(rng, size_px, std::max(0.5, 0.4 * stone_px));  // grain
+  // Scattered light and dark stones, drawn wrapped so the tile stays seamless.
+  const int stones = static_cast<int>(size_px * size_px / (stone_px * stone_px * 6.0));
+  for (int i = 0; i < stones; ++i) {
+    const cv::Point2f c(rng.uniform(0.f, static_cast<float>(size_px)), rng.uniform(0.f, static_cast<float>(size_px)));
+    const float radius = static_cast<float>(stone_px * rng.uniform(0.25, 0.7));
+    const float value = static_cast<float>(rng.uniform(0.0, 1.0) < 0.5 ? rng.uniform(0.45, 0.62) : rng.uniform(0.16, 0.24));
+    for (int dx : {-size_px, 0, size_px}) {
+      for (int dy : {-size_px, 0, size_px}) {
+        const cv::Point2f p = c + cv::Point2f(static_cast<float>(dx), static_cast<float>(dy));
+        if (p.x < -radius - 1 || p.y < -radius - 1 || p.x > size_px + radius + 1 || p.y > size_px + radius + 1) continue;
+        cv::circle(tone, cv::Point(cvRound(p.x * 16), cvRound(p.y * 16)), std::max(1, cvRound(radius * 16)),
+                   cv::Scalar(value), cv::FILLED, cv::LINE_AA, 4);
+      }
+    }
+  }
+  cv::Mat clamped;
+  cv::min(cv::max(tone, 0.02), 0.98, clamped);
+  return ToRgba(clamped, 1.0, 1.0, 0.97);
+}
+
+cv::Mat MakeCheckerboardTexture(int cols, int rows, int square_px, int border_px) {
+  const int w = cols * square_px + 2 * border_px;
+  const int h = rows * square_px + 2 * border_px;
+  cv::Mat grey(h, w, CV_32F, cv::Scalar(0.92));
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < cols; ++c) {
+      if ((r + c) % 2 == 0) {
+        grey(cv::Rect(border_px + c * square_px, border_px + r * square_px, square_px, square_px)) = 0.06;
+      }
+    }
+  }
+  return ToRgba(grey, 1.0, 1.0, 1.0);
+}
+
+cv::Mat MakeFlatTexture(double r, double g, double b) {
+  return ToRgba(cv::Mat(4, 4, CV_32F, cv::Scalar(1.0)), r, g, b);
+}
+
+}  // namespace avm::sim

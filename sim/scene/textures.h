@@ -1,0 +1,21 @@
+#pragma once
+// Procedural, seeded textures (RGBA8, R-G-B-A channel order, tileable where noted).
+
+#include <cstdint>
+
+#include <opencv2/core/mat.hpp>
+
+namespace avm::sim {
+
+// Asphalt: aggregate stones over a dark binder with low-frequency wear, seamless
+// when repeated. `size_px` square; scale is set by the caller's tile size.
+cv::Mat MakeAsphaltTexture(uint32_t seed, int size_px, double m_per_px);
+
+// A chessboard of cols x rows squares of square_px texels with a white border of
+// border_px; corners fall exactly on texel boundaries.
+cv::Mat MakeCheckerboardTexture(int cols, int rows, int square_px, int border_px);
+
+// A flat colour (0..1 per channel), 4x4 texels.
+cv::Mat MakeFlatTexture(double r, double g, double b);
+
+}  // namespace avm::sim

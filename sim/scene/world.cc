@@ -1,0 +1,79 @@
+#include "sim/scene/world.h"
+
+#include <map>
+
+#include <opencv2/imgproc.hpp>
+
+#include "sim/scene/gltf_io.h"
+#include "sim/scene/primitives.h"
+#include "sim/scene/textures.h"
+
+namespace avm::sim {
+namespace {
+
+Model ModelFor(const ObjectSpec& o, std::map<std::string, Model>& assets, const std::string& scenario_file) {
+  switch (o.shape) {
+    case ObjectSpec::Shape::kAsset: {
+      auto it = assets.find(o.asset_path);
+      if (it == assets.end()) {
+        try {
+          it = assets.emplace(o.asset_path, LoadGltfModel(o.asset_path)).first;
+        } catch (const std::exception& e) {
+          throw ScenarioError(scenario_file + ": object " + std::to_string(o.id) + ": " + e.what());
+        }
+      }
+      return it->second;
+    }
+    case ObjectSpec::Shape::kBox: return MakeBoxModel(o.size_m, o.color_rgb);
+    case ObjectSpec::Shape::kSphere: return MakeSphereModel(o.radius_m, o.color_rgb, o.unlit);
+    case ObjectSpec::Shape::kDisc: return MakeDiscModel(o.radius_m, o.color_rgb);
+    case ObjectSpec::Shape::kCheckerboard: return MakeCheckerboardModel(o.cols, o.rows, o.square_m);
+  }
+  return {};
+}
+
+}  // namespace
+
+World BuildWorld(const Scenario& s) {
+  World w;
+  const int texels = static_cast<int>(std::lround(s.ground.tile_m / s.ground.m_per_px));
+  cv::Mat texture = s.ground.material == "asphalt"
+                        ? MakeAsphaltTexture(s.seed, texels, s.ground.m_per_px)
+                        : MakeFlatTexture(s.ground.color_rgb[0], s.ground.color_rgb[1], s.ground.color_rgb[2]);
+  const PlanarPose start = s.trajectory.PoseAt(0);
+  w.ground = MakeGroundModel(texture, s.ground.tile_m, s.ground.half_size_m, start.x_m, start.y_m);
+  std::map<std::string, Model> assets;
+  for (const ObjectSpec& o : s.objects) {
+    Model m = ModelFor(o, assets, s.file);
+    for (Material& mat : m.materials) mat.unlit = mat.unlit || o.unlit;
+    if (o.scale != 1.0) {
+      for (Primitive& p : m.primitives) {
+        for (Vertex& v : p.vertices) {
+          for (float& c : v.position) c = static_cast<float>(c * o.scale);
+        }
+      }
+    }
+    w.objects.push_back(o);
+    w.object_models.push_back(std::move(m));
+  }
+  return w;
+}
+
+std::vector<Eigen::Vector2d> World::FootprintAt(size_t i, double t, double* height_m) const {
+  const Eigen::Isometry3d world_from_object = objects[i].WorldFromObjectAt(t);
+  std::vector<cv::Point2f> points;
+  double top = -1e30;
+  for (const Eigen::Vector3d& p : object_models[i].Positions()) {
+    const Eigen::Vector3d q = world_from_object * p;
+    points.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
+    top = std::max(top, q.z());
+  }
+  std::vector<cv::Point2f> hull;
+  if (points.size() >= 3) cv::convexHull(points, hull, /*clockwise=*/false);
+  std::vector<Eigen::Vector2d> out;
+  for (const cv::Point2f& p : hull) out.emplace_back(p.x, p.y);
+  if (height_m) *height_m = std::max(0.0, top);
+  return out;
+}
+
+}  // namespace avm::sim

@@ -1,0 +1,23 @@
+#pragma once
+// The renderable world of a scenario: the ground and every object's model.
+
+#include <vector>
+
+#include "sim/scenario/scenario.h"
+#include "sim/scene/mesh.h"
+
+namespace avm::sim {
+
+struct World {
+  Model ground;                       // at world z = 0, id 0
+  std::vector<ObjectSpec> objects;    // as in the scenario
+  std::vector<Model> object_models;   // one per object, in the object's frame (scale applied)
+
+  // Ground footprint (convex hull, world x/y) and top height of object i at time t.
+  std::vector<Eigen::Vector2d> FootprintAt(size_t i, double t_s, double* height_m) const;
+};
+
+// Generates textures and loads assets; throws ScenarioError for unreadable assets.
+World BuildWorld(const Scenario& scenario);
+
+}  // namespace avm::sim

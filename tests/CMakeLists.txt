@@ -1,0 +1,7 @@
+include(GoogleTest)
+function(avm_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE avm_sim GTest::gtest GTest::gmock GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}" AVM_SHARED_DIR="${AVM_SHARED_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
