@@ -7,6 +7,7 @@ add_library(avm_sim
   scenario/json_reader.cc
   scenario/scenario.cc
   scenario/trajectory.cc
+  scenario/calibration_scene.cc
   scene/mesh.cc
   scene/textures.cc
   scene/primitives.cc

@@ -63,7 +63,7 @@ double KannalaBrandtCamera::MonotonicLimit() const {
 
 std::optional<double> KannalaBrandtCamera::UndistortTheta(double theta_d) const {
   if (theta_d < 0.0 || !std::isfinite(theta_d)) return std::nullopt;
-  if (theta_d > DistortTheta(max_theta_rad)) return std::nullopt;
+  if (theta_d > DistortTheta(max_theta_rad) * (1.0 + 1e-12)) return std::nullopt;
   double theta = theta_d;  // good start: the distortion is a small correction
   for (int i = 0; i < 50; ++i) {
     const double step = (DistortTheta(theta) - theta_d) / DistortThetaDerivative(theta);

@@ -3,6 +3,10 @@
 #include <filesystem>
 
 #include "sim/cli/commands.h"
+#include <fstream>
+
+#include "core/camera/rig.h"
+#include "sim/scenario/calibration_scene.h"
 #include "sim/scene/gltf_io.h"
 #include "sim/scene/primitives.h"
 
@@ -17,6 +21,21 @@ void RegisterAssetsCommand(CLI::App& app) {
     const std::string cone = (std::filesystem::path(*out) / "cone.gltf").string();
     SaveGltfModel(MakeConeModel(), cone);
     std::printf("wrote %s\n", cone.c_str());
+  });
+
+  auto* cal = app.add_subcommand("make-calibration",
+                                 "Write a calibration scenario: a chessboard across each camera's field of view");
+  auto rig = std::make_shared<std::string>("default");
+  auto cal_out = std::make_shared<std::string>("scenes/calibration_checkerboard.json");
+  cal->add_option("--rig", *rig, "\"default\" or a rig.yaml path (written into the scenario as given)")->capture_default_str();
+  cal->add_option("--out", *cal_out, "Scenario file to write")->capture_default_str();
+  cal->callback([rig, cal_out] {
+    const Rig r = *rig == "default" ? DefaultRig() : LoadRig(*rig);
+    const nlohmann::json scenario = MakeCalibrationScenario(r, *rig, CalibrationSceneOptions{});
+    std::ofstream out(*cal_out);
+    if (!out) throw std::runtime_error(*cal_out + ": cannot write");
+    out << scenario.dump(2) << "\n";
+    std::printf("wrote %s\n", cal_out->c_str());
   });
 }
 

@@ -62,6 +62,7 @@
   X(PFNGLVERTEXARRAYATTRIBFORMATPROC, glVertexArrayAttribFormat) \
   X(PFNGLVERTEXARRAYVERTEXBUFFERPROC, glVertexArrayVertexBuffer) \
   X(PFNGLGETSTRINGIPROC, glGetStringi) \
+  X(PFNGLTEXTUREVIEWPROC, glTextureView) \
 
 #define AVM_GL_DECLARE(type, name) extern type avm_##name;
 AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
@@ -121,6 +122,7 @@ AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
 #define glVertexArrayAttribFormat avm_glVertexArrayAttribFormat
 #define glVertexArrayVertexBuffer avm_glVertexArrayVertexBuffer
 #define glGetStringi avm_glGetStringi
+#define glTextureView avm_glTextureView
 
 namespace avm::sim {
 // Resolves every function of AVM_GL_FUNCTIONS through `get_proc`; throws

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstring>
 #include <map>
+#include <optional>
 #include <stdexcept>
 
 #include <glm/glm.hpp>
@@ -19,6 +20,8 @@ namespace {
 constexpr double kNear = 0.02;   // [m]
 constexpr double kFar = 400.0;   // [m]
 constexpr int kScissorMargin = 16;  // texels kept around each face's used area (mip footprint)
+constexpr int kFaceLevels = 4;      // mip levels of the face colour; the lens never needs coarser
+constexpr int kGuardPx = 12;        // guard band around every face [texels]
 
 // A GL-ready 4x4 float matrix from Eigen (column-major, as GL wants).
 struct Mat4f {
@@ -71,6 +74,21 @@ int CubeFace(const Eigen::Vector3d& d, double* s, double* t) {
   return face;
 }
 
+// Texture coordinates of a direction on a given face (the direction need not
+// point into that face; used for finite differences across a pixel).
+Eigen::Vector2d FaceCoords(int face, const Eigen::Vector3d& d) {
+  double sc, tc, ma;
+  switch (face) {
+    case 0: sc = -d.z(); tc = -d.y(); ma = d.x(); break;
+    case 1: sc = d.z(); tc = -d.y(); ma = -d.x(); break;
+    case 2: sc = d.x(); tc = d.z(); ma = d.y(); break;
+    case 3: sc = d.x(); tc = -d.z(); ma = -d.y(); break;
+    case 4: sc = d.x(); tc = -d.y(); ma = d.z(); break;
+    default: sc = -d.x(); tc = -d.y(); ma = -d.z(); break;
+  }
+  return {0.5 * (sc / ma + 1.0), 0.5 * (tc / ma + 1.0)};
+}
+
 struct GpuPrimitive {
   GlVertexArray vao;
   GlBuffer vbo;
@@ -84,9 +102,18 @@ struct GpuModel {
   std::vector<GlTexture> textures;
 };
 
+// One face of the environment around a camera: a perspective view along a cube
+// axis, 90 degrees plus a guard band so that filtering near its edges never
+// needs a neighbour. Sizes differ per face (see SetUpFaces).
+struct FaceTarget {
+  int width = 0, height = 0;             // texels, guard included
+  double extent_a = 1, extent_b = 1;     // half-extent of the frustum in tan units (1 = 45 deg)
+  GlTexture color, plane, id;
+};
+
 struct CameraTarget {
   int width = 0, height = 0;
-  GlTexture rays;  // RGBA32F
+  GlTexture rays, lut;  // RGBA32F
   GlTexture color, distance, id;
   GlFramebuffer fbo;
   std::array<std::array<int, 4>, 6> scissor{};  // x, y, w, h per face; w = 0: face unused
@@ -161,16 +188,15 @@ struct Renderer::Impl {
   Rig rig;
   LightingSpec lighting;
   RendererOptions options;
-  int face_px = 0;
 
   GlProgram scene_program, lookup_program;
   GlVertexArray empty_vao;
   GpuModel ground;
   std::vector<GpuModel> objects;
 
-  GlTexture cube_color, cube_plane, cube_id;
-  GlRenderbuffer cube_depth;
-  GlFramebuffer cube_fbo;
+  std::array<FaceTarget, 6> faces;
+  GlRenderbuffer face_depth;
+  GlFramebuffer face_fbo;
   std::array<CameraTarget, 4> cameras;
   std::map<std::pair<int, int>, TopViewTarget> topviews;
 
@@ -197,40 +223,85 @@ struct Renderer::Impl {
     empty_vao = MakeVertexArray();
     ground = UploadModel(world.ground, options.anisotropy);
     for (const Model& m : world.object_models) objects.push_back(UploadModel(m, options.anisotropy));
-    glEnable(GL_TEXTURE_CUBE_MAP_SEAMLESS);
-    SetUpCube();
+    SetUpFaces();
     for (CameraId id : kAllCameras) SetUpCamera(id);
     CheckGl("Renderer setup");
   }
 
-  void SetUpCube() {
-    double max_f = 0;
-    for (const RigCamera& c : rig.cameras) max_f = std::max({max_f, c.lens.fx, c.lens.fy});
-    // At the cube face centre a face of N texels spans N/2 texels per radian; the
-    // lens centre spans f px per radian. 1.2x oversampling keeps the centre sharp.
-    face_px = options.cube_face_px > 0 ? options.cube_face_px
-                                       : static_cast<int>(std::ceil(2.4 * max_f / 32.0)) * 32;
-    const int n = face_px;
-    const int levels = 1 + static_cast<int>(std::floor(std::log2(n)));
-    cube_color = MakeTexture(GL_TEXTURE_CUBE_MAP);
-    glTextureStorage2D(cube_color.get(), levels, GL_RGBA8, n, n);
-    glTextureParameteri(cube_color.get(), GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
-    glTextureParameteri(cube_color.get(), GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    glTextureParameterf(cube_color.get(), GL_TEXTURE_MAX_ANISOTROPY, 1.0f);
-    cube_plane = MakeTexture(GL_TEXTURE_CUBE_MAP);
-    glTextureStorage2D(cube_plane.get(), 1, GL_RGBA32F, n, n);
-    cube_id = MakeTexture(GL_TEXTURE_CUBE_MAP);
-    glTextureStorage2D(cube_id.get(), 1, GL_R16UI, n, n);
-    for (GLuint t : {cube_plane.get(), cube_id.get()}) {
-      glTextureParameteri(t, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-      glTextureParameteri(t, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+  // Face sizes from the lenses' sampling density. A face of N texels spans N/2
+  // texels per radian at its centre. The front face (+z) must match the lens
+  // centre (f px/rad); the side faces carry the periphery, where a fisheye is
+  // denser tangentially (f theta_d / sin theta px/rad, 1.7 f at 95 degrees) than
+  // radially (f theta_d'), so side faces get different resolutions along the
+  // optical axis and across it.
+  void SetUpFaces() {
+    double centre = 0, radial = 0, tangential = 0;
+    bool back = false;
+    for (const RigCamera& c : rig.cameras) {
+      const KannalaBrandtCamera& l = c.lens;
+      const double f = std::max(l.fx, l.fy);
+      centre = std::max(centre, f);
+      for (double theta = 0.7; theta <= l.max_theta_rad; theta += 0.005) {
+        radial = std::max(radial, f * l.DistortThetaDerivative(theta));
+        tangential = std::max(tangential, f * l.DistortTheta(theta) / std::sin(theta));
+      }
+      back = back || l.max_theta_rad > 0.75 * M_PI;
     }
-    cube_depth = MakeRenderbuffer();
-    glNamedRenderbufferStorage(cube_depth.get(), GL_DEPTH_COMPONENT32F, n, n);
-    cube_fbo = MakeFramebuffer();
-    glNamedFramebufferRenderbuffer(cube_fbo.get(), GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, cube_depth.get());
+    auto round32 = [](double px) { return std::clamp(static_cast<int>(std::ceil(px / 32.0)) * 32, 32, 4096); };
+    int n_centre = round32(2.0 * centre);
+    int n_radial = round32(2.0 * std::max(radial, centre));
+    int n_tangential = round32(2.0 * std::max(tangential, centre));
+    if (options.cube_face_px > 0) n_centre = n_radial = n_tangential = options.cube_face_px;
+    int max_w = 0, max_h = 0;
+    for (int f = 0; f < 6; ++f) {
+      FaceTarget& face = faces[f];
+      // +-x faces: s runs along the optical axis (radial), t across it; +-y faces the opposite.
+      if (f == 4 || f == 5) {
+        face.width = face.height = n_centre;
+      } else if (f == 0 || f == 1) {
+        face.width = n_radial;
+        face.height = n_tangential;
+      } else {
+        face.width = n_tangential;
+        face.height = n_radial;
+      }
+      if (f == 5 && !back) face.width = face.height = 1;  // never looked up
+      face.width += 2 * kGuardPx;
+      face.height += 2 * kGuardPx;
+      face.extent_a = 1.0 + 2.0 * kGuardPx / (face.width - 2 * kGuardPx);
+      face.extent_b = 1.0 + 2.0 * kGuardPx / (face.height - 2 * kGuardPx);
+      face.color = MakeTexture(GL_TEXTURE_2D);
+      glTextureStorage2D(face.color.get(), kFaceLevels, GL_RGBA8, face.width, face.height);
+      glTextureParameteri(face.color.get(), GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+      glTextureParameteri(face.color.get(), GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+      face.plane = MakeTexture(GL_TEXTURE_2D);
+      glTextureStorage2D(face.plane.get(), 1, GL_RGBA32F, face.width, face.height);
+      face.id = MakeTexture(GL_TEXTURE_2D);
+      glTextureStorage2D(face.id.get(), 1, GL_R16UI, face.width, face.height);
+      for (GLuint t : {face.color.get(), face.plane.get(), face.id.get()}) {
+        glTextureParameteri(t, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+        glTextureParameteri(t, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+      }
+      // Truth is point-sampled; integer textures are incomplete with any linear filter.
+      for (GLuint t : {face.plane.get(), face.id.get()}) {
+        glTextureParameteri(t, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+        glTextureParameteri(t, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
+      }
+      max_w = std::max(max_w, face.width);
+      max_h = std::max(max_h, face.height);
+    }
+    face_depth = MakeRenderbuffer();
+    glNamedRenderbufferStorage(face_depth.get(), GL_DEPTH_COMPONENT32F, max_w, max_h);
+    face_fbo = MakeFramebuffer();
+    glNamedFramebufferRenderbuffer(face_fbo.get(), GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, face_depth.get());
     const GLenum bufs[3] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2};
-    glNamedFramebufferDrawBuffers(cube_fbo.get(), 3, bufs);
+    glNamedFramebufferDrawBuffers(face_fbo.get(), 3, bufs);
+  }
+
+  // Texture coordinates (in [0, 1] over the guarded face) of a direction on face f.
+  Eigen::Vector2d FaceTexCoords(int f, const Eigen::Vector3d& d) const {
+    const Eigen::Vector2d ab = FaceCoords(f, d) * 2.0 - Eigen::Vector2d::Ones();  // in [-1, 1] inside the face
+    return {0.5 * (ab.x() / faces[f].extent_a + 1.0), 0.5 * (ab.y() / faces[f].extent_b + 1.0)};
   }
 
   void SetUpCamera(CameraId id) {
@@ -238,37 +309,67 @@ struct Renderer::Impl {
     CameraTarget& c = cameras[Index(id)];
     c.width = lens.width;
     c.height = lens.height;
-    std::vector<float> rays(static_cast<size_t>(c.width) * c.height * 4, 0.f);
+    const size_t n = static_cast<size_t>(c.width) * c.height;
+    std::vector<std::optional<Eigen::Vector3d>> unit(n);
+    for (int v = 0; v < c.height; ++v) {
+      for (int u = 0; u < c.width; ++u) unit[static_cast<size_t>(v) * c.width + u] = lens.Unproject(Eigen::Vector2d(u, v));
+    }
+    // rays: xyz the unit ray, w 1 inside the lens. lut: face, s, t on that face, and
+    // the mip level the pixel's footprint needs (GL's rho from the neighbours' rays).
+    std::vector<float> rays(n * 4, 0.f), lut(n * 4, 0.f);
     std::array<std::array<double, 4>, 6> box;  // s0, t0, s1, t1
     for (auto& b : box) b = {2, 2, -1, -1};
     for (int v = 0; v < c.height; ++v) {
       for (int u = 0; u < c.width; ++u) {
-        const auto ray = lens.Unproject(Eigen::Vector2d(u, v));
+        const size_t i = static_cast<size_t>(v) * c.width + u;
+        const auto& ray = unit[i];
         if (!ray) continue;
-        float* out = &rays[(static_cast<size_t>(v) * c.width + u) * 4];
-        out[0] = static_cast<float>(ray->x());
-        out[1] = static_cast<float>(ray->y());
-        out[2] = static_cast<float>(ray->z());
-        out[3] = 1.f;
-        double s, t;
-        const int f = CubeFace(*ray, &s, &t);
-        box[f] = {std::min(box[f][0], s), std::min(box[f][1], t), std::max(box[f][2], s), std::max(box[f][3], t)};
+        double s0, t0;
+        const int f = CubeFace(*ray, &s0, &t0);
+        const Eigen::Vector2d st = FaceTexCoords(f, *ray);
+        const Eigen::Vector2d size(faces[f].width, faces[f].height);
+        double rho = 0;
+        for (const auto& [du, dv] : {std::pair{1, 0}, std::pair{0, 1}}) {
+          int nu = u + du, nv = v + dv;
+          if (nu >= c.width || nv >= c.height || !unit[static_cast<size_t>(nv) * c.width + nu]) {
+            nu = u - du;
+            nv = v - dv;
+          }
+          if (nu < 0 || nv < 0 || !unit[static_cast<size_t>(nv) * c.width + nu]) continue;
+          const Eigen::Vector2d d = FaceTexCoords(f, *unit[static_cast<size_t>(nv) * c.width + nu]) - st;
+          rho = std::max(rho, d.cwiseProduct(size).norm());
+        }
+        const double lod = rho > 0 ? std::clamp(std::log2(rho), 0.0, kFaceLevels - 1.0) : 0.0;
+        rays[i * 4 + 0] = static_cast<float>(ray->x());
+        rays[i * 4 + 1] = static_cast<float>(ray->y());
+        rays[i * 4 + 2] = static_cast<float>(ray->z());
+        rays[i * 4 + 3] = 1.f;
+        lut[i * 4 + 0] = static_cast<float>(f);
+        lut[i * 4 + 1] = static_cast<float>(st.x());
+        lut[i * 4 + 2] = static_cast<float>(st.y());
+        lut[i * 4 + 3] = static_cast<float>(lod);
+        box[f] = {std::min(box[f][0], st.x()), std::min(box[f][1], st.y()), std::max(box[f][2], st.x()),
+                  std::max(box[f][3], st.y())};
       }
     }
     for (int f = 0; f < 6; ++f) {
+      const FaceTarget& face = faces[f];
       if (box[f][2] < box[f][0]) {
         c.scissor[f] = {0, 0, 0, 0};
         continue;
       }
-      const int x0 = std::max(0, static_cast<int>(std::floor(box[f][0] * face_px)) - kScissorMargin);
-      const int y0 = std::max(0, static_cast<int>(std::floor(box[f][1] * face_px)) - kScissorMargin);
-      const int x1 = std::min(face_px, static_cast<int>(std::ceil(box[f][2] * face_px)) + kScissorMargin);
-      const int y1 = std::min(face_px, static_cast<int>(std::ceil(box[f][3] * face_px)) + kScissorMargin);
+      const int x0 = std::max(0, static_cast<int>(std::floor(box[f][0] * face.width)) - kScissorMargin);
+      const int y0 = std::max(0, static_cast<int>(std::floor(box[f][1] * face.height)) - kScissorMargin);
+      const int x1 = std::min(face.width, static_cast<int>(std::ceil(box[f][2] * face.width)) + kScissorMargin);
+      const int y1 = std::min(face.height, static_cast<int>(std::ceil(box[f][3] * face.height)) + kScissorMargin);
       c.scissor[f] = {x0, y0, x1 - x0, y1 - y0};
     }
     c.rays = MakeTexture(GL_TEXTURE_2D);
     glTextureStorage2D(c.rays.get(), 1, GL_RGBA32F, c.width, c.height);
     glTextureSubImage2D(c.rays.get(), 0, 0, 0, c.width, c.height, GL_RGBA, GL_FLOAT, rays.data());
+    c.lut = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(c.lut.get(), 1, GL_RGBA32F, c.width, c.height);
+    glTextureSubImage2D(c.lut.get(), 0, 0, 0, c.width, c.height, GL_RGBA, GL_FLOAT, lut.data());
     c.color = MakeTexture(GL_TEXTURE_2D);
     glTextureStorage2D(c.color.get(), 1, GL_RGBA8, c.width, c.height);
     c.distance = MakeTexture(GL_TEXTURE_2D);
@@ -344,14 +445,12 @@ struct Renderer::Impl {
     CameraTarget& c = cameras[Index(id)];
     const Eigen::Isometry3d world_from_cam = world_from_vehicle * rig.camera(id).vehicle_from_camera;
     const Eigen::Isometry3d cam_from_world = world_from_cam.inverse();
-    const Eigen::Matrix4d proj = FromGlm(glm::perspective(M_PI / 2, 1.0, kNear, kFar));
 
     glUseProgram(scene_program.get());
     glUniform1i(su.texture, 0);
     const Eigen::Vector3d eye = world_from_cam.translation();
     SetLighting(Eigen::Vector4d(eye.x(), eye.y(), eye.z(), 1.0));
-    glBindFramebuffer(GL_FRAMEBUFFER, cube_fbo.get());
-    glViewport(0, 0, face_px, face_px);
+    glBindFramebuffer(GL_FRAMEBUFFER, face_fbo.get());
     glEnable(GL_DEPTH_TEST);
     glDepthFunc(GL_LESS);
     glDisable(GL_CULL_FACE);
@@ -359,28 +458,34 @@ struct Renderer::Impl {
     for (int f = 0; f < 6; ++f) {
       const auto& sc = c.scissor[f];
       if (sc[2] == 0) continue;
-      glNamedFramebufferTextureLayer(cube_fbo.get(), GL_COLOR_ATTACHMENT0, cube_color.get(), 0, f);
-      glNamedFramebufferTextureLayer(cube_fbo.get(), GL_COLOR_ATTACHMENT1, cube_plane.get(), 0, f);
-      glNamedFramebufferTextureLayer(cube_fbo.get(), GL_COLOR_ATTACHMENT2, cube_id.get(), 0, f);
+      FaceTarget& face = faces[f];
+      glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT0, face.color.get(), 0);
+      glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT1, face.plane.get(), 0);
+      glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT2, face.id.get(), 0);
+      glViewport(0, 0, face.width, face.height);
       glScissor(sc[0], sc[1], sc[2], sc[3]);
       ClearTarget(true);
+      // The face's 90-degree frustum widened by the guard band on every side.
+      const Eigen::Matrix4d proj = FromGlm(glm::frustum(-face.extent_a * kNear, face.extent_a * kNear,
+                                                        -face.extent_b * kNear, face.extent_b * kNear, kNear, kFar));
       DrawWorld(proj * FaceView(f) * cam_from_world.matrix(), cam_from_world, t, true);
     }
     glDisable(GL_SCISSOR_TEST);
-    glGenerateTextureMipmap(cube_color.get());
+    for (int f = 0; f < 6; ++f) {
+      if (c.scissor[f][2] != 0) glGenerateTextureMipmap(faces[f].color.get());
+    }
 
     glBindFramebuffer(GL_FRAMEBUFFER, c.fbo.get());
     glViewport(0, 0, c.width, c.height);
     glDisable(GL_DEPTH_TEST);
     glUseProgram(lookup_program.get());
     glBindTextureUnit(0, c.rays.get());
-    glBindTextureUnit(1, cube_color.get());
-    glBindTextureUnit(2, cube_plane.get());
-    glBindTextureUnit(3, cube_id.get());
-    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_rays"), 0);
-    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_color"), 1);
-    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_plane"), 2);
-    glUniform1i(glGetUniformLocation(lookup_program.get(), "u_id"), 3);
+    glBindTextureUnit(1, c.lut.get());
+    for (int f = 0; f < 6; ++f) {
+      glBindTextureUnit(2 + f, faces[f].color.get());
+      glBindTextureUnit(8 + f, faces[f].plane.get());
+      glBindTextureUnit(14 + f, faces[f].id.get());
+    }
     glBindVertexArray(empty_vao.get());
     glDrawArrays(GL_TRIANGLES, 0, 3);
 
@@ -486,6 +591,6 @@ TopView Renderer::RenderTopView(const BevGeometry& bev, const Eigen::Isometry3d&
   return impl_->RenderTopView(bev, world_from_vehicle, t, with_objects);
 }
 
-int Renderer::cube_face_px() const { return impl_->face_px; }
+int Renderer::cube_face_px() const { return impl_->faces[4].width - 2 * kGuardPx; }
 
 }  // namespace avm::sim

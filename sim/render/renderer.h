@@ -32,7 +32,7 @@ struct TopView {
 
 struct RendererOptions {
   int cube_face_px = 0;    // 0: chosen from the lens (>= 1.2 x the centre's px/rad)
-  int anisotropy = 8;      // texture anisotropic filtering
+  int anisotropy = 1;      // texture anisotropic filtering
   std::array<double, 3> sky_rgb = {0.70, 0.78, 0.88};
   static RendererOptions From(const RenderSpec& spec);
 };

@@ -71,33 +71,39 @@ void main() {
 )";
 
 inline constexpr const char* kLookupFragment = R"(#version 450 core
-uniform sampler2D u_rays;       // xyz: unit ray in the camera frame, w: 1 inside the lens
-uniform samplerCube u_color;    // filtered, mipmapped
-uniform samplerCube u_plane;    // nearest
-uniform usamplerCube u_id;      // nearest
+layout(binding = 0) uniform sampler2D u_rays;   // xyz: unit ray in the camera frame, w: 1 inside the lens
+layout(binding = 1) uniform sampler2D u_lut;    // face, s, t on the face, mip level
+layout(binding = 2) uniform sampler2D u_color[6];
+layout(binding = 8) uniform sampler2D u_plane[6];
+layout(binding = 14) uniform usampler2D u_id[6];
 layout(location = 0) out vec4 o_color;
 layout(location = 1) out float o_distance;
 layout(location = 2) out uint o_id;
-vec3 RayAt(ivec2 p) { return texelFetch(u_rays, p, 0).xyz; }
+
+// Sampler arrays may only be indexed by constants: unroll the face choice.
+#define AVM_FACE_CASE(F) \
+  if (face == F) { \
+    c = textureLod(u_color[F], st, lod); \
+    ivec2 texel = clamp(ivec2(st * vec2(textureSize(u_plane[F], 0))), ivec2(0), textureSize(u_plane[F], 0) - 1); \
+    plane = texelFetch(u_plane[F], texel, 0); \
+    id = texelFetch(u_id[F], texel, 0).r; \
+  }
+
 void main() {
-  // Image row r is framebuffer row r: glReadPixels then returns rows top-down.
+  // Image row r is framebuffer row r, so reading the texture back gives rows top-down.
   ivec2 p = ivec2(gl_FragCoord.xy);
-  ivec2 size = textureSize(u_rays, 0);
   vec4 ray = texelFetch(u_rays, p, 0);
-  vec3 d = ray.w > 0.5 ? ray.xyz : vec3(0.0, 0.0, 1.0);
-  // Explicit ray derivatives from the neighbouring pixels: implicit derivatives
-  // jump where neighbours fall on different cube faces and would pick a far too
-  // coarse mip level along every face seam.
-  ivec2 px = ivec2(p.x < size.x - 1 ? p.x + 1 : p.x - 1, p.y);
-  ivec2 py = ivec2(p.x, p.y < size.y - 1 ? p.y + 1 : p.y - 1);
-  vec4 rx = texelFetch(u_rays, px, 0);
-  vec4 ry = texelFetch(u_rays, py, 0);
-  vec3 ddx = rx.w > 0.5 ? rx.xyz - d : vec3(0.0);
-  vec3 ddy = ry.w > 0.5 ? ry.xyz - d : vec3(0.0);
-  vec4 c = textureGrad(u_color, d, ddx, ddy);
-  vec4 plane = texture(u_plane, d);
-  uint id = texture(u_id, d).r;
-  float denom = dot(plane.xyz, d);
+  vec4 entry = texelFetch(u_lut, p, 0);
+  int face = int(entry.x + 0.5);
+  vec2 st = entry.yz;
+  float lod = entry.w;
+  vec4 c = vec4(0.0);
+  vec4 plane = vec4(0.0);
+  uint id = 65535u;
+  AVM_FACE_CASE(0) else AVM_FACE_CASE(1) else AVM_FACE_CASE(2) else AVM_FACE_CASE(3) else AVM_FACE_CASE(4) else AVM_FACE_CASE(5)
+  // Truth is point-sampled: the exact plane of the nearest texel's surface, cut
+  // by this pixel's own ray.
+  float denom = dot(plane.xyz, ray.xyz);
   float t = abs(denom) > 1e-12 ? plane.w / denom : 0.0;
   bool inside = ray.w > 0.5;
   o_color = inside ? vec4(c.rgb, 1.0) : vec4(0.0, 0.0, 0.0, 1.0);

@@ -207,7 +207,7 @@ Scenario LoadScenario(const std::string& path) {
     if (s.render.resolution_scale > 4) render->FailKey("resolution_scale", "must be <= 4");
     s.render.cube_face_px = render->Int("cube_face_px", 0);
     if (s.render.cube_face_px < 0 || s.render.cube_face_px > 4096) render->FailKey("cube_face_px", "must be in [0, 4096]");
-    s.render.anisotropy = render->Int("anisotropy", 8);
+    s.render.anisotropy = render->Int("anisotropy", s.render.anisotropy);
     if (s.render.anisotropy < 1 || s.render.anisotropy > 16) render->FailKey("anisotropy", "must be in [1, 16]");
     s.render.sky_rgb = ReadColor(*render, "sky_rgb", s.render.sky_rgb);
     render->RejectUnknownKeys();

@@ -59,7 +59,7 @@ struct LightingSpec {
 struct RenderSpec {
   double resolution_scale = 1.0;  // camera images scaled from the rig's resolution
   int cube_face_px = 0;           // cube face size; 0 = enough for the lens centre
-  int anisotropy = 8;             // max anisotropic filtering of textures
+  int anisotropy = 1;             // max anisotropic filtering of textures
   std::array<double, 3> sky_rgb = {0.70, 0.78, 0.88};
 };
 
