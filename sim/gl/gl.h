@@ -63,6 +63,8 @@
   X(PFNGLVERTEXARRAYVERTEXBUFFERPROC, glVertexArrayVertexBuffer) \
   X(PFNGLGETSTRINGIPROC, glGetStringi) \
   X(PFNGLTEXTUREVIEWPROC, glTextureView) \
+  X(PFNGLVALIDATEPROGRAMPROC, glValidateProgram) \
+  X(PFNGLTEXTURESTORAGE3DPROC, glTextureStorage3D) \
 
 #define AVM_GL_DECLARE(type, name) extern type avm_##name;
 AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
@@ -123,6 +125,8 @@ AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
 #define glVertexArrayVertexBuffer avm_glVertexArrayVertexBuffer
 #define glGetStringi avm_glGetStringi
 #define glTextureView avm_glTextureView
+#define glValidateProgram avm_glValidateProgram
+#define glTextureStorage3D avm_glTextureStorage3D
 
 namespace avm::sim {
 // Resolves every function of AVM_GL_FUNCTIONS through `get_proc`; throws

@@ -19,9 +19,9 @@ namespace {
 
 constexpr double kNear = 0.02;   // [m]
 constexpr double kFar = 400.0;   // [m]
-constexpr int kScissorMargin = 16;  // texels kept around each face's used area (mip footprint)
+constexpr int kScissorMargin = 20;  // texels kept around each face's used area (mip footprint)
 constexpr int kFaceLevels = 4;      // mip levels of the face colour; the lens never needs coarser
-constexpr int kGuardPx = 12;        // guard band around every face [texels]
+constexpr int kGuardPx = 24;        // guard band around every face [texels]
 
 // A GL-ready 4x4 float matrix from Eigen (column-major, as GL wants).
 struct Mat4f {
@@ -100,15 +100,6 @@ struct GpuPrimitive {
 struct GpuModel {
   std::vector<GpuPrimitive> primitives;
   std::vector<GlTexture> textures;
-};
-
-// One face of the environment around a camera: a perspective view along a cube
-// axis, 90 degrees plus a guard band so that filtering near its edges never
-// needs a neighbour. Sizes differ per face (see SetUpFaces).
-struct FaceTarget {
-  int width = 0, height = 0;             // texels, guard included
-  double extent_a = 1, extent_b = 1;     // half-extent of the frustum in tan units (1 = 45 deg)
-  GlTexture color, plane, id;
 };
 
 struct CameraTarget {
@@ -194,7 +185,11 @@ struct Renderer::Impl {
   GpuModel ground;
   std::vector<GpuModel> objects;
 
-  std::array<FaceTarget, 6> faces;
+  int face_px = 0;       // texels per face inside the guard band
+  int face_size = 0;     // texels per face with the guard band
+  double extent = 1.0;   // half-extent of a face frustum in tan units (1 = 45 degrees)
+  int atlas_w = 0, atlas_h = 0;                // 3 x 2 tiles of face_size
+  GlTexture face_color, face_plane, face_id;  // atlases
   GlRenderbuffer face_depth;
   GlFramebuffer face_fbo;
   std::array<CameraTarget, 4> cameras;
@@ -228,80 +223,60 @@ struct Renderer::Impl {
     CheckGl("Renderer setup");
   }
 
-  // Face sizes from the lenses' sampling density. A face of N texels spans N/2
-  // texels per radian at its centre. The front face (+z) must match the lens
-  // centre (f px/rad); the side faces carry the periphery, where a fisheye is
-  // denser tangentially (f theta_d / sin theta px/rad, 1.7 f at 95 degrees) than
-  // radially (f theta_d'), so side faces get different resolutions along the
-  // optical axis and across it.
+  // One face size for all six: a face of N texels spans N/2 texels per radian at
+  // its centre, and the lens centre spans f px/rad, so N = 2 f keeps the image
+  // centre as sharp as the lens allows. (Known limit: towards 90 degrees a
+  // fisheye is denser tangentially, f theta_d / sin theta = 1.6 f for the default
+  // lens, so the extreme periphery is up to 1.6x undersampled across the radius;
+  // render.cube_face_px raises N where that matters.)
+  // The faces are tiles of one 3 x 2 atlas, each a 90-degree view along a cube
+  // axis widened by a guard band, so that filtering and mip levels near a face
+  // edge never read a neighbouring tile, and one mipmap pass serves all faces.
   void SetUpFaces() {
-    double centre = 0, radial = 0, tangential = 0;
-    bool back = false;
-    for (const RigCamera& c : rig.cameras) {
-      const KannalaBrandtCamera& l = c.lens;
-      const double f = std::max(l.fx, l.fy);
-      centre = std::max(centre, f);
-      for (double theta = 0.7; theta <= l.max_theta_rad; theta += 0.005) {
-        radial = std::max(radial, f * l.DistortThetaDerivative(theta));
-        tangential = std::max(tangential, f * l.DistortTheta(theta) / std::sin(theta));
-      }
-      back = back || l.max_theta_rad > 0.75 * M_PI;
+    double centre = 0;
+    for (const RigCamera& c : rig.cameras) centre = std::max({centre, c.lens.fx, c.lens.fy});
+    const int n = options.cube_face_px > 0 ? options.cube_face_px
+                                           : std::clamp(static_cast<int>(std::ceil(2.0 * centre / 32.0)) * 32, 32, 4096);
+    face_px = n;
+    face_size = n + 2 * kGuardPx;
+    extent = 1.0 + 2.0 * kGuardPx / n;
+    atlas_w = 3 * face_size;
+    atlas_h = 2 * face_size;
+    face_color = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(face_color.get(), kFaceLevels, GL_RGBA8, atlas_w, atlas_h);
+    glTextureParameteri(face_color.get(), GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
+    glTextureParameteri(face_color.get(), GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    face_plane = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(face_plane.get(), 1, GL_RGBA32F, atlas_w, atlas_h);
+    face_id = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(face_id.get(), 1, GL_R16UI, atlas_w, atlas_h);
+    for (GLuint t : {face_color.get(), face_plane.get(), face_id.get()}) {
+      glTextureParameteri(t, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+      glTextureParameteri(t, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
     }
-    auto round32 = [](double px) { return std::clamp(static_cast<int>(std::ceil(px / 32.0)) * 32, 32, 4096); };
-    int n_centre = round32(2.0 * centre);
-    int n_radial = round32(2.0 * std::max(radial, centre));
-    int n_tangential = round32(2.0 * std::max(tangential, centre));
-    if (options.cube_face_px > 0) n_centre = n_radial = n_tangential = options.cube_face_px;
-    int max_w = 0, max_h = 0;
-    for (int f = 0; f < 6; ++f) {
-      FaceTarget& face = faces[f];
-      // +-x faces: s runs along the optical axis (radial), t across it; +-y faces the opposite.
-      if (f == 4 || f == 5) {
-        face.width = face.height = n_centre;
-      } else if (f == 0 || f == 1) {
-        face.width = n_radial;
-        face.height = n_tangential;
-      } else {
-        face.width = n_tangential;
-        face.height = n_radial;
-      }
-      if (f == 5 && !back) face.width = face.height = 1;  // never looked up
-      face.width += 2 * kGuardPx;
-      face.height += 2 * kGuardPx;
-      face.extent_a = 1.0 + 2.0 * kGuardPx / (face.width - 2 * kGuardPx);
-      face.extent_b = 1.0 + 2.0 * kGuardPx / (face.height - 2 * kGuardPx);
-      face.color = MakeTexture(GL_TEXTURE_2D);
-      glTextureStorage2D(face.color.get(), kFaceLevels, GL_RGBA8, face.width, face.height);
-      glTextureParameteri(face.color.get(), GL_TEXTURE_MIN_FILTER, GL_LINEAR_MIPMAP_LINEAR);
-      glTextureParameteri(face.color.get(), GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-      face.plane = MakeTexture(GL_TEXTURE_2D);
-      glTextureStorage2D(face.plane.get(), 1, GL_RGBA32F, face.width, face.height);
-      face.id = MakeTexture(GL_TEXTURE_2D);
-      glTextureStorage2D(face.id.get(), 1, GL_R16UI, face.width, face.height);
-      for (GLuint t : {face.color.get(), face.plane.get(), face.id.get()}) {
-        glTextureParameteri(t, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-        glTextureParameteri(t, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-      }
-      // Truth is point-sampled; integer textures are incomplete with any linear filter.
-      for (GLuint t : {face.plane.get(), face.id.get()}) {
-        glTextureParameteri(t, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
-        glTextureParameteri(t, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
-      }
-      max_w = std::max(max_w, face.width);
-      max_h = std::max(max_h, face.height);
+    // Truth is point-sampled; integer textures are incomplete with any linear filter.
+    for (GLuint t : {face_plane.get(), face_id.get()}) {
+      glTextureParameteri(t, GL_TEXTURE_MIN_FILTER, GL_NEAREST);
+      glTextureParameteri(t, GL_TEXTURE_MAG_FILTER, GL_NEAREST);
     }
     face_depth = MakeRenderbuffer();
-    glNamedRenderbufferStorage(face_depth.get(), GL_DEPTH_COMPONENT32F, max_w, max_h);
+    glNamedRenderbufferStorage(face_depth.get(), GL_DEPTH_COMPONENT32F, atlas_w, atlas_h);
     face_fbo = MakeFramebuffer();
     glNamedFramebufferRenderbuffer(face_fbo.get(), GL_DEPTH_ATTACHMENT, GL_RENDERBUFFER, face_depth.get());
+    glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT0, face_color.get(), 0);
+    glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT1, face_plane.get(), 0);
+    glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT2, face_id.get(), 0);
     const GLenum bufs[3] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2};
     glNamedFramebufferDrawBuffers(face_fbo.get(), 3, bufs);
   }
 
+  // Lower-left texel of face f's tile in the atlas.
+  Eigen::Vector2i TileOrigin(int f) const { return {(f % 3) * face_size, (f / 3) * face_size}; }
+
   // Texture coordinates (in [0, 1] over the guarded face) of a direction on face f.
   Eigen::Vector2d FaceTexCoords(int f, const Eigen::Vector3d& d) const {
     const Eigen::Vector2d ab = FaceCoords(f, d) * 2.0 - Eigen::Vector2d::Ones();  // in [-1, 1] inside the face
-    return {0.5 * (ab.x() / faces[f].extent_a + 1.0), 0.5 * (ab.y() / faces[f].extent_b + 1.0)};
+    return {0.5 * (ab.x() / extent + 1.0), 0.5 * (ab.y() / extent + 1.0)};
   }
 
   void SetUpCamera(CameraId id) {
@@ -327,7 +302,8 @@ struct Renderer::Impl {
         double s0, t0;
         const int f = CubeFace(*ray, &s0, &t0);
         const Eigen::Vector2d st = FaceTexCoords(f, *ray);
-        const Eigen::Vector2d size(faces[f].width, faces[f].height);
+        const Eigen::Vector2d size(face_size, face_size);
+        const Eigen::Vector2d atlas = (TileOrigin(f).cast<double>() + st * face_size).cwiseQuotient(Eigen::Vector2d(atlas_w, atlas_h));
         double rho = 0;
         for (const auto& [du, dv] : {std::pair{1, 0}, std::pair{0, 1}}) {
           int nu = u + du, nv = v + dv;
@@ -345,24 +321,23 @@ struct Renderer::Impl {
         rays[i * 4 + 2] = static_cast<float>(ray->z());
         rays[i * 4 + 3] = 1.f;
         lut[i * 4 + 0] = static_cast<float>(f);
-        lut[i * 4 + 1] = static_cast<float>(st.x());
-        lut[i * 4 + 2] = static_cast<float>(st.y());
+        lut[i * 4 + 1] = static_cast<float>(atlas.x());
+        lut[i * 4 + 2] = static_cast<float>(atlas.y());
         lut[i * 4 + 3] = static_cast<float>(lod);
         box[f] = {std::min(box[f][0], st.x()), std::min(box[f][1], st.y()), std::max(box[f][2], st.x()),
                   std::max(box[f][3], st.y())};
       }
     }
     for (int f = 0; f < 6; ++f) {
-      const FaceTarget& face = faces[f];
       if (box[f][2] < box[f][0]) {
         c.scissor[f] = {0, 0, 0, 0};
         continue;
       }
-      const int x0 = std::max(0, static_cast<int>(std::floor(box[f][0] * face.width)) - kScissorMargin);
-      const int y0 = std::max(0, static_cast<int>(std::floor(box[f][1] * face.height)) - kScissorMargin);
-      const int x1 = std::min(face.width, static_cast<int>(std::ceil(box[f][2] * face.width)) + kScissorMargin);
-      const int y1 = std::min(face.height, static_cast<int>(std::ceil(box[f][3] * face.height)) + kScissorMargin);
-      c.scissor[f] = {x0, y0, x1 - x0, y1 - y0};
+      const int x0 = std::max(0, static_cast<int>(std::floor(box[f][0] * face_size)) - kScissorMargin);
+      const int y0 = std::max(0, static_cast<int>(std::floor(box[f][1] * face_size)) - kScissorMargin);
+      const int x1 = std::min(face_size, static_cast<int>(std::ceil(box[f][2] * face_size)) + kScissorMargin);
+      const int y1 = std::min(face_size, static_cast<int>(std::ceil(box[f][3] * face_size)) + kScissorMargin);
+      c.scissor[f] = {TileOrigin(f).x() + x0, TileOrigin(f).y() + y0, x1 - x0, y1 - y0};
     }
     c.rays = MakeTexture(GL_TEXTURE_2D);
     glTextureStorage2D(c.rays.get(), 1, GL_RGBA32F, c.width, c.height);
@@ -458,34 +433,32 @@ struct Renderer::Impl {
     for (int f = 0; f < 6; ++f) {
       const auto& sc = c.scissor[f];
       if (sc[2] == 0) continue;
-      FaceTarget& face = faces[f];
-      glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT0, face.color.get(), 0);
-      glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT1, face.plane.get(), 0);
-      glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT2, face.id.get(), 0);
-      glViewport(0, 0, face.width, face.height);
+      glViewport(TileOrigin(f).x(), TileOrigin(f).y(), face_size, face_size);
       glScissor(sc[0], sc[1], sc[2], sc[3]);
       ClearTarget(true);
       // The face's 90-degree frustum widened by the guard band on every side.
-      const Eigen::Matrix4d proj = FromGlm(glm::frustum(-face.extent_a * kNear, face.extent_a * kNear,
-                                                        -face.extent_b * kNear, face.extent_b * kNear, kNear, kFar));
+      const Eigen::Matrix4d proj =
+          FromGlm(glm::frustum(-extent * kNear, extent * kNear, -extent * kNear, extent * kNear, kNear, kFar));
       DrawWorld(proj * FaceView(f) * cam_from_world.matrix(), cam_from_world, t, true);
     }
     glDisable(GL_SCISSOR_TEST);
-    for (int f = 0; f < 6; ++f) {
-      if (c.scissor[f][2] != 0) glGenerateTextureMipmap(faces[f].color.get());
-    }
+    glGenerateTextureMipmap(face_color.get());
 
     glBindFramebuffer(GL_FRAMEBUFFER, c.fbo.get());
     glViewport(0, 0, c.width, c.height);
     glDisable(GL_DEPTH_TEST);
     glUseProgram(lookup_program.get());
+    const GLuint lp = lookup_program.get();
+    glUniform1i(glGetUniformLocation(lp, "u_rays"), 0);
+    glUniform1i(glGetUniformLocation(lp, "u_lut"), 1);
+    glUniform1i(glGetUniformLocation(lp, "u_color"), 2);
+    glUniform1i(glGetUniformLocation(lp, "u_plane"), 3);
+    glUniform1i(glGetUniformLocation(lp, "u_id"), 4);
     glBindTextureUnit(0, c.rays.get());
     glBindTextureUnit(1, c.lut.get());
-    for (int f = 0; f < 6; ++f) {
-      glBindTextureUnit(2 + f, faces[f].color.get());
-      glBindTextureUnit(8 + f, faces[f].plane.get());
-      glBindTextureUnit(14 + f, faces[f].id.get());
-    }
+    glBindTextureUnit(2, face_color.get());
+    glBindTextureUnit(3, face_plane.get());
+    glBindTextureUnit(4, face_id.get());
     glBindVertexArray(empty_vao.get());
     glDrawArrays(GL_TRIANGLES, 0, 3);
 
@@ -591,6 +564,6 @@ TopView Renderer::RenderTopView(const BevGeometry& bev, const Eigen::Isometry3d&
   return impl_->RenderTopView(bev, world_from_vehicle, t, with_objects);
 }
 
-int Renderer::cube_face_px() const { return impl_->faces[4].width - 2 * kGuardPx; }
+int Renderer::cube_face_px() const { return impl_->face_px; }
 
 }  // namespace avm::sim

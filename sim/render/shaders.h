@@ -70,39 +70,30 @@ void main() {
 }
 )";
 
+// The six faces are tiles of one atlas, each a 90-degree view along a cube axis
+// widened by a guard band; the lookup table names every pixel's atlas position
+// and mip level (implicit derivatives would jump at face seams).
 inline constexpr const char* kLookupFragment = R"(#version 450 core
-layout(binding = 0) uniform sampler2D u_rays;   // xyz: unit ray in the camera frame, w: 1 inside the lens
-layout(binding = 1) uniform sampler2D u_lut;    // face, s, t on the face, mip level
-layout(binding = 2) uniform sampler2D u_color[6];
-layout(binding = 8) uniform sampler2D u_plane[6];
-layout(binding = 14) uniform usampler2D u_id[6];
+uniform sampler2D u_rays;   // xyz: unit ray in the camera frame, w: 1 inside the lens
+uniform sampler2D u_lut;    // face, atlas s, atlas t, mip level
+uniform sampler2D u_color;  // colour atlas, mipmapped
+uniform sampler2D u_plane;  // surface planes (n, d) in the camera frame
+uniform usampler2D u_id;    // instance ids
 layout(location = 0) out vec4 o_color;
 layout(location = 1) out float o_distance;
 layout(location = 2) out uint o_id;
-
-// Sampler arrays may only be indexed by constants: unroll the face choice.
-#define AVM_FACE_CASE(F) \
-  if (face == F) { \
-    c = textureLod(u_color[F], st, lod); \
-    ivec2 texel = clamp(ivec2(st * vec2(textureSize(u_plane[F], 0))), ivec2(0), textureSize(u_plane[F], 0) - 1); \
-    plane = texelFetch(u_plane[F], texel, 0); \
-    id = texelFetch(u_id[F], texel, 0).r; \
-  }
-
 void main() {
   // Image row r is framebuffer row r, so reading the texture back gives rows top-down.
   ivec2 p = ivec2(gl_FragCoord.xy);
   vec4 ray = texelFetch(u_rays, p, 0);
   vec4 entry = texelFetch(u_lut, p, 0);
-  int face = int(entry.x + 0.5);
-  vec2 st = entry.yz;
-  float lod = entry.w;
-  vec4 c = vec4(0.0);
-  vec4 plane = vec4(0.0);
-  uint id = 65535u;
-  AVM_FACE_CASE(0) else AVM_FACE_CASE(1) else AVM_FACE_CASE(2) else AVM_FACE_CASE(3) else AVM_FACE_CASE(4) else AVM_FACE_CASE(5)
+  vec4 c = textureLod(u_color, entry.yz, entry.w);
   // Truth is point-sampled: the exact plane of the nearest texel's surface, cut
   // by this pixel's own ray.
+  ivec2 size = textureSize(u_plane, 0);
+  ivec2 texel = clamp(ivec2(entry.yz * vec2(size)), ivec2(0), size - 1);
+  vec4 plane = texelFetch(u_plane, texel, 0);
+  uint id = texelFetch(u_id, texel, 0).r;
   float denom = dot(plane.xyz, ray.xyz);
   float t = abs(denom) > 1e-12 ? plane.w / denom : 0.0;
   bool inside = ray.w > 0.5;
