@@ -124,17 +124,21 @@ TEST(Renderer, MarkerCentroidsMatchProjection) {
     Renderer renderer(Context(), world, rig, LightingSpec{}, BlackSky());
     const CameraImages img = renderer.RenderCamera(id, Eigen::Isometry3d::Identity(), 0.0);
     int past_85 = 0;
+    double worst = 0;
     for (size_t i = 0; i < points_in_cam.size(); ++i) {
       const Eigen::Vector2d expected = *cam.lens.Project(points_in_cam[i]);
       const Eigen::Vector2d got = Centroid(img.bgr, expected, 12);
       const double theta = std::atan2(points_in_cam[i].head<2>().norm(), points_in_cam[i].z()) / kDeg;
       past_85 += theta > 85;
+      worst = std::max(worst, (got - expected).norm());
       const Eigen::Vector2d ideal = CoverageCentroid(cam.lens, points_in_cam[i], 0.025, expected, 12);
       EXPECT_LT((got - expected).norm(), 0.25)
           << CameraName(id) << " marker at theta " << theta << " deg: expected " << expected.transpose() << " got "
           << got.transpose() << " ideal " << ideal.transpose();
     }
     EXPECT_GT(past_85, 0) << CameraName(id);
+    std::printf("%s: %zu markers (%d past 85 deg), worst centroid error %.3f px\n", CameraName(id), points_in_cam.size(),
+                past_85, worst);
   }
 }
 
@@ -209,6 +213,8 @@ TEST(Renderer, DistanceAndIdBuffersAreExact) {
     EXPECT_GT(ground, 100000) << CameraName(id);
     EXPECT_LT(worst_ground, 1e-3) << CameraName(id);
     EXPECT_EQ(id_mismatch, 0) << CameraName(id);
+    std::printf("%s: %d ground pixels, worst distance error %.2e m; %d sphere pixels, worst %.2e m\n", CameraName(id),
+                ground, worst_ground, sphere, worst_sphere);
     if (sphere > 0) EXPECT_LT(worst_sphere, 0.005) << CameraName(id);
   }
 }
@@ -221,7 +227,7 @@ TEST(Renderer, TopViewPutsGroundFeaturesWhereTheBevGeometrySays) {
   ego.yaw_rad = 1.1;
   const Eigen::Isometry3d world_from_vehicle = ToIsometry(ego);
   const BevGeometry bev = DefaultBev(rig);
-  const std::vector<Eigen::Vector2d> spots_in_vehicle = {{4.1, 2.3}, {-2.2, -3.05}, {1.375, 0.0}, {5.9, -4.2}};
+  const std::vector<Eigen::Vector2d> spots_in_vehicle = {{4.1, 2.3}, {-2.2, -3.05}, {1.375, 0.0}, {5.9, -4.2}, {2.3437, -1.0711}, {-0.5123, 3.7771}};
   std::vector<ObjectSpec> discs;
   World world;
   world.ground = MakeGroundModel(cv::Mat(4, 4, CV_8UC4, cv::Scalar(0, 0, 0, 255)), 1.0, 100.0, 0, 0);
@@ -240,6 +246,7 @@ TEST(Renderer, TopViewPutsGroundFeaturesWhereTheBevGeometrySays) {
   for (const Eigen::Vector2d& spot : spots_in_vehicle) {
     const Eigen::Vector2d expected = bev.PixelFromVehicle(spot);
     const Eigen::Vector2d got = Centroid(top.bgr, expected, 8);
+    std::printf("top view spot %.3f %.3f: error %.3f px\n", spot.x(), spot.y(), (got - expected).norm());
     EXPECT_LT((got - expected).norm(), 0.5) << spot.transpose() << ": expected " << expected.transpose() << " got "
                                             << got.transpose();
   }
