@@ -4,6 +4,8 @@ add_library(avm_core
   camera/rig.cc
   geometry/pose.cc
   birdseye/bev_geometry.cc
+  birdseye/ground_projector.cc
+  birdseye/stitcher.cc
 )
 target_include_directories(avm_core PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(avm_core PUBLIC ${OpenCV_LIBS} Eigen3::Eigen)

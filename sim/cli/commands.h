@@ -7,5 +7,6 @@ namespace avm::sim {
 
 void RegisterRenderCommand(CLI::App& app);
 void RegisterAssetsCommand(CLI::App& app);
+void RegisterProcessCommand(CLI::App& app);
 
 }  // namespace avm::sim

@@ -11,6 +11,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   avm::sim::RegisterRenderCommand(app);
   avm::sim::RegisterAssetsCommand(app);
+  avm::sim::RegisterProcessCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,71 @@
+#pragma once
+// Where a camera sees a point of the ground: the one question the bird's-eye view
+// asks of a calibration. Two calibrations answer it: our rig (Kannala-Brandt lens
+// + vehicle_from_camera) and the open surround-view project's (OpenCV fisheye
+// intrinsics + a homography from the undistorted image to a BEV canvas).
+
+#include <array>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "core/birdseye/bev_geometry.h"
+#include "core/camera/rig.h"
+
+namespace avm {
+
+class GroundProjector {
+ public:
+  virtual ~GroundProjector() = default;
+  // Image pixel showing the ground point (x, y, 0) of the vehicle frame; nullopt
+  // when this camera cannot see it (behind the lens, outside its calibrated tile).
+  virtual std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& ground_in_vehicle) const = 0;
+  // The same for many points (implementations may batch the work).
+  virtual std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const {
+    std::vector<std::optional<Eigen::Vector2d>> out;
+    out.reserve(ground.size());
+    for (const Eigen::Vector2d& g : ground) out.push_back(PixelOfGround(g));
+    return out;
+  }
+  virtual cv::Size image_size() const = 0;
+};
+
+// Our rig: the ray from the camera centre to the ground point, through the lens.
+class RigGroundProjector final : public GroundProjector {
+ public:
+  explicit RigGroundProjector(const RigCamera& camera);
+  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& ground_in_vehicle) const override;
+  cv::Size image_size() const override { return {camera_.lens.width, camera_.lens.height}; }
+
+ private:
+  RigCamera camera_;
+  Eigen::Isometry3d camera_from_vehicle_;
+};
+
+// The four cameras' projectors and the ego footprint, for the stitcher.
+struct BevRig {
+  std::array<std::shared_ptr<const GroundProjector>, 4> cameras;  // indexed by CameraId
+  // The car's footprint on the ground [m], vehicle frame: never observed directly.
+  double body_x_min_m = 0, body_x_max_m = 0, body_y_min_m = 0, body_y_max_m = 0;
+  // A BEV geometry this rig is calibrated for (the default BEV of `process`).
+  BevGeometry default_bev;
+};
+
+BevRig MakeBevRig(const Rig& rig);
+
+// Reads a folder of the surround-view project's per-camera yaml files
+// (front.yaml, back.yaml, left.yaml, right.yaml; its back is our rear): keys
+// camera_matrix, dist_coeffs, resolution, project_matrix, scale_xy, shift_xy.
+// Its canvas is 1200 x 1600 px at 1 cm/px, car facing up in x [500, 700),
+// y [550, 1050); the vehicle frame is put at the car rectangle's centre.
+// Throws std::runtime_error naming the file, key and value.
+BevRig LoadSurroundViewRig(const std::string& folder);
+
+// True when `path` is a folder holding the surround-view project's yaml files.
+bool IsSurroundViewRigFolder(const std::string& path);
+
+}  // namespace avm

@@ -1,0 +1,82 @@
+#pragma once
+// The bird's-eye view: four camera images stitched onto the ground plane.
+// Everything geometric is computed once from the rig (a lookup table per camera);
+// per frame stitching is fixed-point remapping, photometric gains and blending.
+
+#include <array>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/birdseye/bev_geometry.h"
+#include "core/birdseye/ground_projector.h"
+
+namespace avm {
+
+enum class SeamBlend {
+  kWeighted,  // weights fall off towards each camera's border (downward-view paper)
+  kNarrow,    // a narrow band around the seam line (less ghosting of tall objects)
+};
+
+struct StitchOptions {
+  SeamBlend blend = SeamBlend::kWeighted;
+  double narrow_band_px = 24;   // kNarrow: width of the blend band across the seam [px]
+  double border_margin_px = 2;  // a camera pixel must lie this far inside its image [px]
+  bool equalize = true;         // per-camera, per-channel gains solved from the overlaps
+  double gain_sigma_n = 10.0;   // equalisation: intensity noise sigma [grey levels] (OpenCV's)
+  double gain_sigma_g = 0.1;    // equalisation: prior sigma of a gain around 1 (OpenCV's)
+  int gain_stride = 3;          // use every k-th overlap pixel for the gain solve
+  cv::Vec3b unknown_bgr = {255, 0, 255};  // colour of pixels no camera sees
+  void Check() const;
+};
+
+// One stitched frame.
+struct BevFrame {
+  cv::Mat bgr;      // CV_8UC3 at the BEV geometry
+  cv::Mat unknown;  // CV_8U, 255 where no camera sees the ground (under the car, out of view)
+  std::array<cv::Vec3d, 4> gains;  // per camera, per channel (B, G, R); 1 without equalisation
+};
+
+class BevStitcher {
+ public:
+  // Throws std::invalid_argument on bad options or geometry.
+  BevStitcher(const BevRig& rig, const BevGeometry& bev, const StitchOptions& options = {});
+
+  // Stitches four images (indexed by CameraId, CV_8UC3 of each camera's size);
+  // throws std::invalid_argument naming the camera for a wrong size or type.
+  void StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out) const;
+  BevFrame Stitch(const std::array<cv::Mat, 4>& images) const;
+
+  const BevGeometry& geometry() const { return bev_; }
+  // Per pixel, the camera with the larger blend weight (CameraId), 255 where none.
+  const cv::Mat& dominant_camera() const { return dominant_; }
+  // Per camera, 255 where it sees the ground (before blending).
+  const std::array<cv::Mat, 4>& coverage() const { return coverage_; }
+
+ private:
+  struct CameraTable {
+    cv::Size image_size;
+    cv::Mat map_xy, map_frac;       // packed fixed-point remap tables (1024 columns)
+    std::vector<int32_t> bev_index;  // BEV pixel of each packed sample
+    mutable cv::Mat samples;         // per-frame remap output, same packing
+  };
+  struct Overlap {
+    int32_t bev_index;
+    uint8_t cam_a, cam_b;
+    int32_t sample_a, sample_b;  // packed sample positions
+    uint16_t weight_a;           // of 256
+  };
+
+  void SolveGains(std::array<cv::Vec3d, 4>* gains) const;
+
+  BevGeometry bev_;
+  StitchOptions options_;
+  std::array<CameraTable, 4> tables_;
+  std::array<std::vector<std::pair<int32_t, int32_t>>, 4> exclusive_;  // (bev index, sample)
+  std::vector<Overlap> overlaps_;
+  cv::Mat unknown_;
+  cv::Mat dominant_;
+  std::array<cv::Mat, 4> coverage_;
+};
+
+}  // namespace avm
