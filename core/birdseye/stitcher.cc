@@ -64,6 +64,8 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     cv::distanceTransform(padded, distance[c], cv::DIST_L2, cv::DIST_MASK_5);
     distance[c] = distance[c](cv::Rect(1, 1, w, h)).clone();
     coverage_[c] = valid[c] & (body == 0);
+    full_map_x_[c] = map_x[c];
+    full_map_y_[c] = map_y[c];
     tables_[c].image_size = size;
   }
   unknown_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
@@ -208,6 +210,14 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
       d[ch] = static_cast<uint8_t>((lut[o.cam_a][ch][a[ch]] * wa + lut[o.cam_b][ch][b[ch]] * wb + 128) >> 8);
     }
   }
+}
+
+cv::Mat BevStitcher::ProjectCamera(CameraId camera, const cv::Mat& image) const {
+  const int c = Index(camera);
+  cv::Mat out;
+  cv::remap(image, out, full_map_x_[c], full_map_y_[c], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  out.setTo(cv::Scalar::all(0), coverage_[c] == 0);
+  return out;
 }
 
 BevFrame BevStitcher::Stitch(const std::array<cv::Mat, 4>& images) const {

@@ -24,7 +24,7 @@ struct StitchOptions {
   double border_margin_px = 2;  // a camera pixel must lie this far inside its image [px]
   bool equalize = true;         // per-camera, per-channel gains solved from the overlaps
   double gain_sigma_n = 10.0;   // equalisation: intensity noise sigma [grey levels] (OpenCV's)
-  double gain_sigma_g = 0.1;    // equalisation: prior sigma of a gain around 1 (OpenCV's)
+  double gain_sigma_g = 1.0;    // equalisation: prior sigma of a gain around 1 (OpenCV: 0.1, too stiff for +-20 % exposure)
   int gain_stride = 3;          // use every k-th overlap pixel for the gain solve
   cv::Vec3b unknown_bgr = {255, 0, 255};  // colour of pixels no camera sees
   void Check() const;
@@ -46,6 +46,10 @@ class BevStitcher {
   // throws std::invalid_argument naming the camera for a wrong size or type.
   void StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out) const;
   BevFrame Stitch(const std::array<cv::Mat, 4>& images) const;
+
+  // One camera alone on the BEV (no gains, no blending; black where it does not
+  // see the ground): for seam checks and reports.
+  cv::Mat ProjectCamera(CameraId camera, const cv::Mat& image) const;
 
   const BevGeometry& geometry() const { return bev_; }
   // Per pixel, the camera with the larger blend weight (CameraId), 255 where none.
@@ -77,6 +81,7 @@ class BevStitcher {
   cv::Mat unknown_;
   cv::Mat dominant_;
   std::array<cv::Mat, 4> coverage_;
+  std::array<cv::Mat, 4> full_map_x_, full_map_y_;  // per camera over the whole BEV, -1 where unseen
 };
 
 }  // namespace avm
