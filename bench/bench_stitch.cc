@@ -1,0 +1,112 @@
+// Stitching four 1280x800 frames into a 1000x1000 BEV on one thread: our packed
+// fixed-point tables against the textbook way (per camera undistort remap +
+// warpPerspective + float blending, as the open surround-view project does).
+#include <benchmark/benchmark.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/birdseye/stitcher.h"
+#include "sim/truth/frame_truth.h"
+
+namespace {
+
+using namespace avm;
+
+std::array<cv::Mat, 4> Frames(const Rig& rig) {
+  std::array<cv::Mat, 4> images;
+  cv::RNG rng(3);
+  for (int c = 0; c < 4; ++c) {
+    images[c].create(rig.cameras[c].lens.height, rig.cameras[c].lens.width, CV_8UC3);
+    rng.fill(images[c], cv::RNG::UNIFORM, 0, 255);
+  }
+  return images;
+}
+
+void BM_StitchPacked(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Rig rig = DefaultRig();
+  const BevStitcher stitcher(MakeBevRig(rig), sim::DefaultBev(rig));
+  const auto images = Frames(rig);
+  BevFrame out;
+  for (auto _ : state) {
+    stitcher.StitchInto(images, &out);
+    benchmark::DoNotOptimize(out.bgr.data);
+  }
+}
+BENCHMARK(BM_StitchPacked)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// The textbook pipeline. Per camera, computed once: an undistortion map to a
+// 1280x800 pinhole view (120 degrees across) and the ground homography from that
+// view to the BEV; per frame: remap, warpPerspective, float weights, sum.
+struct Textbook {
+  std::array<cv::Mat, 4> undistort_x, undistort_y, homography, weight;
+  cv::Size bev_size;
+};
+
+Textbook MakeTextbook(const Rig& rig, const BevGeometry& bev) {
+  Textbook t;
+  t.bev_size = bev.size();
+  const BevStitcher stitcher(MakeBevRig(rig), bev);
+  for (int c = 0; c < 4; ++c) {
+    const RigCamera& cam = rig.cameras[c];
+    const int w = cam.lens.width, h = cam.lens.height;
+    const double f = 0.5 * w / std::tan(60.0 * M_PI / 180.0);
+    t.undistort_x[c].create(h, w, CV_32F);
+    t.undistort_y[c].create(h, w, CV_32F);
+    for (int v = 0; v < h; ++v) {
+      for (int u = 0; u < w; ++u) {
+        const auto px = cam.lens.Project(Eigen::Vector3d((u - 0.5 * w) / f, (v - 0.5 * h) / f, 1.0));
+        t.undistort_x[c].at<float>(v, u) = px ? static_cast<float>(px->x()) : -1.f;
+        t.undistort_y[c].at<float>(v, u) = px ? static_cast<float>(px->y()) : -1.f;
+      }
+    }
+    // Homography undistorted view -> BEV from four ground points in front of the camera.
+    std::vector<cv::Point2f> src, dst;
+    const Eigen::Isometry3d camera_from_vehicle = cam.vehicle_from_camera.inverse();
+    const Eigen::Vector3d axis = cam.vehicle_from_camera.linear().col(2);
+    const Eigen::Vector2d ahead = cam.vehicle_from_camera.translation().head<2>() + 2.0 * axis.head<2>().normalized();
+    const Eigen::Vector2d side(-axis.y(), axis.x());
+    for (const Eigen::Vector2d& g : {Eigen::Vector2d(ahead + side.normalized()), Eigen::Vector2d(ahead - side.normalized()),
+                                     Eigen::Vector2d(ahead + 1.5 * axis.head<2>().normalized() + side.normalized()),
+                                     Eigen::Vector2d(ahead + 1.5 * axis.head<2>().normalized() - side.normalized())}) {
+      const Eigen::Vector3d p = camera_from_vehicle * Eigen::Vector3d(g.x(), g.y(), 0);
+      src.emplace_back(static_cast<float>(f * p.x() / p.z() + 0.5 * w), static_cast<float>(f * p.y() / p.z() + 0.5 * h));
+      const Eigen::Vector2d q = bev.PixelFromVehicle(g);
+      dst.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
+    }
+    t.homography[c] = cv::getPerspectiveTransform(src, dst);
+    cv::Mat cov;
+    stitcher.coverage()[c].convertTo(cov, CV_32F, 1.0 / 255);
+    cv::Mat three[] = {cov, cov, cov};
+    cv::merge(three, 3, t.weight[c]);
+  }
+  // Normalise the weights so that they sum to one where any camera sees.
+  cv::Mat sum = t.weight[0] + t.weight[1] + t.weight[2] + t.weight[3];
+  cv::max(sum, 1e-6, sum);
+  for (auto& w : t.weight) cv::divide(w, sum, w);
+  return t;
+}
+
+void BM_StitchTextbook(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Rig rig = DefaultRig();
+  const Textbook t = MakeTextbook(rig, sim::DefaultBev(rig));
+  const auto images = Frames(rig);
+  cv::Mat undistorted, warped, warped_f, acc, out;
+  for (auto _ : state) {
+    acc = cv::Mat::zeros(t.bev_size, CV_32FC3);
+    for (int c = 0; c < 4; ++c) {
+      cv::remap(images[c], undistorted, t.undistort_x[c], t.undistort_y[c], cv::INTER_LINEAR);
+      cv::warpPerspective(undistorted, warped, t.homography[c], t.bev_size);
+      warped.convertTo(warped_f, CV_32FC3);
+      acc += warped_f.mul(t.weight[c]);
+    }
+    acc.convertTo(out, CV_8UC3);
+    benchmark::DoNotOptimize(out.data);
+  }
+}
+BENCHMARK(BM_StitchTextbook)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+
+}  // namespace
+
+BENCHMARK_MAIN();
