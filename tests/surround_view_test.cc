@@ -2,10 +2,12 @@
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <cstdlib>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/stitcher.h"
@@ -40,6 +42,89 @@ TEST(SurroundView, StitchesTheRealSampleOnItsCanvas) {
   cv::Mat grey;
   cv::cvtColor(frame.bgr, grey, cv::COLOR_BGR2GRAY);
   EXPECT_GT(cv::mean(grey(cv::Rect(350, 400, 500, 100)))[0], 90.0);
+}
+
+// The cloth's 40 cm checker corners in the stitched view must lie on a regular
+// 40 px grid (1 cm/px): detect corners on the cloth, fit the grid's rotation and
+// offset robustly, report the RMS distance of the inliers to their grid nodes.
+TEST(SurroundView, ClothCornersFitARegular40cmGrid) {
+  if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
+  const BevRig rig = LoadSurroundViewRig(kSample.string());
+  const BevStitcher stitcher(rig, rig.default_bev);
+  const BevFrame frame = stitcher.Stitch(SampleImages());
+  cv::Mat grey;
+  cv::cvtColor(frame.bgr, grey, cv::COLOR_BGR2GRAY);
+  // The cloth spans 6 m x 10 m centred on the canvas; keep clear of the car.
+  cv::Mat mask(grey.size(), CV_8U, cv::Scalar(0));
+  mask(cv::Rect(300, 300, 600, 1000)).setTo(255);
+  mask(cv::Rect(480, 530, 240, 540)).setTo(0);
+  mask.setTo(0, frame.unknown);
+  std::vector<cv::Point2f> corners;
+  cv::goodFeaturesToTrack(grey, corners, 3000, 0.02, 15, mask, 7);
+  ASSERT_GT(corners.size(), 150u);
+  cv::cornerSubPix(grey, corners, cv::Size(6, 6), cv::Size(-1, -1),
+                   cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-3));
+  constexpr double kPitch = 40.0;  // 40 cm at 1 cm/px
+  auto wrap = [&](double v) { return v - kPitch * std::round(v / kPitch); };
+  // Rotation and offset: the angle whose rotated coordinates cluster best modulo the pitch.
+  double best_score = -1, best_theta = 0, best_ox = 0, best_oy = 0;
+  for (double theta = -0.06; theta <= 0.06; theta += 0.0005) {
+    double cx = 0, sx = 0, cy = 0, sy = 0;
+    for (const cv::Point2f& p : corners) {
+      const double x = std::cos(theta) * p.x + std::sin(theta) * p.y, y = -std::sin(theta) * p.x + std::cos(theta) * p.y;
+      cx += std::cos(2 * M_PI * x / kPitch);
+      sx += std::sin(2 * M_PI * x / kPitch);
+      cy += std::cos(2 * M_PI * y / kPitch);
+      sy += std::sin(2 * M_PI * y / kPitch);
+    }
+    const double score = std::hypot(cx, sx) + std::hypot(cy, sy);
+    if (score > best_score) {
+      best_score = score;
+      best_theta = theta;
+      best_ox = kPitch * std::atan2(sx, cx) / (2 * M_PI);
+      best_oy = kPitch * std::atan2(sy, cy) / (2 * M_PI);
+    }
+  }
+  // Give every corner near a node its grid indices, then fit the grid (similarity:
+  // rotation, offset, pitch) with OpenCV's RANSAC and a 3 px inlier threshold;
+  // detections on the paving around the cloth are the outliers.
+  std::vector<cv::Point2f> nodes, detected;
+  for (const cv::Point2f& p : corners) {
+    const double x = std::cos(best_theta) * p.x + std::sin(best_theta) * p.y - best_ox;
+    const double y = -std::sin(best_theta) * p.x + std::cos(best_theta) * p.y - best_oy;
+    if (std::hypot(wrap(x), wrap(y)) > 10.0) continue;
+    nodes.emplace_back(static_cast<float>(kPitch * std::round(x / kPitch)), static_cast<float>(kPitch * std::round(y / kPitch)));
+    detected.push_back(p);
+  }
+  ASSERT_GT(nodes.size(), 150u);
+  std::vector<uint8_t> inlier;
+  const cv::Mat model = cv::estimateAffinePartial2D(nodes, detected, inlier, cv::RANSAC, 3.0, 5000, 0.999);
+  ASSERT_FALSE(model.empty());
+  const double pitch_scale = std::hypot(model.at<double>(0, 0), model.at<double>(1, 0));
+  double sum_sq = 0, sum_sq_all = 0;
+  int inliers = 0;
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    const double px = model.at<double>(0, 0) * nodes[i].x + model.at<double>(0, 1) * nodes[i].y + model.at<double>(0, 2);
+    const double py = model.at<double>(1, 0) * nodes[i].x + model.at<double>(1, 1) * nodes[i].y + model.at<double>(1, 2);
+    const double r2 = (px - detected[i].x) * (px - detected[i].x) + (py - detected[i].y) * (py - detected[i].y);
+    sum_sq_all += r2;
+    if (inlier[i]) {
+      sum_sq += r2;
+      ++inliers;
+    }
+  }
+  const double rms = std::sqrt(sum_sq / std::max(inliers, 1));
+  if (const char* dump = std::getenv("AVM_DUMP")) {
+    cv::Mat vis = frame.bgr.clone();
+    for (size_t i = 0; i < nodes.size(); ++i) cv::circle(vis, detected[i], 4, inlier[i] ? cv::Scalar(0, 255, 0) : cv::Scalar(0, 0, 255), 2);
+    cv::imwrite(dump, vis);
+  }
+  std::printf("cloth grid: %zu corners, %zu near a node, %d RANSAC inliers; fitted pitch %.2f px (40 px expected), "
+              "RMS %.2f px over inliers, %.2f px over all near a node\n",
+              corners.size(), nodes.size(), inliers, kPitch * pitch_scale, rms, std::sqrt(sum_sq_all / nodes.size()));
+  EXPECT_GE(inliers, 140);  // half of the detections near a node; the rest sit on circles, edges, wrinkles
+  EXPECT_NEAR(kPitch * pitch_scale, 40.0, 0.4);  // 1 % scale
+  EXPECT_LE(rms, 2.0);
 }
 
 struct BadYamlCase {
