@@ -40,6 +40,16 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     }
   }
   // Per camera: where it sees the ground, and the source pixel there.
+  auto in_sector = [&](CameraId id, const Eigen::Vector2d& g) {
+    if (!options_.sectors) return true;
+    switch (id) {
+      case CameraId::kFront: return g.x() > rig.body_x_max_m;
+      case CameraId::kRear: return g.x() < rig.body_x_min_m;
+      case CameraId::kLeft: return g.y() > rig.body_y_max_m;
+      case CameraId::kRight: return g.y() < rig.body_y_min_m;
+    }
+    return true;
+  };
   std::array<cv::Mat, 4> map_x, map_y, valid, distance;
   for (CameraId id : kAllCameras) {
     const int c = Index(id);
@@ -52,13 +62,14 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     valid[c] = cv::Mat(h, w, CV_8U, cv::Scalar(0));
     for (int i = 0; i < w * h; ++i) {
       const auto& px = pixels[static_cast<size_t>(i)];
-      const bool ok = px && px->x() >= m && px->y() >= m && px->x() <= size.width - 1 - m && px->y() <= size.height - 1 - m;
+      const bool ok = px && px->x() >= m && px->y() >= m && px->x() <= size.width - 1 - m &&
+                      px->y() <= size.height - 1 - m && in_sector(id, ground[static_cast<size_t>(i)]);
       valid[c].data[i] = ok ? 255 : 0;
       reinterpret_cast<float*>(map_x[c].data)[i] = ok ? static_cast<float>(px->x()) : -1.f;
       reinterpret_cast<float*>(map_y[c].data)[i] = ok ? static_cast<float>(px->y()) : -1.f;
     }
-    // Blend weights fall off towards the camera's own image border (distance to
-    // the edge of its valid region, the car's footprint not counted as an edge).
+    // Blend weights fall off towards the camera's own border (distance to the edge
+    // of its valid region and sector; the car's footprint is not an edge).
     cv::Mat padded;
     cv::copyMakeBorder(valid[c], padded, 1, 1, 1, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
     cv::distanceTransform(padded, distance[c], cv::DIST_L2, cv::DIST_MASK_5);
@@ -102,13 +113,27 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     double wa = options_.blend == SeamBlend::kWeighted ? da / std::max(da + db, 1e-9)
                                                        : 0.5 + (da - db) / options_.narrow_band_px;
     wa = std::clamp(wa, 0.0, 1.0);
+    const uint16_t weight_a = static_cast<uint16_t>(std::lround(wa * 256));
+    if (weight_a == 0 || weight_a == 256) {  // one camera decides: no second sample
+      const int c = weight_a == 256 ? seen[0] : seen[1], other = weight_a == 256 ? seen[1] : seen[0];
+      exclusive_[c].emplace_back(i, reinterpret_cast<int32_t*>(sample_of[c].data)[i]);
+      dominant_.data[i] = static_cast<uint8_t>(c);
+      // Drop the other camera's sample again (it was the last one pushed for it).
+      if (reinterpret_cast<int32_t*>(sample_of[other].data)[i] == static_cast<int32_t>(pack_x[other].size()) - 1) {
+        pack_x[other].pop_back();
+        pack_y[other].pop_back();
+        tables_[other].bev_index.pop_back();
+        reinterpret_cast<int32_t*>(sample_of[other].data)[i] = -1;
+      }
+      continue;
+    }
     Overlap o;
     o.bev_index = i;
     o.cam_a = static_cast<uint8_t>(seen[0]);
     o.cam_b = static_cast<uint8_t>(seen[1]);
     o.sample_a = reinterpret_cast<int32_t*>(sample_of[seen[0]].data)[i];
     o.sample_b = reinterpret_cast<int32_t*>(sample_of[seen[1]].data)[i];
-    o.weight_a = static_cast<uint16_t>(std::lround(wa * 256));
+    o.weight_a = weight_a;
     overlaps_.push_back(o);
     dominant_.data[i] = static_cast<uint8_t>(wa >= 0.5 ? seen[0] : seen[1]);
   }

@@ -20,6 +20,11 @@ enum class SeamBlend {
 
 struct StitchOptions {
   SeamBlend blend = SeamBlend::kWeighted;
+  // Each camera only covers its own side of the car (front: ahead of the front
+  // bumper, left: left of the body, ...), so the cameras overlap only in the four
+  // corners, as production AVMs and the surround-view project do; off, every
+  // camera covers everything it sees (a 190-degree lens sees most of the BEV).
+  bool sectors = true;
   double narrow_band_px = 24;   // kNarrow: width of the blend band across the seam [px]
   double border_margin_px = 2;  // a camera pixel must lie this far inside its image [px]
   bool equalize = true;         // per-camera, per-channel gains solved from the overlaps
