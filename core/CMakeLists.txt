@@ -6,6 +6,7 @@ add_library(avm_core
   birdseye/bev_geometry.cc
   birdseye/ground_projector.cc
   birdseye/stitcher.cc
+  pipeline/pipeline.cc
 )
 target_include_directories(avm_core PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(avm_core PUBLIC ${OpenCV_LIBS} Eigen3::Eigen)

@@ -18,6 +18,10 @@ add_library(avm_sim
   cli/render_command.cc
   cli/assets_command.cc
   cli/process_command.cc
+  cli/run_command.cc
+  eval/bev_metrics.cc
+  eval/scenario_metrics.cc
+  eval/report.cc
 )
 target_include_directories(avm_sim PUBLIC ${CMAKE_SOURCE_DIR} ${OSMESA_INCLUDE_DIR})
 target_link_libraries(avm_sim PUBLIC avm_core nlohmann_json::nlohmann_json glm::glm TinyGLTF::TinyGLTF

@@ -56,6 +56,7 @@ struct BadRigCase {
   std::string from;  // regex on the saved default rig
   std::string to;
   std::string message;  // expected substring
+  friend void PrintTo(const BadRigCase& c, std::ostream* os) { *os << c.name; }
 };
 
 class BadRig : public testing::TestWithParam<BadRigCase> {};

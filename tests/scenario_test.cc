@@ -34,6 +34,7 @@ struct BadScenarioCase {
   std::string name;
   std::string json;
   std::string message;  // expected after "<file>: "
+  friend void PrintTo(const BadScenarioCase& c, std::ostream* os) { *os << c.name; }
 };
 
 class BadScenario : public testing::TestWithParam<BadScenarioCase> {};

@@ -129,6 +129,7 @@ TEST(SurroundView, ClothCornersFitARegular40cmGrid) {
 
 struct BadYamlCase {
   std::string name, file, from, to, message;
+  friend void PrintTo(const BadYamlCase& c, std::ostream* os) { *os << c.name; }
 };
 
 class BadSurroundView : public testing::TestWithParam<BadYamlCase> {};

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <cstring>
 
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
@@ -152,10 +153,11 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
 // (cv::detail::GainCompensator::feed) solved on our packed overlap samples: the
 // library entry point wants full warped images and masks and recomputes the
 // overlaps every call, which costs more than the whole stitch.
-void BevStitcher::SolveGains(std::array<cv::Vec3d, 4>* gains) const {
+void BevStitcher::SolveGains(const std::array<bool, 4>& available, std::array<cv::Vec3d, 4>* gains) const {
   double sum[4][4][3] = {}, count[4][4] = {};
   for (size_t k = 0; k < overlaps_.size(); k += static_cast<size_t>(options_.gain_stride)) {
     const Overlap& o = overlaps_[k];
+    if (!available[o.cam_a] || !available[o.cam_b]) continue;
     const cv::Vec3b a = tables_[o.cam_a].samples.at<cv::Vec3b>(o.sample_a);
     const cv::Vec3b b = tables_[o.cam_b].samples.at<cv::Vec3b>(o.sample_b);
     for (int ch = 0; ch < 3; ++ch) {
@@ -189,8 +191,10 @@ void BevStitcher::SolveGains(std::array<cv::Vec3d, 4>* gains) const {
   }
 }
 
-void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out) const {
+void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out,
+                             const std::array<bool, 4>& available) const {
   for (CameraId id : kAllCameras) {
+    if (!available[Index(id)]) continue;
     const cv::Mat& image = images[Index(id)];
     const cv::Size want = tables_[Index(id)].image_size;
     if (image.type() != CV_8UC3 || image.size() != want) {
@@ -201,11 +205,12 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
   }
   for (int c = 0; c < 4; ++c) {
+    if (!available[c]) continue;
     cv::remap(images[c], tables_[c].samples, tables_[c].map_xy, tables_[c].map_frac, cv::INTER_LINEAR,
               cv::BORDER_CONSTANT);
   }
   for (auto& g : out->gains) g = cv::Vec3d(1, 1, 1);
-  if (options_.equalize) SolveGains(&out->gains);
+  if (options_.equalize) SolveGains(available, &out->gains);
   uint8_t lut[4][3][256];
   for (int c = 0; c < 4; ++c) {
     for (int ch = 0; ch < 3; ++ch) {
@@ -216,7 +221,15 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
   out->bgr.setTo(cv::Scalar(options_.unknown_bgr[0], options_.unknown_bgr[1], options_.unknown_bgr[2]), unknown_);
   unknown_.copyTo(out->unknown);
   uint8_t* dst = out->bgr.data;
+  const cv::Vec3b unknown_bgr = options_.unknown_bgr;
   for (int c = 0; c < 4; ++c) {
+    if (!available[c]) {
+      for (const auto& entry : exclusive_[c]) {
+        std::memcpy(dst + 3 * entry.first, &unknown_bgr[0], 3);
+        out->unknown.data[entry.first] = 255;
+      }
+      continue;
+    }
     const uint8_t* src = tables_[c].samples.data;
     for (const auto& [bev_index, sample] : exclusive_[c]) {
       const uint8_t* s = src + 3 * sample;
@@ -230,7 +243,16 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     const uint8_t* a = tables_[o.cam_a].samples.data + 3 * o.sample_a;
     const uint8_t* b = tables_[o.cam_b].samples.data + 3 * o.sample_b;
     uint8_t* d = dst + 3 * o.bev_index;
-    const int wa = o.weight_a, wb = 256 - o.weight_a;
+    int wa = o.weight_a, wb = 256 - o.weight_a;
+    if (!available[o.cam_a] || !available[o.cam_b]) {
+      if (!available[o.cam_a] && !available[o.cam_b]) {
+        std::memcpy(d, &unknown_bgr[0], 3);
+        out->unknown.data[o.bev_index] = 255;
+        continue;
+      }
+      wa = available[o.cam_a] ? 256 : 0;
+      wb = 256 - wa;
+    }
     for (int ch = 0; ch < 3; ++ch) {
       d[ch] = static_cast<uint8_t>((lut[o.cam_a][ch][a[ch]] * wa + lut[o.cam_b][ch][b[ch]] * wb + 128) >> 8);
     }

@@ -49,7 +49,11 @@ class BevStitcher {
 
   // Stitches four images (indexed by CameraId, CV_8UC3 of each camera's size);
   // throws std::invalid_argument naming the camera for a wrong size or type.
-  void StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out) const;
+  // A camera marked unavailable (its image may be empty) contributes nothing:
+  // its own pixels become unknown, its overlaps come from the other camera alone,
+  // and it takes no part in the gain solve.
+  void StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out,
+                  const std::array<bool, 4>& available = {true, true, true, true}) const;
   BevFrame Stitch(const std::array<cv::Mat, 4>& images) const;
 
   // One camera alone on the BEV (no gains, no blending; black where it does not
@@ -76,7 +80,7 @@ class BevStitcher {
     uint16_t weight_a;           // of 256
   };
 
-  void SolveGains(std::array<cv::Vec3d, 4>* gains) const;
+  void SolveGains(const std::array<bool, 4>& available, std::array<cv::Vec3d, 4>* gains) const;
 
   BevGeometry bev_;
   StitchOptions options_;

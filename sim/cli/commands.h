@@ -8,5 +8,6 @@ namespace avm::sim {
 void RegisterRenderCommand(CLI::App& app);
 void RegisterAssetsCommand(CLI::App& app);
 void RegisterProcessCommand(CLI::App& app);
+void RegisterRunCommand(CLI::App& app);
 
 }  // namespace avm::sim

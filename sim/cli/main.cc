@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
   avm::sim::RegisterRenderCommand(app);
   avm::sim::RegisterAssetsCommand(app);
   avm::sim::RegisterProcessCommand(app);
+  avm::sim::RegisterRunCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,259 @@
+// `avmbench run`: render a scenario, feed the frames to the core pipeline, compare
+// every output with truth, and say pass or fail.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <set>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "core/pipeline/pipeline.h"
+#include "sim/cli/commands.h"
+#include "sim/cli/progress.h"
+#include "sim/eval/report.h"
+#include "sim/eval/scenario_metrics.h"
+#include "sim/render/renderer.h"
+#include "sim/scene/world.h"
+#include "sim/truth/frame_truth.h"
+
+namespace avm::sim {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct RunArgs {
+  std::vector<std::string> scenarios;
+  std::string out;
+  std::string shard;
+  std::string pipeline_rig;
+  int frames = -1;
+  bool save_bev = false;
+};
+
+struct Verdict {
+  std::string scenario;
+  std::map<std::string, double> values;
+  std::map<std::string, Threshold> thresholds;
+  bool pass = true;
+};
+
+// "K/N" -> the scenarios whose index i (0-based, in the order given) has i % N == K - 1.
+std::vector<std::string> Shard(const std::vector<std::string>& all, const std::string& spec) {
+  if (spec.empty()) return all;
+  std::smatch m;
+  if (!std::regex_match(spec, m, std::regex(R"((\d+)/(\d+))"))) throw std::invalid_argument("--shard " + spec + ": expected K/N");
+  const int k = std::stoi(m[1]), n = std::stoi(m[2]);
+  if (n < 1 || k < 1 || k > n) throw std::invalid_argument("--shard " + spec + ": need 1 <= K <= N");
+  std::vector<std::string> out;
+  for (size_t i = 0; i < all.size(); ++i) {
+    if (static_cast<int>(i % static_cast<size_t>(n)) == k - 1) out.push_back(all[i]);
+  }
+  return out;
+}
+
+void WriteAtomically(const fs::path& path, const std::string& text) {
+  const fs::path tmp = path.string() + ".tmp";
+  {
+    std::ofstream out(tmp);
+    if (!out) throw std::runtime_error(tmp.string() + ": cannot write");
+    out << text;
+    if (!out) throw std::runtime_error(tmp.string() + ": write failed");
+  }
+  fs::rename(tmp, path);
+}
+
+Verdict RunScenario(const std::string& file, const RunArgs& args) {
+  const Scenario scenario = LoadScenario(file);
+  Verdict verdict;
+  verdict.scenario = scenario.name;
+  verdict.thresholds = ParseExpect(scenario.expect, file);  // before any work: a bad key fails fast
+  const fs::path dir = fs::path(args.out) / scenario.name;
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(dir.string() + ": cannot create output folder (" + ec.message() + ")");
+  fs::remove(dir / "metrics.json", ec);  // never leave an old verdict beside new frames
+  {
+    std::ofstream probe(dir / ".write_test");
+    if (!probe) throw std::runtime_error(dir.string() + ": output folder is not writable");
+  }
+  fs::remove(dir / ".write_test");
+
+  const World world = BuildWorld(scenario);
+  auto context = CreateOsMesaContext();
+  Renderer renderer(*context, world, scenario.rig, scenario.lighting, RendererOptions::From(scenario.render));
+  // The pipeline sees only the images, timestamps and a calibration: the
+  // scenario's rig, or another one (a mis-calibrated rig, say) when asked.
+  Rig pipeline_rig = scenario.rig;
+  if (!args.pipeline_rig.empty()) pipeline_rig = LoadRig(args.pipeline_rig);
+  const BevRig bev_rig = MakeBevRig(pipeline_rig);
+  const BevGeometry bev = DefaultBev(scenario.rig);
+  Pipeline pipeline(bev_rig, bev, PipelineOptions{});
+  const BevRig truth_body = MakeBevRig(scenario.rig);
+
+  SaveRig(scenario.rig, (dir / "rig.yaml").string());
+  std::ofstream truth_file(dir / "truth.jsonl"), tum_file(dir / "trajectory_truth.tum"), results_file(dir / "results.jsonl");
+  if (!truth_file || !tum_file || !results_file) throw std::runtime_error(dir.string() + ": cannot write outputs");
+  tum_file << "# world_from_vehicle of " << scenario.name << ": t tx ty tz qx qy qz qw\n";
+  if (args.save_bev) fs::create_directories(dir / "bev");
+  cv::VideoWriter video((dir / "bev.mp4").string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), scenario.frame_rate_hz,
+                        bev.size());
+  if (!video.isOpened()) throw std::runtime_error((dir / "bev.mp4").string() + ": cannot open video writer");
+
+  const int count = args.frames >= 0 ? std::min(args.frames, scenario.FrameCount()) : scenario.FrameCount();
+  ScenarioMetrics metrics;
+  ReportInput report;
+  report.scenario = scenario.name;
+  report.description = scenario.description;
+  const std::set<int> snapshot_frames = {0, count / 2, count - 1};
+  ProgressBar bar("run " + scenario.name, count);
+  for (int f = 0; f < count; ++f) {
+    const double t = scenario.FrameTime(f);
+    const Eigen::Isometry3d world_from_vehicle = scenario.WorldFromVehicleAt(t);
+    FrameInput input;
+    input.t_s = t;
+    const auto cams = renderer.RenderRig(world_from_vehicle, t);
+    for (int c = 0; c < 4; ++c) input.images[c] = cams[c].bgr;
+    const FrameResult result = pipeline.Process(input);
+    // Truth side: the evaluator is the only code that sees both.
+    const TopView ground = renderer.RenderTopView(bev, world_from_vehicle, t, false);
+    const TopView objects = renderer.RenderTopView(bev, world_from_vehicle, t, true);
+    const BevFrameMetrics m = EvaluateBev(result.bev.frame, ground, objects, bev, truth_body);
+    metrics.AddFrame(m, result.bev.status == StageStatus::kOk, result.bev.ms);
+    report.t_s.push_back(t);
+    nlohmann::json gains = nlohmann::json::array();
+    for (const cv::Vec3d& g : result.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});
+    results_file << nlohmann::json{{"frame", f},
+                                   {"t_s", t},
+                                   {"bev", {{"status", StatusName(result.bev.status)}, {"reason", result.bev.reason},
+                                            {"ms", result.bev.ms}, {"gains_bgr", gains}}}}
+                        .dump()
+                 << "\n";
+    truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
+    tum_file << TumLine(t, world_from_vehicle) << "\n";
+    video.write(result.bev.frame.bgr);
+    if (args.save_bev) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06d.png", f);
+      cv::imwrite((dir / "bev" / name).string(), result.bev.frame.bgr);
+    }
+    if (snapshot_frames.count(f)) report.snapshots.push_back({t, result.bev.frame.bgr.clone(), objects.bgr.clone()});
+    bar.Update(f + 1);
+  }
+  video.release();
+  verdict.values = metrics.Values();
+  report.frames = metrics.frames();
+  report.values = verdict.values;
+  report.thresholds = verdict.thresholds;
+  report.series["bev_psnr_db"] = metrics.psnr();
+  report.series["bev_tile_shift_px"] = metrics.shift();
+  WriteReport(report, dir.string());
+
+  nlohmann::json mj = {{"scenario", scenario.name}, {"file", file}, {"frames", metrics.frames()}};
+  for (const auto& [name, value] : verdict.values) {
+    nlohmann::json entry = {{"value", value}};
+    const auto t = verdict.thresholds.find(name);
+    if (t != verdict.thresholds.end()) {
+      if (t->second.min) entry["min"] = *t->second.min;
+      if (t->second.max) entry["max"] = *t->second.max;
+      entry["verdict"] = t->second.Holds(value) ? "pass" : "fail";
+      verdict.pass = verdict.pass && t->second.Holds(value);
+    }
+    mj["metrics"][name] = entry;
+  }
+  for (const auto& [name, t] : verdict.thresholds) {
+    if (!verdict.values.count(name)) {
+      mj["metrics"][name] = {{"verdict", "fail"}, {"why", "no value"}};
+      verdict.pass = false;
+    }
+  }
+  mj["stage_ms"] = {{"bev", verdict.values.count("bev_ms") ? verdict.values.at("bev_ms") : 0.0}};
+  mj["verdict"] = verdict.pass ? "pass" : "fail";
+  WriteAtomically(dir / "metrics.json", mj.dump(2) + "\n");  // last: only a finished run has a verdict
+  return verdict;
+}
+
+void PrintTable(const std::vector<Verdict>& verdicts) {
+  std::printf("%-28s %-20s %12s %14s  %s\n", "scenario", "metric", "value", "threshold", "verdict");
+  for (const Verdict& v : verdicts) {
+    for (const auto& [name, value] : v.values) {
+      const auto t = v.thresholds.find(name);
+      const bool has = t != v.thresholds.end();
+      std::printf("%-28s %-20s %12.4g %14s  %s\n", v.scenario.c_str(), name.c_str(), value,
+                  has ? t->second.Describe().c_str() : "-", has ? (t->second.Holds(value) ? "pass" : "FAIL") : "");
+    }
+  }
+  int pass = 0;
+  for (const Verdict& v : verdicts) pass += v.pass;
+  std::printf("%d of %zu scenarios pass\n", pass, verdicts.size());
+}
+
+int RunAll(const RunArgs& args) {
+  std::vector<Verdict> verdicts;
+  for (const std::string& file : Shard(args.scenarios, args.shard)) verdicts.push_back(RunScenario(file, args));
+  PrintTable(verdicts);
+  for (const Verdict& v : verdicts) std::printf("report: %s/%s/report.html\n", args.out.c_str(), v.scenario.c_str());
+  for (const Verdict& v : verdicts) {
+    if (!v.pass) return 1;
+  }
+  return 0;
+}
+
+int Merge(const std::vector<std::string>& dirs) {
+  std::vector<Verdict> verdicts;
+  for (const std::string& d : dirs) {
+    std::vector<fs::path> files;
+    if (fs::exists(fs::path(d) / "metrics.json")) files.push_back(fs::path(d) / "metrics.json");
+    else if (fs::is_directory(d))
+      for (const auto& e : fs::directory_iterator(d))
+        if (fs::exists(e.path() / "metrics.json")) files.push_back(e.path() / "metrics.json");
+    if (files.empty()) throw std::runtime_error(d + ": no metrics.json here or one level down");
+    std::sort(files.begin(), files.end());
+    for (const fs::path& f : files) {
+      const nlohmann::json j = JsonReader::ParseFile(f.string());
+      Verdict v;
+      v.scenario = j.value("scenario", f.parent_path().filename().string());
+      for (const auto& [name, m] : j.at("metrics").items()) {
+        if (m.contains("value")) v.values[name] = m["value"].get<double>();
+        Threshold t;
+        if (m.contains("min")) t.min = m["min"].get<double>();
+        if (m.contains("max")) t.max = m["max"].get<double>();
+        if (t.min || t.max) v.thresholds[name] = t;
+      }
+      v.pass = j.value("verdict", "fail") == "pass";
+      verdicts.push_back(v);
+    }
+  }
+  PrintTable(verdicts);
+  for (const Verdict& v : verdicts) {
+    if (!v.pass) return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+
+void RegisterRunCommand(CLI::App& app) {
+  auto args = std::make_shared<RunArgs>();
+  auto* cmd = app.add_subcommand("run", "Closed loop: render, run the core pipeline, compare with truth, pass or fail");
+  cmd->add_option("scenarios", args->scenarios, "Scenario JSON files")->required();
+  cmd->add_option("--out", args->out, "Output folder (one sub-folder per scenario)")->required();
+  cmd->add_flag("--save-bev", args->save_bev, "Also write every BEV frame as PNG");
+  cmd->add_option("--shard", args->shard, "Run only shard K of N (K/N, by position in the list)");
+  cmd->add_option("--frames", args->frames, "Only the first N frames")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
+  cmd->callback([args] {
+    const int rc = RunAll(*args);
+    if (rc != 0) throw CLI::RuntimeError(rc);
+  });
+  auto dirs = std::make_shared<std::vector<std::string>>();
+  auto* merge = app.add_subcommand("merge", "Join the metrics of several run folders (shards) into one table");
+  merge->add_option("dirs", *dirs, "Run output folders")->required();
+  merge->callback([dirs] {
+    const int rc = Merge(*dirs);
+    if (rc != 0) throw CLI::RuntimeError(rc);
+  });
+}
+
+}  // namespace avm::sim

@@ -1,0 +1,61 @@
+#include "sim/eval/bev_metrics.h"
+
+#include <cmath>
+
+#include <opencv2/imgproc.hpp>
+
+namespace avm::sim {
+
+BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const TopView& objects,
+                            const BevGeometry& geometry, const BevRig& rig, const BevMetricsOptions& options) {
+  BevFrameMetrics m;
+  const cv::Mat seen = bev.unknown == 0;
+  const cv::Mat on_ground = objects.instance_id == kGroundId;
+  const cv::Mat mask = seen & on_ground;
+  // PSNR over the masked pixels, all three channels.
+  cv::Mat diff;
+  cv::absdiff(bev.bgr, ground.bgr, diff);
+  diff.convertTo(diff, CV_32FC3);
+  diff = diff.mul(diff);
+  const cv::Scalar mse = cv::mean(diff, mask);
+  const double mean_mse = (mse[0] + mse[1] + mse[2]) / 3.0;
+  m.psnr_db = cv::countNonZero(mask) > 0 ? 10.0 * std::log10(255.0 * 255.0 / std::max(mean_mse, 1e-12)) : 0.0;
+  // Seen fraction outside the footprint.
+  int outside = 0, outside_seen = 0;
+  for (int v = 0; v < seen.rows; ++v) {
+    for (int u = 0; u < seen.cols; ++u) {
+      const Eigen::Vector2d g = geometry.VehicleFromPixel(Eigen::Vector2d(u, v));
+      const bool body = g.x() >= rig.body_x_min_m && g.x() <= rig.body_x_max_m && g.y() >= rig.body_y_min_m &&
+                        g.y() <= rig.body_y_max_m;
+      if (body) continue;
+      ++outside;
+      outside_seen += seen.at<uint8_t>(v, u) != 0;
+    }
+  }
+  m.seen_fraction = outside > 0 ? static_cast<double>(outside_seen) / outside : 0.0;
+  // Position: phase correlation per tile near the body, tiles fully seen ground.
+  cv::Mat a, b;
+  cv::cvtColor(bev.bgr, a, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(ground.bgr, b, cv::COLOR_BGR2GRAY);
+  a.convertTo(a, CV_64F);
+  b.convertTo(b, CV_64F);
+  const int t = options.tile_px;
+  cv::Mat window;
+  cv::createHanningWindow(window, cv::Size(t, t), CV_64F);
+  for (int y = 0; y + t <= a.rows; y += t) {
+    for (int x = 0; x + t <= a.cols; x += t) {
+      const cv::Rect tile(x, y, t, t);
+      if (cv::countNonZero(mask(tile)) < t * t) continue;
+      const Eigen::Vector2d c = geometry.VehicleFromPixel(Eigen::Vector2d(x + 0.5 * t - 0.5, y + 0.5 * t - 0.5));
+      const double dx = std::max({rig.body_x_min_m - c.x(), 0.0, c.x() - rig.body_x_max_m});
+      const double dy = std::max({rig.body_y_min_m - c.y(), 0.0, c.y() - rig.body_y_max_m});
+      if (std::hypot(dx, dy) > options.near_m) continue;
+      const cv::Point2d shift = cv::phaseCorrelate(a(tile), b(tile), window);
+      m.worst_tile_shift_px = std::max(m.worst_tile_shift_px, std::hypot(shift.x, shift.y));
+      ++m.tiles;
+    }
+  }
+  return m;
+}
+
+}  // namespace avm::sim

@@ -1,0 +1,27 @@
+#pragma once
+// The evaluator's view of a BEV frame: the only code that sees both the
+// pipeline's output and the truth.
+
+#include "core/birdseye/stitcher.h"
+#include "sim/render/renderer.h"
+
+namespace avm::sim {
+
+struct BevFrameMetrics {
+  double psnr_db = 0;               // over ground pixels the BEV sees (objects excluded)
+  double worst_tile_shift_px = 0;   // phase correlation per 1 m tile within near_m of the body
+  int tiles = 0;                    // tiles that entered the shift figure
+  double seen_fraction = 0;         // of the BEV outside the car's footprint
+};
+
+struct BevMetricsOptions {
+  double near_m = 2.0;      // tiles within this distance of the body count for the shift [m]
+  int tile_px = 100;        // tile side [px]
+};
+
+// `ground` and `objects` are the truth top views at the BEV geometry (ground only,
+// ground plus objects); body box in the vehicle frame.
+BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const TopView& objects,
+                            const BevGeometry& geometry, const BevRig& rig, const BevMetricsOptions& options = {});
+
+}  // namespace avm::sim

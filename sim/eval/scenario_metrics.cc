@@ -1,0 +1,79 @@
+#include "sim/eval/scenario_metrics.h"
+
+#include <algorithm>
+#include <sstream>
+
+#include "sim/scenario/json_reader.h"
+
+namespace avm::sim {
+
+const std::vector<MetricInfo>& KnownMetrics() {
+  static const std::vector<MetricInfo> metrics = {
+      {"bev_psnr_db", "dB", "worst frame: BEV against the ground-only truth top view, over seen ground pixels"},
+      {"bev_psnr_db_median", "dB", "median frame of the same"},
+      {"bev_tile_shift_px", "px", "worst frame: worst 1 m tile's phase-correlation shift within 2 m of the body"},
+      {"bev_seen_fraction", "", "worst frame: fraction of the BEV outside the footprint some camera sees"},
+      {"bev_ok_fraction", "", "fraction of frames whose BEV status is ok"},
+      {"bev_ms", "ms", "median wall time of the BEV stage per frame"},
+  };
+  return metrics;
+}
+
+std::string Threshold::Describe() const {
+  std::ostringstream s;
+  if (min) s << ">= " << *min;
+  if (min && max) s << ", ";
+  if (max) s << "<= " << *max;
+  return s.str();
+}
+
+std::map<std::string, Threshold> ParseExpect(const nlohmann::json& expect, const std::string& file) {
+  std::map<std::string, Threshold> out;
+  const JsonReader root(&expect, file, "$.expect");
+  root.RequireObject();
+  for (const auto& item : expect.items()) {
+    const auto& known = KnownMetrics();
+    if (std::none_of(known.begin(), known.end(), [&](const MetricInfo& m) { return m.name == item.key(); })) {
+      std::string names;
+      for (const MetricInfo& m : known) names += (names.empty() ? "" : ", ") + m.name;
+      root.FailKey(item.key(), "names no metric (known: " + names + ")");
+    }
+    const JsonReader bound = root.Child(item.key());
+    bound.RequireObject();
+    Threshold t;
+    if (bound.Has("min")) t.min = bound.Number("min");
+    if (bound.Has("max")) t.max = bound.Number("max");
+    if (!t.min && !t.max) bound.Fail("give \"min\" and/or \"max\"");
+    bound.RejectUnknownKeys();
+    out[item.key()] = t;
+  }
+  return out;
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+void ScenarioMetrics::AddFrame(const BevFrameMetrics& bev, bool bev_ok, double bev_ms) {
+  psnr_.push_back(bev.psnr_db);
+  shift_.push_back(bev.worst_tile_shift_px);
+  seen_.push_back(bev.seen_fraction);
+  ms_.push_back(bev_ms);
+  ok_ += bev_ok;
+}
+
+std::map<std::string, double> ScenarioMetrics::Values() const {
+  std::map<std::string, double> v;
+  if (psnr_.empty()) return v;
+  v["bev_psnr_db"] = *std::min_element(psnr_.begin(), psnr_.end());
+  v["bev_psnr_db_median"] = Median(psnr_);
+  v["bev_tile_shift_px"] = *std::max_element(shift_.begin(), shift_.end());
+  v["bev_seen_fraction"] = *std::min_element(seen_.begin(), seen_.end());
+  v["bev_ok_fraction"] = static_cast<double>(ok_) / static_cast<double>(psnr_.size());
+  v["bev_ms"] = Median(ms_);
+  return v;
+}
+
+}  // namespace avm::sim
