@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Installs, builds and runs the main job: renders the default scenario.
+# Installs, builds and runs the main job: the closed loop on scenes/default.json.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 OUT=${1:-out/demo}
-build/bin/avmbench render scenes/default.json --out "$OUT" --topview
-echo "frames:    $OUT/frames/<frame>/{front,rear,left,right}.png"
-echo "truth:     $OUT/truth.jsonl, $OUT/trajectory_truth.tum, $OUT/rig.yaml"
+status=0
+build/bin/avmbench run scenes/default.json --out "$OUT" || status=$?
+echo "report:    $OUT/default/report.html   (screenshot: scripts/screenshot_report.sh $OUT/default/report.html)"
+echo "outputs:   $OUT/default/{results.jsonl,metrics.json,truth.jsonl,trajectory_truth.tum,rig.yaml,bev.mp4}"
+exit $status

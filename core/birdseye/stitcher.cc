@@ -259,10 +259,10 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
   }
 }
 
-cv::Mat BevStitcher::ProjectCamera(CameraId camera, const cv::Mat& image) const {
+cv::Mat BevStitcher::ProjectCamera(CameraId camera, const cv::Mat& image, int interpolation) const {
   const int c = Index(camera);
   cv::Mat out;
-  cv::remap(image, out, full_map_x_[c], full_map_y_[c], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  cv::remap(image, out, full_map_x_[c], full_map_y_[c], interpolation, cv::BORDER_CONSTANT);
   out.setTo(cv::Scalar::all(0), coverage_[c] == 0);
   return out;
 }

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/bev_geometry.h"
 #include "core/birdseye/ground_projector.h"
@@ -58,7 +59,8 @@ class BevStitcher {
 
   // One camera alone on the BEV (no gains, no blending; black where it does not
   // see the ground): for seam checks and reports.
-  cv::Mat ProjectCamera(CameraId camera, const cv::Mat& image) const;
+  // Any image type; INTER_NEAREST for label images (instance ids).
+  cv::Mat ProjectCamera(CameraId camera, const cv::Mat& image, int interpolation = cv::INTER_LINEAR) const;
 
   const BevGeometry& geometry() const { return bev_; }
   // Per pixel, the camera with the larger blend weight (CameraId), 255 where none.

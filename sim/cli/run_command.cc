@@ -29,6 +29,7 @@ struct RunArgs {
   std::string shard;
   std::string pipeline_rig;
   int frames = -1;
+  double resolution_scale = 0;  // > 0: overrides the scenario's render.resolution_scale
   bool save_bev = false;
 };
 
@@ -65,7 +66,11 @@ void WriteAtomically(const fs::path& path, const std::string& text) {
 }
 
 Verdict RunScenario(const std::string& file, const RunArgs& args) {
-  const Scenario scenario = LoadScenario(file);
+  Scenario scenario = LoadScenario(file);
+  if (args.resolution_scale > 0) {
+    scenario.rig = scenario.rig.Scaled(args.resolution_scale / scenario.render.resolution_scale);
+    scenario.render.resolution_scale = args.resolution_scale;
+  }
   Verdict verdict;
   verdict.scenario = scenario.name;
   verdict.thresholds = ParseExpect(scenario.expect, file);  // before any work: a bad key fails fast
@@ -88,7 +93,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   Rig pipeline_rig = scenario.rig;
   if (!args.pipeline_rig.empty()) pipeline_rig = LoadRig(args.pipeline_rig);
   const BevRig bev_rig = MakeBevRig(pipeline_rig);
-  const BevGeometry bev = DefaultBev(scenario.rig);
+  // 1 cm/px at full resolution; coarser with the cameras at CI size, so the BEV
+  // asks no more of the images than they hold.
+  BevGeometry bev = DefaultBev(scenario.rig);
+  bev.m_per_px = 0.01 / std::min(1.0, scenario.render.resolution_scale);
   Pipeline pipeline(bev_rig, bev, PipelineOptions{});
   const BevRig truth_body = MakeBevRig(scenario.rig);
 
@@ -119,7 +127,9 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     // Truth side: the evaluator is the only code that sees both.
     const TopView ground = renderer.RenderTopView(bev, world_from_vehicle, t, false);
     const TopView objects = renderer.RenderTopView(bev, world_from_vehicle, t, true);
-    const BevFrameMetrics m = EvaluateBev(result.bev.frame, ground, objects, bev, truth_body);
+    std::array<cv::Mat, 4> ids;
+    for (int c = 0; c < 4; ++c) ids[c] = cams[c].instance_id;
+    const BevFrameMetrics m = EvaluateBev(result.bev.frame, ground, objects, ids, pipeline.stitcher(), truth_body);
     metrics.AddFrame(m, result.bev.status == StageStatus::kOk, result.bev.ms);
     report.t_s.push_back(t);
     nlohmann::json gains = nlohmann::json::array();
@@ -242,6 +252,8 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_flag("--save-bev", args->save_bev, "Also write every BEV frame as PNG");
   cmd->add_option("--shard", args->shard, "Run only shard K of N (K/N, by position in the list)");
   cmd->add_option("--frames", args->frames, "Only the first N frames")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--resolution-scale", args->resolution_scale, "Override the scenarios' camera resolution scale (CI size: 0.5)")
+      ->check(CLI::Range(0.05, 4.0));
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
   cmd->callback([args] {
     const int rc = RunAll(*args);

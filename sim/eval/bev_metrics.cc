@@ -7,11 +7,16 @@
 namespace avm::sim {
 
 BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const TopView& objects,
-                            const BevGeometry& geometry, const BevRig& rig, const BevMetricsOptions& options) {
+                            const std::array<cv::Mat, 4>& camera_ids, const BevStitcher& stitcher,
+                            const BevRig& rig, const BevMetricsOptions& options) {
   BevFrameMetrics m;
+  const BevGeometry& geometry = stitcher.geometry();
   const cv::Mat seen = bev.unknown == 0;
-  const cv::Mat on_ground = objects.instance_id == kGroundId;
-  const cv::Mat mask = seen & on_ground;
+  cv::Mat mask = seen & (objects.instance_id == kGroundId);
+  for (CameraId id : kAllCameras) {
+    const cv::Mat ids = stitcher.ProjectCamera(id, camera_ids[Index(id)], cv::INTER_NEAREST);
+    mask &= ~(stitcher.coverage()[Index(id)] & (ids != kGroundId));
+  }
   // PSNR over the masked pixels, all three channels.
   cv::Mat diff;
   cv::absdiff(bev.bgr, ground.bgr, diff);

@@ -20,8 +20,12 @@ struct BevMetricsOptions {
 };
 
 // `ground` and `objects` are the truth top views at the BEV geometry (ground only,
-// ground plus objects); body box in the vehicle frame.
+// ground plus objects); `camera_ids` the cameras' instance-id truth buffers. A BEV
+// pixel counts as ground only where the top view shows ground and no camera that
+// covers it looks at an object there (an obstacle's projection smears over the
+// ground behind it). `stitcher` supplies the lookup tables.
 BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const TopView& objects,
-                            const BevGeometry& geometry, const BevRig& rig, const BevMetricsOptions& options = {});
+                            const std::array<cv::Mat, 4>& camera_ids, const BevStitcher& stitcher,
+                            const BevRig& body, const BevMetricsOptions& options = {});
 
 }  // namespace avm::sim

@@ -65,7 +65,7 @@ void WriteReport(const ReportInput& in, const std::string& dir) {
       std::ofstream d(data);
       for (size_t i = 0; i < values.size() && i < in.t_s.size(); ++i) d << in.t_s[i] << " " << values[i] << "\n";
       std::ofstream g(script);
-      g << "set terminal pngcairo size 640,260 font 'sans,9'\n"
+      g << "set terminal pngcairo noenhanced size 640,260 font 'sans,9'\n"
         << "set output '" << png.string() << "'\n"
         << "set xlabel 't [s]'\nset ylabel '" << name << "'\nset grid\nunset key\n";
       const auto t = in.thresholds.find(name);
