@@ -22,6 +22,7 @@ void StitchOptions::Check() const {
   if (!(narrow_band_px > 0)) throw std::invalid_argument("stitch narrow_band_px must be > 0");
   if (!(border_margin_px >= 0)) throw std::invalid_argument("stitch border_margin_px must be >= 0");
   if (!(gain_sigma_n > 0) || !(gain_sigma_g > 0)) throw std::invalid_argument("stitch gain sigmas must be > 0");
+  if (!(gain_agreement_levels > 0)) throw std::invalid_argument("stitch gain_agreement_levels must be > 0");
   if (gain_stride < 1) throw std::invalid_argument("stitch gain_stride must be >= 1");
 }
 
@@ -154,40 +155,54 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
 // library entry point wants full warped images and masks and recomputes the
 // overlaps every call, which costs more than the whole stitch.
 void BevStitcher::SolveGains(const std::array<bool, 4>& available, std::array<cv::Vec3d, 4>* gains) const {
-  double sum[4][4][3] = {}, count[4][4] = {};
-  for (size_t k = 0; k < overlaps_.size(); k += static_cast<size_t>(options_.gain_stride)) {
-    const Overlap& o = overlaps_[k];
-    if (!available[o.cam_a] || !available[o.cam_b]) continue;
-    const cv::Vec3b a = tables_[o.cam_a].samples.at<cv::Vec3b>(o.sample_a);
-    const cv::Vec3b b = tables_[o.cam_b].samples.at<cv::Vec3b>(o.sample_b);
-    for (int ch = 0; ch < 3; ++ch) {
-      sum[o.cam_a][o.cam_b][ch] += a[ch];
-      sum[o.cam_b][o.cam_a][ch] += b[ch];
-    }
-    count[o.cam_a][o.cam_b] += 1;
-    count[o.cam_b][o.cam_a] += 1;
-  }
+  // Robust to what is not ground: an obstacle in an overlap projects differently
+  // into the two cameras, and matching its two views would tint the whole BEV.
+  // Re-solve on the overlap pixels whose two gain-corrected views agree.
+  for (auto& g : *gains) g = cv::Vec3d(1, 1, 1);
   const double alpha = 1.0 / (options_.gain_sigma_n * options_.gain_sigma_n);
   const double beta = 1.0 / (options_.gain_sigma_g * options_.gain_sigma_g);
-  for (int ch = 0; ch < 3; ++ch) {
-    Eigen::Matrix4d a = Eigen::Matrix4d::Zero();
-    Eigen::Vector4d b = Eigen::Vector4d::Zero();
-    for (int i = 0; i < 4; ++i) {
-      for (int j = 0; j < 4; ++j) {
-        const double n = count[i][j];
-        if (i == j || n == 0) continue;
-        const double iij = sum[i][j][ch] / n, iji = sum[j][i][ch] / n;
-        b(i) += beta * n;
-        a(i, i) += beta * n + 2 * alpha * iij * iij * n;
-        a(i, j) -= 2 * alpha * iij * iji * n;
+  const double agree = options_.gain_agreement_levels;
+  for (int pass = 0; pass < 3; ++pass) {
+    double sum[4][4][3] = {}, count[4][4] = {};
+    for (size_t k = 0; k < overlaps_.size(); k += static_cast<size_t>(options_.gain_stride)) {
+      const Overlap& o = overlaps_[k];
+      if (!available[o.cam_a] || !available[o.cam_b]) continue;
+      const cv::Vec3b a = tables_[o.cam_a].samples.at<cv::Vec3b>(o.sample_a);
+      const cv::Vec3b b = tables_[o.cam_b].samples.at<cv::Vec3b>(o.sample_b);
+      if (pass > 0) {
+        bool ok = true;
+        for (int ch = 0; ch < 3 && ok; ++ch) {
+          ok = std::abs((*gains)[o.cam_a][ch] * a[ch] - (*gains)[o.cam_b][ch] * b[ch]) < agree;
+        }
+        if (!ok) continue;
       }
-      if (a(i, i) == 0) {  // a camera without overlaps keeps its gain
-        a(i, i) = 1;
-        b(i) = 1;
+      for (int ch = 0; ch < 3; ++ch) {
+        sum[o.cam_a][o.cam_b][ch] += a[ch];
+        sum[o.cam_b][o.cam_a][ch] += b[ch];
       }
+      count[o.cam_a][o.cam_b] += 1;
+      count[o.cam_b][o.cam_a] += 1;
     }
-    const Eigen::Vector4d g = a.ldlt().solve(b);
-    for (int i = 0; i < 4; ++i) (*gains)[i][ch] = std::isfinite(g(i)) && g(i) > 0 ? g(i) : 1.0;
+    for (int ch = 0; ch < 3; ++ch) {
+      Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
+      Eigen::Vector4d r = Eigen::Vector4d::Zero();
+      for (int i = 0; i < 4; ++i) {
+        for (int j = 0; j < 4; ++j) {
+          const double n = count[i][j];
+          if (i == j || n == 0) continue;
+          const double iij = sum[i][j][ch] / n, iji = sum[j][i][ch] / n;
+          r(i) += beta * n;
+          m(i, i) += beta * n + 2 * alpha * iij * iij * n;
+          m(i, j) -= 2 * alpha * iij * iji * n;
+        }
+        if (m(i, i) == 0) {  // a camera without usable overlaps keeps its gain
+          m(i, i) = 1;
+          r(i) = 1;
+        }
+      }
+      const Eigen::Vector4d g = m.ldlt().solve(r);
+      for (int i = 0; i < 4; ++i) (*gains)[i][ch] = std::isfinite(g(i)) && g(i) > 0 ? g(i) : 1.0;
+    }
   }
 }
 

@@ -32,6 +32,8 @@ struct StitchOptions {
   double gain_sigma_n = 10.0;   // equalisation: intensity noise sigma [grey levels] (OpenCV's)
   double gain_sigma_g = 1.0;    // equalisation: prior sigma of a gain around 1 (OpenCV: 0.1, too stiff for +-20 % exposure)
   int gain_stride = 3;          // use every k-th overlap pixel for the gain solve
+  double gain_agreement_levels = 24;  // after the first solve, keep overlap pixels whose
+                                      // corrected views differ less than this [grey levels]
   cv::Vec3b unknown_bgr = {255, 0, 255};  // colour of pixels no camera sees
   void Check() const;
 };

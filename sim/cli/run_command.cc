@@ -101,8 +101,9 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   const BevRig truth_body = MakeBevRig(scenario.rig);
 
   SaveRig(scenario.rig, (dir / "rig.yaml").string());
-  std::ofstream truth_file(dir / "truth.jsonl"), tum_file(dir / "trajectory_truth.tum"), results_file(dir / "results.jsonl");
-  if (!truth_file || !tum_file || !results_file) throw std::runtime_error(dir.string() + ": cannot write outputs");
+  std::ofstream truth_file(dir / "truth.jsonl"), tum_file(dir / "trajectory_truth.tum"), results_file(dir / "results.jsonl"),
+      eval_file(dir / "evaluation.jsonl");
+  if (!truth_file || !tum_file || !results_file || !eval_file) throw std::runtime_error(dir.string() + ": cannot write outputs");
   tum_file << "# world_from_vehicle of " << scenario.name << ": t tx ty tz qx qy qz qw\n";
   if (args.save_bev) fs::create_directories(dir / "bev");
   cv::VideoWriter video((dir / "bev.mp4").string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), scenario.frame_rate_hz,
@@ -131,6 +132,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     for (int c = 0; c < 4; ++c) ids[c] = cams[c].instance_id;
     const BevFrameMetrics m = EvaluateBev(result.bev.frame, ground, objects, ids, pipeline.stitcher(), truth_body);
     metrics.AddFrame(m, result.bev.status == StageStatus::kOk, result.bev.ms);
+    eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
+                                {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}}
+                     .dump()
+              << "\n";
     report.t_s.push_back(t);
     nlohmann::json gains = nlohmann::json::array();
     for (const cv::Vec3d& g : result.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});

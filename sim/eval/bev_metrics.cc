@@ -14,8 +14,12 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
   const cv::Mat seen = bev.unknown == 0;
   cv::Mat mask = seen & (objects.instance_id == kGroundId);
   for (CameraId id : kAllCameras) {
-    const cv::Mat ids = stitcher.ProjectCamera(id, camera_ids[Index(id)], cv::INTER_NEAREST);
-    mask &= ~(stitcher.coverage()[Index(id)] & (ids != kGroundId));
+    // Bilinear sampling reads a 2 x 2 neighbourhood: a ground pixel next to an
+    // object pixel in the camera image is already mixed with it.
+    cv::Mat object_px = camera_ids[Index(id)] != kGroundId;
+    cv::dilate(object_px, object_px, cv::Mat::ones(3, 3, CV_8U));
+    const cv::Mat projected = stitcher.ProjectCamera(id, object_px, cv::INTER_NEAREST);
+    mask &= ~(stitcher.coverage()[Index(id)] & (projected != 0));
   }
   // PSNR over the masked pixels, all three channels.
   cv::Mat diff;
