@@ -64,6 +64,29 @@ TEST(SurroundView, ClothCornersFitARegular40cmGrid) {
   ASSERT_GT(corners.size(), 150u);
   cv::cornerSubPix(grey, corners, cv::Size(6, 6), cv::Size(-1, -1),
                    cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-3));
+  // Keep checker X-junctions only: on a circle around one, brightness changes
+  // sides of its mean exactly four times (circle edges and blobs give two).
+  std::vector<cv::Point2f> x_corners;
+  for (const cv::Point2f& p : corners) {
+    constexpr int kSamples = 32;
+    constexpr double kRadius = 7.0;
+    std::vector<double> ring;
+    for (int k = 0; k < kSamples; ++k) {
+      const double a = 2 * M_PI * k / kSamples;
+      const int x = cvRound(p.x + kRadius * std::cos(a)), y = cvRound(p.y + kRadius * std::sin(a));
+      if (x < 0 || y < 0 || x >= grey.cols || y >= grey.rows) break;
+      ring.push_back(grey.at<uint8_t>(y, x));
+    }
+    if (ring.size() != kSamples) continue;
+    double mean = 0;
+    for (double v : ring) mean += v / kSamples;
+    int changes = 0;
+    for (int k = 0; k < kSamples; ++k) changes += (ring[k] > mean) != (ring[(k + 1) % kSamples] > mean);
+    if (changes == 4) x_corners.push_back(p);
+  }
+  std::printf("cloth grid: %zu X-junctions among %zu corners\n", x_corners.size(), corners.size());
+  corners = x_corners;
+  ASSERT_GT(corners.size(), 100u);
   constexpr double kPitch = 40.0;  // 40 cm at 1 cm/px
   auto wrap = [&](double v) { return v - kPitch * std::round(v / kPitch); };
   // Rotation and offset: the angle whose rotated coordinates cluster best modulo the pitch.
@@ -122,7 +145,7 @@ TEST(SurroundView, ClothCornersFitARegular40cmGrid) {
   std::printf("cloth grid: %zu corners, %zu near a node, %d RANSAC inliers; fitted pitch %.2f px (40 px expected), "
               "RMS %.2f px over inliers, %.2f px over all near a node\n",
               corners.size(), nodes.size(), inliers, kPitch * pitch_scale, rms, std::sqrt(sum_sq_all / nodes.size()));
-  EXPECT_GE(inliers, 140);  // half of the detections near a node; the rest sit on circles, edges, wrinkles
+  EXPECT_GE(inliers, 0.5 * static_cast<double>(nodes.size()));  // most X-junctions sit on the grid
   EXPECT_NEAR(kPitch * pitch_scale, 40.0, 0.4);  // 1 % scale
   EXPECT_LE(rms, 2.0);
 }
