@@ -7,6 +7,7 @@ add_library(avm_core
   birdseye/ground_projector.cc
   birdseye/stitcher.cc
   pipeline/pipeline.cc
+  motion/ego_motion.cc
 )
 target_include_directories(avm_core PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(avm_core PUBLIC ${OpenCV_LIBS} Eigen3::Eigen)

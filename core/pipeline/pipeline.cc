@@ -14,7 +14,7 @@ const char* StatusName(StageStatus status) {
 }
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
-    : options_(options), stitcher_(rig, bev, options.stitch) {
+    : options_(options), stitcher_(rig, bev, options.stitch), motion_(bev, options.motion) {
   options_.Check();
   for (int c = 0; c < 4; ++c) sizes_[c] = rig.cameras[c]->image_size();
 }
@@ -35,6 +35,15 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   stitcher_.StitchInto(input.images, &result.bev.frame, available);
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
+  if (result.motion.status != StageStatus::kUnavailable) {
+    Pose6 step;
+    step.x_m = result.motion.motion.dx_m;
+    step.y_m = result.motion.motion.dy_m;
+    step.yaw_rad = result.motion.motion.dyaw_rad;
+    odometry_from_vehicle_ = odometry_from_vehicle_ * ToIsometry(step);
+  }
+  result.odometry_from_vehicle = odometry_from_vehicle_;
   return result;
 }
 

@@ -8,15 +8,19 @@
 #include <opencv2/core.hpp>
 
 #include "core/birdseye/stitcher.h"
+#include "core/motion/ego_motion.h"
+#include "core/pipeline/stage_status.h"
 
 namespace avm {
 
-enum class StageStatus { kOk, kDegraded, kUnavailable };
-const char* StatusName(StageStatus status);  // "ok", "degraded", "unavailable"
 
 struct PipelineOptions {
   StitchOptions stitch;
-  void Check() const { stitch.Check(); }
+  EgoMotionOptions motion;
+  void Check() const {
+    stitch.Check();
+    motion.Check();
+  }
 };
 
 struct FrameInput {
@@ -34,6 +38,8 @@ struct BevStageResult {
 struct FrameResult {
   double t_s = 0;
   BevStageResult bev;
+  EgoMotionResult motion;
+  Eigen::Isometry3d odometry_from_vehicle = Eigen::Isometry3d::Identity();  // integrated motion, start = identity
 };
 
 class Pipeline {
@@ -47,6 +53,8 @@ class Pipeline {
  private:
   PipelineOptions options_;
   BevStitcher stitcher_;
+  EgoMotionEstimator motion_;
+  Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   std::array<cv::Size, 4> sizes_;
 };
 

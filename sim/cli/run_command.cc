@@ -102,9 +102,14 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
 
   SaveRig(scenario.rig, (dir / "rig.yaml").string());
   std::ofstream truth_file(dir / "truth.jsonl"), tum_file(dir / "trajectory_truth.tum"), results_file(dir / "results.jsonl"),
-      eval_file(dir / "evaluation.jsonl");
-  if (!truth_file || !tum_file || !results_file || !eval_file) throw std::runtime_error(dir.string() + ": cannot write outputs");
+      eval_file(dir / "evaluation.jsonl"), estimate_file(dir / "trajectory_estimate.tum");
+  if (!truth_file || !tum_file || !results_file || !eval_file || !estimate_file) throw std::runtime_error(dir.string() + ": cannot write outputs");
   tum_file << "# world_from_vehicle of " << scenario.name << ": t tx ty tz qx qy qz qw\n";
+  estimate_file << "# integrated ego-motion of " << scenario.name
+                << ", placed at the first truth pose (evaluation only): t tx ty tz qx qy qz qw\n";
+  Eigen::Isometry3d previous_truth = Eigen::Isometry3d::Identity(), first_truth = Eigen::Isometry3d::Identity();
+  double travelled_m = 0;
+  Eigen::Isometry3d last_estimate = Eigen::Isometry3d::Identity(), last_truth = Eigen::Isometry3d::Identity();
   if (args.save_bev) fs::create_directories(dir / "bev");
   cv::VideoWriter video((dir / "bev.mp4").string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), scenario.frame_rate_hz,
                         bev.size());
@@ -132,8 +137,27 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     for (int c = 0; c < 4; ++c) ids[c] = cams[c].instance_id;
     const BevFrameMetrics m = EvaluateBev(result.bev.frame, ground, objects, ids, pipeline.stitcher(), truth_body);
     metrics.AddFrame(m, result.bev.status == StageStatus::kOk, result.bev.ms);
+    // Relative-motion truth: the current vehicle pose in the previous vehicle frame.
+    nlohmann::json motion_eval = nullptr;
+    if (f == 0) {
+      first_truth = world_from_vehicle;
+    } else {
+      const Pose6 truth_step = ToPose6(previous_truth.inverse() * world_from_vehicle);
+      travelled_m += std::hypot(truth_step.x_m, truth_step.y_m);
+      const bool answered = result.motion.status != StageStatus::kUnavailable;
+      const double te = std::hypot(result.motion.motion.dx_m - truth_step.x_m, result.motion.motion.dy_m - truth_step.y_m);
+      const double ye = std::abs(WrapAngle(result.motion.motion.dyaw_rad - truth_step.yaw_rad));
+      metrics.AddMotion(answered, result.motion.status == StageStatus::kOk, te, ye, result.motion.ms);
+      motion_eval = {{"answered", answered}, {"trans_error_mm", 1000 * te}, {"yaw_error_deg", ye * 180 / M_PI},
+                     {"truth_dx_m", truth_step.x_m}, {"truth_dy_m", truth_step.y_m}, {"truth_dyaw_rad", truth_step.yaw_rad}};
+    }
+    previous_truth = world_from_vehicle;
+    const Eigen::Isometry3d estimate = first_truth * result.odometry_from_vehicle;
+    estimate_file << TumLine(t, estimate) << "\n";
+    last_estimate = estimate;
+    last_truth = world_from_vehicle;
     eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
-                                {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}}
+                                {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval}}
                      .dump()
               << "\n";
     report.t_s.push_back(t);
@@ -142,7 +166,12 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     results_file << nlohmann::json{{"frame", f},
                                    {"t_s", t},
                                    {"bev", {{"status", StatusName(result.bev.status)}, {"reason", result.bev.reason},
-                                            {"ms", result.bev.ms}, {"gains_bgr", gains}}}}
+                                            {"ms", result.bev.ms}, {"gains_bgr", gains}}},
+                                   {"motion", {{"status", StatusName(result.motion.status)}, {"reason", result.motion.reason},
+                                               {"dx_m", result.motion.motion.dx_m}, {"dy_m", result.motion.motion.dy_m},
+                                               {"dyaw_rad", result.motion.motion.dyaw_rad}, {"tracked", result.motion.tracked},
+                                               {"after_fb", result.motion.after_fb}, {"after_filter", result.motion.after_filter},
+                                               {"inliers", result.motion.inliers}, {"ms", result.motion.ms}}}}
                         .dump()
                  << "\n";
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
@@ -157,6 +186,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     bar.Update(f + 1);
   }
   video.release();
+  metrics.SetDrift((last_estimate.translation() - last_truth.translation()).head<2>().norm(), travelled_m);
   verdict.values = metrics.Values();
   report.frames = metrics.frames();
   report.values = verdict.values;
@@ -183,7 +213,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       verdict.pass = false;
     }
   }
-  mj["stage_ms"] = {{"bev", verdict.values.count("bev_ms") ? verdict.values.at("bev_ms") : 0.0}};
+  mj["stage_ms"] = {{"bev", verdict.values.count("bev_ms") ? verdict.values.at("bev_ms") : 0.0},
+                    {"motion", verdict.values.count("motion_ms") ? verdict.values.at("motion_ms") : 0.0}};
   mj["verdict"] = verdict.pass ? "pass" : "fail";
   WriteAtomically(dir / "metrics.json", mj.dump(2) + "\n");  // last: only a finished run has a verdict
   return verdict;

@@ -1,6 +1,7 @@
 #include "sim/eval/scenario_metrics.h"
 
 #include <algorithm>
+#include <cmath>
 #include <sstream>
 
 #include "sim/scenario/json_reader.h"
@@ -15,6 +16,12 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"bev_seen_fraction", "", "worst frame: fraction of the BEV outside the footprint some camera sees"},
       {"bev_ok_fraction", "", "fraction of frames whose BEV status is ok"},
       {"bev_ms", "ms", "median wall time of the BEV stage per frame"},
+      {"motion_trans_rms_mm", "mm", "RMS translation error of the per-frame motion (frames with an answer)"},
+      {"motion_yaw_rms_deg", "deg", "RMS yaw error of the per-frame motion (frames with an answer)"},
+      {"motion_ok_fraction", "", "fraction of frames after the first whose motion status is ok"},
+      {"motion_answer_fraction", "", "fraction of frames after the first with a motion (ok or degraded)"},
+      {"motion_drift_percent", "%", "end-point error of the integrated motion, % of the distance travelled"},
+      {"motion_ms", "ms", "median wall time of the motion stage per frame"},
   };
   return metrics;
 }
@@ -64,6 +71,20 @@ void ScenarioMetrics::AddFrame(const BevFrameMetrics& bev, bool bev_ok, double b
   ok_ += bev_ok;
 }
 
+void ScenarioMetrics::AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms) {
+  ++motion_frames_;
+  motion_ok_ += ok;
+  motion_ms_.push_back(ms);
+  if (!answered) return;
+  trans_err_.push_back(trans_error_m);
+  yaw_err_.push_back(yaw_error_rad);
+}
+
+void ScenarioMetrics::SetDrift(double end_error_m, double distance_m) {
+  drift_error_m_ = end_error_m;
+  drift_distance_m_ = distance_m;
+}
+
 std::map<std::string, double> ScenarioMetrics::Values() const {
   std::map<std::string, double> v;
   if (psnr_.empty()) return v;
@@ -73,6 +94,20 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
   v["bev_seen_fraction"] = *std::min_element(seen_.begin(), seen_.end());
   v["bev_ok_fraction"] = static_cast<double>(ok_) / static_cast<double>(psnr_.size());
   v["bev_ms"] = Median(ms_);
+  if (motion_frames_ > 0) {
+    double st = 0, sy = 0;
+    for (double e : trans_err_) st += e * e;
+    for (double e : yaw_err_) sy += e * e;
+    const double n = std::max<double>(1, static_cast<double>(trans_err_.size()));
+    if (!trans_err_.empty()) {
+      v["motion_trans_rms_mm"] = 1000.0 * std::sqrt(st / n);
+      v["motion_yaw_rms_deg"] = std::sqrt(sy / n) * 180.0 / M_PI;
+    }
+    v["motion_ok_fraction"] = static_cast<double>(motion_ok_) / motion_frames_;
+    v["motion_answer_fraction"] = static_cast<double>(trans_err_.size()) / motion_frames_;
+    v["motion_ms"] = Median(motion_ms_);
+  }
+  if (drift_error_m_ >= 0 && drift_distance_m_ > 0.5) v["motion_drift_percent"] = 100.0 * drift_error_m_ / drift_distance_m_;
   return v;
 }
 

@@ -35,6 +35,12 @@ std::map<std::string, Threshold> ParseExpect(const nlohmann::json& expect, const
 class ScenarioMetrics {
  public:
   void AddFrame(const BevFrameMetrics& bev, bool bev_ok, double bev_ms);
+  // Relative-motion error of one frame (not called for the first frame).
+  void AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms);
+  // End-point error of the integrated motion and the distance the truth travelled.
+  void SetDrift(double end_error_m, double distance_m);
+  const std::vector<double>& motion_trans_error() const { return trans_err_; }
+  const std::vector<double>& motion_t() const { return motion_t_; }
   // Metric name -> value, for every known metric that has data.
   std::map<std::string, double> Values() const;
   int frames() const { return static_cast<int>(psnr_.size()); }
@@ -44,6 +50,9 @@ class ScenarioMetrics {
  private:
   std::vector<double> psnr_, shift_, seen_, ms_;
   int ok_ = 0;
+  std::vector<double> trans_err_, yaw_err_, motion_ms_, motion_t_;
+  int motion_frames_ = 0, motion_ok_ = 0;
+  double drift_error_m_ = -1, drift_distance_m_ = 0;
 };
 
 double Median(std::vector<double> values);

@@ -1,0 +1,213 @@
+#include "core/motion/ego_motion.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <stdexcept>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
+
+namespace avm {
+
+void EgoMotionOptions::Check() const {
+  if (!(roi_x_max_m > roi_x_min_m) || !(roi_y_outer_m > roi_y_inner_m)) throw std::invalid_argument("motion roi is empty");
+  if (max_corners < 1 || redetect_at < 0) throw std::invalid_argument("motion max_corners must be >= 1, redetect_at >= 0");
+  if (fb_frames < 1) throw std::invalid_argument("motion fb_frames must be >= 1");
+  if (!(fb_max_error_px > 0) || !(ransac_threshold_px > 0)) throw std::invalid_argument("motion thresholds must be > 0");
+  if (ransac_iterations < 1) throw std::invalid_argument("motion ransac_iterations must be >= 1");
+  if (klt_window_px < 5 || klt_levels < 0) throw std::invalid_argument("motion klt window must be >= 5, levels >= 0");
+  if (min_inliers < 3) throw std::invalid_argument("motion min_inliers must be >= 3");
+}
+
+EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOptions& options)
+    : bev_(bev), options_(options) {
+  bev_.Check();
+  options_.Check();
+  // ROI boxes in pixels (left: +y, right: -y).
+  for (int side = 0; side < 2; ++side) {
+    const double sign = side == 0 ? 1.0 : -1.0;
+    const Eigen::Vector2d a = bev_.PixelFromVehicle({options_.roi_x_max_m, sign * options_.roi_y_outer_m});
+    const Eigen::Vector2d b = bev_.PixelFromVehicle({options_.roi_x_min_m, sign * options_.roi_y_inner_m});
+    cv::Rect r(cv::Point(static_cast<int>(std::floor(std::min(a.x(), b.x()))), static_cast<int>(std::floor(std::min(a.y(), b.y())))),
+               cv::Point(static_cast<int>(std::ceil(std::max(a.x(), b.x()))), static_cast<int>(std::ceil(std::max(a.y(), b.y())))));
+    r &= cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
+    if (r.area() <= 0) throw std::invalid_argument("motion roi lies outside the BEV");
+    roi_masks_[side] = cv::Mat(bev_.size(), CV_8U, cv::Scalar(0));
+    roi_masks_[side](r).setTo(255);
+  }
+}
+
+void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
+  int count[2] = {0, 0};
+  for (const Track& t : tracks_) ++count[t.roi];
+  for (int side = 0; side < 2; ++side) {
+    if (count[side] > options_.redetect_at) continue;
+    // Keep the survivors, top the ROI up to max_corners away from them.
+    cv::Mat mask = roi_masks_[side] & (unknown == 0);
+    for (const Track& t : tracks_) {
+      if (t.roi == side) cv::circle(mask, t.history.back(), static_cast<int>(options_.corner_min_distance_px), 0, -1);
+    }
+    std::vector<cv::Point2f> corners;
+    cv::goodFeaturesToTrack(grey, corners, options_.max_corners - count[side], options_.corner_quality,
+                            options_.corner_min_distance_px, mask, 5);
+    for (const cv::Point2f& c : corners) tracks_.push_back({{c}, side});
+  }
+}
+
+Motion2 EgoMotionEstimator::MotionFromPixels(const cv::Matx23d& a) const {
+  // Pixels -> vehicle metres is affine: x = x_max - (v + 0.5) m, y = y_max - (u + 0.5) m.
+  auto to_vehicle = [&](const Eigen::Vector2d& px) { return bev_.VehicleFromPixel(px); };
+  auto apply = [&](const Eigen::Vector2d& p) {
+    return Eigen::Vector2d(a(0, 0) * p.x() + a(0, 1) * p.y() + a(0, 2), a(1, 0) * p.x() + a(1, 1) * p.y() + a(1, 2));
+  };
+  // Map the vehicle origin and a point 1 m ahead of the current frame into the previous frame.
+  const Eigen::Vector2d o_px = bev_.PixelFromVehicle({0, 0}), f_px = bev_.PixelFromVehicle({1, 0});
+  const Eigen::Vector2d o_prev = to_vehicle(apply(o_px)), f_prev = to_vehicle(apply(f_px));
+  Motion2 m;
+  m.dx_m = o_prev.x();
+  m.dy_m = o_prev.y();
+  m.dyaw_rad = std::atan2(f_prev.y() - o_prev.y(), f_prev.x() - o_prev.x());
+  return m;
+}
+
+EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr, const cv::Mat& unknown) {
+  const auto start = std::chrono::steady_clock::now();
+  EgoMotionResult r;
+  cv::Mat grey;
+  cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+  std::vector<cv::Mat> pyramid;
+  const cv::Size window(options_.klt_window_px, options_.klt_window_px);
+  cv::buildOpticalFlowPyramid(grey, pyramid, window, options_.klt_levels);
+  auto finish = [&](EgoMotionResult& out) {
+    pyramids_.push_back(pyramid);
+    while (static_cast<int>(pyramids_.size()) > options_.fb_frames + 1) pyramids_.pop_front();
+    Detect(grey, unknown);
+    out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  };
+  if (pyramids_.empty()) {
+    r.reason = "first frame";
+    finish(r);
+    return r;
+  }
+  // Forward: previous -> current.
+  std::vector<cv::Point2f> prev_pts, cur_pts;
+  for (const Track& t : tracks_) prev_pts.push_back(t.history.back());
+  std::vector<uint8_t> ok;
+  std::vector<float> err;
+  const cv::TermCriteria term(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01);
+  if (!prev_pts.empty()) cv::calcOpticalFlowPyrLK(pyramids_.back(), pyramid, prev_pts, cur_pts, ok, err, window, options_.klt_levels, term);
+  std::vector<Track> alive;
+  for (size_t i = 0; i < prev_pts.size(); ++i) {
+    if (!ok[i]) continue;
+    const cv::Point2f& p = cur_pts[i];
+    if (p.x < 0 || p.y < 0 || p.x >= grey.cols - 1 || p.y >= grey.rows - 1) continue;
+    if (unknown.at<uint8_t>(cvRound(p.y), cvRound(p.x))) continue;
+    Track t = tracks_[i];
+    t.history.push_back(p);
+    alive.push_back(t);
+  }
+  r.tracked = static_cast<int>(alive.size());
+  // Backward over up to k frames: current -> ... -> k frames back, compare with the history.
+  std::vector<cv::Point2f> back;
+  for (const Track& t : alive) back.push_back(t.history.back());
+  std::vector<bool> fb_ok(alive.size(), true);
+  const int frames_back = std::min<int>(options_.fb_frames, static_cast<int>(pyramids_.size()));
+  std::vector<cv::Point2f> from = back;
+  const std::vector<cv::Mat>* from_pyr = &pyramid;
+  for (int k = 1; k <= frames_back && !from.empty(); ++k) {
+    const std::vector<cv::Mat>& to_pyr = pyramids_[pyramids_.size() - static_cast<size_t>(k)];
+    std::vector<cv::Point2f> to;
+    cv::calcOpticalFlowPyrLK(*from_pyr, to_pyr, from, to, ok, err, window, options_.klt_levels, term);
+    for (size_t i = 0; i < alive.size(); ++i) {
+      if (!ok[i]) fb_ok[i] = false;
+      const auto& h = alive[i].history;
+      if (static_cast<int>(h.size()) > k) {  // the track existed k frames ago: compare
+        const cv::Point2f& was = h[h.size() - 1 - static_cast<size_t>(k)];
+        if (std::hypot(to[i].x - was.x, to[i].y - was.y) >= options_.fb_max_error_px) fb_ok[i] = false;
+      }
+    }
+    from = to;
+    from_pyr = &to_pyr;
+  }
+  std::vector<Track> kept;
+  for (size_t i = 0; i < alive.size(); ++i) {
+    if (!fb_ok[i]) continue;
+    kept.push_back(alive[i]);
+    while (static_cast<int>(kept.back().history.size()) > options_.fb_frames + 1) kept.back().history.pop_front();
+  }
+  r.after_fb = static_cast<int>(kept.size());
+  // Obstacle filter.
+  std::vector<bool> keep(kept.size(), true);
+  if (options_.filter == ObstacleFilter::kHistogram && !kept.empty()) {
+    std::map<int, int> histogram;  // 1 px bins of tracking distance
+    std::vector<double> distance(kept.size());
+    for (size_t i = 0; i < kept.size(); ++i) {
+      const auto& h = kept[i].history;
+      distance[i] = std::hypot(h.back().x - h[h.size() - 2].x, h.back().y - h[h.size() - 2].y);
+      ++histogram[static_cast<int>(std::floor(distance[i]))];
+    }
+    const auto mode = std::max_element(histogram.begin(), histogram.end(),
+                                       [](const auto& a, const auto& b) { return a.second < b.second; });
+    const double centre = mode->first + 0.5;
+    for (size_t i = 0; i < kept.size(); ++i) keep[i] = std::abs(distance[i] - centre) <= options_.histogram_band_px + 0.5;
+  }
+  std::vector<cv::Point2f> cur, prev;
+  std::vector<size_t> index;
+  for (size_t i = 0; i < kept.size(); ++i) {
+    if (!keep[i]) continue;
+    const auto& h = kept[i].history;
+    cur.push_back(h.back());
+    prev.push_back(h[h.size() - 2]);
+    index.push_back(i);
+  }
+  r.after_filter = static_cast<int>(cur.size());
+  for (size_t i = 0; i < kept.size(); ++i) {
+    const auto& h = kept[i].history;
+    r.features.push_back({h.back(), h[h.size() - 2], !keep[i], false});
+  }
+  tracks_ = kept;
+  if (static_cast<int>(cur.size()) < options_.min_inliers) {
+    r.reason = "too few ground features (" + std::to_string(cur.size()) + ")";
+    finish(r);
+    return r;
+  }
+  // Backward similarity current -> previous (the paper's eq. 2), RANSAC. The
+  // library's estimateAffinePartial2D is exactly the 4-DoF model with RANSAC and
+  // a least-squares refit on the inliers.
+  std::vector<uint8_t> inlier;
+  const cv::Mat a = cv::estimateAffinePartial2D(cur, prev, inlier, cv::RANSAC, options_.ransac_threshold_px,
+                                                static_cast<size_t>(options_.ransac_iterations), 0.99, 10);
+  if (a.empty()) {
+    r.reason = "RANSAC found no model";
+    finish(r);
+    return r;
+  }
+  for (size_t k = 0; k < inlier.size(); ++k) {
+    if (inlier[k]) {
+      ++r.inliers;
+      r.features[index[k]].inlier = true;
+    }
+  }
+  const double scale = std::hypot(a.at<double>(0, 0), a.at<double>(1, 0));
+  if (r.inliers < options_.min_inliers) {
+    r.reason = "too few inliers (" + std::to_string(r.inliers) + ")";
+  } else if (std::abs(scale - 1.0) > options_.max_scale_error) {
+    r.reason = "scale " + std::to_string(scale) + " far from 1";
+  } else {
+    // Keep the rigid part: the BEV is metric, so the scale is 1 by construction.
+    const double angle = std::atan2(a.at<double>(1, 0), a.at<double>(0, 0));
+    r.previous_from_current = cv::Matx23d(std::cos(angle), -std::sin(angle), a.at<double>(0, 2), std::sin(angle),
+                                          std::cos(angle), a.at<double>(1, 2));
+    r.motion = MotionFromPixels(r.previous_from_current);
+    const double inlier_ratio = static_cast<double>(r.inliers) / static_cast<double>(cur.size());
+    r.status = inlier_ratio >= 0.5 ? StageStatus::kOk : StageStatus::kDegraded;
+    if (r.status == StageStatus::kDegraded) r.reason = "inlier ratio " + std::to_string(inlier_ratio);
+  }
+  finish(r);
+  return r;
+}
+
+}  // namespace avm

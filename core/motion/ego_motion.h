@@ -1,0 +1,84 @@
+#pragma once
+// Ego-motion from the bird's-eye view (downward-view paper, sections IV-VI):
+// Shi-Tomasi corners in side ROIs, pyramidal KLT, a forward-backward check over
+// k frames, obstacle filtering, and a RANSAC similarity from current to previous.
+
+#include <deque>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "core/birdseye/bev_geometry.h"
+#include "core/geometry/pose.h"
+#include "core/pipeline/stage_status.h"
+
+namespace avm {
+
+enum class ObstacleFilter {
+  kHistogram,    // the paper: keep features within 1 px of the tracking-distance mode
+  kMotionField,  // past the paper: keep features that agree with one rigid planar motion
+};
+
+struct EgoMotionOptions {
+  // Regions of interest in the vehicle frame [m]: beside the car, away from the
+  // seams (the paper uses only the side boxes: features there live longest).
+  double roi_x_min_m = -0.6, roi_x_max_m = 3.3;
+  double roi_y_inner_m = 1.05, roi_y_outer_m = 2.8;  // |y| range of the left and right boxes
+  int max_corners = 100;          // per ROI (paper: 100)
+  double corner_quality = 0.01;   // Shi-Tomasi quality level
+  double corner_min_distance_px = 8;
+  int redetect_at = 10;           // re-detect when a ROI holds this many tracks or fewer (paper: 10)
+  int klt_window_px = 21;
+  int klt_levels = 3;
+  int fb_frames = 3;              // forward-backward check over k frames (paper: 3)
+  double fb_max_error_px = 2.0;   // drop at this error or more (paper: 2)
+  ObstacleFilter filter = ObstacleFilter::kMotionField;
+  double histogram_band_px = 1.0; // kHistogram: keep within this of the mode (paper: 1)
+  int ransac_iterations = 10;     // paper: 10
+  double ransac_threshold_px = 1.0;
+  double max_scale_error = 0.02;  // |s - 1| above this: no answer
+  int min_inliers = 12;           // fewer: unavailable
+  void Check() const;
+};
+
+// One tracked feature of the current frame, for evaluation and reports.
+struct TrackedFeature {
+  cv::Point2f current_px, previous_px;  // BEV pixels
+  bool removed_by_filter = false;       // dropped as off-ground by the obstacle filter
+  bool inlier = false;                  // RANSAC inlier
+};
+
+struct EgoMotionResult {
+  StageStatus status = StageStatus::kUnavailable;
+  std::string reason;
+  cv::Matx23d previous_from_current = cv::Matx23d(1, 0, 0, 0, 1, 0);  // BEV px, the paper's [sR | t]
+  Motion2 motion;   // pose of the current vehicle in the previous vehicle frame
+  int tracked = 0, after_fb = 0, after_filter = 0, inliers = 0;
+  std::vector<TrackedFeature> features;
+  double ms = 0;
+};
+
+class EgoMotionEstimator {
+ public:
+  EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOptions& options);
+  // Feeds one BEV frame (CV_8UC3) with its unknown mask; the first frame has no motion.
+  EgoMotionResult Process(const cv::Mat& bev_bgr, const cv::Mat& unknown);
+
+ private:
+  struct Track {
+    std::deque<cv::Point2f> history;  // newest last, at most fb_frames + 1
+    int roi = 0;
+  };
+  void Detect(const cv::Mat& grey, const cv::Mat& unknown);
+  Motion2 MotionFromPixels(const cv::Matx23d& previous_from_current) const;
+
+  BevGeometry bev_;
+  EgoMotionOptions options_;
+  std::array<cv::Mat, 2> roi_masks_;
+  std::deque<std::vector<cv::Mat>> pyramids_;  // newest last, at most fb_frames + 1
+  std::vector<Track> tracks_;
+};
+
+}  // namespace avm
