@@ -29,7 +29,10 @@ struct EgoMotionOptions {
   int max_corners = 100;          // per ROI (paper: 100)
   double corner_quality = 0.01;   // Shi-Tomasi quality level
   double corner_min_distance_px = 8;
-  int redetect_at = 10;           // re-detect when a ROI holds this many tracks or fewer (paper: 10)
+  // Top a ROI up when it holds this many tracks or fewer. The paper waits until 10,
+  // but features detected together leave the ROI together: at 3 m/s both ROIs
+  // emptied in one frame, so we top up at half of max_corners.
+  int redetect_at = 50;
   int klt_window_px = 21;
   int klt_levels = 3;
   int fb_frames = 3;              // forward-backward check over k frames (paper: 3)

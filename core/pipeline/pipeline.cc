@@ -36,13 +36,14 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
-  if (result.motion.status != StageStatus::kUnavailable) {
-    Pose6 step;
-    step.x_m = result.motion.motion.dx_m;
-    step.y_m = result.motion.motion.dy_m;
-    step.yaw_rad = result.motion.motion.dyaw_rad;
-    odometry_from_vehicle_ = odometry_from_vehicle_ * ToIsometry(step);
-  }
+  // Integrate; where the stage has no answer, carry the last motion on (constant
+  // velocity) so the pose does not stop dead; the status still says unavailable.
+  if (result.motion.status != StageStatus::kUnavailable) last_step_ = result.motion.motion;
+  Pose6 step;
+  step.x_m = last_step_.dx_m;
+  step.y_m = last_step_.dy_m;
+  step.yaw_rad = last_step_.dyaw_rad;
+  odometry_from_vehicle_ = odometry_from_vehicle_ * ToIsometry(step);
   result.odometry_from_vehicle = odometry_from_vehicle_;
   return result;
 }

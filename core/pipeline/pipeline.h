@@ -55,6 +55,7 @@ class Pipeline {
   BevStitcher stitcher_;
   EgoMotionEstimator motion_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
+  Motion2 last_step_;
   std::array<cv::Size, 4> sizes_;
 };
 
