@@ -37,7 +37,14 @@ EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOp
     if (r.area() <= 0) throw std::invalid_argument("motion roi lies outside the BEV");
     roi_masks_[side] = cv::Mat(bev_.size(), CV_8U, cv::Scalar(0));
     roi_masks_[side](r).setTo(255);
+    work_ = side == 0 ? r : (work_ | r);
   }
+  // Track inside the ROIs' bounding box plus room for the KLT window at the top
+  // pyramid level: no need to build pyramids of the whole BEV.
+  const int margin = options_.klt_window_px << options_.klt_levels;
+  work_ = cv::Rect(work_.x - margin, work_.y - margin, work_.width + 2 * margin, work_.height + 2 * margin) &
+          cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
+  for (auto& m : roi_masks_) m = m(work_).clone();
 }
 
 void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
@@ -73,15 +80,23 @@ Motion2 EgoMotionEstimator::MotionFromPixels(const cv::Matx23d& a) const {
   return m;
 }
 
-EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr, const cv::Mat& unknown) {
+EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::Mat& unknown_full) {
   const auto start = std::chrono::steady_clock::now();
   EgoMotionResult r;
+  if (bgr_full.size() != bev_.size() || unknown_full.size() != bev_.size()) {
+    throw std::invalid_argument("motion: BEV image is not the size of the BEV geometry");
+  }
+  // Everything below works in the crop; features are stored in crop pixels and
+  // reported in BEV pixels.
+  const cv::Mat bgr = bgr_full(work_), unknown = unknown_full(work_);
+  const cv::Point2f offset(static_cast<float>(work_.x), static_cast<float>(work_.y));
   cv::Mat grey;
   cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
   std::vector<cv::Mat> pyramid;
   const cv::Size window(options_.klt_window_px, options_.klt_window_px);
   cv::buildOpticalFlowPyramid(grey, pyramid, window, options_.klt_levels);
   auto finish = [&](EgoMotionResult& out) {
+    if (out.status == StageStatus::kUnavailable) have_prediction_ = false;
     pyramids_.push_back(pyramid);
     while (static_cast<int>(pyramids_.size()) > options_.fb_frames + 1) pyramids_.pop_front();
     Detect(grey, unknown);
@@ -98,7 +113,20 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr, const cv::Mat& u
   std::vector<uint8_t> ok;
   std::vector<float> err;
   const cv::TermCriteria term(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01);
-  if (!prev_pts.empty()) cv::calcOpticalFlowPyrLK(pyramids_.back(), pyramid, prev_pts, cur_pts, ok, err, window, options_.klt_levels, term);
+  // Start every feature where the last motion puts it (constant velocity): fewer
+  // iterations, and fast motion stays inside the search range.
+  for (const cv::Point2f& p : prev_pts) {
+    const cv::Point2f full = p + offset;
+    const cv::Matx23d& a = last_current_from_previous_;
+    cur_pts.emplace_back(static_cast<float>(a(0, 0) * full.x + a(0, 1) * full.y + a(0, 2)) - offset.x,
+                         static_cast<float>(a(1, 0) * full.x + a(1, 1) * full.y + a(1, 2)) - offset.y);
+  }
+  if (!prev_pts.empty()) {
+    // With a prediction the residual motion is a few pixels: two pyramid levels do.
+    const int levels = have_prediction_ ? std::min(1, options_.klt_levels) : options_.klt_levels;
+    cv::calcOpticalFlowPyrLK(pyramids_.back(), pyramid, prev_pts, cur_pts, ok, err, window, levels, term,
+                             cv::OPTFLOW_USE_INITIAL_FLOW);
+  }
   std::vector<Track> alive;
   for (size_t i = 0; i < prev_pts.size(); ++i) {
     if (!ok[i]) continue;
@@ -119,8 +147,15 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr, const cv::Mat& u
   const std::vector<cv::Mat>* from_pyr = &pyramid;
   for (int k = 1; k <= frames_back && !from.empty(); ++k) {
     const std::vector<cv::Mat>& to_pyr = pyramids_[pyramids_.size() - static_cast<size_t>(k)];
-    std::vector<cv::Point2f> to;
-    cv::calcOpticalFlowPyrLK(*from_pyr, to_pyr, from, to, ok, err, window, options_.klt_levels, term);
+    // Backward from where the history says each feature was: a correct track
+    // converges at once, a wrong one drifts off and fails the check.
+    std::vector<cv::Point2f> to(from.size());
+    for (size_t i = 0; i < alive.size(); ++i) {
+      const auto& h = alive[i].history;
+      to[i] = static_cast<int>(h.size()) > k ? h[h.size() - 1 - static_cast<size_t>(k)] : from[i];
+    }
+    cv::calcOpticalFlowPyrLK(*from_pyr, to_pyr, from, to, ok, err, window, std::min(1, options_.klt_levels), term,
+                             cv::OPTFLOW_USE_INITIAL_FLOW);
     for (size_t i = 0; i < alive.size(); ++i) {
       if (!ok[i]) fb_ok[i] = false;
       const auto& h = alive[i].history;
@@ -159,14 +194,14 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr, const cv::Mat& u
   for (size_t i = 0; i < kept.size(); ++i) {
     if (!keep[i]) continue;
     const auto& h = kept[i].history;
-    cur.push_back(h.back());
-    prev.push_back(h[h.size() - 2]);
+    cur.push_back(h.back() + offset);  // the transform is in BEV pixels
+    prev.push_back(h[h.size() - 2] + offset);
     index.push_back(i);
   }
   r.after_filter = static_cast<int>(cur.size());
   for (size_t i = 0; i < kept.size(); ++i) {
     const auto& h = kept[i].history;
-    r.features.push_back({h.back(), h[h.size() - 2], !keep[i], false});
+    r.features.push_back({h.back() + offset, h[h.size() - 2] + offset, !keep[i], false});
   }
   tracks_ = kept;
   if (static_cast<int>(cur.size()) < options_.min_inliers) {
@@ -202,6 +237,10 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr, const cv::Mat& u
     r.previous_from_current = cv::Matx23d(std::cos(angle), -std::sin(angle), a.at<double>(0, 2), std::sin(angle),
                                           std::cos(angle), a.at<double>(1, 2));
     r.motion = MotionFromPixels(r.previous_from_current);
+    cv::Mat inverse;
+    cv::invertAffineTransform(cv::Mat(r.previous_from_current), inverse);
+    last_current_from_previous_ = cv::Matx23d(inverse);
+    have_prediction_ = true;
     const double inlier_ratio = static_cast<double>(r.inliers) / static_cast<double>(cur.size());
     r.status = inlier_ratio >= 0.5 ? StageStatus::kOk : StageStatus::kDegraded;
     if (r.status == StageStatus::kDegraded) r.reason = "inlier ratio " + std::to_string(inlier_ratio);

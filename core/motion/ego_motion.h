@@ -3,6 +3,7 @@
 // Shi-Tomasi corners in side ROIs, pyramidal KLT, a forward-backward check over
 // k frames, obstacle filtering, and a RANSAC similarity from current to previous.
 
+#include <array>
 #include <deque>
 #include <string>
 #include <vector>
@@ -79,9 +80,12 @@ class EgoMotionEstimator {
 
   BevGeometry bev_;
   EgoMotionOptions options_;
-  std::array<cv::Mat, 2> roi_masks_;
+  cv::Rect work_;                      // the part of the BEV the tracker looks at
+  std::array<cv::Mat, 2> roi_masks_;   // in work_ coordinates
   std::deque<std::vector<cv::Mat>> pyramids_;  // newest last, at most fb_frames + 1
   std::vector<Track> tracks_;
+  cv::Matx23d last_current_from_previous_ = cv::Matx23d(1, 0, 0, 0, 1, 0);  // prediction for the next frame
+  bool have_prediction_ = false;
 };
 
 }  // namespace avm

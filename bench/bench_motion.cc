@@ -1,0 +1,58 @@
+// Ego-motion (tracking + filtering + RANSAC) per frame on one core, on BEV
+// frames of a rendered drive (scenes/suite/drive_20m.json at full size).
+#include <benchmark/benchmark.h>
+#include <opencv2/core.hpp>
+
+#include "core/birdseye/stitcher.h"
+#include "core/motion/ego_motion.h"
+#include "sim/render/renderer.h"
+#include "sim/scene/world.h"
+#include "sim/truth/frame_truth.h"
+
+namespace {
+
+using namespace avm;
+
+struct Frames {
+  std::vector<BevFrame> bev;
+  BevGeometry geometry;
+};
+
+const Frames& Drive() {
+  static const Frames frames = [] {
+    Frames f;
+    const sim::Scenario s = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/suite/drive_20m.json");
+    const sim::World world = sim::BuildWorld(s);
+    auto context = sim::CreateOsMesaContext();
+    sim::Renderer renderer(*context, world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+    f.geometry = sim::DefaultBev(s.rig);
+    const BevStitcher stitcher(MakeBevRig(s.rig), f.geometry);
+    for (int i = 0; i < 24; ++i) {
+      const double t = s.FrameTime(i);
+      const auto cams = renderer.RenderRig(s.WorldFromVehicleAt(t), t);
+      f.bev.push_back(stitcher.Stitch({cams[0].bgr, cams[1].bgr, cams[2].bgr, cams[3].bgr}));
+    }
+    return f;
+  }();
+  return frames;
+}
+
+void BM_EgoMotion(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Frames& f = Drive();
+  EgoMotionOptions options;
+  options.filter = state.range(0) == 0 ? ObstacleFilter::kMotionField : ObstacleFilter::kHistogram;
+  EgoMotionEstimator estimator(f.geometry, options);
+  size_t i = 0;
+  for (auto _ : state) {
+    if (i % f.bev.size() == 0) estimator = EgoMotionEstimator(f.geometry, options);  // restart the drive
+    const BevFrame& frame = f.bev[i % f.bev.size()];
+    benchmark::DoNotOptimize(estimator.Process(frame.bgr, frame.unknown));
+    ++i;
+  }
+}
+BENCHMARK(BM_EgoMotion)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(96)->Repetitions(5)->ReportAggregatesOnly(true);
+
+}  // namespace
+
+BENCHMARK_MAIN();
