@@ -154,15 +154,17 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
 // (cv::detail::GainCompensator::feed) solved on our packed overlap samples: the
 // library entry point wants full warped images and masks and recomputes the
 // overlaps every call, which costs more than the whole stitch.
-void BevStitcher::SolveGains(const std::array<bool, 4>& available, std::array<cv::Vec3d, 4>* gains) const {
+void BevStitcher::SolveGains(const std::array<bool, 4>& available, const std::array<cv::Vec3d, 4>* prior,
+                             std::array<cv::Vec3d, 4>* gains) const {
   // Robust to what is not ground: an obstacle in an overlap projects differently
   // into the two cameras, and matching its two views would tint the whole BEV.
   // Re-solve on the overlap pixels whose two gain-corrected views agree.
   for (auto& g : *gains) g = cv::Vec3d(1, 1, 1);
+  if (prior) *gains = *prior;
   const double alpha = 1.0 / (options_.gain_sigma_n * options_.gain_sigma_n);
   const double beta = 1.0 / (options_.gain_sigma_g * options_.gain_sigma_g);
   const double agree = options_.gain_agreement_levels;
-  for (int pass = 0; pass < 3; ++pass) {
+  for (int pass = prior ? 1 : 0; pass < 3; ++pass) {
     double sum[4][4][3] = {}, count[4][4] = {};
     for (size_t k = 0; k < overlaps_.size(); k += static_cast<size_t>(options_.gain_stride)) {
       const Overlap& o = overlaps_[k];
@@ -207,7 +209,7 @@ void BevStitcher::SolveGains(const std::array<bool, 4>& available, std::array<cv
 }
 
 void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out,
-                             const std::array<bool, 4>& available) const {
+                             const std::array<bool, 4>& available, const std::array<cv::Vec3d, 4>* prior_gains) const {
   for (CameraId id : kAllCameras) {
     if (!available[Index(id)]) continue;
     const cv::Mat& image = images[Index(id)];
@@ -225,7 +227,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
               cv::BORDER_CONSTANT);
   }
   for (auto& g : out->gains) g = cv::Vec3d(1, 1, 1);
-  if (options_.equalize) SolveGains(available, &out->gains);
+  if (options_.equalize) SolveGains(available, prior_gains, &out->gains);
   uint8_t lut[4][3][256];
   for (int c = 0; c < 4; ++c) {
     for (int ch = 0; ch < 3; ++ch) {

@@ -55,8 +55,12 @@ class BevStitcher {
   // A camera marked unavailable (its image may be empty) contributes nothing:
   // its own pixels become unknown, its overlaps come from the other camera alone,
   // and it takes no part in the gain solve.
+  // `prior_gains` (the previous frame's, say) seeds the robust gain solve: overlap
+  // pixels are judged against them from the start, so an obstacle filling a
+  // corner cannot pull the first solve off.
   void StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out,
-                  const std::array<bool, 4>& available = {true, true, true, true}) const;
+                  const std::array<bool, 4>& available = {true, true, true, true},
+                  const std::array<cv::Vec3d, 4>* prior_gains = nullptr) const;
   BevFrame Stitch(const std::array<cv::Mat, 4>& images) const;
 
   // One camera alone on the BEV (no gains, no blending; black where it does not
@@ -84,7 +88,8 @@ class BevStitcher {
     uint16_t weight_a;           // of 256
   };
 
-  void SolveGains(const std::array<bool, 4>& available, std::array<cv::Vec3d, 4>* gains) const;
+  void SolveGains(const std::array<bool, 4>& available, const std::array<cv::Vec3d, 4>* prior,
+                  std::array<cv::Vec3d, 4>* gains) const;
 
   BevGeometry bev_;
   StitchOptions options_;

@@ -32,7 +32,9 @@ FrameResult Pipeline::Process(const FrameInput& input) {
       ++missing;
     }
   }
-  stitcher_.StitchInto(input.images, &result.bev.frame, available);
+  stitcher_.StitchInto(input.images, &result.bev.frame, available, have_gains_ ? &last_gains_ : nullptr);
+  last_gains_ = result.bev.frame.gains;
+  have_gains_ = true;
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);

@@ -56,6 +56,8 @@ class Pipeline {
   EgoMotionEstimator motion_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   Motion2 last_step_;
+  std::array<cv::Vec3d, 4> last_gains_;  // seeds the next frame's gain solve
+  bool have_gains_ = false;
   std::array<cv::Size, 4> sizes_;
 };
 
