@@ -30,6 +30,7 @@ struct RunArgs {
   std::string pipeline_rig;
   int frames = -1;
   double resolution_scale = 0;  // > 0: overrides the scenario's render.resolution_scale
+  std::string motion_filter = "motion-field";
   bool save_bev = false;
 };
 
@@ -97,7 +98,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   // asks no more of the images than they hold.
   BevGeometry bev = DefaultBev(scenario.rig);
   bev.m_per_px = 0.01 / std::min(1.0, scenario.render.resolution_scale);
-  Pipeline pipeline(bev_rig, bev, PipelineOptions{});
+  PipelineOptions pipeline_options;
+  if (args.motion_filter == "histogram") pipeline_options.motion.filter = ObstacleFilter::kHistogram;
+  else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
+  Pipeline pipeline(bev_rig, bev, pipeline_options);
   const BevRig truth_body = MakeBevRig(scenario.rig);
 
   SaveRig(scenario.rig, (dir / "rig.yaml").string());
@@ -152,6 +156,16 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                      {"truth_dx_m", truth_step.x_m}, {"truth_dy_m", truth_step.y_m}, {"truth_dyaw_rad", truth_step.yaw_rad}};
     }
     previous_truth = world_from_vehicle;
+    // Per-feature truth for the obstacle filter (in kMotionField mode, what the
+    // filter removes is what RANSAC rejects).
+    const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
+    for (const TrackedFeature& feature : result.motion.features) {
+      const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
+      if (p.x < 0 || p.y < 0 || p.x >= m.off_ground.cols || p.y >= m.off_ground.rows) continue;
+      const bool on_obstacle = m.off_ground.at<uint8_t>(p) != 0;
+      const bool removed = histogram ? feature.removed_by_filter : !feature.inlier;
+      metrics.AddFilterOutcome(on_obstacle, removed);
+    }
     const Eigen::Isometry3d estimate = first_truth * result.odometry_from_vehicle;
     estimate_file << TumLine(t, estimate) << "\n";
     last_estimate = estimate;
@@ -290,6 +304,8 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_option("--frames", args->frames, "Only the first N frames")->check(CLI::NonNegativeNumber);
   cmd->add_option("--resolution-scale", args->resolution_scale, "Override the scenarios' camera resolution scale (CI size: 0.5)")
       ->check(CLI::Range(0.05, 4.0));
+  cmd->add_option("--motion-filter", args->motion_filter, "Ego-motion obstacle filter: motion-field or histogram (the paper's)")
+      ->capture_default_str();
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
   cmd->callback([args] {
     const int rc = RunAll(*args);

@@ -21,6 +21,7 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
     const cv::Mat projected = stitcher.ProjectCamera(id, object_px, cv::INTER_NEAREST);
     mask &= ~(stitcher.coverage()[Index(id)] & (projected != 0));
   }
+  m.off_ground = seen & ~mask;
   // PSNR over the masked pixels, all three channels.
   cv::Mat diff;
   cv::absdiff(bev.bgr, ground.bgr, diff);

@@ -12,6 +12,7 @@ struct BevFrameMetrics {
   double worst_tile_shift_px = 0;   // phase correlation per 1 m tile within near_m of the body
   int tiles = 0;                    // tiles that entered the shift figure
   double seen_fraction = 0;         // of the BEV outside the car's footprint
+  cv::Mat off_ground;               // CV_8U, 255 where the BEV pixel does not show clean ground (truth)
 };
 
 struct BevMetricsOptions {

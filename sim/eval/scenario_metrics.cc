@@ -22,6 +22,9 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"motion_answer_fraction", "", "fraction of frames after the first with a motion (ok or degraded)"},
       {"motion_drift_percent", "%", "end-point error of the integrated motion, % of the distance travelled"},
       {"motion_ms", "ms", "median wall time of the motion stage per frame"},
+      {"motion_filter_recall", "", "removed on-obstacle features / all on-obstacle features (the paper's Table II)"},
+      {"motion_filter_precision", "", "removed on-obstacle features / all removed features"},
+      {"motion_obstacle_features", "", "tracked features that sat on an obstacle (truth), all frames"},
   };
   return metrics;
 }
@@ -80,6 +83,12 @@ void ScenarioMetrics::AddMotion(bool answered, bool ok, double trans_error_m, do
   yaw_err_.push_back(yaw_error_rad);
 }
 
+void ScenarioMetrics::AddFilterOutcome(bool on_obstacle, bool removed) {
+  if (on_obstacle && removed) ++removed_on_obstacle_;
+  if (!on_obstacle && removed) ++removed_on_ground_;
+  if (on_obstacle && !removed) ++kept_on_obstacle_;
+}
+
 void ScenarioMetrics::SetDrift(double end_error_m, double distance_m) {
   drift_error_m_ = end_error_m;
   drift_distance_m_ = distance_m;
@@ -106,6 +115,12 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
     v["motion_ok_fraction"] = static_cast<double>(motion_ok_) / motion_frames_;
     v["motion_answer_fraction"] = static_cast<double>(trans_err_.size()) / motion_frames_;
     v["motion_ms"] = Median(motion_ms_);
+  }
+  const long on_obstacle = removed_on_obstacle_ + kept_on_obstacle_;
+  if (motion_frames_ > 0) v["motion_obstacle_features"] = static_cast<double>(on_obstacle);
+  if (on_obstacle > 0) v["motion_filter_recall"] = static_cast<double>(removed_on_obstacle_) / on_obstacle;
+  if (removed_on_obstacle_ + removed_on_ground_ > 0) {
+    v["motion_filter_precision"] = static_cast<double>(removed_on_obstacle_) / (removed_on_obstacle_ + removed_on_ground_);
   }
   if (drift_error_m_ >= 0 && drift_distance_m_ > 0.5) v["motion_drift_percent"] = 100.0 * drift_error_m_ / drift_distance_m_;
   return v;

@@ -39,6 +39,9 @@ class ScenarioMetrics {
   void AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms);
   // End-point error of the integrated motion and the distance the truth travelled.
   void SetDrift(double end_error_m, double distance_m);
+  // Obstacle filter against per-feature truth: a feature is on an obstacle when
+  // the BEV pixel under it does not show clean ground.
+  void AddFilterOutcome(bool on_obstacle, bool removed);
   const std::vector<double>& motion_trans_error() const { return trans_err_; }
   const std::vector<double>& motion_t() const { return motion_t_; }
   // Metric name -> value, for every known metric that has data.
@@ -53,6 +56,7 @@ class ScenarioMetrics {
   std::vector<double> trans_err_, yaw_err_, motion_ms_, motion_t_;
   int motion_frames_ = 0, motion_ok_ = 0;
   double drift_error_m_ = -1, drift_distance_m_ = 0;
+  long removed_on_obstacle_ = 0, removed_on_ground_ = 0, kept_on_obstacle_ = 0;
 };
 
 double Median(std::vector<double> values);
