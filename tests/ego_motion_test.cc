@@ -1,0 +1,91 @@
+// Ego-motion on synthetic BEV sequences with known planar motion.
+#include <cmath>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "core/motion/ego_motion.h"
+#include "sim/scene/textures.h"
+
+namespace avm {
+namespace {
+
+// A textured ground seen by a car moving (dx, dy, dyaw) per frame: frame k is the
+// ground warped into the vehicle frame at pose k.
+std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, int frames) {
+  const cv::Mat texture = sim::MakeAsphaltTexture(5, 2048, 0.005);  // 10 m tile at 5 mm
+  cv::Mat bgr;
+  cv::cvtColor(texture, bgr, cv::COLOR_RGBA2BGR);
+  std::vector<cv::Mat> out;
+  double x = 0, y = 0, yaw = 0;
+  for (int k = 0; k < frames; ++k) {
+    // BEV pixel -> vehicle -> world -> texture pixel (texture centred on the world origin).
+    cv::Mat map_x(bev.size(), CV_32F), map_y(bev.size(), CV_32F);
+    for (int v = 0; v < bev.height_px(); ++v) {
+      for (int u = 0; u < bev.width_px(); ++u) {
+        const Eigen::Vector2d p = bev.VehicleFromPixel(Eigen::Vector2d(u, v));
+        const double wx = x + std::cos(yaw) * p.x() - std::sin(yaw) * p.y();
+        const double wy = y + std::sin(yaw) * p.x() + std::cos(yaw) * p.y();
+        map_x.at<float>(v, u) = static_cast<float>(1024 + wx / 0.005);
+        map_y.at<float>(v, u) = static_cast<float>(1024 + wy / 0.005);
+      }
+    }
+    cv::Mat frame;
+    cv::remap(bgr, frame, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_WRAP);
+    out.push_back(frame);
+    x += std::cos(yaw) * dx;
+    y += std::sin(yaw) * dx;
+    yaw += dyaw;
+  }
+  return out;
+}
+
+struct MotionCase {
+  const char* name;
+  double dx_m, dyaw_rad;
+  friend void PrintTo(const MotionCase& c, std::ostream* os) { *os << c.name; }
+};
+
+class EgoMotionKnown : public testing::TestWithParam<MotionCase> {};
+
+TEST_P(EgoMotionKnown, RecoversThePlanarMotion) {
+  const MotionCase& c = GetParam();
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const auto frames = Sequence(bev, c.dx_m, c.dyaw_rad, 8);
+  const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  for (ObstacleFilter filter : {ObstacleFilter::kMotionField, ObstacleFilter::kHistogram}) {
+    EgoMotionOptions options;
+    options.filter = filter;
+    EgoMotionEstimator estimator(bev, options);
+    EXPECT_EQ(estimator.Process(frames[0], unknown).status, StageStatus::kUnavailable);  // no history yet
+    for (size_t k = 1; k < frames.size(); ++k) {
+      const EgoMotionResult r = estimator.Process(frames[k], unknown);
+      ASSERT_EQ(r.status, StageStatus::kOk) << c.name << " frame " << k << ": " << r.reason;
+      // The truth step in the previous vehicle frame is (dx, 0, dyaw).
+      EXPECT_NEAR(r.motion.dx_m, c.dx_m, 0.002) << c.name << " frame " << k;
+      EXPECT_NEAR(r.motion.dy_m, 0.0, 0.002) << c.name << " frame " << k;
+      EXPECT_NEAR(r.motion.dyaw_rad, c.dyaw_rad, 0.0005) << c.name << " frame " << k;
+      EXPECT_GE(r.inliers, 20);
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Cases, EgoMotionKnown,
+                         testing::Values(MotionCase{"standing", 0.0, 0.0}, MotionCase{"forward_10cm", 0.10, 0.0},
+                                         MotionCase{"reverse_5cm", -0.05, 0.0},
+                                         MotionCase{"turning", 0.08, 1.5 * M_PI / 180}),
+                         [](const testing::TestParamInfo<MotionCase>& info) { return std::string(info.param.name); });
+
+TEST(EgoMotion, FeaturelessGroundHasNoAnswer) {
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const cv::Mat flat(bev.size(), CV_8UC3, cv::Scalar(120, 120, 118));
+  const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  EgoMotionEstimator estimator(bev, EgoMotionOptions{});
+  for (int k = 0; k < 4; ++k) {
+    const EgoMotionResult r = estimator.Process(flat, unknown);
+    EXPECT_EQ(r.status, StageStatus::kUnavailable) << r.reason;
+  }
+}
+
+}  // namespace
+}  // namespace avm
