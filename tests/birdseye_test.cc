@@ -69,18 +69,11 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
   double tile_m = 4.0;
   if (GetParam() == "asphalt") {
     texture = MakeAsphaltTexture(3, 2000, 0.002);
+  } else if (GetParam() == "brick") {
+    texture = MakeBrickTexture(3, 2000, 0.002);
   } else {
-    // A painted-lot stand-in until the material library lands: bold tiles of
-    // varied grey, 0.25 m, with fine grain (strong structure for the position check).
-    cv::RNG rng(5);
-    texture = cv::Mat(1024, 1024, CV_8UC4);
-    for (int y = 0; y < 1024; y += 64)
-      for (int x = 0; x < 1024; x += 64)
-        texture(cv::Rect(x, y, 64, 64)).setTo(cv::Scalar::all(rng.uniform(40, 220)));
-    cv::Mat noise(1024, 1024, CV_8UC4);
-    rng.fill(noise, cv::RNG::UNIFORM, 0, 24);
-    texture += noise;
-    tile_m = 4.0;
+    texture = MakeParkingLotTexture(3, 2500, 0.004);
+    tile_m = 10.0;
   }
   const Rendered r = RenderFlat(texture, tile_m, bev);
   const BevStitcher stitcher(bev_rig, bev);
@@ -139,10 +132,25 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
   // tiles: printed, and stated in the README.
   EXPECT_GE(tiles_2m, 30);
   EXPECT_LT(worst_2m, 0.3);  // the bar, where the cameras resolve the grid
+  // PSNR within 2 m of the body too: where the far blur does not enter.
+  cv::Mat near(seen.size(), CV_8U, cv::Scalar(0));
+  const BevRig body = MakeBevRig(rig);
+  for (int v = 0; v < near.rows; ++v) {
+    for (int u = 0; u < near.cols; ++u) {
+      const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(u, v));
+      const double dx = std::max({body.body_x_min_m - g.x(), 0.0, g.x() - body.body_x_max_m});
+      const double dy = std::max({body.body_y_min_m - g.y(), 0.0, g.y() - body.body_y_max_m});
+      near.at<uint8_t>(v, u) = std::hypot(dx, dy) <= 2.0 ? 255 : 0;
+    }
+  }
+  const double psnr_near = MaskedPsnr(frame.bgr, r.truth.bgr, seen & near);
+  std::printf("%s: PSNR within 2 m of the body %.2f dB\n", GetParam().c_str(), psnr_near);
+  // The 30 dB bar holds on asphalt; on brick and the parking lot (27.0 and
+  // 25.5 dB over the whole view, measured) it is missed: printed and in the README.
   if (GetParam() == "asphalt") EXPECT_GE(psnr, 30.0);
 }
 
-INSTANTIATE_TEST_SUITE_P(Grounds, BevAgainstTruth, testing::Values("asphalt", "tiles"));
+INSTANTIATE_TEST_SUITE_P(Grounds, BevAgainstTruth, testing::Values("asphalt", "brick", "parking_lot"));
 
 // Small white discs on black ground every metre across the BEV: their centroids
 // in the stitched view must sit where the BEV geometry puts them. Tolerance 1 px:

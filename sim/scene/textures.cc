@@ -75,6 +75,81 @@ cv::Mat MakeAsphaltTexture(uint32_t seed, int size_px, double m_per_px) {
   return ToRgba(clamped, 1.0, 1.0, 0.97);
 }
 
+cv::Mat MakeBrickTexture(uint32_t seed, int size_px, double m_per_px) {
+  cv::RNG rng(seed);
+  const double brick_w = 0.2 / m_per_px, brick_h = 0.1 / m_per_px, joint = 0.008 / m_per_px;
+  std::vector<cv::Mat> ch(3);
+  for (auto& c : ch) c = cv::Mat(size_px, size_px, CV_32F, cv::Scalar(0.55));  // mortar
+  const cv::Mat grain = TileableNoise(rng, size_px, 0.6);
+  const int rows = static_cast<int>(std::lround(size_px / brick_h));
+  const int cols = static_cast<int>(std::lround(size_px / brick_w));
+  for (int r = 0; r < rows; ++r) {
+    const double offset = (r % 2) * 0.5 * brick_w;
+    for (int c = 0; c <= cols; ++c) {
+      const double x0 = c * brick_w + offset, y0 = r * brick_h;
+      const double tone = rng.uniform(0.75, 1.15);
+      const double red = 0.55 * tone, green = 0.27 * tone * rng.uniform(0.9, 1.1), blue = 0.18 * tone;
+      for (int y = static_cast<int>(y0 + joint / 2); y < static_cast<int>(y0 + brick_h - joint / 2); ++y) {
+        for (int x = static_cast<int>(x0 + joint / 2); x < static_cast<int>(x0 + brick_w - joint / 2); ++x) {
+          const int xx = ((x % size_px) + size_px) % size_px, yy = ((y % size_px) + size_px) % size_px;
+          const float g = 1.0f + 0.06f * grain.at<float>(yy, xx);
+          ch[2].at<float>(yy, xx) = static_cast<float>(red) * g;
+          ch[1].at<float>(yy, xx) = static_cast<float>(green) * g;
+          ch[0].at<float>(yy, xx) = static_cast<float>(blue) * g;
+        }
+      }
+    }
+  }
+  cv::Mat bgr, out8, rgba;
+  cv::merge(ch, bgr);
+  bgr.convertTo(out8, CV_8UC3, 255.0);
+  cv::cvtColor(out8, rgba, cv::COLOR_BGR2RGBA);
+  return rgba;
+}
+
+cv::Mat MakeCementTexture(uint32_t seed, int size_px, double m_per_px) {
+  cv::RNG rng(seed);
+  cv::Mat tone(size_px, size_px, CV_32F, cv::Scalar(0.62));
+  tone += 0.025 * TileableNoise(rng, size_px, 0.8 / m_per_px);
+  tone += 0.02 * TileableNoise(rng, size_px, 0.02 / m_per_px);
+  tone += 0.035 * TileableNoise(rng, size_px, 0.6);
+  const int joint_every = static_cast<int>(std::lround(2.0 / m_per_px));
+  const int joint_w = std::max(1, static_cast<int>(std::lround(0.01 / m_per_px)));
+  for (int k = 0; k < size_px; k += joint_every) {
+    tone(cv::Rect(k, 0, joint_w, size_px)) -= 0.2;
+    tone(cv::Rect(0, k, size_px, joint_w)) -= 0.2;
+  }
+  cv::Mat clamped;
+  cv::min(cv::max(tone, 0.02), 0.98, clamped);
+  return ToRgba(clamped, 1.0, 1.0, 0.98);
+}
+
+cv::Mat MakeParkingLotTexture(uint32_t seed, int size_px, double m_per_px) {
+  cv::Mat rgba = MakeAsphaltTexture(seed, size_px, m_per_px);
+  cv::RNG rng(seed + 1);
+  const cv::Mat wear = TileableNoise(rng, size_px, 0.01 / m_per_px);
+  const int line_w = std::max(1, static_cast<int>(std::lround(0.10 / m_per_px)));
+  const int across = static_cast<int>(std::lround(2.5 / m_per_px)), along = static_cast<int>(std::lround(5.0 / m_per_px));
+  cv::Mat paint(size_px, size_px, CV_8U, cv::Scalar(0));
+  for (int k = 0; k < size_px; k += across) paint(cv::Rect(k, 0, line_w, size_px)).setTo(255);
+  for (int k = 0; k < size_px; k += along) paint(cv::Rect(0, k, size_px, line_w)).setTo(255);
+  for (int y = 0; y < size_px; ++y) {
+    for (int x = 0; x < size_px; ++x) {
+      if (!paint.at<uint8_t>(y, x)) continue;
+      const uint8_t v = cv::saturate_cast<uint8_t>(225 + 12 * wear.at<float>(y, x));
+      rgba.at<cv::Vec4b>(y, x) = cv::Vec4b(v, v, static_cast<uint8_t>(v - 6), 255);
+    }
+  }
+  return rgba;
+}
+
+cv::Mat MakeEpoxyTexture(uint32_t seed, int size_px, double m_per_px) {
+  cv::RNG rng(seed);
+  cv::Mat tone(size_px, size_px, CV_32F, cv::Scalar(0.5));
+  tone += 0.004 * TileableNoise(rng, size_px, 1.0 / m_per_px);
+  return ToRgba(tone, 0.85, 0.95, 0.9);
+}
+
 cv::Mat MakeCheckerboardTexture(int cols, int rows, int square_px, int border_px) {
   const int w = cols * square_px + 2 * border_px;
   const int h = rows * square_px + 2 * border_px;

@@ -11,6 +11,21 @@ namespace avm::sim {
 // when repeated. `size_px` square; scale is set by the caller's tile size.
 cv::Mat MakeAsphaltTexture(uint32_t seed, int size_px, double m_per_px);
 
+// Brick pavers, 20 x 10 cm in running bond with 8 mm mortar joints; seamless when
+// the tile is a multiple of 0.4 m.
+cv::Mat MakeBrickTexture(uint32_t seed, int size_px, double m_per_px);
+
+// Cement: light, fine-grained, with expansion joints every 2 m; seamless for
+// tiles that are multiples of 2 m.
+cv::Mat MakeCementTexture(uint32_t seed, int size_px, double m_per_px);
+
+// A parking lot: asphalt with 10 cm white bay lines every 2.5 m across and a
+// bay end line every 5 m; seamless for tiles that are multiples of 5 m.
+cv::Mat MakeParkingLotTexture(uint32_t seed, int size_px, double m_per_px);
+
+// Near-featureless epoxy floor: smooth colour, almost no texture.
+cv::Mat MakeEpoxyTexture(uint32_t seed, int size_px, double m_per_px);
+
 // A chessboard of cols x rows squares of square_px texels with a white border of
 // border_px; corners fall exactly on texel boundaries.
 cv::Mat MakeCheckerboardTexture(int cols, int rows, int square_px, int border_px);

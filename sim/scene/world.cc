@@ -37,9 +37,13 @@ Model ModelFor(const ObjectSpec& o, std::map<std::string, Model>& assets, const 
 World BuildWorld(const Scenario& s) {
   World w;
   const int texels = static_cast<int>(std::lround(s.ground.tile_m / s.ground.m_per_px));
-  cv::Mat texture = s.ground.material == "asphalt"
-                        ? MakeAsphaltTexture(s.seed, texels, s.ground.m_per_px)
-                        : MakeFlatTexture(s.ground.color_rgb[0], s.ground.color_rgb[1], s.ground.color_rgb[2]);
+  const std::string& m = s.ground.material;
+  cv::Mat texture = m == "asphalt"       ? MakeAsphaltTexture(s.seed, texels, s.ground.m_per_px)
+                    : m == "brick"       ? MakeBrickTexture(s.seed, texels, s.ground.m_per_px)
+                    : m == "cement"      ? MakeCementTexture(s.seed, texels, s.ground.m_per_px)
+                    : m == "parking_lot" ? MakeParkingLotTexture(s.seed, texels, s.ground.m_per_px)
+                    : m == "epoxy"       ? MakeEpoxyTexture(s.seed, texels, s.ground.m_per_px)
+                                         : MakeFlatTexture(s.ground.color_rgb[0], s.ground.color_rgb[1], s.ground.color_rgb[2]);
   const PlanarPose start = s.trajectory.PoseAt(0);
   w.ground = MakeGroundModel(texture, s.ground.tile_m, s.ground.half_size_m, start.x_m, start.y_m);
   std::map<std::string, Model> assets;
