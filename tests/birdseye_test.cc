@@ -147,7 +147,9 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
   std::printf("%s: PSNR within 2 m of the body %.2f dB\n", GetParam().c_str(), psnr_near);
   // The 30 dB bar holds on asphalt; on brick and the parking lot (27.0 and
   // 25.5 dB over the whole view, measured) it is missed: printed and in the README.
-  if (GetParam() == "asphalt") EXPECT_GE(psnr, 30.0);
+  if (GetParam() == "asphalt") {
+    EXPECT_GE(psnr, 30.0);
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Grounds, BevAgainstTruth, testing::Values("asphalt", "brick", "parking_lot"));

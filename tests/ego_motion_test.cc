@@ -74,7 +74,7 @@ INSTANTIATE_TEST_SUITE_P(Cases, EgoMotionKnown,
                          testing::Values(MotionCase{"standing", 0.0, 0.0}, MotionCase{"forward_10cm", 0.10, 0.0},
                                          MotionCase{"reverse_5cm", -0.05, 0.0},
                                          MotionCase{"turning", 0.08, 1.5 * M_PI / 180}),
-                         [](const testing::TestParamInfo<MotionCase>& info) { return std::string(info.param.name); });
+                         [](const testing::TestParamInfo<MotionCase>& param_info) { return std::string(param_info.param.name); });
 
 TEST(EgoMotion, FeaturelessGroundHasNoAnswer) {
   const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);

@@ -20,7 +20,7 @@ TEST(BevGeometry, PixelsAndMetresRoundTrip) {
   const Eigen::Vector2d corner = g.VehicleFromPixel({-0.5, -0.5});
   EXPECT_NEAR(corner.x(), g.x_max_m, 1e-12);
   EXPECT_NEAR(corner.y(), g.y_max_m, 1e-12);
-  for (const Eigen::Vector2d p : {Eigen::Vector2d(3.3, -1.2), Eigen::Vector2d(-2.0, 4.9)}) {
+  for (const Eigen::Vector2d& p : {Eigen::Vector2d(3.3, -1.2), Eigen::Vector2d(-2.0, 4.9)}) {
     EXPECT_LT((g.VehicleFromPixel(g.PixelFromVehicle(p)) - p).norm(), 1e-12);
   }
 }

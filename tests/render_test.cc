@@ -215,7 +215,9 @@ TEST(Renderer, DistanceAndIdBuffersAreExact) {
     EXPECT_EQ(id_mismatch, 0) << CameraName(id);
     std::printf("%s: %d ground pixels, worst distance error %.2e m; %d sphere pixels, worst %.2e m\n", CameraName(id),
                 ground, worst_ground, sphere, worst_sphere);
-    if (sphere > 0) EXPECT_LT(worst_sphere, 0.005) << CameraName(id);
+    if (sphere > 0) {
+      EXPECT_LT(worst_sphere, 0.005) << CameraName(id);
+    }
   }
 }
 
@@ -278,7 +280,7 @@ TEST(Renderer, SameScenarioRendersTheSameBytes) {
   // And the scene is not empty: cones and the crate show up in the id buffers.
   int object_pixels = 0;
   for (const CameraImages& img : a) {
-    object_pixels += cv::countNonZero(img.instance_id != kGroundId & img.instance_id != kSkyId);
+    object_pixels += cv::countNonZero((img.instance_id != kGroundId) & (img.instance_id != kSkyId));
   }
   EXPECT_GT(object_pixels, 1000);
 }

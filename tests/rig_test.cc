@@ -87,7 +87,7 @@ INSTANTIATE_TEST_SUITE_P(
         BadRigCase{"fov", "fov_deg: 190\\.", "fov_deg: 400.", "front.fov_deg: must be in (0, 360]"},
         BadRigCase{"not_monotonic", "(dist_coeffs: !!opencv-matrix\\n      rows: 4\\n      cols: 1\\n      dt: d\\n      data: \\[ )2\\.9999999999999999e-02", "$01-0.9", "distortion is not monotonic"},
         BadRigCase{"syntax", "%YAML:1.0", "%YAML:1.0\n{{{[", "not valid OpenCV YAML"}),
-    [](const testing::TestParamInfo<BadRigCase>& info) { return info.param.name; });
+    [](const testing::TestParamInfo<BadRigCase>& param_info) { return param_info.param.name; });
 
 TEST(Rig, MissingFileIsAnError) {
   EXPECT_THAT([] { LoadRig("/nonexistent/rig.yaml"); },

@@ -85,7 +85,7 @@ INSTANTIATE_TEST_SUITE_P(
         BadScenarioCase{"render_range", R"({"render": {"cube_face_px": 100000}})", "$.render.cube_face_px: must be in [0, 4096]"},
         BadScenarioCase{"sun", R"({"lighting": {"sun_elevation_deg": -10}})", "$.lighting.sun_elevation_deg: must be in (0, 90]"},
         BadScenarioCase{"integer", R"({"seed": 1.5})", "$.seed: expected an integer"}),
-    [](const testing::TestParamInfo<BadScenarioCase>& info) { return info.param.name; });
+    [](const testing::TestParamInfo<BadScenarioCase>& param_info) { return param_info.param.name; });
 
 TEST(Scenario, MissingFileIsAnError) {
   EXPECT_THAT([] { LoadScenario("/nonexistent/scene.json"); },

@@ -102,7 +102,7 @@ class HomographyGroundProjector final : public GroundProjector {
     const double cu = (kCarX0 + kCarX1) / 2.0 - 0.5 - g.y() / kCanvasMPerPx;
     const double cv_ = (kCarY0 + kCarY1) / 2.0 - 0.5 - g.x() / kCanvasMPerPx;
     // Canvas pixel -> this camera's tile pixel (the project rotates side and back tiles).
-    double tu, tv;
+    double tu = 0, tv = 0;
     switch (id_) {
       case CameraId::kFront:
         if (cv_ >= kCarY0) return std::nullopt;

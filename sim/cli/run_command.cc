@@ -264,10 +264,13 @@ int Merge(const std::vector<std::string>& dirs) {
   std::vector<Verdict> verdicts;
   for (const std::string& d : dirs) {
     std::vector<fs::path> files;
-    if (fs::exists(fs::path(d) / "metrics.json")) files.push_back(fs::path(d) / "metrics.json");
-    else if (fs::is_directory(d))
-      for (const auto& e : fs::directory_iterator(d))
+    if (fs::exists(fs::path(d) / "metrics.json")) {
+      files.push_back(fs::path(d) / "metrics.json");
+    } else if (fs::is_directory(d)) {
+      for (const auto& e : fs::directory_iterator(d)) {
         if (fs::exists(e.path() / "metrics.json")) files.push_back(e.path() / "metrics.json");
+      }
+    }
     if (files.empty()) throw std::runtime_error(d + ": no metrics.json here or one level down");
     std::sort(files.begin(), files.end());
     for (const fs::path& f : files) {
