@@ -151,12 +151,8 @@ Trajectory ReadTrajectory(const JsonReader& r) {
 }  // namespace
 
 Eigen::Isometry3d ObjectSpec::WorldFromObjectAt(double t) const {
-  auto scaled = [&](const Pose6& p) {
-    Eigen::Isometry3d m = ToIsometry(p);
-    return m;
-  };
-  if (keyframes.size() == 1 || t <= keyframes.front().t_s) return scaled(keyframes.front().world_from_object);
-  if (t >= keyframes.back().t_s) return scaled(keyframes.back().world_from_object);
+  if (keyframes.size() == 1 || t <= keyframes.front().t_s) return ToIsometry(keyframes.front().world_from_object);
+  if (t >= keyframes.back().t_s) return ToIsometry(keyframes.back().world_from_object);
   size_t i = 1;
   while (keyframes[i].t_s < t) ++i;
   const Keyframe& a = keyframes[i - 1];
