@@ -25,7 +25,7 @@ const Frames& Drive() {
     const sim::World world = sim::BuildWorld(s);
     auto context = sim::CreateOsMesaContext();
     sim::Renderer renderer(*context, world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
-    f.geometry = sim::DefaultBev(s.rig);
+    f.geometry = DefaultBev(s.rig);
     const BevStitcher stitcher(MakeBevRig(s.rig), f.geometry);
     for (int i = 0; i < 24; ++i) {
       const double t = s.FrameTime(i);

@@ -25,7 +25,7 @@ std::array<cv::Mat, 4> Frames(const Rig& rig) {
 void BM_StitchPacked(benchmark::State& state) {
   cv::setNumThreads(1);
   const Rig rig = DefaultRig();
-  const BevStitcher stitcher(MakeBevRig(rig), sim::DefaultBev(rig));
+  const BevStitcher stitcher(MakeBevRig(rig), DefaultBev(rig));
   const auto images = Frames(rig);
   BevFrame out;
   for (auto _ : state) {
@@ -90,7 +90,7 @@ Textbook MakeTextbook(const Rig& rig, const BevGeometry& bev) {
 void BM_StitchTextbook(benchmark::State& state) {
   cv::setNumThreads(1);
   const Rig rig = DefaultRig();
-  const Textbook t = MakeTextbook(rig, sim::DefaultBev(rig));
+  const Textbook t = MakeTextbook(rig, DefaultBev(rig));
   const auto images = Frames(rig);
   cv::Mat undistorted, warped, warped_f, acc, out;
   for (auto _ : state) {

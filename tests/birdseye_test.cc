@@ -25,6 +25,15 @@ struct Rendered {
   TopView truth;
 };
 
+// A general ego pose (off the origin, yawed) for the BEV tests.
+Eigen::Isometry3d GeneralEgoPose() {
+  Pose6 ego;
+  ego.x_m = 1.3;
+  ego.y_m = -0.7;
+  ego.yaw_rad = 0.3;
+  return ToIsometry(ego);
+}
+
 // One frame of flat textured ground, no objects, the car at a general pose.
 Rendered RenderFlat(const cv::Mat& texture, double tile_m, const BevGeometry& bev) {
   World world;
@@ -32,11 +41,7 @@ Rendered RenderFlat(const cv::Mat& texture, double tile_m, const BevGeometry& be
   const Rig rig = DefaultRig();
   LightingSpec light;
   Renderer renderer(Context(), world, rig, light, RendererOptions{});
-  Pose6 ego;
-  ego.x_m = 1.3;
-  ego.y_m = -0.7;
-  ego.yaw_rad = 0.3;
-  const Eigen::Isometry3d world_from_vehicle = ToIsometry(ego);
+  const Eigen::Isometry3d world_from_vehicle = GeneralEgoPose();
   Rendered r;
   const auto cams = renderer.RenderRig(world_from_vehicle, 0.0);
   for (int c = 0; c < 4; ++c) r.images[c] = cams[c].bgr;
@@ -96,7 +101,6 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
   // tiles are printed beside it.
   double worst = 0, worst_near = 0, worst_2m = 0;
   int tiles = 0, near_tiles = 0, tiles_2m = 0;
-  const BevRig bev_rig_for_body = MakeBevRig(rig);
   for (int y = 0; y + 100 <= a.rows; y += 100) {
     for (int x = 0; x + 100 <= a.cols; x += 100) {
       const cv::Rect tile(x, y, 100, 100);
@@ -107,15 +111,13 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
       ++tiles;
       const Eigen::Vector2d centre = bev.VehicleFromPixel(Eigen::Vector2d(x + 49.5, y + 49.5));
       double best = 0;  // image px per BEV px, the worse axis, best camera
-      for (const auto& cam : bev_rig_for_body.cameras) {
+      for (const auto& cam : bev_rig.cameras) {
         const auto p0 = cam->PixelOfGround(centre);
         const auto px = cam->PixelOfGround(centre + Eigen::Vector2d(bev.m_per_px, 0));
         const auto py = cam->PixelOfGround(centre + Eigen::Vector2d(0, bev.m_per_px));
         if (p0 && px && py) best = std::max(best, std::min((*px - *p0).norm(), (*py - *p0).norm()));
       }
-      const double dx = std::max({bev_rig_for_body.body_x_min_m - centre.x(), 0.0, centre.x() - bev_rig_for_body.body_x_max_m});
-      const double dy = std::max({bev_rig_for_body.body_y_min_m - centre.y(), 0.0, centre.y() - bev_rig_for_body.body_y_max_m});
-      if (std::hypot(dx, dy) <= 2.0) {
+      if (bev_rig.DistanceToBody(centre) <= 2.0) {
         worst_2m = std::max(worst_2m, std::hypot(shift.x, shift.y));
         ++tiles_2m;
       }
@@ -134,13 +136,9 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
   EXPECT_LT(worst_2m, 0.3);  // the issue's bar, where the cameras resolve the grid
   // PSNR within 2 m of the body too: where the far blur does not enter.
   cv::Mat near(seen.size(), CV_8U, cv::Scalar(0));
-  const BevRig body = MakeBevRig(rig);
   for (int v = 0; v < near.rows; ++v) {
     for (int u = 0; u < near.cols; ++u) {
-      const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(u, v));
-      const double dx = std::max({body.body_x_min_m - g.x(), 0.0, g.x() - body.body_x_max_m});
-      const double dy = std::max({body.body_y_min_m - g.y(), 0.0, g.y() - body.body_y_max_m});
-      near.at<uint8_t>(v, u) = std::hypot(dx, dy) <= 2.0 ? 255 : 0;
+      near.at<uint8_t>(v, u) = bev_rig.DistanceToBody(bev.VehicleFromPixel(Eigen::Vector2d(u, v))) <= 2.0 ? 255 : 0;
     }
   }
   const double psnr_near = MaskedPsnr(frame.bgr, r.truth.bgr, seen & near);
@@ -162,21 +160,14 @@ INSTANTIATE_TEST_SUITE_P(Grounds, BevAgainstTruth, testing::Values("asphalt", "b
 TEST(BevGeometryCheck, MarkersLandWhereTheGeometrySays) {
   const Rig rig = DefaultRig();
   const BevGeometry bev = DefaultBev(rig);
-  Pose6 ego;
-  ego.x_m = 1.3;
-  ego.y_m = -0.7;
-  ego.yaw_rad = 0.3;
-  const Eigen::Isometry3d world_from_vehicle = ToIsometry(ego);
+  const Eigen::Isometry3d world_from_vehicle = GeneralEgoPose();
   World world;
   world.ground = MakeGroundModel(cv::Mat(4, 4, CV_8UC4, cv::Scalar(0, 0, 0, 255)), 1.0, 60.0, 0, 0);
   std::vector<Eigen::Vector2d> spots;
   const BevRig bev_rig = MakeBevRig(rig);
   for (double x = bev.x_min_m + 0.37; x < bev.x_max_m - 0.2; x += 1.0) {
     for (double y = bev.y_min_m + 0.41; y < bev.y_max_m - 0.2; y += 1.0) {
-      if (x > bev_rig.body_x_min_m - 0.2 && x < bev_rig.body_x_max_m + 0.2 && y > bev_rig.body_y_min_m - 0.2 &&
-          y < bev_rig.body_y_max_m + 0.2) {
-        continue;
-      }
+      if (bev_rig.DistanceToBody({x, y}) < 0.2) continue;
       spots.emplace_back(x, y);
       ObjectSpec o;
       o.id = static_cast<int>(spots.size());

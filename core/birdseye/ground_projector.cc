@@ -1,5 +1,6 @@
 #include "core/birdseye/ground_projector.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <stdexcept>
@@ -153,6 +154,20 @@ std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfGround(const Eigen::Ve
   return camera_.lens.Project(p);
 }
 
+bool BevRig::InBody(const Eigen::Vector2d& g) const {
+  return g.x() >= body_x_min_m && g.x() <= body_x_max_m && g.y() >= body_y_min_m && g.y() <= body_y_max_m;
+}
+
+double BevRig::DistanceToBody(const Eigen::Vector2d& g) const {
+  const double dx = std::max({body_x_min_m - g.x(), 0.0, g.x() - body_x_max_m});
+  const double dy = std::max({body_y_min_m - g.y(), 0.0, g.y() - body_y_max_m});
+  return std::hypot(dx, dy);
+}
+
+BevGeometry DefaultBev(const Rig& rig) {
+  return BevGeometry::Centred(0.5 * (rig.vehicle.FrontX() + rig.vehicle.RearX()), 0.0, 10.0, 0.01);
+}
+
 BevRig MakeBevRig(const Rig& rig) {
   rig.Check();
   BevRig out;
@@ -161,7 +176,7 @@ BevRig MakeBevRig(const Rig& rig) {
   out.body_x_max_m = rig.vehicle.FrontX();
   out.body_y_min_m = -rig.vehicle.width_m / 2;
   out.body_y_max_m = rig.vehicle.width_m / 2;
-  out.default_bev = BevGeometry::Centred(0.5 * (rig.vehicle.FrontX() + rig.vehicle.RearX()), 0.0, 10.0, 0.01);
+  out.default_bev = DefaultBev(rig);
   return out;
 }
 

@@ -53,7 +53,14 @@ struct BevRig {
   double body_x_min_m = 0, body_x_max_m = 0, body_y_min_m = 0, body_y_max_m = 0;
   // A BEV geometry this rig is calibrated for (the default BEV of `process`).
   BevGeometry default_bev;
+
+  bool InBody(const Eigen::Vector2d& ground_in_vehicle) const;
+  // Distance from the footprint rectangle [m], 0 inside it.
+  double DistanceToBody(const Eigen::Vector2d& ground_in_vehicle) const;
 };
+
+// The default BEV of our rigs: 10 m x 10 m at 1 cm/px centred on the car body.
+BevGeometry DefaultBev(const Rig& rig);
 
 BevRig MakeBevRig(const Rig& rig);
 

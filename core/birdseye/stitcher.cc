@@ -32,13 +32,12 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
   options_.Check();
   const int w = bev_.width_px(), h = bev_.height_px();
   std::vector<Eigen::Vector2d> ground(static_cast<size_t>(w) * h);
-  cv::Mat body(h, w, CV_8U, cv::Scalar(0));
+  body_ = cv::Mat(h, w, CV_8U, cv::Scalar(0));
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {
       const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(u, v));
       ground[static_cast<size_t>(v) * w + u] = g;
-      body.at<uint8_t>(v, u) = g.x() >= rig.body_x_min_m && g.x() <= rig.body_x_max_m && g.y() >= rig.body_y_min_m &&
-                               g.y() <= rig.body_y_max_m;
+      body_.at<uint8_t>(v, u) = rig.InBody(g) ? 255 : 0;
     }
   }
   // Per camera: where it sees the ground, and the source pixel there.
@@ -76,7 +75,7 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     cv::copyMakeBorder(valid[c], padded, 1, 1, 1, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
     cv::distanceTransform(padded, distance[c], cv::DIST_L2, cv::DIST_MASK_5);
     distance[c] = distance[c](cv::Rect(1, 1, w, h)).clone();
-    coverage_[c] = valid[c] & (body == 0);
+    coverage_[c] = valid[c] & (body_ == 0);
     full_map_x_[c] = map_x[c];
     full_map_y_[c] = map_y[c];
     tables_[c].image_size = size;
@@ -84,8 +83,12 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
   unknown_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
   dominant_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
   std::array<std::vector<float>, 4> pack_x, pack_y;
-  std::array<cv::Mat, 4> sample_of;  // BEV pixel -> packed sample index per camera (-1 none)
-  for (int c = 0; c < 4; ++c) sample_of[c] = cv::Mat(h, w, CV_32S, cv::Scalar(-1));
+  // Appends camera c's source pixel for BEV pixel i to its packed table.
+  auto add_sample = [&](int c, int i) {
+    pack_x[c].push_back(reinterpret_cast<const float*>(map_x[c].data)[i]);
+    pack_y[c].push_back(reinterpret_cast<const float*>(map_y[c].data)[i]);
+    return static_cast<int32_t>(pack_x[c].size()) - 1;
+  };
   for (int i = 0; i < w * h; ++i) {
     int seen[4], n = 0;
     for (int c = 0; c < 4; ++c) {
@@ -97,47 +100,32 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     std::sort(seen, seen + n, [&](int a, int b) {
       return reinterpret_cast<const float*>(distance[a].data)[i] > reinterpret_cast<const float*>(distance[b].data)[i];
     });
-    n = std::min(n, 2);
-    for (int k = 0; k < n; ++k) {
-      const int c = seen[k];
-      reinterpret_cast<int32_t*>(sample_of[c].data)[i] = static_cast<int32_t>(pack_x[c].size());
-      pack_x[c].push_back(reinterpret_cast<const float*>(map_x[c].data)[i]);
-      pack_y[c].push_back(reinterpret_cast<const float*>(map_y[c].data)[i]);
-      tables_[c].bev_index.push_back(i);
+    double wa = 1.0;  // weight of seen[0]
+    if (n >= 2) {
+      const double da = reinterpret_cast<const float*>(distance[seen[0]].data)[i];
+      const double db = reinterpret_cast<const float*>(distance[seen[1]].data)[i];
+      wa = std::clamp(options_.blend == SeamBlend::kWeighted ? da / std::max(da + db, 1e-9)
+                                                             : 0.5 + (da - db) / options_.narrow_band_px,
+                      0.0, 1.0);
     }
-    if (n == 1) {
-      exclusive_[seen[0]].emplace_back(i, reinterpret_cast<int32_t*>(sample_of[seen[0]].data)[i]);
-      dominant_.data[i] = static_cast<uint8_t>(seen[0]);
-      continue;
+    dominant_.data[i] = static_cast<uint8_t>(wa >= 0.5 ? seen[0] : seen[1]);
+    uint16_t weight_a = static_cast<uint16_t>(std::lround(wa * 256));
+    if (weight_a == 0) {  // the second camera decides alone
+      std::swap(seen[0], seen[1]);
+      weight_a = 256;
     }
-    const double da = reinterpret_cast<const float*>(distance[seen[0]].data)[i];
-    const double db = reinterpret_cast<const float*>(distance[seen[1]].data)[i];
-    double wa = options_.blend == SeamBlend::kWeighted ? da / std::max(da + db, 1e-9)
-                                                       : 0.5 + (da - db) / options_.narrow_band_px;
-    wa = std::clamp(wa, 0.0, 1.0);
-    const uint16_t weight_a = static_cast<uint16_t>(std::lround(wa * 256));
-    if (weight_a == 0 || weight_a == 256) {  // one camera decides: no second sample
-      const int c = weight_a == 256 ? seen[0] : seen[1], other = weight_a == 256 ? seen[1] : seen[0];
-      exclusive_[c].emplace_back(i, reinterpret_cast<int32_t*>(sample_of[c].data)[i]);
-      dominant_.data[i] = static_cast<uint8_t>(c);
-      // Drop the other camera's sample again (it was the last one pushed for it).
-      if (reinterpret_cast<int32_t*>(sample_of[other].data)[i] == static_cast<int32_t>(pack_x[other].size()) - 1) {
-        pack_x[other].pop_back();
-        pack_y[other].pop_back();
-        tables_[other].bev_index.pop_back();
-        reinterpret_cast<int32_t*>(sample_of[other].data)[i] = -1;
-      }
+    if (weight_a == 256) {  // one camera: no second sample
+      exclusive_[seen[0]].emplace_back(i, add_sample(seen[0], i));
       continue;
     }
     Overlap o;
     o.bev_index = i;
     o.cam_a = static_cast<uint8_t>(seen[0]);
     o.cam_b = static_cast<uint8_t>(seen[1]);
-    o.sample_a = reinterpret_cast<int32_t*>(sample_of[seen[0]].data)[i];
-    o.sample_b = reinterpret_cast<int32_t*>(sample_of[seen[1]].data)[i];
+    o.sample_a = add_sample(seen[0], i);
+    o.sample_b = add_sample(seen[1], i);
     o.weight_a = weight_a;
     overlaps_.push_back(o);
-    dominant_.data[i] = static_cast<uint8_t>(wa >= 0.5 ? seen[0] : seen[1]);
   }
   for (int c = 0; c < 4; ++c) {
     const size_t count = pack_x[c].size();

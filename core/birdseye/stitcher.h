@@ -73,13 +73,14 @@ class BevStitcher {
   const cv::Mat& dominant_camera() const { return dominant_; }
   // Per camera, 255 where it sees the ground (before blending).
   const std::array<cv::Mat, 4>& coverage() const { return coverage_; }
+  // 255 on the car's footprint.
+  const cv::Mat& body_mask() const { return body_; }
 
  private:
   struct CameraTable {
     cv::Size image_size;
-    cv::Mat map_xy, map_frac;       // packed fixed-point remap tables (1024 columns)
-    std::vector<int32_t> bev_index;  // BEV pixel of each packed sample
-    mutable cv::Mat samples;         // per-frame remap output, same packing
+    cv::Mat map_xy, map_frac;  // packed fixed-point remap tables (1024 columns)
+    mutable cv::Mat samples;   // per-frame remap output, same packing
   };
   struct Overlap {
     int32_t bev_index;
@@ -98,6 +99,7 @@ class BevStitcher {
   std::vector<Overlap> overlaps_;
   cv::Mat unknown_;
   cv::Mat dominant_;
+  cv::Mat body_;
   std::array<cv::Mat, 4> coverage_;
   std::array<cv::Mat, 4> full_map_x_, full_map_y_;  // per camera over the whole BEV, -1 where unseen
 };

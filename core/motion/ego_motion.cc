@@ -66,13 +66,12 @@ void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
 
 Motion2 EgoMotionEstimator::MotionFromPixels(const cv::Matx23d& a) const {
   // Pixels -> vehicle metres is affine: x = x_max - (v + 0.5) m, y = y_max - (u + 0.5) m.
-  auto to_vehicle = [&](const Eigen::Vector2d& px) { return bev_.VehicleFromPixel(px); };
   auto apply = [&](const Eigen::Vector2d& p) {
     return Eigen::Vector2d(a(0, 0) * p.x() + a(0, 1) * p.y() + a(0, 2), a(1, 0) * p.x() + a(1, 1) * p.y() + a(1, 2));
   };
   // Map the vehicle origin and a point 1 m ahead of the current frame into the previous frame.
   const Eigen::Vector2d o_px = bev_.PixelFromVehicle({0, 0}), f_px = bev_.PixelFromVehicle({1, 0});
-  const Eigen::Vector2d o_prev = to_vehicle(apply(o_px)), f_prev = to_vehicle(apply(f_px));
+  const Eigen::Vector2d o_prev = bev_.VehicleFromPixel(apply(o_px)), f_prev = bev_.VehicleFromPixel(apply(f_px));
   Motion2 m;
   m.dx_m = o_prev.x();
   m.dy_m = o_prev.y();

@@ -16,7 +16,6 @@ const char* StatusName(StageStatus status) {
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
     : options_(options), stitcher_(rig, bev, options.stitch), motion_(bev, options.motion) {
   options_.Check();
-  for (int c = 0; c < 4; ++c) sizes_[c] = rig.cameras[c]->image_size();
 }
 
 FrameResult Pipeline::Process(const FrameInput& input) {

@@ -58,7 +58,6 @@ class Pipeline {
   Motion2 last_step_;
   std::array<cv::Vec3d, 4> last_gains_;  // seeds the next frame's gain solve
   bool have_gains_ = false;
-  std::array<cv::Size, 4> sizes_;
 };
 
 }  // namespace avm

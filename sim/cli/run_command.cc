@@ -55,6 +55,19 @@ std::vector<std::string> Shard(const std::vector<std::string>& all, const std::s
   return out;
 }
 
+// One line of results.jsonl: the pipeline's output for a frame.
+nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
+  nlohmann::json gains = nlohmann::json::array();
+  for (const cv::Vec3d& g : r.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});
+  const EgoMotionResult& m = r.motion;
+  return {{"frame", frame},
+          {"t_s", t_s},
+          {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
+          {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
+                      {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
+                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"ms", m.ms}}}};
+}
+
 void WriteAtomically(const fs::path& path, const std::string& text) {
   const fs::path tmp = path.string() + ".tmp";
   {
@@ -102,6 +115,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   if (args.motion_filter == "histogram") pipeline_options.motion.filter = ObstacleFilter::kHistogram;
   else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
   Pipeline pipeline(bev_rig, bev, pipeline_options);
+  // In kMotionField mode, what the filter removes is what RANSAC rejects.
+  const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
   const BevRig truth_body = MakeBevRig(scenario.rig);
 
   SaveRig(scenario.rig, (dir / "rig.yaml").string());
@@ -113,7 +128,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                 << ", placed at the first truth pose (evaluation only): t tx ty tz qx qy qz qw\n";
   Eigen::Isometry3d previous_truth = Eigen::Isometry3d::Identity(), first_truth = Eigen::Isometry3d::Identity();
   double travelled_m = 0;
-  Eigen::Isometry3d last_estimate = Eigen::Isometry3d::Identity(), last_truth = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d estimate = Eigen::Isometry3d::Identity();  // the last frame's, placed at the first truth pose
   if (args.save_bev) fs::create_directories(dir / "bev");
   cv::VideoWriter video((dir / "bev.mp4").string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), scenario.frame_rate_hz,
                         bev.size());
@@ -156,9 +171,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                      {"truth_dx_m", truth_step.x_m}, {"truth_dy_m", truth_step.y_m}, {"truth_dyaw_rad", truth_step.yaw_rad}};
     }
     previous_truth = world_from_vehicle;
-    // Per-feature truth for the obstacle filter (in kMotionField mode, what the
-    // filter removes is what RANSAC rejects).
-    const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
+    // Per-feature truth for the obstacle filter.
     for (const TrackedFeature& feature : result.motion.features) {
       const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
       if (p.x < 0 || p.y < 0 || p.x >= m.off_ground.cols || p.y >= m.off_ground.rows) continue;
@@ -166,28 +179,14 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       const bool removed = histogram ? feature.removed_by_filter : !feature.inlier;
       metrics.AddFilterOutcome(on_obstacle, removed);
     }
-    const Eigen::Isometry3d estimate = first_truth * result.odometry_from_vehicle;
+    estimate = first_truth * result.odometry_from_vehicle;
     estimate_file << TumLine(t, estimate) << "\n";
-    last_estimate = estimate;
-    last_truth = world_from_vehicle;
     eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
                                 {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval}}
                      .dump()
               << "\n";
     report.t_s.push_back(t);
-    nlohmann::json gains = nlohmann::json::array();
-    for (const cv::Vec3d& g : result.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});
-    results_file << nlohmann::json{{"frame", f},
-                                   {"t_s", t},
-                                   {"bev", {{"status", StatusName(result.bev.status)}, {"reason", result.bev.reason},
-                                            {"ms", result.bev.ms}, {"gains_bgr", gains}}},
-                                   {"motion", {{"status", StatusName(result.motion.status)}, {"reason", result.motion.reason},
-                                               {"dx_m", result.motion.motion.dx_m}, {"dy_m", result.motion.motion.dy_m},
-                                               {"dyaw_rad", result.motion.motion.dyaw_rad}, {"tracked", result.motion.tracked},
-                                               {"after_fb", result.motion.after_fb}, {"after_filter", result.motion.after_filter},
-                                               {"inliers", result.motion.inliers}, {"ms", result.motion.ms}}}}
-                        .dump()
-                 << "\n";
+    results_file << ResultJson(f, t, result).dump() << "\n";
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
     tum_file << TumLine(t, world_from_vehicle) << "\n";
     video.write(result.bev.frame.bgr);
@@ -200,7 +199,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     bar.Update(f + 1);
   }
   video.release();
-  metrics.SetDrift((last_estimate.translation() - last_truth.translation()).head<2>().norm(), travelled_m);
+  metrics.SetDrift((estimate.translation() - previous_truth.translation()).head<2>().norm(), travelled_m);
   verdict.values = metrics.Values();
   report.frames = metrics.frames();
   report.values = verdict.values;

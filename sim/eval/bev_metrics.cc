@@ -31,18 +31,9 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
   const double mean_mse = (mse[0] + mse[1] + mse[2]) / 3.0;
   m.psnr_db = cv::countNonZero(mask) > 0 ? 10.0 * std::log10(255.0 * 255.0 / std::max(mean_mse, 1e-12)) : 0.0;
   // Seen fraction outside the footprint.
-  int outside = 0, outside_seen = 0;
-  for (int v = 0; v < seen.rows; ++v) {
-    for (int u = 0; u < seen.cols; ++u) {
-      const Eigen::Vector2d g = geometry.VehicleFromPixel(Eigen::Vector2d(u, v));
-      const bool body = g.x() >= rig.body_x_min_m && g.x() <= rig.body_x_max_m && g.y() >= rig.body_y_min_m &&
-                        g.y() <= rig.body_y_max_m;
-      if (body) continue;
-      ++outside;
-      outside_seen += seen.at<uint8_t>(v, u) != 0;
-    }
-  }
-  m.seen_fraction = outside > 0 ? static_cast<double>(outside_seen) / outside : 0.0;
+  const cv::Mat outside = stitcher.body_mask() == 0;
+  const int outside_px = cv::countNonZero(outside);
+  m.seen_fraction = outside_px > 0 ? static_cast<double>(cv::countNonZero(seen & outside)) / outside_px : 0.0;
   // Position: phase correlation per tile near the body, tiles fully seen ground.
   cv::Mat a, b;
   cv::cvtColor(bev.bgr, a, cv::COLOR_BGR2GRAY);
@@ -57,9 +48,7 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
       const cv::Rect tile(x, y, t, t);
       if (cv::countNonZero(mask(tile)) < t * t) continue;
       const Eigen::Vector2d c = geometry.VehicleFromPixel(Eigen::Vector2d(x + 0.5 * t - 0.5, y + 0.5 * t - 0.5));
-      const double dx = std::max({rig.body_x_min_m - c.x(), 0.0, c.x() - rig.body_x_max_m});
-      const double dy = std::max({rig.body_y_min_m - c.y(), 0.0, c.y() - rig.body_y_max_m});
-      if (std::hypot(dx, dy) > options.near_m) continue;
+      if (rig.DistanceToBody(c) > options.near_m) continue;
       const cv::Point2d shift = cv::phaseCorrelate(a(tile), b(tile), window);
       m.worst_tile_shift_px = std::max(m.worst_tile_shift_px, std::hypot(shift.x, shift.y));
       ++m.tiles;

@@ -42,8 +42,6 @@ class ScenarioMetrics {
   // Obstacle filter against per-feature truth: a feature is on an obstacle when
   // the BEV pixel under it does not show clean ground.
   void AddFilterOutcome(bool on_obstacle, bool removed);
-  const std::vector<double>& motion_trans_error() const { return trans_err_; }
-  const std::vector<double>& motion_t() const { return motion_t_; }
   // Metric name -> value, for every known metric that has data.
   std::map<std::string, double> Values() const;
   int frames() const { return static_cast<int>(psnr_.size()); }
@@ -53,7 +51,7 @@ class ScenarioMetrics {
  private:
   std::vector<double> psnr_, shift_, seen_, ms_;
   int ok_ = 0;
-  std::vector<double> trans_err_, yaw_err_, motion_ms_, motion_t_;
+  std::vector<double> trans_err_, yaw_err_, motion_ms_;
   int motion_frames_ = 0, motion_ok_ = 0;
   double drift_error_m_ = -1, drift_distance_m_ = 0;
   long removed_on_obstacle_ = 0, removed_on_ground_ = 0, kept_on_obstacle_ = 0;

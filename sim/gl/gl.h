@@ -42,7 +42,6 @@
   X(PFNGLNAMEDFRAMEBUFFERDRAWBUFFERSPROC, glNamedFramebufferDrawBuffers) \
   X(PFNGLNAMEDFRAMEBUFFERRENDERBUFFERPROC, glNamedFramebufferRenderbuffer) \
   X(PFNGLNAMEDFRAMEBUFFERTEXTUREPROC, glNamedFramebufferTexture) \
-  X(PFNGLNAMEDFRAMEBUFFERTEXTURELAYERPROC, glNamedFramebufferTextureLayer) \
   X(PFNGLNAMEDRENDERBUFFERSTORAGEPROC, glNamedRenderbufferStorage) \
   X(PFNGLSHADERSOURCEPROC, glShaderSource) \
   X(PFNGLTEXTUREPARAMETERFPROC, glTextureParameterf) \
@@ -61,10 +60,6 @@
   X(PFNGLVERTEXARRAYATTRIBBINDINGPROC, glVertexArrayAttribBinding) \
   X(PFNGLVERTEXARRAYATTRIBFORMATPROC, glVertexArrayAttribFormat) \
   X(PFNGLVERTEXARRAYVERTEXBUFFERPROC, glVertexArrayVertexBuffer) \
-  X(PFNGLGETSTRINGIPROC, glGetStringi) \
-  X(PFNGLTEXTUREVIEWPROC, glTextureView) \
-  X(PFNGLVALIDATEPROGRAMPROC, glValidateProgram) \
-  X(PFNGLTEXTURESTORAGE3DPROC, glTextureStorage3D) \
 
 #define AVM_GL_DECLARE(type, name) extern type avm_##name;
 AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
@@ -104,7 +99,6 @@ AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
 #define glNamedFramebufferDrawBuffers avm_glNamedFramebufferDrawBuffers
 #define glNamedFramebufferRenderbuffer avm_glNamedFramebufferRenderbuffer
 #define glNamedFramebufferTexture avm_glNamedFramebufferTexture
-#define glNamedFramebufferTextureLayer avm_glNamedFramebufferTextureLayer
 #define glNamedRenderbufferStorage avm_glNamedRenderbufferStorage
 #define glShaderSource avm_glShaderSource
 #define glTextureParameterf avm_glTextureParameterf
@@ -123,10 +117,6 @@ AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
 #define glVertexArrayAttribBinding avm_glVertexArrayAttribBinding
 #define glVertexArrayAttribFormat avm_glVertexArrayAttribFormat
 #define glVertexArrayVertexBuffer avm_glVertexArrayVertexBuffer
-#define glGetStringi avm_glGetStringi
-#define glTextureView avm_glTextureView
-#define glValidateProgram avm_glValidateProgram
-#define glTextureStorage3D avm_glTextureStorage3D
 
 namespace avm::sim {
 // Resolves every function of AVM_GL_FUNCTIONS through `get_proc`; throws

@@ -48,34 +48,17 @@ Eigen::Matrix4d FaceView(int face) {
   return FromGlm(glm::lookAt(glm::dvec3(0), kTarget[face], kUp[face]));
 }
 
-// Face index and texture coordinates (s, t) in [0, 1] of a direction (GL spec table 8.19).
-int CubeFace(const Eigen::Vector3d& d, double* s, double* t) {
+// The cube face a direction points into: its major axis, in GL order (+x, -x, +y, -y, +z, -z).
+int CubeFace(const Eigen::Vector3d& d) {
   const double ax = std::abs(d.x()), ay = std::abs(d.y()), az = std::abs(d.z());
-  int face;
-  double sc, tc, ma;
-  if (ax >= ay && ax >= az) {
-    face = d.x() > 0 ? 0 : 1;
-    sc = d.x() > 0 ? -d.z() : d.z();
-    tc = -d.y();
-    ma = ax;
-  } else if (ay >= az) {
-    face = d.y() > 0 ? 2 : 3;
-    sc = d.x();
-    tc = d.y() > 0 ? d.z() : -d.z();
-    ma = ay;
-  } else {
-    face = d.z() > 0 ? 4 : 5;
-    sc = d.z() > 0 ? d.x() : -d.x();
-    tc = -d.y();
-    ma = az;
-  }
-  *s = 0.5 * (sc / ma + 1.0);
-  *t = 0.5 * (tc / ma + 1.0);
-  return face;
+  if (ax >= ay && ax >= az) return d.x() > 0 ? 0 : 1;
+  if (ay >= az) return d.y() > 0 ? 2 : 3;
+  return d.z() > 0 ? 4 : 5;
 }
 
-// Texture coordinates of a direction on a given face (the direction need not
-// point into that face; used for finite differences across a pixel).
+// Texture coordinates (s, t) in [0, 1] of a direction on a given face (GL spec
+// table 8.19; the direction need not point into that face, which the finite
+// differences across a pixel use).
 Eigen::Vector2d FaceCoords(int face, const Eigen::Vector3d& d) {
   double sc, tc, ma;
   switch (face) {
@@ -289,9 +272,10 @@ struct Renderer::Impl {
     for (int v = 0; v < c.height; ++v) {
       for (int u = 0; u < c.width; ++u) unit[static_cast<size_t>(v) * c.width + u] = lens.Unproject(Eigen::Vector2d(u, v));
     }
-    // rays: xyz the unit ray, w 1 inside the lens. lut: face, s, t on that face, and
+    // rays: xyz the unit ray, w 1 inside the lens. lut: face, s, t in the atlas, and
     // the mip level the pixel's footprint needs (GL's rho from the neighbours' rays).
     std::vector<float> rays(n * 4, 0.f), lut(n * 4, 0.f);
+    const Eigen::Vector2d size(face_size, face_size);
     std::array<std::array<double, 4>, 6> box;  // s0, t0, s1, t1
     for (auto& b : box) b = {2, 2, -1, -1};
     for (int v = 0; v < c.height; ++v) {
@@ -299,10 +283,8 @@ struct Renderer::Impl {
         const size_t i = static_cast<size_t>(v) * c.width + u;
         const auto& ray = unit[i];
         if (!ray) continue;
-        double s0, t0;
-        const int f = CubeFace(*ray, &s0, &t0);
+        const int f = CubeFace(*ray);
         const Eigen::Vector2d st = FaceTexCoords(f, *ray);
-        const Eigen::Vector2d size(face_size, face_size);
         const Eigen::Vector2d atlas = (TileOrigin(f).cast<double>() + st * face_size).cwiseQuotient(Eigen::Vector2d(atlas_w, atlas_h));
         double rho = 0;
         for (const auto& [du, dv] : {std::pair{1, 0}, std::pair{0, 1}}) {

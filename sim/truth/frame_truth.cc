@@ -49,9 +49,4 @@ std::string TumLine(double t, const Eigen::Isometry3d& m) {
   return line;
 }
 
-BevGeometry DefaultBev(const Rig& rig) {
-  const double centre_x = 0.5 * (rig.vehicle.FrontX() + rig.vehicle.RearX());
-  return BevGeometry::Centred(centre_x, 0.0, 10.0, 0.01);
-}
-
 }  // namespace avm::sim

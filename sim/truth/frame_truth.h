@@ -7,7 +7,7 @@
 #include <Eigen/Geometry>
 #include <nlohmann/json.hpp>
 
-#include "core/birdseye/bev_geometry.h"
+#include "core/birdseye/ground_projector.h"
 #include "core/camera/rig.h"
 #include "core/geometry/pose.h"
 #include "sim/scenario/scenario.h"
@@ -35,8 +35,5 @@ nlohmann::json ToJson(const FrameTruth& truth);
 
 // "t tx ty tz qx qy qz qw" (TUM trajectory format).
 std::string TumLine(double t_s, const Eigen::Isometry3d& world_from_vehicle);
-
-// The default top-view geometry: 10 m x 10 m at 1 cm/px centred on the car body.
-BevGeometry DefaultBev(const Rig& rig);
 
 }  // namespace avm::sim
