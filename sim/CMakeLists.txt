@@ -11,6 +11,7 @@ add_library(avm_sim
   scene/mesh.cc
   scene/textures.cc
   scene/primitives.cc
+  scene/assets.cc
   scene/gltf_io.cc
   scene/world.cc
   render/renderer.cc

@@ -7,6 +7,7 @@
 #include "core/birdseye/bev_geometry.h"
 #include "core/geometry/pose.h"
 #include "sim/scene/gltf_io.h"
+#include "sim/scene/assets.h"
 #include "sim/scene/primitives.h"
 
 namespace avm {

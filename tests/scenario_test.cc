@@ -67,7 +67,7 @@ INSTANTIATE_TEST_SUITE_P(
                         "$.objects[0].color_rgb: colour components must be in [0, 1]"},
         BadScenarioCase{"duplicate_id", R"({"objects": [{"shape": "sphere", "id": 3}, {"shape": "sphere", "id": 3}]})",
                         "$.objects[1].id: duplicate id 3"},
-        BadScenarioCase{"id_range", R"({"objects": [{"shape": "sphere", "id": 70000}]})", "$.objects[0].id: must be in [1, 65534]"},
+        BadScenarioCase{"id_range", R"({"objects": [{"shape": "sphere", "id": 70000}]})", "$.objects[0].id: must be in [1, 65533]"},
         BadScenarioCase{"keyframe_order",
                         R"({"objects": [{"shape": "sphere", "keyframes": [{"t_s": 1, "pose": {}}, {"t_s": 0.5, "pose": {}}]}]})",
                         "$.objects[0].keyframes[1].t_s: keyframe times must increase"},

@@ -146,10 +146,39 @@ class HomographyGroundProjector final : public GroundProjector {
 
 }  // namespace
 
-RigGroundProjector::RigGroundProjector(const RigCamera& camera)
-    : camera_(camera), camera_from_vehicle_(camera.vehicle_from_camera.inverse()) {}
+// True when the open segment from a to b passes through the box (slab test).
+bool SegmentHitsBox(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::AlignedBox3d& box) {
+  double t0 = 0.0, t1 = 1.0 - 1e-9;
+  const Eigen::Vector3d d = b - a;
+  for (int k = 0; k < 3; ++k) {
+    if (std::abs(d[k]) < 1e-15) {
+      if (a[k] < box.min()[k] || a[k] > box.max()[k]) return false;
+      continue;
+    }
+    double ta = (box.min()[k] - a[k]) / d[k], tb = (box.max()[k] - a[k]) / d[k];
+    if (ta > tb) std::swap(ta, tb);
+    t0 = std::max(t0, ta);
+    t1 = std::min(t1, tb);
+    if (t0 > t1) return false;
+  }
+  return true;
+}
+
+RigGroundProjector::RigGroundProjector(const RigCamera& camera, std::optional<VehicleBody> body)
+    : camera_(camera), camera_from_vehicle_(camera.vehicle_from_camera.inverse()) {
+  if (body) {
+    const Eigen::AlignedBox3d box(Eigen::Vector3d(body->RearX(), -body->width_m / 2, 0.0),
+                                  Eigen::Vector3d(body->FrontX(), body->width_m / 2, body->height_m));
+    // A camera mounted inside the box (a rig whose body numbers are rough) would
+    // see nothing; it keeps its full view instead.
+    if (!box.contains(camera.vehicle_from_camera.translation())) body_box_ = box;
+  }
+}
 
 std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfGround(const Eigen::Vector2d& g) const {
+  if (body_box_ && SegmentHitsBox(camera_.vehicle_from_camera.translation(), Eigen::Vector3d(g.x(), g.y(), 0.0), *body_box_)) {
+    return std::nullopt;
+  }
   const Eigen::Vector3d p = camera_from_vehicle_ * Eigen::Vector3d(g.x(), g.y(), 0.0);
   return camera_.lens.Project(p);
 }
@@ -171,7 +200,7 @@ BevGeometry DefaultBev(const Rig& rig) {
 BevRig MakeBevRig(const Rig& rig) {
   rig.Check();
   BevRig out;
-  for (CameraId id : kAllCameras) out.cameras[Index(id)] = std::make_shared<RigGroundProjector>(rig.camera(id));
+  for (CameraId id : kAllCameras) out.cameras[Index(id)] = std::make_shared<RigGroundProjector>(rig.camera(id), rig.vehicle);
   out.body_x_min_m = rig.vehicle.RearX();
   out.body_x_max_m = rig.vehicle.FrontX();
   out.body_y_min_m = -rig.vehicle.width_m / 2;

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <opencv2/core.hpp>
 
 #include "core/birdseye/bev_geometry.h"
@@ -35,15 +36,19 @@ class GroundProjector {
 };
 
 // Our rig: the ray from the camera centre to the ground point, through the lens.
+// Given the vehicle body, ground points whose ray passes through the body's box
+// (length x width x height above the footprint) are not seen: the camera sees
+// its own car there.
 class RigGroundProjector final : public GroundProjector {
  public:
-  explicit RigGroundProjector(const RigCamera& camera);
+  explicit RigGroundProjector(const RigCamera& camera, std::optional<VehicleBody> body = std::nullopt);
   std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& ground_in_vehicle) const override;
   cv::Size image_size() const override { return {camera_.lens.width, camera_.lens.height}; }
 
  private:
   RigCamera camera_;
   Eigen::Isometry3d camera_from_vehicle_;
+  std::optional<Eigen::AlignedBox3d> body_box_;  // vehicle frame
 };
 
 // The four cameras' projectors and the ego footprint, for the stitcher.

@@ -2,25 +2,28 @@
 #include <cstdio>
 #include <filesystem>
 
-#include "sim/cli/commands.h"
 #include <fstream>
+
+#include "sim/cli/commands.h"
 
 #include "core/camera/rig.h"
 #include "sim/scenario/calibration_scene.h"
 #include "sim/scene/gltf_io.h"
-#include "sim/scene/primitives.h"
+#include "sim/scene/assets.h"
 
 namespace avm::sim {
 
 void RegisterAssetsCommand(CLI::App& app) {
-  auto* cmd = app.add_subcommand("make-assets", "Write the generated glTF assets (cone, ...) into a folder");
+  auto* cmd = app.add_subcommand("make-assets", "Write the generated glTF assets (cone, charging pad, car, ...) into a folder");
   auto out = std::make_shared<std::string>("scenes/assets");
   cmd->add_option("--out", *out, "Output folder")->capture_default_str();
   cmd->callback([out] {
     std::filesystem::create_directories(*out);
-    const std::string cone = (std::filesystem::path(*out) / "cone.gltf").string();
-    SaveGltfModel(MakeConeModel(), cone);
-    std::printf("wrote %s\n", cone.c_str());
+    for (const GeneratedAsset& asset : GeneratedAssets()) {
+      const std::string path = (std::filesystem::path(*out) / asset.file).string();
+      SaveGltfModel(asset.make(), path);
+      std::printf("wrote %s\n", path.c_str());
+    }
   });
 
   auto* cal = app.add_subcommand("make-calibration",
@@ -32,9 +35,9 @@ void RegisterAssetsCommand(CLI::App& app) {
   cal->callback([rig, cal_out] {
     const Rig r = *rig == "default" ? DefaultRig() : LoadRig(*rig);
     const nlohmann::json scenario = MakeCalibrationScenario(r, *rig, CalibrationSceneOptions{});
-    std::ofstream out(*cal_out);
-    if (!out) throw std::runtime_error(*cal_out + ": cannot write");
-    out << scenario.dump(2) << "\n";
+    std::ofstream file(*cal_out);
+    if (!file) throw std::runtime_error(*cal_out + ": cannot write");
+    file << scenario.dump(2) << "\n";
     std::printf("wrote %s\n", cal_out->c_str());
   });
 }

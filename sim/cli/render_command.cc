@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "sim/cli/commands.h"
 #include "sim/cli/progress.h"
@@ -22,10 +23,36 @@ struct RenderArgs {
   std::string out;
   int frames = -1;
   bool topview = false;
+  bool contact_sheet = false;
 };
 
 void Write(const fs::path& path, const cv::Mat& image) {
   if (!cv::imwrite(path.string(), image)) throw std::runtime_error(path.string() + ": cannot write image");
+}
+
+// The four cameras (2 x 2, half size) beside the truth top view with objects,
+// each labelled: realism at a glance.
+cv::Mat ContactSheet(const std::array<cv::Mat, 4>& cameras, const cv::Mat& top) {
+  const int cw = cameras[0].cols / 2, ch = cameras[0].rows / 2;
+  const int side = 2 * ch;
+  cv::Mat sheet(2 * ch, 2 * cw + side, CV_8UC3, cv::Scalar(0, 0, 0));
+  auto label = [](cv::Mat tile, const std::string& text) {
+    const double scale = std::max(0.4, tile.rows / 400.0 * 0.8);
+    cv::putText(tile, text, {10, static_cast<int>(30 * scale)}, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(0, 0, 0), 4,
+                cv::LINE_AA);
+    cv::putText(tile, text, {10, static_cast<int>(30 * scale)}, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(255, 255, 255),
+                1, cv::LINE_AA);
+  };
+  for (CameraId id : kAllCameras) {
+    const int i = Index(id);
+    cv::Mat tile = sheet(cv::Rect((i % 2) * cw, (i / 2) * ch, cw, ch));
+    cv::resize(cameras[i], tile, tile.size(), 0, 0, cv::INTER_AREA);
+    label(tile, CameraName(id));
+  }
+  cv::Mat tile = sheet(cv::Rect(2 * cw, 0, side, side));
+  cv::resize(top, tile, tile.size(), 0, 0, cv::INTER_AREA);
+  label(tile, "truth top view");
+  return sheet;
 }
 
 void RunRender(const RenderArgs& args) {
@@ -50,8 +77,10 @@ void RunRender(const RenderArgs& args) {
     std::snprintf(name, sizeof(name), "%06d", f);
     const fs::path dir = out / "frames" / name;
     fs::create_directories(dir);
+    std::array<cv::Mat, 4> colour;
     for (CameraId id : kAllCameras) {
       const CameraImages images = renderer.RenderCamera(id, world_from_vehicle, t);
+      colour[Index(id)] = images.bgr;
       const std::string cam = CameraName(id);
       Write(dir / (cam + ".png"), images.bgr);
       Write(dir / (cam + "_distance.tiff"), images.distance_m);
@@ -64,6 +93,11 @@ void RunRender(const RenderArgs& args) {
         Write(dir / (stem + ".png"), top.bgr);
         Write(dir / (stem + "_id.png"), top.instance_id);
       }
+    }
+    if (args.contact_sheet) {
+      const cv::Mat sheet = ContactSheet(colour, renderer.RenderTopView(bev, world_from_vehicle, t, true).bgr);
+      Write(dir / "contact_sheet.png", sheet);
+      if (f == count - 1) Write(out / "contact_sheet.png", sheet);
     }
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
     tum_file << TumLine(t, world_from_vehicle) << "\n";
@@ -82,6 +116,9 @@ void RegisterRenderCommand(CLI::App& app) {
   cmd->add_option("--out", args->out, "Output folder")->required();
   cmd->add_option("--frames", args->frames, "Render only the first N frames")->check(CLI::NonNegativeNumber);
   cmd->add_flag("--topview", args->topview, "Also write truth top views (ground only, ground + objects)");
+  cmd->add_flag("--contact-sheet", args->contact_sheet,
+                "Also write contact_sheet.png per frame (four cameras beside the truth top view); the last frame's "
+                "also as OUT/contact_sheet.png");
   cmd->callback([args] { RunRender(*args); });
 }
 

@@ -39,6 +39,7 @@
   X(PFNGLGETUNIFORMLOCATIONPROC, glGetUniformLocation) \
   X(PFNGLLINKPROGRAMPROC, glLinkProgram) \
   X(PFNGLNAMEDBUFFERSTORAGEPROC, glNamedBufferStorage) \
+  X(PFNGLNAMEDFRAMEBUFFERDRAWBUFFERPROC, glNamedFramebufferDrawBuffer) \
   X(PFNGLNAMEDFRAMEBUFFERDRAWBUFFERSPROC, glNamedFramebufferDrawBuffers) \
   X(PFNGLNAMEDFRAMEBUFFERRENDERBUFFERPROC, glNamedFramebufferRenderbuffer) \
   X(PFNGLNAMEDFRAMEBUFFERTEXTUREPROC, glNamedFramebufferTexture) \
@@ -96,6 +97,7 @@ AVM_GL_FUNCTIONS(AVM_GL_DECLARE)
 #define glGetUniformLocation avm_glGetUniformLocation
 #define glLinkProgram avm_glLinkProgram
 #define glNamedBufferStorage avm_glNamedBufferStorage
+#define glNamedFramebufferDrawBuffer avm_glNamedFramebufferDrawBuffer
 #define glNamedFramebufferDrawBuffers avm_glNamedFramebufferDrawBuffers
 #define glNamedFramebufferRenderbuffer avm_glNamedFramebufferRenderbuffer
 #define glNamedFramebufferTexture avm_glNamedFramebufferTexture

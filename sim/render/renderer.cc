@@ -22,6 +22,8 @@ constexpr double kFar = 400.0;   // [m]
 constexpr int kScissorMargin = 20;  // texels kept around each face's used area (mip footprint)
 constexpr int kFaceLevels = 4;      // mip levels of the face colour; the lens never needs coarser
 constexpr int kGuardPx = 24;        // guard band around every face [texels]
+constexpr int kShadowPx = 2048;     // shadow map size [texels]
+constexpr double kShadowHalfM = 14.0;  // the shadow map covers +-this around the car [m]
 
 // A GL-ready 4x4 float matrix from Eigen (column-major, as GL wants).
 struct Mat4f {
@@ -163,7 +165,13 @@ struct Renderer::Impl {
   LightingSpec lighting;
   RendererOptions options;
 
-  GlProgram scene_program, lookup_program;
+  GlProgram scene_program, lookup_program, depth_program;
+  GpuModel ego;
+  bool has_ego = false;
+  GlTexture shadow_map;
+  GlFramebuffer shadow_fbo;
+  Eigen::Matrix4d light_from_world = Eigen::Matrix4d::Identity();
+  std::optional<std::pair<Eigen::Matrix4d, double>> shadow_key;  // pose and time the map was drawn for
   GlVertexArray empty_vao;
   GpuModel ground;
   std::vector<GpuModel> objects;
@@ -181,7 +189,7 @@ struct Renderer::Impl {
   struct SceneUniforms {
     GLint clip_from_object, cam_from_object, cam_normal_from_object, world_from_object,
         world_normal_from_object, base_color, has_texture, texture, unlit, sun, sun_strength, ambient,
-        eye, id;
+        eye, id, shadows, light_from_world, shadow_map;
   } su{};
 
   Impl(GlContext& ctx, const World& w, const Rig& r, const LightingSpec& l, const RendererOptions& o)
@@ -197,10 +205,18 @@ struct Renderer::Impl {
           glGetUniformLocation(sp, "u_has_texture"), glGetUniformLocation(sp, "u_texture"),
           glGetUniformLocation(sp, "u_unlit"), glGetUniformLocation(sp, "u_sun_world"),
           glGetUniformLocation(sp, "u_sun_strength"), glGetUniformLocation(sp, "u_ambient"),
-          glGetUniformLocation(sp, "u_eye_world"), glGetUniformLocation(sp, "u_id")};
+          glGetUniformLocation(sp, "u_eye_world"), glGetUniformLocation(sp, "u_id"),
+          glGetUniformLocation(sp, "u_shadows"), glGetUniformLocation(sp, "u_light_from_world"),
+          glGetUniformLocation(sp, "u_shadow_map")};
+    depth_program = CompileProgram("depth", shaders::kDepthVertex, shaders::kDepthFragment);
     empty_vao = MakeVertexArray();
     ground = UploadModel(world.ground, options.anisotropy);
     for (const Model& m : world.object_models) objects.push_back(UploadModel(m, options.anisotropy));
+    if (world.ego_body) {
+      ego = UploadModel(*world.ego_body, options.anisotropy);
+      has_ego = true;
+    }
+    SetUpShadows();
     SetUpFaces();
     for (CameraId id : kAllCameras) SetUpCamera(id);
     CheckGl("Renderer setup");
@@ -251,6 +267,78 @@ struct Renderer::Impl {
     glNamedFramebufferTexture(face_fbo.get(), GL_COLOR_ATTACHMENT2, face_id.get(), 0);
     const GLenum bufs[3] = {GL_COLOR_ATTACHMENT0, GL_COLOR_ATTACHMENT1, GL_COLOR_ATTACHMENT2};
     glNamedFramebufferDrawBuffers(face_fbo.get(), 3, bufs);
+  }
+
+  void SetUpShadows() {
+    shadow_map = MakeTexture(GL_TEXTURE_2D);
+    glTextureStorage2D(shadow_map.get(), 1, GL_DEPTH_COMPONENT32F, kShadowPx, kShadowPx);
+    glTextureParameteri(shadow_map.get(), GL_TEXTURE_MIN_FILTER, GL_LINEAR);
+    glTextureParameteri(shadow_map.get(), GL_TEXTURE_MAG_FILTER, GL_LINEAR);
+    glTextureParameteri(shadow_map.get(), GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
+    glTextureParameteri(shadow_map.get(), GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
+    glTextureParameteri(shadow_map.get(), GL_TEXTURE_COMPARE_MODE, GL_COMPARE_REF_TO_TEXTURE);
+    glTextureParameteri(shadow_map.get(), GL_TEXTURE_COMPARE_FUNC, GL_LEQUAL);
+    shadow_fbo = MakeFramebuffer();
+    glNamedFramebufferTexture(shadow_fbo.get(), GL_DEPTH_ATTACHMENT, shadow_map.get(), 0);
+    glNamedFramebufferDrawBuffer(shadow_fbo.get(), GL_NONE);
+  }
+
+  bool ShadowsOn() const { return lighting.shadows && lighting.sun_strength > 0 && (has_ego || !objects.empty()); }
+
+  // The sun's depth map of every caster (objects and the ego car; the flat ground
+  // casts nothing), orthographic over a square around the car; redrawn only when
+  // the pose or time changes.
+  void UpdateShadows(const Eigen::Isometry3d& world_from_vehicle, double t) {
+    if (!ShadowsOn()) return;
+    if (shadow_key && shadow_key->first == world_from_vehicle.matrix() && shadow_key->second == t) return;
+    shadow_key = std::make_pair(Eigen::Matrix4d(world_from_vehicle.matrix()), t);
+    const Eigen::Vector3d sun = lighting.SunDirectionInWorld();
+    const Eigen::Vector3d centre(world_from_vehicle.translation().x(), world_from_vehicle.translation().y(), 0.0);
+    constexpr double kDistance = 60.0;
+    const Eigen::Vector3d eye = centre + kDistance * sun;
+    const glm::dvec3 up = std::abs(sun.z()) > 0.99 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 0, 1);
+    const Eigen::Matrix4d view =
+        FromGlm(glm::lookAt(glm::dvec3(eye.x(), eye.y(), eye.z()), glm::dvec3(centre.x(), centre.y(), centre.z()), up));
+    // A ground square of half-size h seen along the sun spans h / sin(elevation) at most.
+    const double h = kShadowHalfM;
+    const Eigen::Matrix4d proj = FromGlm(glm::ortho(-h, h, -h, h, 1.0, 2.0 * kDistance));
+    const Eigen::Matrix4d clip_from_world = proj * view;
+    Eigen::Matrix4d bias = Eigen::Matrix4d::Identity() * 0.5;
+    bias(3, 3) = 1.0;
+    bias.block<3, 1>(0, 3) = Eigen::Vector3d::Constant(0.5);
+    light_from_world = bias * clip_from_world;
+
+    glBindFramebuffer(GL_FRAMEBUFFER, shadow_fbo.get());
+    glViewport(0, 0, kShadowPx, kShadowPx);
+    glEnable(GL_DEPTH_TEST);
+    glDepthFunc(GL_LESS);
+    glDisable(GL_SCISSOR_TEST);
+    const float one = 1.f;
+    glClearBufferfv(GL_DEPTH, 0, &one);
+    glEnable(GL_POLYGON_OFFSET_FILL);
+    glPolygonOffset(1.5f, 2.0f);
+    glUseProgram(depth_program.get());
+    const GLint loc = glGetUniformLocation(depth_program.get(), "u_clip_from_object");
+    auto draw = [&](const GpuModel& model, const Eigen::Isometry3d& world_from_object) {
+      const Mat4f m = ToGl(clip_from_world * world_from_object.matrix());
+      glUniformMatrix4fv(loc, 1, GL_FALSE, m.m);
+      for (const GpuPrimitive& p : model.primitives) {
+        glBindVertexArray(p.vao.get());
+        glDrawArrays(GL_TRIANGLES, 0, p.count);
+      }
+    };
+    for (size_t i = 0; i < objects.size(); ++i) draw(objects[i], world.objects[i].WorldFromObjectAt(t));
+    if (has_ego) draw(ego, world_from_vehicle * world.vehicle_from_ego_body);
+    glDisable(GL_POLYGON_OFFSET_FILL);
+  }
+
+  void BindShadows() {
+    const bool on = ShadowsOn();
+    glUniform1i(su.shadows, on ? 1 : 0);
+    glUniform1i(su.shadow_map, 1);
+    const Mat4f m = ToGl(light_from_world);
+    glUniformMatrix4fv(su.light_from_world, 1, GL_FALSE, m.m);
+    glBindTextureUnit(1, shadow_map.get());
   }
 
   // Lower-left texel of face f's tile in the atlas.
@@ -402,9 +490,11 @@ struct Renderer::Impl {
     CameraTarget& c = cameras[Index(id)];
     const Eigen::Isometry3d world_from_cam = world_from_vehicle * rig.camera(id).vehicle_from_camera;
     const Eigen::Isometry3d cam_from_world = world_from_cam.inverse();
+    UpdateShadows(world_from_vehicle, t);
 
     glUseProgram(scene_program.get());
     glUniform1i(su.texture, 0);
+    BindShadows();
     const Eigen::Vector3d eye = world_from_cam.translation();
     SetLighting(Eigen::Vector4d(eye.x(), eye.y(), eye.z(), 1.0));
     glBindFramebuffer(GL_FRAMEBUFFER, face_fbo.get());
@@ -421,7 +511,9 @@ struct Renderer::Impl {
       // The face's 90-degree frustum widened by the guard band on every side.
       const Eigen::Matrix4d proj =
           FromGlm(glm::frustum(-extent * kNear, extent * kNear, -extent * kNear, extent * kNear, kNear, kFar));
-      DrawWorld(proj * FaceView(f) * cam_from_world.matrix(), cam_from_world, t, true);
+      const Eigen::Matrix4d clip_from_world = proj * FaceView(f) * cam_from_world.matrix();
+      DrawWorld(clip_from_world, cam_from_world, t, true);
+      if (has_ego) DrawModel(ego, kEgoId, clip_from_world, cam_from_world, world_from_vehicle * world.vehicle_from_ego_body);
     }
     glDisable(GL_SCISSOR_TEST);
     glGenerateTextureMipmap(face_color.get());
@@ -502,8 +594,10 @@ struct Renderer::Impl {
     ndc_from_ground(2, 3) = (kZTop + kZBottom) / (kZTop - kZBottom);
     ndc_from_ground(3, 3) = 1.0;
 
+    UpdateShadows(world_from_vehicle, t);
     glUseProgram(scene_program.get());
     glUniform1i(su.texture, 0);
+    BindShadows();
     SetLighting(Eigen::Vector4d(0, 0, 1, 0));
     glBindFramebuffer(GL_FRAMEBUFFER, target.fbo.get());
     glViewport(0, 0, w, h);

@@ -18,6 +18,7 @@ namespace avm::sim {
 
 inline constexpr uint16_t kSkyId = 65535;  // instance id where a ray hits nothing
 inline constexpr uint16_t kGroundId = 0;
+inline constexpr uint16_t kEgoId = 65534;  // the ego car's own body in the camera views
 
 struct CameraImages {
   cv::Mat bgr;          // CV_8UC3; black outside the lens

@@ -44,6 +44,9 @@ uniform float u_sun_strength;
 uniform float u_ambient;
 uniform vec4 u_eye_world;    // w = 1: eye point; w = 0: direction towards the eye
 uniform uint u_id;
+uniform bool u_shadows;
+uniform mat4 u_light_from_world;     // world -> shadow map texture space [0, 1]^3
+uniform sampler2DShadow u_shadow_map;
 layout(location = 0) out vec4 o_color;
 layout(location = 1) out vec4 o_plane;
 layout(location = 2) out uint o_id;
@@ -54,12 +57,29 @@ void main() {
     vec3 n = normalize(v_normal_world);
     vec3 to_eye = u_eye_world.w > 0.5 ? u_eye_world.xyz - v_position_world : u_eye_world.xyz;
     if (dot(n, to_eye) < 0.0) n = -n;  // two-sided: light the side we see
-    c.rgb *= u_ambient + u_sun_strength * max(dot(n, u_sun_world), 0.0);
+    float sun = max(dot(n, u_sun_world), 0.0);
+    if (u_shadows && sun > 0.0) {
+      vec4 l = u_light_from_world * vec4(v_position_world, 1.0);
+      if (all(greaterThan(l.xyz, vec3(0.0))) && all(lessThan(l.xyz, vec3(1.0)))) {
+        sun *= texture(u_shadow_map, vec3(l.xy, l.z - 0.0005));  // 2 x 2 percentage-closer filtering
+      }
+    }
+    c.rgb *= u_ambient + u_sun_strength * sun;
   }
   o_color = vec4(clamp(c.rgb, 0.0, 1.0), 1.0);
   o_plane = v_plane;
   o_id = u_id;
 }
+)";
+
+// Shadow pass: depth only, seen from the sun.
+inline constexpr const char* kDepthVertex = R"(#version 450 core
+layout(location = 0) in vec3 a_position;
+uniform mat4 u_clip_from_object;
+void main() { gl_Position = u_clip_from_object * vec4(a_position, 1.0); }
+)";
+inline constexpr const char* kDepthFragment = R"(#version 450 core
+void main() {}
 )";
 
 // Lookup pass: every output pixel fetches its ray and samples the cube along it.

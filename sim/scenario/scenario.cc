@@ -78,6 +78,10 @@ ObjectSpec ReadObject(const JsonReader& r, const fs::path& folder) {
   }
   o.class_name = r.String("class", o.class_name);
   o.color_rgb = ReadColor(r, "color_rgb", o.color_rgb);
+  if (r.Has("paint_rgb")) {
+    if (o.shape != ObjectSpec::Shape::kAsset) r.FailKey("paint_rgb", "only assets have paint (use color_rgb for shapes)");
+    o.paint_rgb = ReadColor(r, "paint_rgb", {0, 0, 0});
+  }
   o.unlit = r.Bool("unlit", false);
   o.scale = Positive(r, "scale", 1.0);
   const auto pose = r.OptionalChild("pose");
@@ -99,6 +103,25 @@ ObjectSpec ReadObject(const JsonReader& r, const fs::path& folder) {
   if (o.keyframes.empty()) o.keyframes.push_back({0.0, Pose6{}});
   r.RejectUnknownKeys();
   return o;
+}
+
+void ReadCameraEffects(const JsonReader& r, CameraEffectsSpec& e) {
+  e.exposure_gain = Positive(r, "exposure_gain", e.exposure_gain);
+  if (r.Has("wb_gain_rgb")) {
+    const std::vector<double> g = r.Numbers("wb_gain_rgb", 3);
+    for (double v : g) if (!(v > 0 && v <= 4)) r.FailKey("wb_gain_rgb", "gains must be in (0, 4]");
+    e.wb_gain_rgb = {g[0], g[1], g[2]};
+  }
+  e.noise_sigma = r.Number("noise_sigma", e.noise_sigma);
+  if (e.noise_sigma < 0 || e.noise_sigma > 64) r.FailKey("noise_sigma", "must be in [0, 64] DN");
+  e.shot_noise = r.Number("shot_noise", e.shot_noise);
+  if (e.shot_noise < 0 || e.shot_noise > 4) r.FailKey("shot_noise", "must be in [0, 4] DN per DN");
+  e.vignetting = r.Number("vignetting", e.vignetting);
+  if (e.vignetting < 0 || e.vignetting > 1) r.FailKey("vignetting", "must be in [0, 1]");
+  e.exposure_time_s = r.Number("exposure_time_s", e.exposure_time_s);
+  if (e.exposure_time_s < 0 || e.exposure_time_s > 0.1) r.FailKey("exposure_time_s", "must be in [0, 0.1] s");
+  e.jpeg_quality = r.Int("jpeg_quality", e.jpeg_quality);
+  if (e.jpeg_quality < 0 || e.jpeg_quality > 100) r.FailKey("jpeg_quality", "must be in [0, 100] (0 = off)");
 }
 
 Trajectory ReadTrajectory(const JsonReader& r) {
@@ -180,7 +203,26 @@ Eigen::Isometry3d Scenario::WorldFromVehicleAt(double t) const {
   pose.x_m = p.x_m;
   pose.y_m = p.y_m;
   pose.yaw_rad = p.yaw_rad;
-  return ToIsometry(pose);
+  Eigen::Isometry3d world_from_vehicle = ToIsometry(pose);
+  if (bounce.pitch_amplitude_rad != 0 || bounce.roll_amplitude_rad != 0) {
+    const double phase = 2 * M_PI * t / bounce.period_s;
+    // Pitch and roll out of phase, as a car on uneven ground rocks.
+    const Eigen::Matrix3d r =
+        (Eigen::AngleAxisd(bounce.pitch_amplitude_rad * std::sin(phase), Eigen::Vector3d::UnitY()) *
+         Eigen::AngleAxisd(bounce.roll_amplitude_rad * std::sin(phase + 0.5 * M_PI + 0.3), Eigen::Vector3d::UnitX()))
+            .toRotationMatrix();
+    Eigen::Isometry3d body = Eigen::Isometry3d::Identity();
+    body.linear() = r;
+    const Eigen::Vector3d pivot(bounce.pivot_x_m, 0, 0);
+    body.translation() = pivot - r * pivot;
+    world_from_vehicle = world_from_vehicle * body;
+  }
+  return world_from_vehicle;
+}
+
+bool CameraEffectsSpec::Identity() const {
+  return exposure_gain == 1.0 && wb_gain_rgb == std::array<double, 3>{1, 1, 1} && noise_sigma == 0 &&
+         shot_noise == 0 && vignetting == 0 && exposure_time_s == 0 && jpeg_quality == 0;
 }
 
 Scenario LoadScenario(const std::string& path) {
@@ -249,7 +291,44 @@ Scenario LoadScenario(const std::string& path) {
     s.lighting.ambient = light->Number("ambient", s.lighting.ambient);
     if (s.lighting.sun_strength < 0) light->FailKey("sun_strength", "must be >= 0");
     if (s.lighting.ambient < 0) light->FailKey("ambient", "must be >= 0");
+    s.lighting.shadows = light->Bool("shadows", s.lighting.shadows);
     light->RejectUnknownKeys();
+  }
+
+  if (const auto ego = r.OptionalChild("ego_body")) {
+    ego->RequireObject();
+    s.ego_body.visible = ego->Bool("visible", s.ego_body.visible);
+    s.ego_body.paint_rgb = ReadColor(*ego, "paint_rgb", s.ego_body.paint_rgb);
+    ego->RejectUnknownKeys();
+  }
+
+  if (const auto effects = r.OptionalChild("camera_effects")) {
+    // Keys at the top apply to every camera; "front", "rear", "left", "right"
+    // override them per camera.
+    effects->RequireObject();
+    CameraEffectsSpec all;
+    ReadCameraEffects(*effects, all);
+    for (CameraId id : kAllCameras) {
+      CameraEffectsSpec& e = s.camera_effects[Index(id)];
+      e = all;
+      if (const auto one = effects->OptionalChild(CameraName(id))) {
+        one->RequireObject();
+        ReadCameraEffects(*one, e);
+        one->RejectUnknownKeys();
+      }
+    }
+    effects->RejectUnknownKeys();
+  }
+
+  if (const auto bounce = r.OptionalChild("bounce")) {
+    bounce->RequireObject();
+    s.bounce.pitch_amplitude_rad = bounce->Number("pitch_deg", 0) * kDeg;
+    s.bounce.roll_amplitude_rad = bounce->Number("roll_deg", 0) * kDeg;
+    if (std::abs(s.bounce.pitch_amplitude_rad) > 5 * kDeg) bounce->FailKey("pitch_deg", "must be within +-5 degrees");
+    if (std::abs(s.bounce.roll_amplitude_rad) > 5 * kDeg) bounce->FailKey("roll_deg", "must be within +-5 degrees");
+    s.bounce.period_s = Positive(*bounce, "period_s", s.bounce.period_s);
+    s.bounce.pivot_x_m = bounce->Number("pivot_x_m", s.bounce.pivot_x_m);
+    bounce->RejectUnknownKeys();
   }
 
   if (const auto objects = r.OptionalChild("objects")) {
@@ -262,7 +341,7 @@ Scenario LoadScenario(const std::string& path) {
         while (ids.count(next_id)) ++next_id;
         spec.id = next_id;
       }
-      if (spec.id < 1 || spec.id > 65534) o.FailKey("id", "must be in [1, 65534], got " + std::to_string(spec.id));
+      if (spec.id < 1 || spec.id > 65533) o.FailKey("id", "must be in [1, 65533], got " + std::to_string(spec.id));
       if (!ids.insert(spec.id).second) o.FailKey("id", "duplicate id " + std::to_string(spec.id));
       s.objects.push_back(std::move(spec));
     }

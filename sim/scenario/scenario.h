@@ -4,6 +4,7 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -19,7 +20,7 @@ namespace avm::sim {
 // A posed object; static (one keyframe) or moving along timed keyframes.
 struct ObjectSpec {
   enum class Shape { kAsset, kBox, kSphere, kDisc, kCheckerboard };
-  int id = 0;                 // instance id in the truth buffers, 1..65534
+  int id = 0;                 // instance id in the truth buffers, 1..65533
   std::string class_name;     // "cone", "checkerboard", ...
   Shape shape = Shape::kBox;
   std::string asset_path;     // kAsset: glTF file (resolved against the scenario's folder)
@@ -28,6 +29,7 @@ struct ObjectSpec {
   int cols = 10, rows = 7;                          // kCheckerboard: squares
   double square_m = 0.08;                           // kCheckerboard: square size [m]
   std::array<double, 3> color_rgb = {0.8, 0.8, 0.8};  // linear 0..1
+  std::optional<std::array<double, 3>> paint_rgb;  // kAsset: recolours its "paint" materials
   bool unlit = false;         // emit color_rgb regardless of lighting
   double scale = 1.0;         // uniform scale of the model
   struct Keyframe {
@@ -48,11 +50,38 @@ struct GroundSpec {
   std::array<double, 3> color_rgb = {0.5, 0.5, 0.5};  // "flat" colour
 };
 
+// The ego car's own body, drawn in the camera views (instance id kEgoId) and
+// hidden in the truth top views; it casts its shadow like any object.
+struct EgoBodySpec {
+  bool visible = true;
+  std::array<double, 3> paint_rgb = {0.75, 0.76, 0.78};
+};
+
+// Per-camera sensor effects, applied after rendering; truth buffers never change.
+struct CameraEffectsSpec {
+  double exposure_gain = 1.0;                     // multiplies linear intensity
+  std::array<double, 3> wb_gain_rgb = {1, 1, 1};  // white-balance gains per channel
+  double noise_sigma = 0.0;                       // read noise [8-bit DN], plus shot noise
+  double shot_noise = 0.0;                        // shot-noise variance per DN of signal
+  double vignetting = 0.0;                        // brightness loss at 90 degrees off-axis (0..1)
+  double exposure_time_s = 0.0;                   // motion blur over this exposure [s]; 0 = none
+  int jpeg_quality = 0;                           // 1..100: JPEG round trip; 0 = none
+  bool Identity() const;
+};
+
+// Vehicle body bounce: sinusoidal pitch and roll about a point on the ground.
+struct BounceSpec {
+  double pitch_amplitude_rad = 0.0, roll_amplitude_rad = 0.0;
+  double period_s = 1.0;
+  double pivot_x_m = 1.4;  // vehicle-frame x of the pitch axis
+};
+
 struct LightingSpec {
   double sun_azimuth_rad = 0.6;     // direction towards the sun, from world +x towards +y [rad]
   double sun_elevation_rad = 0.9;   // above the horizon [rad]
   double sun_strength = 0.75;       // diffuse sun term
   double ambient = 0.45;            // sky ambient term
+  bool shadows = true;              // shadow-mapped sun (objects and the ego car cast)
   Eigen::Vector3d SunDirectionInWorld() const;  // unit vector towards the sun
 };
 
@@ -75,12 +104,16 @@ struct Scenario {
   LightingSpec lighting;
   RenderSpec render;
   std::vector<ObjectSpec> objects;
+  EgoBodySpec ego_body;
+  std::array<CameraEffectsSpec, 4> camera_effects;  // indexed by CameraId
+  BounceSpec bounce;
   Trajectory trajectory{TrajectoryOptions{}, {}};
   nlohmann::json expect = nlohmann::json::object();  // thresholds, read by the evaluator
 
   int FrameCount() const;
   double FrameTime(int frame) const { return frame / frame_rate_hz; }
-  // Exact ego pose: rear-axle centre on the ground, ISO 8855 axes.
+  // Exact ego pose: rear-axle centre on the ground, ISO 8855 axes, with the
+  // body's bounce (pitch, roll) when the scenario has one.
   Eigen::Isometry3d WorldFromVehicleAt(double t_s) const;
 };
 

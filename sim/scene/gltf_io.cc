@@ -174,14 +174,20 @@ Model LoadGltfModel(const std::string& path) {
   }
   for (const tinygltf::Material& mat : m.materials) {
     Material mm;
+    mm.name = mat.name;
     const auto& pbr = mat.pbrMetallicRoughness;
     for (int i = 0; i < 4 && i < static_cast<int>(pbr.baseColorFactor.size()); ++i) {
       mm.base_color[i] = static_cast<float>(pbr.baseColorFactor[i]);
     }
     if (pbr.baseColorTexture.index >= 0) {
       if (pbr.baseColorTexture.index >= static_cast<int>(m.textures.size())) Fail(path, "bad texture index");
-      mm.texture = m.textures[pbr.baseColorTexture.index].source;
+      const tinygltf::Texture& tex = m.textures[pbr.baseColorTexture.index];
+      mm.texture = tex.source;
       if (mm.texture < 0 || mm.texture >= static_cast<int>(out.textures.size())) Fail(path, "bad image index");
+      if (tex.sampler >= 0 && tex.sampler < static_cast<int>(m.samplers.size()) &&
+          m.samplers[tex.sampler].wrapS == TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE) {
+        out.textures[mm.texture].repeat = false;
+      }
     }
     out.materials.push_back(mm);
   }
@@ -211,8 +217,31 @@ void SaveGltfModel(const Model& model, const std::string& path) {
     while (buffer.data.size() % 4) buffer.data.push_back(0);
     return offset;
   };
+  for (const Texture& tex : model.textures) {
+    tinygltf::Image image;
+    image.width = tex.rgba.cols;
+    image.height = tex.rgba.rows;
+    image.component = 4;
+    image.bits = 8;
+    image.pixel_type = TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE;
+    image.mimeType = "image/png";
+    const cv::Mat rgba = tex.rgba.isContinuous() ? tex.rgba : tex.rgba.clone();
+    image.image.assign(rgba.data, rgba.data + rgba.total() * 4);
+    m.images.push_back(image);
+    tinygltf::Sampler sampler;
+    sampler.wrapS = sampler.wrapT = tex.repeat ? TINYGLTF_TEXTURE_WRAP_REPEAT : TINYGLTF_TEXTURE_WRAP_CLAMP_TO_EDGE;
+    sampler.minFilter = TINYGLTF_TEXTURE_FILTER_LINEAR_MIPMAP_LINEAR;
+    sampler.magFilter = TINYGLTF_TEXTURE_FILTER_LINEAR;
+    m.samplers.push_back(sampler);
+    tinygltf::Texture t;
+    t.source = static_cast<int>(m.images.size()) - 1;
+    t.sampler = static_cast<int>(m.samplers.size()) - 1;
+    m.textures.push_back(t);
+  }
   for (const Material& mat : model.materials) {
     tinygltf::Material gm;
+    gm.name = mat.name;
+    if (mat.texture >= 0) gm.pbrMetallicRoughness.baseColorTexture.index = mat.texture;
     gm.pbrMetallicRoughness.baseColorFactor = {mat.base_color[0], mat.base_color[1], mat.base_color[2], mat.base_color[3]};
     gm.pbrMetallicRoughness.metallicFactor = 0.0;
     gm.pbrMetallicRoughness.roughnessFactor = 0.8;

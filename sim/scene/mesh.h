@@ -26,6 +26,7 @@ struct Texture {
 };
 
 struct Material {
+  std::string name;                    // "paint" marks the parts a scenario may recolour
   float base_color[4] = {1, 1, 1, 1};  // linear RGBA multiplier
   int texture = -1;                    // index into Model::textures, -1 for none
   bool unlit = false;                  // ignore lighting (calibration markers)

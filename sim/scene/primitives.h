@@ -30,11 +30,3 @@ Model MakeDiscModel(double radius_m, const std::array<double, 3>& rgb, int segme
 Model MakeCheckerboardModel(int cols, int rows, double square_m);
 
 }  // namespace avm::sim
-
-namespace avm::sim {
-
-// A traffic cone: square base plate and an orange frustum with a white band;
-// 0.75 m tall, base on z = 0.
-Model MakeConeModel(int segments = 32);
-
-}  // namespace avm::sim

@@ -4,6 +4,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "sim/scene/assets.h"
 #include "sim/scene/gltf_io.h"
 #include "sim/scene/primitives.h"
 #include "sim/scene/textures.h"
@@ -46,19 +47,37 @@ World BuildWorld(const Scenario& s) {
                                          : MakeFlatTexture(s.ground.color_rgb[0], s.ground.color_rgb[1], s.ground.color_rgb[2]);
   const PlanarPose start = s.trajectory.PoseAt(0);
   w.ground = MakeGroundModel(texture, s.ground.tile_m, s.ground.half_size_m, start.x_m, start.y_m);
+  if (s.ego_body.visible) {
+    const VehicleBody& v = s.rig.vehicle;
+    CarShape shape;
+    shape.length_m = v.length_m;
+    shape.width_m = v.width_m;
+    shape.height_m = v.height_m;
+    shape.wheelbase_m = v.wheelbase_m;
+    shape.rear_overhang_m = v.rear_overhang_m;
+    shape.paint_rgb = s.ego_body.paint_rgb;
+    w.ego_body = MakeCarModel(shape);
+    w.ego_body->name = "ego";
+    w.vehicle_from_ego_body = Eigen::Translation3d(0.5 * (v.FrontX() + v.RearX()), 0, 0);
+  }
   std::map<std::string, Model> assets;
   for (const ObjectSpec& o : s.objects) {
-    Model m = ModelFor(o, assets, s.file);
-    for (Material& mat : m.materials) mat.unlit = mat.unlit || o.unlit;
+    Model model = ModelFor(o, assets, s.file);
+    for (Material& mat : model.materials) {
+      mat.unlit = mat.unlit || o.unlit;
+      if (o.paint_rgb && mat.name == "paint") {
+        for (int k = 0; k < 3; ++k) mat.base_color[k] = static_cast<float>((*o.paint_rgb)[k]);
+      }
+    }
     if (o.scale != 1.0) {
-      for (Primitive& p : m.primitives) {
+      for (Primitive& p : model.primitives) {
         for (Vertex& v : p.vertices) {
           for (float& c : v.position) c = static_cast<float>(c * o.scale);
         }
       }
     }
     w.objects.push_back(o);
-    w.object_models.push_back(std::move(m));
+    w.object_models.push_back(std::move(model));
   }
   return w;
 }

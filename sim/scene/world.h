@@ -1,6 +1,7 @@
 #pragma once
 // The renderable world of a scenario: the ground and every object's model.
 
+#include <optional>
 #include <vector>
 
 #include "sim/scenario/scenario.h"
@@ -12,6 +13,8 @@ struct World {
   Model ground;                       // at world z = 0, id 0
   std::vector<ObjectSpec> objects;    // as in the scenario
   std::vector<Model> object_models;   // one per object, in the object's frame (scale applied)
+  std::optional<Model> ego_body;      // the ego car, in its own frame; none: not drawn
+  Eigen::Isometry3d vehicle_from_ego_body = Eigen::Isometry3d::Identity();
 
   // Ground footprint (convex hull, world x/y) and top height of object i at time t.
   std::vector<Eigen::Vector2d> FootprintAt(size_t i, double t_s, double* height_m) const;
