@@ -15,6 +15,7 @@ add_library(avm_sim
   scene/gltf_io.cc
   scene/world.cc
   render/renderer.cc
+  render/camera_effects.cc
   truth/frame_truth.cc
   cli/render_command.cc
   cli/assets_command.cc

@@ -84,7 +84,17 @@ INSTANTIATE_TEST_SUITE_P(
         BadScenarioCase{"ground_material", R"({"ground": {"material": "lava"}})", "$.ground.material: unknown material \"lava\""},
         BadScenarioCase{"render_range", R"({"render": {"cube_face_px": 100000}})", "$.render.cube_face_px: must be in [0, 4096]"},
         BadScenarioCase{"sun", R"({"lighting": {"sun_elevation_deg": -10}})", "$.lighting.sun_elevation_deg: must be in (0, 90]"},
-        BadScenarioCase{"integer", R"({"seed": 1.5})", "$.seed: expected an integer"}),
+        BadScenarioCase{"integer", R"({"seed": 1.5})", "$.seed: expected an integer"},
+        BadScenarioCase{"paint_on_shape", R"({"objects": [{"shape": "box", "size_m": [1, 1, 1], "paint_rgb": [1, 0, 0]}]})",
+                        "$.objects[0].paint_rgb: only assets have paint"},
+        BadScenarioCase{"effects_noise", R"({"camera_effects": {"noise_sigma": -1}})", "$.camera_effects.noise_sigma: must be in [0, 64] DN"},
+        BadScenarioCase{"effects_camera", R"({"camera_effects": {"left": {"jpeg_quality": 101}}})",
+                        "$.camera_effects.left.jpeg_quality: must be in [0, 100]"},
+        BadScenarioCase{"effects_key", R"({"camera_effects": {"middle": {}}})", "$.camera_effects.middle: unknown key"},
+        BadScenarioCase{"effects_wb", R"({"camera_effects": {"wb_gain_rgb": [1, 0, 1]}})", "$.camera_effects.wb_gain_rgb: gains must be in (0, 4]"},
+        BadScenarioCase{"bounce_range", R"({"bounce": {"pitch_deg": 12}})", "$.bounce.pitch_deg: must be within +-5 degrees"},
+        BadScenarioCase{"ego_key", R"({"ego_body": {"colour": [1, 1, 1]}})", "$.ego_body.colour: unknown key"},
+        BadScenarioCase{"shadows_type", R"({"lighting": {"shadows": 1}})", "$.lighting.shadows: expected"}),
     [](const testing::TestParamInfo<BadScenarioCase>& param_info) { return param_info.param.name; });
 
 TEST(Scenario, MissingFileIsAnError) {

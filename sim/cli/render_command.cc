@@ -8,6 +8,7 @@
 
 #include "sim/cli/commands.h"
 #include "sim/cli/progress.h"
+#include "sim/render/camera_effects.h"
 #include "sim/render/renderer.h"
 #include "sim/scenario/scenario.h"
 #include "sim/scene/world.h"
@@ -60,6 +61,7 @@ void RunRender(const RenderArgs& args) {
   const World world = BuildWorld(scenario);
   auto context = CreateOsMesaContext();
   Renderer renderer(*context, world, scenario.rig, scenario.lighting, RendererOptions::From(scenario.render));
+  const CameraEffects effects(scenario.rig, scenario.camera_effects, scenario.seed);
   const fs::path out(args.out);
   fs::create_directories(out / "frames");
   SaveRig(scenario.rig, (out / "rig.yaml").string());
@@ -78,8 +80,9 @@ void RunRender(const RenderArgs& args) {
     const fs::path dir = out / "frames" / name;
     fs::create_directories(dir);
     std::array<cv::Mat, 4> colour;
+    const std::array<CameraImages, 4> views = RenderSensorFrame(renderer, effects, scenario, f);
     for (CameraId id : kAllCameras) {
-      const CameraImages images = renderer.RenderCamera(id, world_from_vehicle, t);
+      const CameraImages& images = views[Index(id)];
       colour[Index(id)] = images.bgr;
       const std::string cam = CameraName(id);
       Write(dir / (cam + ".png"), images.bgr);

@@ -14,6 +14,7 @@
 #include "sim/cli/progress.h"
 #include "sim/eval/report.h"
 #include "sim/eval/scenario_metrics.h"
+#include "sim/render/camera_effects.h"
 #include "sim/render/renderer.h"
 #include "sim/scene/world.h"
 #include "sim/truth/frame_truth.h"
@@ -102,6 +103,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   const World world = BuildWorld(scenario);
   auto context = CreateOsMesaContext();
   Renderer renderer(*context, world, scenario.rig, scenario.lighting, RendererOptions::From(scenario.render));
+  const CameraEffects effects(scenario.rig, scenario.camera_effects, scenario.seed);
   // The pipeline sees only the images, timestamps and a calibration: the
   // scenario's rig, or another one (a mis-calibrated rig, say) when asked.
   Rig pipeline_rig = scenario.rig;
@@ -146,7 +148,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     const Eigen::Isometry3d world_from_vehicle = scenario.WorldFromVehicleAt(t);
     FrameInput input;
     input.t_s = t;
-    const auto cams = renderer.RenderRig(world_from_vehicle, t);
+    const auto cams = RenderSensorFrame(renderer, effects, scenario, f);
     for (int c = 0; c < 4; ++c) input.images[c] = cams[c].bgr;
     const FrameResult result = pipeline.Process(input);
     // Truth side: the evaluator is the only code that sees both.

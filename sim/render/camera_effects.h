@@ -1,0 +1,51 @@
+#pragma once
+// What the sensor adds to the rendered radiance: motion blur over the exposure,
+// vignetting, exposure and white-balance gain, read and shot noise, 8-bit
+// quantisation and an optional JPEG round trip. Per camera, seeded per frame,
+// applied to the colour image only: the truth buffers never change.
+
+#include <array>
+#include <cstdint>
+
+#include <Eigen/Geometry>
+#include <opencv2/core/mat.hpp>
+
+#include "core/camera/rig.h"
+#include "sim/render/renderer.h"
+#include "sim/scenario/scenario.h"
+
+namespace avm::sim {
+
+class CameraEffects {
+ public:
+  CameraEffects(const Rig& rig, const std::array<CameraEffectsSpec, 4>& specs, uint32_t seed);
+
+  bool active(CameraId id) const { return !specs_[Index(id)].Identity(); }
+  bool needs_motion(CameraId id) const { return specs_[Index(id)].exposure_time_s > 0; }
+
+  // The sensor's image of one rendered view. `cam_from_cam_open` and
+  // `cam_from_cam_close` give the camera at the start and end of the exposure in
+  // the frame-time camera's frame (identity when still); motion blur integrates
+  // along that motion using the view's distance buffer (the scene is treated as
+  // rigid: moving objects blur by the car's motion only).
+  cv::Mat Apply(CameraId id, int frame, const CameraImages& view, const Eigen::Isometry3d& cam_from_cam_open,
+                const Eigen::Isometry3d& cam_from_cam_close) const;
+
+ private:
+  cv::Mat MotionBlur(CameraId id, const CameraImages& view, const Eigen::Isometry3d& open,
+                     const Eigen::Isometry3d& close, const cv::Mat& image) const;
+
+  Rig rig_;
+  std::array<CameraEffectsSpec, 4> specs_;
+  uint32_t seed_;
+  std::array<cv::Mat, 4> rays_;      // CV_32FC3 unit rays, 0 outside the lens
+  std::array<cv::Mat, 4> inside_;    // CV_8U mask of the lens
+  std::array<cv::Mat, 4> vignette_;  // CV_32F brightness factor, empty when none
+};
+
+// All four cameras of frame `frame` of a scenario, rendered and passed through
+// the scenario's camera effects.
+std::array<CameraImages, 4> RenderSensorFrame(Renderer& renderer, const CameraEffects& effects,
+                                              const Scenario& scenario, int frame);
+
+}  // namespace avm::sim
