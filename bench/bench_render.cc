@@ -1,5 +1,5 @@
 // Median time of one four-camera 1280x800 frame with truth buffers (default
-// scenario): the render alone, and with the scenario's camera effects.
+// scenario): the render without and with shadows, and with the scenario's camera effects.
 #include <benchmark/benchmark.h>
 
 #include "sim/render/camera_effects.h"
@@ -12,7 +12,8 @@ namespace {
 void BM_RenderRig(benchmark::State& state) {
   using namespace avm::sim;
   const bool with_effects = state.range(0) != 0;
-  const Scenario scenario = LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/default.json");
+  Scenario scenario = LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/default.json");
+  scenario.lighting.shadows = state.range(1) != 0;
   const World world = BuildWorld(scenario);
   auto context = CreateOsMesaContext();
   Renderer renderer(*context, world, scenario.rig, scenario.lighting, RendererOptions::From(scenario.render));
@@ -28,7 +29,7 @@ void BM_RenderRig(benchmark::State& state) {
   state.counters["width"] = scenario.rig.cameras[0].lens.width;
   state.counters["shadows"] = scenario.lighting.shadows ? 1 : 0;
 }
-BENCHMARK(BM_RenderRig)->ArgName("effects")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(5)->Repetitions(3)->ReportAggregatesOnly(true);
+BENCHMARK(BM_RenderRig)->ArgNames({"effects", "shadows"})->Args({0, 0})->Args({0, 1})->Args({1, 1})->Unit(benchmark::kMillisecond)->Iterations(5)->Repetitions(3)->ReportAggregatesOnly(true);
 
 }  // namespace
 

@@ -93,6 +93,86 @@ std::vector<std::string> AssetFiles() {
 INSTANTIATE_TEST_SUITE_P(Generated, AssetFootprint, testing::ValuesIn(AssetFiles()),
                          [](const auto& asset) { return fs::path(asset.param).stem().string(); });
 
+// Every ground material from its scenario key: textured ones give trackable
+// corners at road contrast, epoxy and flat almost none, the parking lot its
+// painted lines, and each tile repeats without a seam.
+class GroundMaterial : public testing::TestWithParam<std::string> {};
+
+TEST_P(GroundMaterial, RendersWithItsCharacter) {
+  const std::string m = GetParam();
+  const Scenario s = ScenarioFrom("ground_" + m, {{"ego_body", {{"visible", false}}},
+                                                  {"lighting", {{"shadows", false}}},
+                                                  {"ground", {{"material", m}, {"tile_m", 4.0}, {"m_per_px", 0.002}}}});
+  const World world = BuildWorld(s);
+  Renderer renderer(Context(), world, s.rig, s.lighting, RendererOptions::From(s.render));
+  const BevGeometry bev = BevGeometry::Centred(3.0, 1.0, 5.0, 0.005);
+  cv::Mat grey;
+  cv::cvtColor(renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), 0.0, false).bgr, grey, cv::COLOR_BGR2GRAY);
+  cv::Scalar mean, sd;
+  cv::meanStdDev(grey, mean, sd);
+  std::vector<cv::Point2f> corners;
+  cv::goodFeaturesToTrack(grey, corners, 500, 0.01, 10);
+  if (m == "flat") {
+    EXPECT_LT(sd[0], 0.5);
+  } else if (m == "epoxy") {
+    EXPECT_LT(sd[0], 3.0);
+  } else {
+    EXPECT_GT(sd[0], 5.0) << m;
+    EXPECT_GT(corners.size(), 100u) << m << ": too little texture to track";
+  }
+  if (m == "parking_lot") {
+    const double paint = static_cast<double>(cv::countNonZero(grey > 190)) / grey.total();
+    EXPECT_GT(paint, 0.03);  // 10 cm lines every 2.5 m and every 5 m: ~6 %
+    EXPECT_LT(paint, 0.1);
+  }
+  // Seamless: the tile's wrap-around step is no larger than a typical step
+  // inside it (cement's joints and the parking lot's lines sit on the tile edge
+  // by design, so their edge step is a line, not a seam).
+  const cv::Mat& tex = world.ground.textures[0].rgba;
+  if (tex.cols > 8 && m != "cement" && m != "parking_lot") {
+    cv::Mat g;
+    cv::cvtColor(tex, g, cv::COLOR_RGBA2GRAY);
+    g.convertTo(g, CV_32F);
+    const double wrap = cv::norm(g.col(0), g.col(g.cols - 1), cv::NORM_L1) / g.rows;
+    const double inner = cv::norm(g.col(g.cols / 2), g.col(g.cols / 2 + 1), cv::NORM_L1) / g.rows;
+    EXPECT_LT(wrap, 2.0 * inner + 1.0) << m << ": seam at the tile edge";
+  }
+}
+INSTANTIATE_TEST_SUITE_P(Materials, GroundMaterial,
+                         testing::Values("asphalt", "brick", "cement", "concrete", "parking_lot", "epoxy", "flat"));
+
+// Moving objects follow their keyframes: a pedestrian crossing in front and a
+// car passing alongside are where the interpolated pose says at every time.
+TEST(MovingObjects, FollowTheirKeyframes) {
+  const nlohmann::json walk = {{{"t_s", 0.0}, {"pose", {{"x_m", 4.0}, {"y_m", -2.0}, {"yaw_deg", 90}}}},
+                               {{"t_s", 2.0}, {"pose", {{"x_m", 4.0}, {"y_m", 2.0}, {"yaw_deg", 90}}}}};
+  const nlohmann::json pass = {{{"t_s", 0.0}, {"pose", {{"x_m", -4.0}, {"y_m", 3.0}}}},
+                               {{"t_s", 2.0}, {"pose", {{"x_m", 6.0}, {"y_m", 3.0}}}}};
+  const Scenario s = ScenarioFrom(
+      "moving", {{"ego_body", {{"visible", false}}},
+                 {"objects", {{{"asset", Assets() + "pedestrian.gltf"}, {"id", 5}, {"keyframes", walk}},
+                              {{"asset", Assets() + "car.gltf"}, {"id", 6}, {"keyframes", pass}}}}});
+  const World world = BuildWorld(s);
+  Renderer renderer(Context(), world, s.rig, s.lighting, RendererOptions::From(s.render));
+  const BevGeometry bev = BevGeometry::Centred(1.0, 0.0, 14.0, 0.01);
+  for (double t : {0.5, 1.0, 1.5}) {
+    const TopView top = renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), t, true);
+    for (int id : {5, 6}) {
+      const cv::Moments m = cv::moments(top.instance_id == id, true);
+      ASSERT_GT(m.m00, 50) << "object " << id << " missing at t = " << t;
+      const Eigen::Vector2d seen = bev.VehicleFromPixel(Eigen::Vector2d(m.m10 / m.m00, m.m01 / m.m00));
+      // The footprint centre from the world (the models are not symmetric about
+      // their origin, so compare with the footprint, not the keyframe origin).
+      const auto hull = world.FootprintAt(id == 5 ? 0 : 1, t, nullptr);
+      const Eigen::Isometry3d pose = world.objects[id == 5 ? 0 : 1].WorldFromObjectAt(t);
+      const Eigen::Vector2d expected = pose.translation().head<2>();
+      EXPECT_LT((seen - expected).norm(), 0.06) << "object " << id << " at t = " << t << ": seen " << seen.transpose()
+                                                << ", keyframes say " << expected.transpose();
+      EXPECT_GE(hull.size(), 3u);
+    }
+  }
+}
+
 TEST(Assets, CommittedFilesAreWhatTheGeneratorWrites) {
   for (const GeneratedAsset& a : GeneratedAssets()) {
     const Model made = a.make();

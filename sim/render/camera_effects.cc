@@ -11,7 +11,8 @@ namespace avm::sim {
 namespace {
 
 constexpr int kBlurGridPx = 4;     // motion field sampled every this many pixels
-constexpr int kBlurSamples = 8;    // time samples over the exposure
+constexpr int kMaxBlurSamples = 8;  // time samples over the exposure, at most
+constexpr int kNoisePad = 128;      // the per-frame noise is a random window of a larger field
 constexpr double kSkyDistanceM = 1e4;
 
 }  // namespace
@@ -25,7 +26,8 @@ CameraEffects::CameraEffects(const Rig& rig, const std::array<CameraEffectsSpec,
     rays_[i] = cv::Mat(lens.height, lens.width, CV_32FC3, cv::Scalar::all(0));
     inside_[i] = cv::Mat(lens.height, lens.width, CV_8U, cv::Scalar(0));
     const double v = specs_[i].vignetting;
-    if (v > 0) vignette_[i] = cv::Mat(lens.height, lens.width, CV_32F, cv::Scalar(1));
+    cv::Mat vignette;
+    if (v > 0) vignette = cv::Mat(lens.height, lens.width, CV_32F, cv::Scalar(1));
     for (int y = 0; y < lens.height; ++y) {
       for (int x = 0; x < lens.width; ++x) {
         const auto ray = lens.Unproject(Eigen::Vector2d(x, y));
@@ -37,23 +39,58 @@ CameraEffects::CameraEffects(const Rig& rig, const std::array<CameraEffectsSpec,
           // Falls with the square of the off-axis angle, losing `v` at 90 degrees.
           const double theta = std::acos(std::clamp(ray->z(), -1.0, 1.0));
           const double a = theta / (0.5 * M_PI);
-          vignette_[i].at<float>(y, x) = static_cast<float>(std::max(0.0, 1.0 - v * a * a));
+          vignette.at<float>(y, x) = static_cast<float>(std::max(0.0, 1.0 - v * a * a));
         }
+      }
+    }
+    const CameraEffectsSpec& e = specs_[i];
+    if (v > 0) {
+      // Vignetting times the exposure and white-balance gains (channels B, G, R).
+      std::vector<cv::Mat> channels(3);
+      for (int c = 0; c < 3; ++c) channels[c] = vignette * (e.exposure_gain * e.wb_gain_rgb[2 - c]);
+      cv::merge(channels, vignette_[i]);
+    }
+    if (e.exposure_time_s > 0) {
+      // Full-resolution pixel -> motion grid coordinates (node n on pixel n * kBlurGridPx).
+      Scratch& w = scratch_[i];
+      const int gw = (lens.width + kBlurGridPx - 1) / kBlurGridPx + 1;
+      const int gh = (lens.height + kBlurGridPx - 1) / kBlurGridPx + 1;
+      w.grid_x.create(lens.height, lens.width, CV_32F);
+      w.grid_y.create(lens.height, lens.width, CV_32F);
+      for (int y = 0; y < lens.height; ++y) {
+        for (int x = 0; x < lens.width; ++x) {
+          w.grid_x.at<float>(y, x) = static_cast<float>(x) / kBlurGridPx;
+          w.grid_y.at<float>(y, x) = static_cast<float>(y) / kBlurGridPx;
+        }
+      }
+      w.start.create(gh, gw, CV_32FC2);
+    }
+    if (e.noise_sigma > 0 || e.shot_noise > 0) {
+      // One field per camera, drawn once; each frame takes a seeded random window
+      // of it, so frames are independent for any tracker at a fraction of the cost.
+      cv::RNG rng(static_cast<uint64_t>(seed) * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(i) + 1);
+      noise_[i].create(lens.height + kNoisePad, lens.width + kNoisePad, CV_32FC3);
+      rng.fill(noise_[i], cv::RNG::NORMAL, 0.0, 1.0);
+      sigma_lut_[i].create(1, 256, CV_32FC3);
+      for (int k = 0; k < 256; ++k) {
+        const float sd = static_cast<float>(std::sqrt(e.noise_sigma * e.noise_sigma + e.shot_noise * k));
+        sigma_lut_[i].at<cv::Vec3f>(0, k) = cv::Vec3f(sd, sd, sd);
       }
     }
   }
 }
 
-cv::Mat CameraEffects::MotionBlur(CameraId id, const CameraImages& view, const Eigen::Isometry3d& open,
-                                  const Eigen::Isometry3d& close, const cv::Mat& image) const {
+bool CameraEffects::MotionBlur(CameraId id, const CameraImages& view, const Eigen::Isometry3d& open,
+                               const Eigen::Isometry3d& close) const {
   const int i = Index(id);
+  Scratch& w = scratch_[i];
   const KannalaBrandtCamera& lens = rig_.camera(id).lens;
-  const int gw = (lens.width + kBlurGridPx - 1) / kBlurGridPx + 1;
-  const int gh = (lens.height + kBlurGridPx - 1) / kBlurGridPx + 1;
   // Where the point each pixel sees at the start and end of the exposure lies
-  // in the frame-time image.
-  cv::Mat start(gh, gw, CV_32FC2), end(gh, gw, CV_32FC2);
-  for (int gy = 0; gy < gh; ++gy) {
+  // in the frame-time image, on a coarse grid (sized in the constructor).
+  const int gw = w.start.cols;
+  w.end.create(w.start.size(), CV_32FC2);
+  double longest = 0;
+  for (int gy = 0; gy < w.start.rows; ++gy) {
     for (int gx = 0; gx < gw; ++gx) {
       const int x = std::min(gx * kBlurGridPx, lens.width - 1), y = std::min(gy * kBlurGridPx, lens.height - 1);
       const cv::Vec3f r = rays_[i].at<cv::Vec3f>(y, x);
@@ -62,31 +99,33 @@ cv::Mat CameraEffects::MotionBlur(CameraId id, const CameraImages& view, const E
       const cv::Vec2f here(static_cast<float>(gx * kBlurGridPx), static_cast<float>(gy * kBlurGridPx));
       cv::Vec2f q[2] = {here, here};
       const Eigen::Isometry3d* poses[2] = {&open, &close};
+      // The ego body moves with the camera: it does not smear.
+      const bool still = !inside_[i].at<uint8_t>(y, x) || view.instance_id.at<uint16_t>(y, x) == kEgoId;
       for (int k = 0; k < 2; ++k) {
-        const auto pix = inside_[i].at<uint8_t>(y, x) ? lens.Project(*poses[k] * p) : std::nullopt;
+        const auto pix = still ? std::nullopt : lens.Project(*poses[k] * p);
         if (pix) q[k] = cv::Vec2f(static_cast<float>(pix->x()), static_cast<float>(pix->y()));
       }
-      start.at<cv::Vec2f>(gy, gx) = q[0];
-      end.at<cv::Vec2f>(gy, gx) = q[1];
+      w.start.at<cv::Vec2f>(gy, gx) = q[0];
+      w.end.at<cv::Vec2f>(gy, gx) = q[1];
+      longest = std::max(longest, static_cast<double>(cv::norm(q[1] - q[0])));
     }
   }
-  // Grid -> full resolution (grid node n sits on pixel n * kBlurGridPx).
-  cv::Mat map_x(lens.height, lens.width, CV_32F), map_y(lens.height, lens.width, CV_32F);
-  for (int y = 0; y < lens.height; ++y) {
-    map_y.row(y).setTo(static_cast<float>(y) / kBlurGridPx);
+  if (longest < 0.25) return false;
+  // Grid -> full resolution, then as many time samples as the longest smear
+  // has pixels (2 to 8), averaged.
+  cv::remap(w.start, w.s_full, w.grid_x, w.grid_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  cv::remap(w.end, w.e_full, w.grid_x, w.grid_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  const int samples = std::clamp(static_cast<int>(std::ceil(longest)), 2, kMaxBlurSamples);
+  w.image.create(view.bgr.size(), CV_32FC3);
+  w.image.setTo(cv::Scalar::all(0));
+  for (int k = 0; k < samples; ++k) {
+    const double t = (k + 0.5) / samples;
+    cv::addWeighted(w.s_full, 1.0 - t, w.e_full, t, 0.0, w.at);
+    cv::remap(view.bgr, w.sample, w.at, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    cv::accumulate(w.sample, w.image);
   }
-  for (int x = 0; x < lens.width; ++x) map_x.col(x).setTo(static_cast<float>(x) / kBlurGridPx);
-  cv::Mat s_full, e_full;
-  cv::remap(start, s_full, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-  cv::remap(end, e_full, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-  cv::Mat sum(image.size(), CV_32FC3, cv::Scalar::all(0)), sample, at;
-  for (int k = 0; k < kBlurSamples; ++k) {
-    const double w = (k + 0.5) / kBlurSamples;
-    cv::addWeighted(s_full, 1.0 - w, e_full, w, 0.0, at);
-    cv::remap(image, sample, at, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-    sum += sample;
-  }
-  return sum / kBlurSamples;
+  w.image.convertTo(w.image, -1, 1.0 / samples);
+  return true;
 }
 
 cv::Mat CameraEffects::Apply(CameraId id, int frame, const CameraImages& view, const Eigen::Isometry3d& open,
@@ -94,31 +133,30 @@ cv::Mat CameraEffects::Apply(CameraId id, int frame, const CameraImages& view, c
   const int i = Index(id);
   const CameraEffectsSpec& e = specs_[i];
   if (e.Identity()) return view.bgr;
-  cv::Mat image;
-  view.bgr.convertTo(image, CV_32FC3);
-  if (e.exposure_time_s > 0) image = MotionBlur(id, view, open, close, image);
-  if (!vignette_[i].empty()) {
-    cv::Mat v3;
-    cv::merge(std::vector<cv::Mat>{vignette_[i], vignette_[i], vignette_[i]}, v3);
-    cv::multiply(image, v3, image);
-  }
-  // Exposure and white balance (image channels are B, G, R).
-  cv::multiply(image, cv::Scalar(e.exposure_gain * e.wb_gain_rgb[2], e.exposure_gain * e.wb_gain_rgb[1],
-                                 e.exposure_gain * e.wb_gain_rgb[0]),
-               image);
-  if (e.noise_sigma > 0 || e.shot_noise > 0) {
+  Scratch& w = scratch_[i];
+  if (!(e.exposure_time_s > 0 && MotionBlur(id, view, open, close))) view.bgr.convertTo(w.image, CV_32FC3);
+  // Vignetting, exposure and white balance in one product (channels B, G, R).
+  const cv::Scalar gains(e.exposure_gain * e.wb_gain_rgb[2], e.exposure_gain * e.wb_gain_rgb[1],
+                         e.exposure_gain * e.wb_gain_rgb[0]);
+  if (!vignette_[i].empty()) cv::multiply(w.image, vignette_[i], w.image);
+  else cv::multiply(w.image, gains, w.image);
+  if (!noise_[i].empty()) {
     // Seeded per scenario, camera and frame: reruns give identical images.
     cv::RNG rng(static_cast<uint64_t>(seed_) * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(frame) * 4 + i + 1);
-    cv::Mat noise(image.size(), CV_32FC3);
-    rng.fill(noise, cv::RNG::NORMAL, 0.0, 1.0);
-    cv::Mat sigma;
-    cv::max(image, 0.0, sigma);
-    sigma = sigma * e.shot_noise + e.noise_sigma * e.noise_sigma;
-    cv::sqrt(sigma, sigma);
-    image += noise.mul(sigma);
+    const int ox = rng.uniform(0, kNoisePad + 1), oy = rng.uniform(0, kNoisePad + 1);
+    const cv::Mat window = noise_[i](cv::Rect(ox, oy, w.image.cols, w.image.rows));
+    w.image.convertTo(w.level, CV_8UC3);
+    cv::LUT(w.level, sigma_lut_[i], w.sigma);
+    if (rng.uniform(0, 2)) {
+      cv::flip(window, w.noise, 1);
+      cv::multiply(w.noise, w.sigma, w.sigma);
+    } else {
+      cv::multiply(window, w.sigma, w.sigma);
+    }
+    cv::add(w.image, w.sigma, w.image);
   }
   cv::Mat out;
-  image.convertTo(out, CV_8UC3);  // rounds and saturates
+  w.image.convertTo(out, CV_8UC3);  // rounds and saturates
   out.setTo(cv::Scalar::all(0), ~inside_[i]);
   if (e.jpeg_quality > 0) {
     std::vector<uint8_t> bytes;

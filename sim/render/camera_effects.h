@@ -32,15 +32,28 @@ class CameraEffects {
                 const Eigen::Isometry3d& cam_from_cam_close) const;
 
  private:
-  cv::Mat MotionBlur(CameraId id, const CameraImages& view, const Eigen::Isometry3d& open,
-                     const Eigen::Isometry3d& close, const cv::Mat& image) const;
+  // Writes the blurred view into scratch_[id].image; false (nothing written)
+  // when the smear is under a quarter pixel.
+  bool MotionBlur(CameraId id, const CameraImages& view, const Eigen::Isometry3d& open,
+                  const Eigen::Isometry3d& close) const;
+
+  // Per-camera working images, reused frame after frame (no allocation, no page
+  // faults): an effects object serves one thread.
+  struct Scratch {
+    cv::Mat image, level, sigma, noise;             // CV_32FC3 working image and noise terms
+    cv::Mat grid_x, grid_y;                         // pixel -> motion grid coordinates
+    cv::Mat start, end, s_full, e_full, at, sample;  // motion blur
+  };
+  mutable std::array<Scratch, 4> scratch_;
 
   Rig rig_;
   std::array<CameraEffectsSpec, 4> specs_;
   uint32_t seed_;
   std::array<cv::Mat, 4> rays_;      // CV_32FC3 unit rays, 0 outside the lens
   std::array<cv::Mat, 4> inside_;    // CV_8U mask of the lens
-  std::array<cv::Mat, 4> vignette_;  // CV_32F brightness factor, empty when none
+  std::array<cv::Mat, 4> vignette_;  // CV_32FC3 brightness factor, empty when none
+  std::array<cv::Mat, 4> noise_;     // CV_32FC3 N(0, 1) field, kNoisePad larger than the image
+  std::array<cv::Mat, 4> sigma_lut_;  // 1 x 256 CV_32FC3: noise sigma of an 8-bit value
 };
 
 // All four cameras of frame `frame` of a scenario, rendered and passed through

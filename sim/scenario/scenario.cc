@@ -267,10 +267,10 @@ Scenario LoadScenario(const std::string& path) {
   if (const auto ground = r.OptionalChild("ground")) {
     ground->RequireObject();
     s.ground.material = ground->String("material", s.ground.material);
-    static const std::set<std::string> kMaterials = {"asphalt", "brick", "cement", "parking_lot", "epoxy", "flat"};
+    static const std::set<std::string> kMaterials = {"asphalt", "brick", "cement", "concrete", "parking_lot", "epoxy", "flat"};
     if (!kMaterials.count(s.ground.material)) {
       ground->FailKey("material", "unknown material \"" + s.ground.material +
-                                      "\" (asphalt, brick, cement, parking_lot, epoxy, flat)");
+                                      "\" (asphalt, brick, cement, concrete, parking_lot, epoxy, flat)");
     }
     s.ground.tile_m = Positive(*ground, "tile_m", s.ground.tile_m);
     s.ground.m_per_px = Positive(*ground, "m_per_px", s.ground.m_per_px);

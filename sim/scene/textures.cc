@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
@@ -122,6 +123,47 @@ cv::Mat MakeCementTexture(uint32_t seed, int size_px, double m_per_px) {
   cv::Mat clamped;
   cv::min(cv::max(tone, 0.02), 0.98, clamped);
   return ToRgba(clamped, 1.0, 1.0, 0.98);
+}
+
+cv::Mat MakeConcreteTexture(uint32_t seed, int size_px, double m_per_px) {
+  cv::RNG rng(seed);
+  cv::Mat tone(size_px, size_px, CV_32F, cv::Scalar(0.55));
+  tone += 0.04 * TileableNoise(rng, size_px, 1.0 / m_per_px);
+  tone += 0.025 * TileableNoise(rng, size_px, 0.015 / m_per_px);
+  tone += 0.04 * TileableNoise(rng, size_px, 0.6);
+  // Cracks: random walks with branches, 1 to 4 mm wide, drawn at the nine
+  // periodic offsets so the tile stays seamless.
+  const double metres = size_px * m_per_px;
+  const int cracks = std::max(2, static_cast<int>(std::lround(metres * metres / 3.0)));
+  cv::Mat crack(size_px, size_px, CV_32F, cv::Scalar(0));
+  std::function<void(cv::Point2d, double, double, int)> walk = [&](cv::Point2d p, double heading, double length_m, int depth) {
+    const double step_m = 0.03;
+    const int width = std::max(1, static_cast<int>(std::lround(rng.uniform(0.001, 0.004) / m_per_px)));
+    for (double l = 0; l < length_m; l += step_m) {
+      heading += rng.gaussian(0.25);
+      const cv::Point2d q = p + cv::Point2d(std::cos(heading), std::sin(heading)) * (step_m / m_per_px);
+      for (int ox = -1; ox <= 1; ++ox) {
+        for (int oy = -1; oy <= 1; ++oy) {
+          const cv::Point2d o(ox * size_px, oy * size_px);
+          cv::line(crack, p + o, q + o, cv::Scalar(1.0), width, cv::LINE_AA);
+        }
+      }
+      p = q;
+      if (p.x < 0) p.x += size_px;
+      if (p.y < 0) p.y += size_px;
+      if (p.x >= size_px) p.x -= size_px;
+      if (p.y >= size_px) p.y -= size_px;
+      if (depth < 2 && rng.uniform(0.0, 1.0) < 0.04) walk(p, heading + rng.uniform(-1.2, 1.2), 0.4 * (length_m - l), depth + 1);
+    }
+  };
+  for (int i = 0; i < cracks; ++i) {
+    walk(cv::Point2d(rng.uniform(0.0, 1.0 * size_px), rng.uniform(0.0, 1.0 * size_px)), rng.uniform(0.0, 2 * M_PI),
+         rng.uniform(0.8, 2.5), 0);
+  }
+  tone -= 0.3 * crack;
+  cv::Mat clamped;
+  cv::min(cv::max(tone, 0.02), 0.98, clamped);
+  return ToRgba(clamped, 1.0, 0.99, 0.96);
 }
 
 cv::Mat MakeParkingLotTexture(uint32_t seed, int size_px, double m_per_px) {

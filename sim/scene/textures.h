@@ -19,6 +19,9 @@ cv::Mat MakeBrickTexture(uint32_t seed, int size_px, double m_per_px);
 // tiles that are multiples of 2 m.
 cv::Mat MakeCementTexture(uint32_t seed, int size_px, double m_per_px);
 
+// Cracked concrete: weathered slabs with branching cracks 1-4 mm wide; seamless.
+cv::Mat MakeConcreteTexture(uint32_t seed, int size_px, double m_per_px);
+
 // A parking lot: asphalt with 10 cm white bay lines every 2.5 m across and a
 // bay end line every 5 m; seamless for tiles that are multiples of 5 m.
 cv::Mat MakeParkingLotTexture(uint32_t seed, int size_px, double m_per_px);

@@ -42,6 +42,7 @@ World BuildWorld(const Scenario& s) {
   cv::Mat texture = m == "asphalt"       ? MakeAsphaltTexture(s.seed, texels, s.ground.m_per_px)
                     : m == "brick"       ? MakeBrickTexture(s.seed, texels, s.ground.m_per_px)
                     : m == "cement"      ? MakeCementTexture(s.seed, texels, s.ground.m_per_px)
+                    : m == "concrete"    ? MakeConcreteTexture(s.seed, texels, s.ground.m_per_px)
                     : m == "parking_lot" ? MakeParkingLotTexture(s.seed, texels, s.ground.m_per_px)
                     : m == "epoxy"       ? MakeEpoxyTexture(s.seed, texels, s.ground.m_per_px)
                                          : MakeFlatTexture(s.ground.color_rgb[0], s.ground.color_rgb[1], s.ground.color_rgb[2]);
