@@ -14,7 +14,10 @@ const char* StatusName(StageStatus status) {
 }
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
-    : options_(options), stitcher_(rig, bev, options.stitch), motion_(bev, options.motion) {
+    : options_(options),
+      stitcher_(rig, bev, options.stitch),
+      motion_(bev, options.motion),
+      underbody_(bev, stitcher_.body_mask(), options.underbody) {
   options_.Check();
 }
 
@@ -37,6 +40,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
+  result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
   // Integrate; where the stage has no answer, carry the last motion on (constant
   // velocity) so the pose does not stop dead; the status still says unavailable.
   if (result.motion.status != StageStatus::kUnavailable) last_step_ = result.motion.motion;

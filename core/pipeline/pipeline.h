@@ -10,6 +10,7 @@
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
 #include "core/pipeline/stage_status.h"
+#include "core/underbody/underbody.h"
 
 namespace avm {
 
@@ -17,9 +18,11 @@ namespace avm {
 struct PipelineOptions {
   StitchOptions stitch;
   EgoMotionOptions motion;
+  UnderbodyOptions underbody;
   void Check() const {
     stitch.Check();
     motion.Check();
+    underbody.Check();
   }
 };
 
@@ -39,6 +42,7 @@ struct FrameResult {
   double t_s = 0;
   BevStageResult bev;
   EgoMotionResult motion;
+  UnderbodyResult underbody;
   Eigen::Isometry3d odometry_from_vehicle = Eigen::Isometry3d::Identity();  // integrated motion, start = identity
 };
 
@@ -54,6 +58,7 @@ class Pipeline {
   PipelineOptions options_;
   BevStitcher stitcher_;
   EgoMotionEstimator motion_;
+  UnderbodyView underbody_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   Motion2 last_step_;
   std::array<cv::Vec3d, 4> last_gains_;  // seeds the next frame's gain solve

@@ -66,7 +66,10 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
-                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"ms", m.ms}}}};
+                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"ms", m.ms}}},
+          {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
+                         {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
+                         {"ms", r.underbody.ms}}}};
 }
 
 void WriteAtomically(const fs::path& path, const std::string& text) {
@@ -173,6 +176,13 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                      {"truth_dx_m", truth_step.x_m}, {"truth_dy_m", truth_step.y_m}, {"truth_dyaw_rad", truth_step.yaw_rad}};
     }
     previous_truth = world_from_vehicle;
+    // The under-vehicle view against the ground as it looks without the car on it.
+    const TopView unshadowed = scenario.lighting.shadows && world.ego_body
+                                   ? renderer.RenderTopView(bev, world_from_vehicle, t, false, /*ego_shadow=*/false)
+                                   : ground;
+    const UnderbodyFrameMetrics um =
+        EvaluateUnderbody(result.underbody.composite, result.underbody.region, result.underbody.observed, unshadowed, objects);
+    metrics.AddUnderbody(um, travelled_m, scenario.rig.vehicle.length_m, bev.m_per_px, result.underbody.ms);
     // Per-feature truth for the obstacle filter.
     for (const TrackedFeature& feature : result.motion.features) {
       const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
@@ -184,20 +194,22 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     estimate = first_truth * result.odometry_from_vehicle;
     estimate_file << TumLine(t, estimate) << "\n";
     eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
-                                {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval}}
+                                {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval},
+                                {"underbody", {{"filled_fraction", um.filled_fraction}, {"psnr_db", um.psnr_db}, {"shift_px", um.shift_px},
+                                               {"travelled_m", travelled_m}}}}
                      .dump()
               << "\n";
     report.t_s.push_back(t);
     results_file << ResultJson(f, t, result).dump() << "\n";
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
     tum_file << TumLine(t, world_from_vehicle) << "\n";
-    video.write(result.bev.frame.bgr);
+    video.write(result.underbody.composite);
     if (args.save_bev) {
       char name[32];
       std::snprintf(name, sizeof(name), "%06d.png", f);
-      cv::imwrite((dir / "bev" / name).string(), result.bev.frame.bgr);
+      cv::imwrite((dir / "bev" / name).string(), result.underbody.composite);
     }
-    if (snapshot_frames.count(f)) report.snapshots.push_back({t, result.bev.frame.bgr.clone(), objects.bgr.clone()});
+    if (snapshot_frames.count(f)) report.snapshots.push_back({t, result.underbody.composite.clone(), objects.bgr.clone()});
     bar.Update(f + 1);
   }
   video.release();
@@ -228,8 +240,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       verdict.pass = false;
     }
   }
-  mj["stage_ms"] = {{"bev", verdict.values.count("bev_ms") ? verdict.values.at("bev_ms") : 0.0},
-                    {"motion", verdict.values.count("motion_ms") ? verdict.values.at("motion_ms") : 0.0}};
+  auto stage_ms = [&](const char* key) { return verdict.values.count(key) ? verdict.values.at(key) : 0.0; };
+  mj["stage_ms"] = {{"bev", stage_ms("bev_ms")}, {"motion", stage_ms("motion_ms")}, {"underbody", stage_ms("underbody_ms")}};
   mj["verdict"] = verdict.pass ? "pass" : "fail";
   WriteAtomically(dir / "metrics.json", mj.dump(2) + "\n");  // last: only a finished run has a verdict
   return verdict;

@@ -57,4 +57,34 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
   return m;
 }
 
+UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,
+                                        const TopView& ground, const TopView& objects) {
+  UnderbodyFrameMetrics m;
+  m.filled_fraction = static_cast<double>(cv::countNonZero(observed)) / region.area();
+  const cv::Mat clean = observed & (objects.instance_id(region) == kGroundId);
+  const int n = cv::countNonZero(clean);
+  if (n > 0) {
+    cv::Mat a, b, diff;
+    composite(region).convertTo(a, CV_32FC3);
+    ground.bgr(region).convertTo(b, CV_32FC3);
+    cv::absdiff(a, b, diff);
+    diff = diff.mul(diff);
+    const cv::Scalar sum = cv::sum(diff.setTo(cv::Scalar::all(0), ~clean));
+    const double mse = (sum[0] + sum[1] + sum[2]) / (3.0 * n);
+    m.psnr_db = mse > 0 ? 10.0 * std::log10(255.0 * 255.0 / mse) : 99.0;
+  }
+  if (m.filled_fraction >= 0.999) {
+    cv::Mat ga, gb;
+    cv::cvtColor(composite(region), ga, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(ground.bgr(region), gb, cv::COLOR_BGR2GRAY);
+    ga.convertTo(ga, CV_32F);
+    gb.convertTo(gb, CV_32F);
+    cv::Mat window;
+    cv::createHanningWindow(window, ga.size(), CV_32F);
+    const cv::Point2d shift = cv::phaseCorrelate(gb, ga, window);
+    m.shift_px = std::hypot(shift.x, shift.y);
+  }
+  return m;
+}
+
 }  // namespace avm::sim

@@ -29,4 +29,16 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
                             const std::array<cv::Mat, 4>& camera_ids, const BevStitcher& stitcher,
                             const BevRig& body, const BevMetricsOptions& options = {});
 
+struct UnderbodyFrameMetrics {
+  double filled_fraction = 0;  // of the under-car region
+  double psnr_db = -1;         // over filled ground pixels; -1 none
+  double shift_px = -1;        // phase correlation of the region against truth; -1 when not fully filled
+};
+
+// The under-vehicle view against the ground-only truth top view (without the
+// ego car's shadow: history shows the ground as it was before the car covered
+// it). `objects` masks out pixels where the truth shows an object (the pad).
+UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,
+                                        const TopView& ground, const TopView& objects);
+
 }  // namespace avm::sim

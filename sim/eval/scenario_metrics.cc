@@ -25,6 +25,14 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"motion_filter_recall", "", "removed on-obstacle features / all on-obstacle features (the paper's Table II)"},
       {"motion_filter_precision", "", "removed on-obstacle features / all removed features"},
       {"motion_obstacle_features", "", "tracked features that sat on an obstacle (truth), all frames"},
+      {"underbody_fill_fraction", "", "worst frame after one car length: fraction of the ground under the car observed"},
+      {"underbody_psnr_db", "dB", "median frame after one car length: under-car view against the ground-only truth, filled ground pixels"},
+      {"underbody_psnr_min_db", "dB", "worst frame after one car length of the same"},
+      {"underbody_psnr_5m_db", "dB", "the same at the first frame after 5 m of driving"},
+      {"underbody_psnr_20m_db", "dB", "the same at the first frame after 20 m of driving"},
+      {"underbody_psnr_drop_db", "dB", "5 m figure minus 20 m figure (picture rot)"},
+      {"underbody_shift_mm", "mm", "worst frame after one car length: phase-correlation shift of the under-car view against truth"},
+      {"underbody_ms", "ms", "median wall time of the under-vehicle update per frame"},
   };
   return metrics;
 }
@@ -94,6 +102,18 @@ void ScenarioMetrics::SetDrift(double end_error_m, double distance_m) {
   drift_distance_m_ = distance_m;
 }
 
+void ScenarioMetrics::AddUnderbody(const UnderbodyFrameMetrics& m, double travelled_m, double car_length_m, double m_per_px,
+                                   double ms) {
+  under_ms_.push_back(ms);
+  under_m_per_px_ = m_per_px;
+  if (travelled_m < car_length_m) return;
+  under_fill_.push_back(m.filled_fraction);
+  if (m.psnr_db >= 0) under_psnr_.push_back(m.psnr_db);
+  if (m.shift_px >= 0) under_shift_.push_back(m.shift_px);
+  if (m.psnr_db >= 0 && travelled_m >= 5.0 && !under_psnr_5m_) under_psnr_5m_ = m.psnr_db;
+  if (m.psnr_db >= 0 && travelled_m >= 20.0 && !under_psnr_20m_) under_psnr_20m_ = m.psnr_db;
+}
+
 std::map<std::string, double> ScenarioMetrics::Values() const {
   std::map<std::string, double> v;
   if (psnr_.empty()) return v;
@@ -122,6 +142,16 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
   if (removed_on_obstacle_ + removed_on_ground_ > 0) {
     v["motion_filter_precision"] = static_cast<double>(removed_on_obstacle_) / (removed_on_obstacle_ + removed_on_ground_);
   }
+  if (!under_ms_.empty()) v["underbody_ms"] = Median(under_ms_);
+  if (!under_fill_.empty()) v["underbody_fill_fraction"] = *std::min_element(under_fill_.begin(), under_fill_.end());
+  if (!under_psnr_.empty()) {
+    v["underbody_psnr_db"] = Median(under_psnr_);
+    v["underbody_psnr_min_db"] = *std::min_element(under_psnr_.begin(), under_psnr_.end());
+  }
+  if (!under_shift_.empty()) v["underbody_shift_mm"] = 1000.0 * under_m_per_px_ * *std::max_element(under_shift_.begin(), under_shift_.end());
+  if (under_psnr_5m_) v["underbody_psnr_5m_db"] = *under_psnr_5m_;
+  if (under_psnr_20m_) v["underbody_psnr_20m_db"] = *under_psnr_20m_;
+  if (under_psnr_5m_ && under_psnr_20m_) v["underbody_psnr_drop_db"] = *under_psnr_5m_ - *under_psnr_20m_;
   if (drift_error_m_ >= 0 && drift_distance_m_ > 0.5) v["motion_drift_percent"] = 100.0 * drift_error_m_ / drift_distance_m_;
   return v;
 }

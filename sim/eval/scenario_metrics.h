@@ -42,6 +42,9 @@ class ScenarioMetrics {
   // Obstacle filter against per-feature truth: a feature is on an obstacle when
   // the BEV pixel under it does not show clean ground.
   void AddFilterOutcome(bool on_obstacle, bool removed);
+  // The under-vehicle view of one frame, with the distance the car has driven
+  // so far and its length (fill and fidelity count once it moved one length).
+  void AddUnderbody(const UnderbodyFrameMetrics& m, double travelled_m, double car_length_m, double m_per_px, double ms);
   // Metric name -> value, for every known metric that has data.
   std::map<std::string, double> Values() const;
   int frames() const { return static_cast<int>(psnr_.size()); }
@@ -54,6 +57,9 @@ class ScenarioMetrics {
   std::vector<double> trans_err_, yaw_err_, motion_ms_;
   int motion_frames_ = 0, motion_ok_ = 0;
   double drift_error_m_ = -1, drift_distance_m_ = 0;
+  std::vector<double> under_fill_, under_psnr_, under_shift_, under_ms_;
+  std::optional<double> under_psnr_5m_, under_psnr_20m_;
+  double under_m_per_px_ = 0.01;
   long removed_on_obstacle_ = 0, removed_on_ground_ = 0, kept_on_obstacle_ = 0;
 };
 

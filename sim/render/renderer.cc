@@ -171,7 +171,12 @@ struct Renderer::Impl {
   GlTexture shadow_map;
   GlFramebuffer shadow_fbo;
   Eigen::Matrix4d light_from_world = Eigen::Matrix4d::Identity();
-  std::optional<std::pair<Eigen::Matrix4d, double>> shadow_key;  // pose and time the map was drawn for
+  struct ShadowKey {
+    Eigen::Matrix4d pose;
+    double t;
+    bool ego;
+  };
+  std::optional<ShadowKey> shadow_key;  // what the map was drawn for
   GlVertexArray empty_vao;
   GpuModel ground;
   std::vector<GpuModel> objects;
@@ -288,10 +293,10 @@ struct Renderer::Impl {
   // The sun's depth map of every caster (objects and the ego car; the flat ground
   // casts nothing), orthographic over a square around the car; redrawn only when
   // the pose or time changes.
-  void UpdateShadows(const Eigen::Isometry3d& world_from_vehicle, double t) {
+  void UpdateShadows(const Eigen::Isometry3d& world_from_vehicle, double t, bool with_ego) {
     if (!ShadowsOn()) return;
-    if (shadow_key && shadow_key->first == world_from_vehicle.matrix() && shadow_key->second == t) return;
-    shadow_key = std::make_pair(Eigen::Matrix4d(world_from_vehicle.matrix()), t);
+    if (shadow_key && shadow_key->pose == world_from_vehicle.matrix() && shadow_key->t == t && shadow_key->ego == with_ego) return;
+    shadow_key = ShadowKey{world_from_vehicle.matrix(), t, with_ego};
     const Eigen::Vector3d sun = lighting.SunDirectionInWorld();
     const Eigen::Vector3d centre(world_from_vehicle.translation().x(), world_from_vehicle.translation().y(), 0.0);
     constexpr double kDistance = 60.0;
@@ -328,7 +333,7 @@ struct Renderer::Impl {
       }
     };
     for (size_t i = 0; i < objects.size(); ++i) draw(objects[i], world.objects[i].WorldFromObjectAt(t));
-    if (has_ego) draw(ego, world_from_vehicle * world.vehicle_from_ego_body);
+    if (has_ego && with_ego) draw(ego, world_from_vehicle * world.vehicle_from_ego_body);
     glDisable(GL_POLYGON_OFFSET_FILL);
   }
 
@@ -490,7 +495,7 @@ struct Renderer::Impl {
     CameraTarget& c = cameras[Index(id)];
     const Eigen::Isometry3d world_from_cam = world_from_vehicle * rig.camera(id).vehicle_from_camera;
     const Eigen::Isometry3d cam_from_world = world_from_cam.inverse();
-    UpdateShadows(world_from_vehicle, t);
+    UpdateShadows(world_from_vehicle, t, true);
 
     glUseProgram(scene_program.get());
     glUniform1i(su.texture, 0);
@@ -570,7 +575,7 @@ struct Renderer::Impl {
   }
 
   TopView RenderTopView(const BevGeometry& bev, const Eigen::Isometry3d& world_from_vehicle, double t,
-                        bool with_objects) {
+                        bool with_objects, bool ego_shadow) {
     bev.Check();
     context.MakeCurrent();
     const int w = bev.width_px(), h = bev.height_px();
@@ -594,7 +599,7 @@ struct Renderer::Impl {
     ndc_from_ground(2, 3) = (kZTop + kZBottom) / (kZTop - kZBottom);
     ndc_from_ground(3, 3) = 1.0;
 
-    UpdateShadows(world_from_vehicle, t);
+    UpdateShadows(world_from_vehicle, t, ego_shadow);
     glUseProgram(scene_program.get());
     glUniform1i(su.texture, 0);
     BindShadows();
@@ -636,8 +641,8 @@ std::array<CameraImages, 4> Renderer::RenderRig(const Eigen::Isometry3d& world_f
 }
 
 TopView Renderer::RenderTopView(const BevGeometry& bev, const Eigen::Isometry3d& world_from_vehicle, double t,
-                                bool with_objects) {
-  return impl_->RenderTopView(bev, world_from_vehicle, t, with_objects);
+                                bool with_objects, bool ego_shadow) {
+  return impl_->RenderTopView(bev, world_from_vehicle, t, with_objects, ego_shadow);
 }
 
 int Renderer::cube_face_px() const { return impl_->face_px; }

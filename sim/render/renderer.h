@@ -53,9 +53,12 @@ class Renderer {
   std::array<CameraImages, 4> RenderRig(const Eigen::Isometry3d& world_from_vehicle, double t_s);
 
   // Orthographic view straight down onto the ground frame of the vehicle (its
-  // planar pose: x, y, yaw) at `bev`; objects drawn only when with_objects.
+  // planar pose: x, y, yaw) at `bev`; objects drawn only when with_objects. The
+  // ego car is never drawn; its shadow only when ego_shadow (the ground under
+  // the car as history shows it, lit as it was before the car covered it, wants
+  // it off).
   TopView RenderTopView(const BevGeometry& bev, const Eigen::Isometry3d& world_from_vehicle, double t_s,
-                        bool with_objects);
+                        bool with_objects, bool ego_shadow = true);
 
   int cube_face_px() const;
 

@@ -1,0 +1,78 @@
+#pragma once
+// The under-vehicle (downward) view: the ground the car hides, filled from
+// history through the ego-motion (downward-view paper, equation 4).
+//
+// Past the paper, the picture does not rot: instead of resampling last frame's
+// composite every frame (which blurs and accumulates error), every hidden pixel
+// remembers the frame in which its ground was last seen directly, and is
+// sampled once from that frame through the composed transform. Pixels never
+// observed stay unknown; each pixel's age is kept.
+
+#include <deque>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/birdseye/bev_geometry.h"
+#include "core/birdseye/stitcher.h"
+#include "core/motion/ego_motion.h"
+#include "core/pipeline/stage_status.h"
+
+namespace avm {
+
+struct UnderbodyOptions {
+  double margin_m = 1.5;  // each frame keeps its pixels this close to the footprint as history
+  int max_sources = 64;   // frames kept at most; beyond, the composite is baked (one extra resample)
+  double ok_fill = 0.99;  // filled fraction for status ok
+  void Check() const;
+};
+
+struct UnderbodyResult {
+  StageStatus status = StageStatus::kUnavailable;
+  std::string reason;
+  cv::Mat composite;  // CV_8UC3 BEV with the region under the car filled; unknown pixels black
+  cv::Rect region;    // the under-car rectangle in BEV pixels
+  cv::Mat observed;   // CV_8U over `region`: 255 where it shows history
+  cv::Mat age_s;      // CV_32F over `region`: age of what each pixel shows [s]; -1 never observed
+  double filled_fraction = 0;  // of the under-car region
+  int sources = 0;    // frames referenced
+  double ms = 0;
+};
+
+class UnderbodyView {
+ public:
+  // `body_mask`: CV_8U at the BEV size, 255 on the car's footprint (the stitcher's).
+  UnderbodyView(const BevGeometry& bev, const cv::Mat& body_mask, const UnderbodyOptions& options = {});
+
+  // One frame: its BEV and the ego-motion that moved the car since the previous
+  // frame. Motion "unavailable" drops the history (it cannot be placed) and
+  // says so.
+  UnderbodyResult Update(double t_s, const BevFrame& frame, const EgoMotionResult& motion);
+
+ private:
+  struct Source {
+    int serial = 0;
+    double t_s = 0;
+    cv::Matx33d odometry_from_frame;  // BEV px of that frame -> BEV px of the first frame
+    cv::Mat bgr, unknown;             // the kept crop
+    cv::Mat t_obs;                    // CV_32F observation time per crop pixel; empty: all at t_s
+    cv::Point offset;                 // crop origin in BEV px
+  };
+  const Source* Find(int serial) const;
+  void KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame);
+  void Reset();
+
+  BevGeometry bev_;
+  UnderbodyOptions options_;
+  cv::Mat body_;      // footprint mask
+  cv::Rect region_;   // bounding box of the footprint
+  cv::Rect crop_;     // region_ grown by the margin, clipped
+  std::deque<Source> sources_;
+  cv::Mat record_;    // CV_32S over region_: serial of the source frame, -1 never observed
+  cv::Matx33d odometry_from_current_ = cv::Matx33d::eye();
+  int serial_ = 0;
+  bool have_previous_ = false;
+};
+
+}  // namespace avm

@@ -1,0 +1,139 @@
+// The under-vehicle view on synthetic BEV frames with exact motion: fill,
+// fidelity (no rot over a long drive), unknown stays unknown, status.
+#include <cmath>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "core/underbody/underbody.h"
+
+namespace avm {
+namespace {
+
+// A ground texture in "world" pixels and BEV frames cut from it as the car drives.
+struct SyntheticDrive {
+  BevGeometry bev = BevGeometry::Centred(0.0, 0.0, 10.0, 0.02);  // 500 x 500
+  cv::Mat world;        // CV_8UC3, 2 cm per px
+  cv::Mat body;         // CV_8U footprint in the BEV
+  cv::Point2d origin;   // world px of the BEV centre at the start
+
+  SyntheticDrive() {
+    cv::RNG rng(5);
+    cv::Mat noise(3000, 1200, CV_8UC3);
+    rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
+    cv::GaussianBlur(noise, world, cv::Size(0, 0), 1.5);
+    cv::normalize(world, world, 0, 255, cv::NORM_MINMAX);
+    body = cv::Mat(bev.size(), CV_8U, cv::Scalar(0));
+    body(cv::Rect(204, 135, 93, 230)).setTo(255);  // 1.86 m x 4.6 m
+    origin = cv::Point2d(600, 2700);
+  }
+  // The BEV at a car pose (forward travel in BEV px, heading change), with the
+  // body unknown; `warp` maps BEV px -> world px.
+  BevFrame Frame(double travelled_px, double yaw_rad, cv::Matx23d* warp) const {
+    const double c = std::cos(yaw_rad), s = std::sin(yaw_rad);
+    // BEV centre moves "up" (towards smaller world rows) along the heading.
+    const cv::Point2d centre = origin + cv::Point2d(-s * travelled_px, -c * travelled_px);
+    const cv::Matx23d m(c, s, centre.x - (c * 250 + s * 250), -s, c, centre.y - (-s * 250 + c * 250));
+    *warp = m;
+    BevFrame f;
+    cv::warpAffine(world, f.bgr, cv::Mat(m), bev.size(), cv::WARP_INVERSE_MAP | cv::INTER_LINEAR);
+    f.unknown = body.clone();
+    f.bgr.setTo(cv::Scalar::all(0), body);
+    return f;
+  }
+};
+
+EgoMotionResult MotionBetween(const cv::Matx23d& previous_world_from_bev, const cv::Matx23d& current_world_from_bev) {
+  cv::Mat inv;
+  cv::invertAffineTransform(cv::Mat(previous_world_from_bev), inv);
+  const cv::Matx23d p(inv);
+  const cv::Matx33d a(p(0, 0), p(0, 1), p(0, 2), p(1, 0), p(1, 1), p(1, 2), 0, 0, 1);
+  const cv::Matx33d b(current_world_from_bev(0, 0), current_world_from_bev(0, 1), current_world_from_bev(0, 2),
+                      current_world_from_bev(1, 0), current_world_from_bev(1, 1), current_world_from_bev(1, 2), 0, 0, 1);
+  const cv::Matx33d r = a * b;
+  EgoMotionResult m;
+  m.status = StageStatus::kOk;
+  m.previous_from_current = cv::Matx23d(r(0, 0), r(0, 1), r(0, 2), r(1, 0), r(1, 1), r(1, 2));
+  return m;
+}
+
+struct DriveOutcome {
+  double psnr_after_car = -1, psnr_end = -1, fill_after_car = -1, fill_end = -1;
+  StageStatus status_after_car = StageStatus::kUnavailable;
+  int sources = 0;
+};
+
+// 300 frames: a slow start (under a pixel a frame), then 7.3 px a frame, turning
+// at `yaw_per_frame` from frame 100 on.
+DriveOutcome Drive(double yaw_per_frame) {
+  const SyntheticDrive drive;
+  UnderbodyView view(drive.bev, drive.body);
+  cv::Matx23d previous, current;
+  BevFrame f = drive.Frame(0, 0, &previous);
+  UnderbodyResult r = view.Update(0.0, f, EgoMotionResult{});
+  EXPECT_EQ(r.status, StageStatus::kUnavailable);
+  EXPECT_EQ(r.reason, "no history yet: the car has not moved");
+  double travelled = 0;
+  DriveOutcome out;
+  for (int k = 1; k <= 300; ++k) {
+    travelled += k < 20 ? 0.3 : 7.3;
+    f = drive.Frame(travelled, yaw_per_frame * std::max(0, k - 100), &current);
+    r = view.Update(0.1 * k, f, MotionBetween(previous, current));
+    previous = current;
+    cv::Mat truth;
+    cv::warpAffine(drive.world, truth, cv::Mat(current), drive.bev.size(), cv::WARP_INVERSE_MAP | cv::INTER_LINEAR);
+    const double psnr = cv::PSNR(r.composite(r.region), truth(r.region));
+    if (k == 60) {  // 298 px driven: one car length (230 px) and a little
+      out.psnr_after_car = psnr;
+      out.fill_after_car = r.filled_fraction;
+      out.status_after_car = r.status;
+    }
+    if (k == 300) {
+      out.psnr_end = psnr;
+      out.fill_end = r.filled_fraction;
+      out.sources = r.sources;
+    }
+  }
+  return out;
+}
+
+TEST(Underbody, FillsFromHistoryAndDoesNotRot) {
+  const DriveOutcome d = Drive(0.0);
+  EXPECT_GE(d.fill_after_car, 0.99);
+  EXPECT_EQ(d.status_after_car, StageStatus::kOk);
+  EXPECT_GT(d.psnr_after_car, 40.0);  // measured 43.2 dB
+  // 240 frames (35 m) later as sharp: each pixel is sampled once from the
+  // frame that saw it (measured 43.3 dB).
+  EXPECT_GT(d.psnr_end, d.psnr_after_car - 0.5) << d.psnr_after_car << " -> " << d.psnr_end;
+  EXPECT_GE(d.fill_end, 0.99);
+  EXPECT_LE(d.sources, 64);
+}
+
+TEST(Underbody, KeepsUpWhileTurning) {
+  const DriveOutcome d = Drive(0.0015);  // 0.086 deg a frame, 0.86 deg/s at 10 Hz
+  EXPECT_GE(d.fill_end, 0.99);
+  EXPECT_GT(d.psnr_end, 30.0);
+}
+
+TEST(Underbody, LostMotionDropsHistoryAndSaysSo) {
+  const SyntheticDrive drive;
+  UnderbodyView view(drive.bev, drive.body);
+  cv::Matx23d previous, current;
+  view.Update(0.0, drive.Frame(0, 0, &previous), EgoMotionResult{});
+  UnderbodyResult r;
+  for (int k = 1; k <= 40; ++k) {
+    const BevFrame f = drive.Frame(7.3 * k, 0, &current);
+    r = view.Update(0.1 * k, f, MotionBetween(previous, current));
+    previous = current;
+  }
+  ASSERT_EQ(r.status, StageStatus::kOk);
+  r = view.Update(4.1, drive.Frame(7.3 * 41, 0, &current), EgoMotionResult{});  // unavailable
+  EXPECT_EQ(r.status, StageStatus::kUnavailable);
+  EXPECT_EQ(r.reason, "ego-motion unavailable: history dropped");
+  EXPECT_EQ(cv::countNonZero(r.observed), 0);
+  // Unknown is black, never stale colour.
+  EXPECT_EQ(cv::norm(r.composite(r.region), cv::NORM_INF), 0);
+}
+
+}  // namespace
+}  // namespace avm
