@@ -9,6 +9,7 @@ add_library(avm_core
   pipeline/pipeline.cc
   motion/ego_motion.cc
   underbody/underbody.cc
+  pad/pad_aligner.cc
 )
 target_include_directories(avm_core PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(avm_core PUBLIC ${OpenCV_LIBS} Eigen3::Eigen)

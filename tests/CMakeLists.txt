@@ -18,12 +18,17 @@ avm_test(birdseye_test birdseye_test.cc)
 avm_test(surround_view_test surround_view_test.cc)
 add_test(NAME closedloop_says_no COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/closedloop_fail_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
 set_tests_properties(closedloop_says_no PROPERTIES LABELS closedloop)
-# The scenario suite at CI size: 10 frames, cameras at half resolution.
+# The scenario suite at CI size: 10 frames, cameras at half resolution; the pad
+# scenarios and default.json whole (the pad must end up under the car).
 file(GLOB AVM_SUITE ${AVM_SOURCE_DIR}/scenes/suite/*.json)
 foreach(scenario ${AVM_SUITE} ${AVM_SOURCE_DIR}/scenes/default.json)
   get_filename_component(stem ${scenario} NAME_WE)
+  set(frames --frames 10)
+  if(stem MATCHES "^pad_" OR stem STREQUAL "default")
+    set(frames "")
+  endif()
   add_test(NAME closedloop_${stem}
-           COMMAND avmbench run ${scenario} --out ${CMAKE_BINARY_DIR}/closedloop --frames 10 --resolution-scale 0.5)
+           COMMAND avmbench run ${scenario} --out ${CMAKE_BINARY_DIR}/closedloop ${frames} --resolution-scale 0.5)
   set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
 endforeach()
 avm_test(ego_motion_test ego_motion_test.cc)

@@ -15,10 +15,14 @@ namespace fs = std::filesystem;
 std::string Scenes() { return std::string(AVM_SOURCE_DIR) + "/scenes"; }
 
 TEST(Scenario, ShippedScenariosLoad) {
-  for (const char* name : {"default.json", "calibration_checkerboard.json"}) {
-    const Scenario s = LoadScenario(Scenes() + "/" + name);
-    EXPECT_GT(s.FrameCount(), 1) << name;
-    EXPECT_NO_THROW(s.rig.Check()) << name;
+  std::vector<std::string> files = {Scenes() + "/default.json", Scenes() + "/calibration_checkerboard.json"};
+  for (const char* dir : {"/suite", "/known_failures"}) {
+    for (const auto& entry : fs::directory_iterator(Scenes() + dir)) files.push_back(entry.path().string());
+  }
+  for (const std::string& file : files) {
+    const Scenario s = LoadScenario(file);
+    EXPECT_GT(s.FrameCount(), 1) << file;
+    EXPECT_NO_THROW(s.rig.Check()) << file;
   }
 }
 

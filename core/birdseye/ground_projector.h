@@ -58,6 +58,8 @@ struct BevRig {
   double body_x_min_m = 0, body_x_max_m = 0, body_y_min_m = 0, body_y_max_m = 0;
   // A BEV geometry this rig is calibrated for (the default BEV of `process`).
   BevGeometry default_bev;
+  // The receiver coil's ground position [m], vehicle frame, when the rig names one.
+  std::optional<Eigen::Vector2d> receiver_coil_m;
 
   bool InBody(const Eigen::Vector2d& ground_in_vehicle) const;
   // Distance from the footprint rectangle [m], 0 inside it.

@@ -19,6 +19,10 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
       motion_(bev, options.motion),
       underbody_(bev, stitcher_.body_mask(), options.underbody) {
   options_.Check();
+  if (rig.receiver_coil_m) {
+    const Eigen::Vector2d centre(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m));
+    pad_.emplace(bev, *rig.receiver_coil_m, centre, options.pad);
+  }
 }
 
 FrameResult Pipeline::Process(const FrameInput& input) {
@@ -41,6 +45,13 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
+  if (pad_) {
+    cv::Mat unknown = result.bev.frame.unknown.clone();
+    unknown(result.underbody.region).setTo(0, result.underbody.observed);
+    result.pad = pad_->Find(result.underbody.composite, unknown);
+  } else {
+    result.pad.reason = "the rig names no receiver coil";
+  }
   // Integrate; where the stage has no answer, carry the last motion on (constant
   // velocity) so the pose does not stop dead; the status still says unavailable.
   if (result.motion.status != StageStatus::kUnavailable) last_step_ = result.motion.motion;

@@ -3,6 +3,7 @@
 // It sees only images, timestamps and the calibration; never the truth.
 
 #include <array>
+#include <optional>
 #include <string>
 
 #include <opencv2/core.hpp>
@@ -10,6 +11,7 @@
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
 #include "core/pipeline/stage_status.h"
+#include "core/pad/pad_aligner.h"
 #include "core/underbody/underbody.h"
 
 namespace avm {
@@ -19,10 +21,12 @@ struct PipelineOptions {
   StitchOptions stitch;
   EgoMotionOptions motion;
   UnderbodyOptions underbody;
+  PadOptions pad;
   void Check() const {
     stitch.Check();
     motion.Check();
     underbody.Check();
+    pad.Check();
   }
 };
 
@@ -43,6 +47,7 @@ struct FrameResult {
   BevStageResult bev;
   EgoMotionResult motion;
   UnderbodyResult underbody;
+  PadResult pad;  // unavailable with a reason when the rig names no receiver coil
   Eigen::Isometry3d odometry_from_vehicle = Eigen::Isometry3d::Identity();  // integrated motion, start = identity
 };
 
@@ -59,6 +64,7 @@ class Pipeline {
   BevStitcher stitcher_;
   EgoMotionEstimator motion_;
   UnderbodyView underbody_;
+  std::optional<PadAligner> pad_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   Motion2 last_step_;
   std::array<cv::Vec3d, 4> last_gains_;  // seeds the next frame's gain solve

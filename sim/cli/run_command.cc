@@ -69,7 +69,22 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
                       {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"ms", m.ms}}},
           {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
                          {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
-                         {"ms", r.underbody.ms}}}};
+                         {"ms", r.underbody.ms}}},
+          {"pad", {{"status", StatusName(r.pad.status)}, {"reason", r.pad.reason}, {"x_m", r.pad.centre_m.x()},
+                   {"y_m", r.pad.centre_m.y()}, {"yaw_deg", r.pad.yaw_rad * 180 / M_PI},
+                   {"longitudinal_m", r.pad.longitudinal_m}, {"lateral_m", r.pad.lateral_m},
+                   {"yaw_offset_deg", r.pad.yaw_offset_rad * 180 / M_PI}, {"aligned", r.pad.aligned},
+                   {"guidance", r.pad.guidance}, {"ms", r.pad.ms}}}};
+}
+
+// The planar part (x, y, yaw) of a pose: the ground frame of the car.
+Eigen::Isometry3d PlanarOf(const Eigen::Isometry3d& pose) {
+  const Pose6 p = ToPose6(pose);
+  Pose6 planar;
+  planar.x_m = p.x_m;
+  planar.y_m = p.y_m;
+  planar.yaw_rad = p.yaw_rad;
+  return ToIsometry(planar);
 }
 
 void WriteAtomically(const fs::path& path, const std::string& text) {
@@ -123,6 +138,15 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   // In kMotionField mode, what the filter removes is what RANSAC rejects.
   const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
   const BevRig truth_body = MakeBevRig(scenario.rig);
+  // The pad the evaluator checks: the first object of class charging_pad; the
+  // truth verdict uses the scenario rig's coil and the pipeline's tolerances.
+  int pad_object = -1;
+  for (size_t i = 0; i < world.objects.size() && pad_object < 0; ++i) {
+    if (world.objects[i].class_name == "charging_pad") pad_object = static_cast<int>(i);
+  }
+  const Eigen::Vector2d car_centre(0.5 * (truth_body.body_x_min_m + truth_body.body_x_max_m), 0.0);
+  const PadAligner truth_aligner(bev, scenario.rig.vehicle.receiver_coil_in_vehicle.head<2>(), car_centre,
+                                 pipeline_options.pad);
 
   SaveRig(scenario.rig, (dir / "rig.yaml").string());
   std::ofstream truth_file(dir / "truth.jsonl"), tum_file(dir / "trajectory_truth.tum"), results_file(dir / "results.jsonl"),
@@ -183,6 +207,25 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     const UnderbodyFrameMetrics um =
         EvaluateUnderbody(result.underbody.composite, result.underbody.region, result.underbody.observed, unshadowed, objects);
     metrics.AddUnderbody(um, travelled_m, scenario.rig.vehicle.length_m, bev.m_per_px, result.underbody.ms);
+    // The pad against its truth pose, while it is within the search.
+    nlohmann::json pad_eval = nullptr;
+    if (pad_object >= 0) {
+      const Eigen::Isometry3d vehicle_from_pad =
+          PlanarOf(world_from_vehicle).inverse() * world.objects[pad_object].WorldFromObjectAt(t);
+      PadResult truth_pad;
+      truth_pad.centre_m = vehicle_from_pad.translation().head<2>();
+      truth_pad.yaw_rad = ToPose6(vehicle_from_pad).yaw_rad;
+      if ((truth_pad.centre_m - car_centre).cwiseAbs().maxCoeff() < pipeline_options.pad.search_half_m - 0.4) {
+        truth_aligner.Offsets(truth_pad);
+        const bool found = result.pad.status != StageStatus::kUnavailable;
+        const double ce = (result.pad.centre_m - truth_pad.centre_m).norm();
+        const double ye = std::abs(WrapAngle(result.pad.yaw_rad - truth_pad.yaw_rad));
+        metrics.AddPad(found, ce, ye, result.pad.aligned == truth_pad.aligned, result.pad.ms);
+        pad_eval = {{"found", found}, {"centre_error_mm", 1000 * ce}, {"yaw_error_deg", ye * 180 / M_PI},
+                    {"truth_aligned", truth_pad.aligned}, {"truth_longitudinal_m", truth_pad.longitudinal_m},
+                    {"truth_lateral_m", truth_pad.lateral_m}};
+      }
+    }
     // Per-feature truth for the obstacle filter.
     for (const TrackedFeature& feature : result.motion.features) {
       const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
@@ -196,7 +239,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
                                 {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval},
                                 {"underbody", {{"filled_fraction", um.filled_fraction}, {"psnr_db", um.psnr_db}, {"shift_px", um.shift_px},
-                                               {"travelled_m", travelled_m}}}}
+                                               {"travelled_m", travelled_m}}},
+                                {"pad", pad_eval}}
                      .dump()
               << "\n";
     report.t_s.push_back(t);

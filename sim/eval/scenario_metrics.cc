@@ -33,6 +33,11 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"underbody_psnr_drop_db", "dB", "5 m figure minus 20 m figure (picture rot)"},
       {"underbody_shift_mm", "mm", "worst frame after one car length: phase-correlation shift of the under-car view against truth"},
       {"underbody_ms", "ms", "median wall time of the under-vehicle update per frame"},
+      {"pad_found_fraction", "", "frames with a truth pad within reach where the pad was found"},
+      {"pad_centre_error_mm", "mm", "final frame: pad centre against truth (vehicle frame)"},
+      {"pad_yaw_error_deg", "deg", "final frame: pad yaw against truth"},
+      {"pad_verdict_correct", "", "final frame: 1 when aligned / not aligned matches truth"},
+      {"pad_ms", "ms", "median wall time of the pad search per frame"},
   };
   return metrics;
 }
@@ -114,6 +119,16 @@ void ScenarioMetrics::AddUnderbody(const UnderbodyFrameMetrics& m, double travel
   if (m.psnr_db >= 0 && travelled_m >= 20.0 && !under_psnr_20m_) under_psnr_20m_ = m.psnr_db;
 }
 
+void ScenarioMetrics::AddPad(bool found, double centre_error_m, double yaw_error_rad, bool verdict_correct, double ms) {
+  ++pad_frames_;
+  pad_found_ += found;
+  pad_ms_.push_back(ms);
+  pad_final_found_ = found;
+  pad_final_correct_ = found && verdict_correct;
+  pad_final_centre_m_ = found ? std::optional<double>(centre_error_m) : std::nullopt;
+  pad_final_yaw_rad_ = found ? std::optional<double>(yaw_error_rad) : std::nullopt;
+}
+
 std::map<std::string, double> ScenarioMetrics::Values() const {
   std::map<std::string, double> v;
   if (psnr_.empty()) return v;
@@ -152,6 +167,13 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
   if (under_psnr_5m_) v["underbody_psnr_5m_db"] = *under_psnr_5m_;
   if (under_psnr_20m_) v["underbody_psnr_20m_db"] = *under_psnr_20m_;
   if (under_psnr_5m_ && under_psnr_20m_) v["underbody_psnr_drop_db"] = *under_psnr_5m_ - *under_psnr_20m_;
+  if (pad_frames_ > 0) {
+    v["pad_found_fraction"] = static_cast<double>(pad_found_) / pad_frames_;
+    v["pad_ms"] = Median(pad_ms_);
+    v["pad_verdict_correct"] = pad_final_correct_ ? 1.0 : 0.0;
+    if (pad_final_centre_m_) v["pad_centre_error_mm"] = 1000.0 * *pad_final_centre_m_;
+    if (pad_final_yaw_rad_) v["pad_yaw_error_deg"] = *pad_final_yaw_rad_ * 180.0 / M_PI;
+  }
   if (drift_error_m_ >= 0 && drift_distance_m_ > 0.5) v["motion_drift_percent"] = 100.0 * drift_error_m_ / drift_distance_m_;
   return v;
 }

@@ -45,6 +45,9 @@ class ScenarioMetrics {
   // The under-vehicle view of one frame, with the distance the car has driven
   // so far and its length (fill and fidelity count once it moved one length).
   void AddUnderbody(const UnderbodyFrameMetrics& m, double travelled_m, double car_length_m, double m_per_px, double ms);
+  // Pad alignment of one frame where a truth pad is within reach; the last call
+  // is the final pose. `found` false: the errors are ignored.
+  void AddPad(bool found, double centre_error_m, double yaw_error_rad, bool verdict_correct, double ms);
   // Metric name -> value, for every known metric that has data.
   std::map<std::string, double> Values() const;
   int frames() const { return static_cast<int>(psnr_.size()); }
@@ -60,6 +63,10 @@ class ScenarioMetrics {
   std::vector<double> under_fill_, under_psnr_, under_shift_, under_ms_;
   std::optional<double> under_psnr_5m_, under_psnr_20m_;
   double under_m_per_px_ = 0.01;
+  int pad_frames_ = 0, pad_found_ = 0;
+  std::vector<double> pad_ms_;
+  std::optional<double> pad_final_centre_m_, pad_final_yaw_rad_;
+  bool pad_final_correct_ = false, pad_final_found_ = false;
   long removed_on_obstacle_ = 0, removed_on_ground_ = 0, kept_on_obstacle_ = 0;
 };
 

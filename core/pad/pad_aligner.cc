@@ -1,0 +1,166 @@
+#include "core/pad/pad_aligner.h"
+
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+#include <vector>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
+
+namespace avm {
+namespace {
+
+constexpr double kMinCorrelation = 0.6;
+
+// The design as a grey template at `m_per_px`: light field 1, border and marks 0,
+// pad +x along template columns; origin-centred at `centre` px.
+cv::Mat Template(const PadDesign& d, double m_per_px, cv::Point2d* centre) {
+  const double w_m = d.light_length_m + 2 * d.border_m, h_m = d.light_width_m + 2 * d.border_m;
+  const int w = static_cast<int>(std::ceil(w_m / m_per_px)) + 1, h = static_cast<int>(std::ceil(h_m / m_per_px)) + 1;
+  cv::Mat t(h, w, CV_32F, cv::Scalar(0));
+  *centre = cv::Point2d((w - 1) / 2.0, (h - 1) / 2.0);
+  constexpr int kShift = 4;
+  auto px = [&](double x_m, double y_m) {
+    return cv::Point(static_cast<int>(std::lround((centre->x + x_m / m_per_px) * (1 << kShift))),
+                     static_cast<int>(std::lround((centre->y + y_m / m_per_px) * (1 << kShift))));
+  };
+  const double hx = d.light_length_m / 2, hy = d.light_width_m / 2;
+  const std::vector<cv::Point> field = {px(-hx, -hy), px(hx, -hy), px(hx, hy), px(-hx, hy)};
+  cv::fillConvexPoly(t, field, cv::Scalar(1.0), cv::LINE_AA, kShift);
+  const int ring_r = static_cast<int>(std::lround(0.135 / m_per_px * (1 << kShift)));
+  cv::circle(t, px(0, 0), ring_r, cv::Scalar(0), std::max(1, static_cast<int>(std::lround(0.03 / m_per_px))), cv::LINE_AA, kShift);
+  const std::vector<cv::Point> arrow = {px(d.arrow_from_centre_m - 0.035, -0.06), px(d.arrow_from_centre_m + 0.035, 0.0),
+                                        px(d.arrow_from_centre_m - 0.035, 0.06)};
+  cv::fillConvexPoly(t, arrow, cv::Scalar(0), cv::LINE_AA, kShift);
+  return t;
+}
+
+}  // namespace
+
+void PadOptions::Check() const {
+  if (!(design.light_length_m > 0 && design.light_width_m > 0 && design.border_m > 0)) {
+    throw std::invalid_argument("pad.design: sizes must be > 0");
+  }
+  if (!(search_half_m > 0)) throw std::invalid_argument("pad.search_half_m must be > 0");
+  if (!(size_tolerance > 0 && size_tolerance < 1)) throw std::invalid_argument("pad.size_tolerance must be in (0, 1)");
+  if (!(tolerance_longitudinal_m > 0 && tolerance_lateral_m > 0 && tolerance_yaw_deg > 0)) {
+    throw std::invalid_argument("pad tolerances must be > 0");
+  }
+}
+
+PadAligner::PadAligner(const BevGeometry& bev, const Eigen::Vector2d& coil, const Eigen::Vector2d& car_centre,
+                       const PadOptions& options)
+    : bev_(bev), coil_(coil), car_centre_(car_centre), options_(options) {
+  options_.Check();
+  bev_.Check();
+  const Eigen::Vector2d a = bev_.PixelFromVehicle(car_centre_ + Eigen::Vector2d(options_.search_half_m, options_.search_half_m));
+  const Eigen::Vector2d b = bev_.PixelFromVehicle(car_centre_ - Eigen::Vector2d(options_.search_half_m, options_.search_half_m));
+  const cv::Point lo(static_cast<int>(std::floor(std::min(a.x(), b.x()))), static_cast<int>(std::floor(std::min(a.y(), b.y()))));
+  const cv::Point hi(static_cast<int>(std::ceil(std::max(a.x(), b.x()))), static_cast<int>(std::ceil(std::max(a.y(), b.y()))));
+  search_ = cv::Rect(lo, hi) & cv::Rect(cv::Point(0, 0), bev_.size());
+}
+
+std::string PadAligner::Guidance(double longitudinal_m, double lateral_m, bool aligned) {
+  if (aligned) return "aligned";
+  char text[96];
+  std::snprintf(text, sizeof(text), "%.2f m %s, %.2f m %s", std::abs(longitudinal_m), longitudinal_m >= 0 ? "forward" : "back",
+                std::abs(lateral_m), lateral_m >= 0 ? "left" : "right");
+  return text;
+}
+
+void PadAligner::Offsets(PadResult& r) const {
+  r.longitudinal_m = r.centre_m.x() - coil_.x();
+  r.lateral_m = r.centre_m.y() - coil_.y();
+  // The pad's axis against the car's, modulo a half turn (a coil is symmetric).
+  double yaw = std::remainder(r.yaw_rad, M_PI);
+  r.yaw_offset_rad = yaw;
+  r.aligned = std::abs(r.longitudinal_m) <= options_.tolerance_longitudinal_m &&
+              std::abs(r.lateral_m) <= options_.tolerance_lateral_m &&
+              std::abs(yaw) <= options_.tolerance_yaw_deg * M_PI / 180.0;
+  r.guidance = Guidance(r.longitudinal_m, r.lateral_m, r.aligned);
+}
+
+PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) const {
+  const auto start = std::chrono::steady_clock::now();
+  PadResult r;
+  auto done = [&](StageStatus s, std::string why) {
+    r.status = s;
+    r.reason = std::move(why);
+    r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    return r;
+  };
+  if (composite.size() != bev_.size() || composite.type() != CV_8UC3) {
+    throw std::invalid_argument("PadAligner::Find: composite of the wrong size or type");
+  }
+  cv::Mat grey;
+  cv::cvtColor(composite(search_), grey, cv::COLOR_BGR2GRAY);
+  const double m = bev_.m_per_px;
+  // Light patches brighter than their surroundings, about the pad's size.
+  int block = static_cast<int>(std::lround(0.9 / m)) | 1;
+  cv::Mat light;
+  cv::adaptiveThreshold(grey, light, 255, cv::ADAPTIVE_THRESH_MEAN_C, cv::THRESH_BINARY, block, -12);
+  if (!unknown.empty()) light.setTo(0, unknown(search_));
+  std::vector<std::vector<cv::Point>> contours;
+  cv::findContours(light, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+  const PadDesign& d = options_.design;
+  const double want_l = d.light_length_m / m, want_w = d.light_width_m / m, tol = options_.size_tolerance;
+  cv::Point2d tc;
+  const cv::Mat templ = Template(d, m, &tc);
+  cv::Mat grey_f;
+  grey.convertTo(grey_f, CV_32F, 1.0 / 255);
+  double best_cc = -1;
+  cv::Matx23f best_warp;
+  for (const auto& c : contours) {
+    const cv::RotatedRect rect = cv::minAreaRect(c);
+    const double l = std::max(rect.size.width, rect.size.height), w = std::min(rect.size.width, rect.size.height);
+    if (std::abs(l - want_l) > tol * want_l || std::abs(w - want_w) > tol * want_w) continue;
+    if (cv::contourArea(c) < 0.8 * l * w) continue;
+    // Long axis, both ways round; ECC refines each and the arrow picks one.
+    cv::Point2f pts[4];
+    rect.points(pts);
+    cv::Point2f e0 = pts[1] - pts[0], e1 = pts[2] - pts[1];
+    const cv::Point2f axis = cv::norm(e0) > cv::norm(e1) ? e0 : e1;
+    const double base = std::atan2(axis.y, axis.x);
+    // ECC on a patch around the candidate only.
+    const int half = static_cast<int>(std::ceil(0.5 * std::hypot(templ.cols, templ.rows))) + 8;
+    const cv::Rect patch = cv::Rect(cvRound(rect.center.x) - half, cvRound(rect.center.y) - half, 2 * half + 1, 2 * half + 1) &
+                           cv::Rect(0, 0, grey_f.cols, grey_f.rows);
+    const cv::Mat image = grey_f(patch);
+    for (double theta : {base, base + M_PI}) {
+      const double ct = std::cos(theta), st = std::sin(theta);
+      // Template px -> patch px.
+      cv::Matx23f warp(static_cast<float>(ct), static_cast<float>(-st), 0, static_cast<float>(st), static_cast<float>(ct), 0);
+      warp(0, 2) = static_cast<float>(rect.center.x - patch.x - (ct * tc.x - st * tc.y));
+      warp(1, 2) = static_cast<float>(rect.center.y - patch.y - (st * tc.x + ct * tc.y));
+      cv::Mat wm(warp);
+      double cc = -1;
+      try {
+        cc = cv::findTransformECC(templ, image, wm, cv::MOTION_EUCLIDEAN,
+                                  cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 50, 1e-5), cv::noArray(), 3);
+      } catch (const cv::Exception&) {
+        continue;  // did not converge
+      }
+      if (cc > best_cc) {
+        best_cc = cc;
+        best_warp = cv::Matx23f(wm);
+        best_warp(0, 2) += static_cast<float>(patch.x);
+        best_warp(1, 2) += static_cast<float>(patch.y);
+      }
+    }
+  }
+  if (best_cc < kMinCorrelation) return done(StageStatus::kUnavailable, "no pad in view");
+  // Template centre and +x direction -> BEV px -> vehicle frame.
+  auto to_bev = [&](double x, double y) {
+    return Eigen::Vector2d(best_warp(0, 0) * x + best_warp(0, 1) * y + best_warp(0, 2) + search_.x,
+                           best_warp(1, 0) * x + best_warp(1, 1) * y + best_warp(1, 2) + search_.y);
+  };
+  const Eigen::Vector2d c_px = to_bev(tc.x, tc.y), x_px = to_bev(tc.x + 10.0, tc.y);
+  r.centre_m = bev_.VehicleFromPixel(c_px);
+  const Eigen::Vector2d ahead = bev_.VehicleFromPixel(x_px) - r.centre_m;
+  r.yaw_rad = std::atan2(ahead.y(), ahead.x());
+  Offsets(r);
+  return done(StageStatus::kOk, "");
+}
+
+}  // namespace avm

@@ -1,0 +1,71 @@
+#pragma once
+// Wireless-charging pad alignment: find the ground pad in the composite BEV
+// (also under the car, from the under-vehicle view), give its centre and yaw in
+// the vehicle frame, the receiver coil's offset from it and a guidance message.
+//
+// The pad is a known design, like a fiducial: a light rectangle inside a dark
+// border with a coil ring at the centre and an arrow towards its +x end. The
+// detector knows that design (PadDesign), never where a pad is.
+
+#include <optional>
+#include <string>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "core/birdseye/bev_geometry.h"
+#include "core/pipeline/stage_status.h"
+
+namespace avm {
+
+struct PadDesign {
+  double light_length_m = 0.51, light_width_m = 0.41;  // the light field inside the border [m]
+  double border_m = 0.03;                              // dark border around it [m]
+  double arrow_from_centre_m = 0.21;                   // arrow centre on +x [m]
+};
+
+struct PadOptions {
+  PadDesign design;
+  double search_half_m = 3.5;       // search this far around the footprint centre [m]
+  double size_tolerance = 0.25;     // candidates: accepted relative size error of the light field (ECC verifies)
+  // Aligned when the coil is within this box of the pad centre.
+  double tolerance_longitudinal_m = 0.05, tolerance_lateral_m = 0.05, tolerance_yaw_deg = 3.0;
+  void Check() const;
+};
+
+struct PadResult {
+  StageStatus status = StageStatus::kUnavailable;
+  std::string reason;
+  Eigen::Vector2d centre_m = Eigen::Vector2d::Zero();  // pad centre in the vehicle frame
+  double yaw_rad = 0;                                  // pad +x against the vehicle's +x
+  // Coil -> pad: how far the car must still move (forward, left) and turn.
+  double longitudinal_m = 0, lateral_m = 0, yaw_offset_rad = 0;
+  bool aligned = false;
+  std::string guidance;  // "0.42 m forward, 0.06 m left"
+  double ms = 0;
+};
+
+class PadAligner {
+ public:
+  // `coil_in_vehicle`: the receiver coil's ground position; `car_centre_m` the
+  // footprint centre the search is centred on.
+  PadAligner(const BevGeometry& bev, const Eigen::Vector2d& coil_in_vehicle, const Eigen::Vector2d& car_centre_m,
+             const PadOptions& options = {});
+  // `composite`: CV_8UC3 BEV with the under-vehicle view; `unknown`: CV_8U, 255
+  // where nothing is known (may be empty).
+  PadResult Find(const cv::Mat& composite, const cv::Mat& unknown) const;
+
+  // "0.42 m forward, 0.06 m left" (or "back", "right"; "aligned" inside the box).
+  static std::string Guidance(double longitudinal_m, double lateral_m, bool aligned);
+  // The coil -> pad offsets and verdict for a pad pose (also what the evaluator
+  // applies to the truth pose).
+  void Offsets(PadResult& r) const;
+
+ private:
+  BevGeometry bev_;
+  Eigen::Vector2d coil_, car_centre_;
+  PadOptions options_;
+  cv::Rect search_;  // BEV px
+};
+
+}  // namespace avm
