@@ -119,15 +119,17 @@ TEST(Underbody, LostMotionDropsHistoryAndSaysSo) {
   const SyntheticDrive drive;
   UnderbodyView view(drive.bev, drive.body);
   cv::Matx23d previous, current;
-  view.Update(0.0, drive.Frame(0, 0, &previous), EgoMotionResult{});
+  BevFrame first = drive.Frame(0, 0, &previous);
+  view.Update(0.0, first, EgoMotionResult{});
   UnderbodyResult r;
   for (int k = 1; k <= 40; ++k) {
-    const BevFrame f = drive.Frame(7.3 * k, 0, &current);
+    BevFrame f = drive.Frame(7.3 * k, 0, &current);
     r = view.Update(0.1 * k, f, MotionBetween(previous, current));
     previous = current;
   }
   ASSERT_EQ(r.status, StageStatus::kOk);
-  r = view.Update(4.1, drive.Frame(7.3 * 41, 0, &current), EgoMotionResult{});  // unavailable
+  BevFrame lost = drive.Frame(7.3 * 41, 0, &current);
+  r = view.Update(4.1, lost, EgoMotionResult{});  // unavailable
   EXPECT_EQ(r.status, StageStatus::kUnavailable);
   EXPECT_EQ(r.reason, "ego-motion unavailable: history dropped");
   EXPECT_EQ(cv::countNonZero(r.observed), 0);

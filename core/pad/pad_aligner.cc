@@ -44,6 +44,7 @@ void PadOptions::Check() const {
   }
   if (!(search_half_m > 0)) throw std::invalid_argument("pad.search_half_m must be > 0");
   if (!(size_tolerance > 0 && size_tolerance < 1)) throw std::invalid_argument("pad.size_tolerance must be in (0, 1)");
+  if (idle_search_every < 1) throw std::invalid_argument("pad.idle_search_every must be >= 1");
   if (!(tolerance_longitudinal_m > 0 && tolerance_lateral_m > 0 && tolerance_yaw_deg > 0)) {
     throw std::invalid_argument("pad tolerances must be > 0");
   }
@@ -81,26 +82,51 @@ void PadAligner::Offsets(PadResult& r) const {
   r.guidance = Guidance(r.longitudinal_m, r.lateral_m, r.aligned);
 }
 
-PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) const {
+PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) {
   const auto start = std::chrono::steady_clock::now();
+  PadResult r;
+  if (last_px_) {
+    const int half = static_cast<int>(std::lround(options_.track_half_m / bev_.m_per_px));
+    const cv::Rect around = cv::Rect(cvRound(last_px_->x) - half, cvRound(last_px_->y) - half, 2 * half + 1, 2 * half + 1) & search_;
+    r = Search(composite, unknown, around);
+  }
+  if (r.status == StageStatus::kUnavailable) {
+    // No pad nearby: the whole window, but only every few frames (the car
+    // cannot drive onto a pad unseen between two searches).
+    if (last_px_ || idle_frames_ % options_.idle_search_every == 0) r = Search(composite, unknown, search_);
+    else r.reason = "no pad in view";
+    ++idle_frames_;
+  }
+  if (r.status == StageStatus::kUnavailable) {
+    last_px_.reset();
+  } else {
+    idle_frames_ = 0;
+    const Eigen::Vector2d p = bev_.PixelFromVehicle(r.centre_m);
+    last_px_ = cv::Point2d(p.x(), p.y());
+  }
+  r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  return r;
+}
+
+PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const {
   PadResult r;
   auto done = [&](StageStatus s, std::string why) {
     r.status = s;
     r.reason = std::move(why);
-    r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
     return r;
   };
   if (composite.size() != bev_.size() || composite.type() != CV_8UC3) {
     throw std::invalid_argument("PadAligner::Find: composite of the wrong size or type");
   }
   cv::Mat grey;
-  cv::cvtColor(composite(search_), grey, cv::COLOR_BGR2GRAY);
+  if (window.width < 8 || window.height < 8) return done(StageStatus::kUnavailable, "no pad in view");
+  cv::cvtColor(composite(window), grey, cv::COLOR_BGR2GRAY);
   const double m = bev_.m_per_px;
   // Light patches brighter than their surroundings, about the pad's size.
   int block = static_cast<int>(std::lround(0.9 / m)) | 1;
   cv::Mat light;
-  cv::adaptiveThreshold(grey, light, 255, cv::ADAPTIVE_THRESH_MEAN_C, cv::THRESH_BINARY, block, -12);
-  if (!unknown.empty()) light.setTo(0, unknown(search_));
+  cv::adaptiveThreshold(grey, light, 255, cv::ADAPTIVE_THRESH_MEAN_C, cv::THRESH_BINARY, block, -20);
+  if (!unknown.empty()) light.setTo(0, unknown(window));
   std::vector<std::vector<cv::Point>> contours;
   cv::findContours(light, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
   const PadDesign& d = options_.design;
@@ -116,7 +142,7 @@ PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) con
     const double l = std::max(rect.size.width, rect.size.height), w = std::min(rect.size.width, rect.size.height);
     if (std::abs(l - want_l) > tol * want_l || std::abs(w - want_w) > tol * want_w) continue;
     if (cv::contourArea(c) < 0.8 * l * w) continue;
-    // Long axis, both ways round; ECC refines each and the arrow picks one.
+    // The long axis from the rectangle; ECC refines the pose.
     cv::Point2f pts[4];
     rect.points(pts);
     cv::Point2f e0 = pts[1] - pts[0], e1 = pts[2] - pts[1];
@@ -127,7 +153,10 @@ PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) con
     const cv::Rect patch = cv::Rect(cvRound(rect.center.x) - half, cvRound(rect.center.y) - half, 2 * half + 1, 2 * half + 1) &
                            cv::Rect(0, 0, grey_f.cols, grey_f.rows);
     const cv::Mat image = grey_f(patch);
+    // One orientation, the other only when the first does not fit (the arrow
+    // and the ring then disagree); the arrow test below picks the end.
     for (double theta : {base, base + M_PI}) {
+      if (best_cc >= kMinCorrelation) break;
       const double ct = std::cos(theta), st = std::sin(theta);
       // Template px -> patch px.
       cv::Matx23f warp(static_cast<float>(ct), static_cast<float>(-st), 0, static_cast<float>(st), static_cast<float>(ct), 0);
@@ -137,7 +166,7 @@ PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) con
       double cc = -1;
       try {
         cc = cv::findTransformECC(templ, image, wm, cv::MOTION_EUCLIDEAN,
-                                  cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 50, 1e-5), cv::noArray(), 3);
+                                  cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 30, 1e-4), cv::noArray(), 3);
       } catch (const cv::Exception&) {
         continue;  // did not converge
       }
@@ -150,10 +179,36 @@ PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) con
     }
   }
   if (best_cc < kMinCorrelation) return done(StageStatus::kUnavailable, "no pad in view");
+  // The arrow decides which end is +x: the darker of the arrow's patch and its
+  // mirror image through the centre (more robust than the correlation when the
+  // arrow is only a few pixels across).
+  auto mean_at = [&](double sign) {
+    double sum = 0;
+    int n = 0;
+    for (double ax = -0.025; ax <= 0.0251; ax += 0.0125) {
+      for (double ay = -0.025; ay <= 0.0251; ay += 0.0125) {
+        const double tx = tc.x + sign * (d.arrow_from_centre_m + ax) / m, ty = tc.y + ay / m;
+        const double ix = best_warp(0, 0) * tx + best_warp(0, 1) * ty + best_warp(0, 2);
+        const double iy = best_warp(1, 0) * tx + best_warp(1, 1) * ty + best_warp(1, 2);
+        const int x = cvRound(ix), y = cvRound(iy);
+        if (x < 0 || y < 0 || x >= grey_f.cols || y >= grey_f.rows) continue;
+        sum += grey_f.at<float>(y, x);
+        ++n;
+      }
+    }
+    return n ? sum / n : 1.0;
+  };
+  if (mean_at(-1) < mean_at(+1)) {
+    // Turn the fit half a turn about the template centre.
+    const cv::Matx33f flip(-1, 0, static_cast<float>(2 * tc.x), 0, -1, static_cast<float>(2 * tc.y), 0, 0, 1);
+    const cv::Matx33f w(best_warp(0, 0), best_warp(0, 1), best_warp(0, 2), best_warp(1, 0), best_warp(1, 1), best_warp(1, 2), 0, 0, 1);
+    const cv::Matx33f f = w * flip;
+    best_warp = cv::Matx23f(f(0, 0), f(0, 1), f(0, 2), f(1, 0), f(1, 1), f(1, 2));
+  }
   // Template centre and +x direction -> BEV px -> vehicle frame.
   auto to_bev = [&](double x, double y) {
-    return Eigen::Vector2d(best_warp(0, 0) * x + best_warp(0, 1) * y + best_warp(0, 2) + search_.x,
-                           best_warp(1, 0) * x + best_warp(1, 1) * y + best_warp(1, 2) + search_.y);
+    return Eigen::Vector2d(best_warp(0, 0) * x + best_warp(0, 1) * y + best_warp(0, 2) + window.x,
+                           best_warp(1, 0) * x + best_warp(1, 1) * y + best_warp(1, 2) + window.y);
   };
   const Eigen::Vector2d c_px = to_bev(tc.x, tc.y), x_px = to_bev(tc.x + 10.0, tc.y);
   r.centre_m = bev_.VehicleFromPixel(c_px);

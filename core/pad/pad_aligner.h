@@ -27,6 +27,8 @@ struct PadDesign {
 struct PadOptions {
   PadDesign design;
   double search_half_m = 3.5;       // search this far around the footprint centre [m]
+  double track_half_m = 0.6;        // after a find, search this far around it [m]
+  int idle_search_every = 5;        // with no pad in view, search the whole window every this many frames
   double size_tolerance = 0.25;     // candidates: accepted relative size error of the light field (ECC verifies)
   // Aligned when the coil is within this box of the pad centre.
   double tolerance_longitudinal_m = 0.05, tolerance_lateral_m = 0.05, tolerance_yaw_deg = 3.0;
@@ -52,8 +54,10 @@ class PadAligner {
   PadAligner(const BevGeometry& bev, const Eigen::Vector2d& coil_in_vehicle, const Eigen::Vector2d& car_centre_m,
              const PadOptions& options = {});
   // `composite`: CV_8UC3 BEV with the under-vehicle view; `unknown`: CV_8U, 255
-  // where nothing is known (may be empty).
-  PadResult Find(const cv::Mat& composite, const cv::Mat& unknown) const;
+  // where nothing is known (may be empty). Once a pad is found, the next frames
+  // search only around where it was (the car moves little between frames) and
+  // fall back to the whole search window when it is lost.
+  PadResult Find(const cv::Mat& composite, const cv::Mat& unknown);
 
   // "0.42 m forward, 0.06 m left" (or "back", "right"; "aligned" inside the box).
   static std::string Guidance(double longitudinal_m, double lateral_m, bool aligned);
@@ -65,7 +69,11 @@ class PadAligner {
   BevGeometry bev_;
   Eigen::Vector2d coil_, car_centre_;
   PadOptions options_;
+  PadResult Search(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const;
+
   cv::Rect search_;  // BEV px
+  std::optional<cv::Point2d> last_px_;  // where the pad was last frame
+  int idle_frames_ = 0;                 // frames since the last whole-window search without a pad
 };
 
 }  // namespace avm

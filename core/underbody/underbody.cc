@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <set>
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
@@ -62,14 +61,15 @@ void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unkn
   sources_.push_back(std::move(s));
 }
 
-UnderbodyResult UnderbodyView::Update(double t_s, const BevFrame& frame, const EgoMotionResult& motion) {
+UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMotionResult& motion) {
   const auto start = std::chrono::steady_clock::now();
   if (frame.bgr.size() != bev_.size() || frame.bgr.type() != CV_8UC3 || frame.unknown.size() != bev_.size()) {
     throw std::invalid_argument("UnderbodyView::Update: BEV frame of the wrong size or type");
   }
   UnderbodyResult out;
   out.region = region_;
-  out.composite = frame.bgr.clone();
+  out.composite = frame.bgr;
+  out.composite(region_).setTo(cv::Scalar::all(0));
   out.observed = cv::Mat(region_.size(), CV_8U, cv::Scalar(0));
   out.age_s = cv::Mat(region_.size(), CV_32F, cv::Scalar(-1));
   auto finish = [&](StageStatus status, std::string reason) {
@@ -96,17 +96,17 @@ UnderbodyResult UnderbodyView::Update(double t_s, const BevFrame& frame, const E
     const Source* source;
     cv::Matx33d crop_from_current;
   };
-  std::vector<std::pair<int, Link>> links;
-  links.reserve(sources_.size());  // link() hands out pointers into it
+  // Indexed by serial - first: every kept source, linked once per frame.
+  const int first_serial = sources_.front().serial;
+  std::vector<Link> links(static_cast<size_t>(serial_ - first_serial), Link{nullptr, cv::Matx33d::eye()});
+  for (const Source& src : sources_) {
+    const cv::Matx33d shift(1, 0, -src.offset.x, 0, 1, -src.offset.y, 0, 0, 1);
+    links[src.serial - first_serial] = Link{&src, shift * src.odometry_from_frame.inv() * odometry_from_current_};
+  }
   auto link = [&](int serial) -> const Link* {
-    for (const auto& [s, l] : links) {
-      if (s == serial) return &l;
-    }
-    const Source* src = Find(serial);
-    if (!src) return nullptr;
-    const cv::Matx33d shift(1, 0, -src->offset.x, 0, 1, -src->offset.y, 0, 0, 1);
-    links.emplace_back(serial, Link{src, shift * src->odometry_from_frame.inv() * odometry_from_current_});
-    return &links.back().second;
+    const int i = serial - first_serial;
+    if (i < 0 || i >= static_cast<int>(links.size()) || !links[i].source) return nullptr;
+    return &links[i];
   };
 
   // Samples ground point `p` (current BEV px) from source `serial`; false when
@@ -168,34 +168,32 @@ UnderbodyResult UnderbodyView::Update(double t_s, const BevFrame& frame, const E
       // (near the body's edge, or turning, the nearest pixel's ground may have
       // been seen in a different frame than this point's), else the last frame
       // (a point under the edge by less than a pixel, creeping).
-      int candidates[6];
-      int n = 0;
+      // The nearest pixel's source first (almost always right); the others
+      // only when it did not see this point.
       const int nu = static_cast<int>(std::lround(qx)), nv = static_cast<int>(std::lround(qy));
-      auto add = [&](int cu, int cv_) {
-        const int s = body_.at<uint8_t>(cv_, cu) ? record_.at<int32_t>(cv_ - region_.y, cu - region_.x) : previous_serial;
-        if (s < 0) return;
-        for (int i = 0; i < n; ++i) {
-          if (candidates[i] == s) return;
-        }
-        candidates[n++] = s;
+      auto source_of = [&](int cu, int cv_) {
+        return body_.at<uint8_t>(cv_, cu) ? record_.at<int32_t>(cv_ - region_.y, cu - region_.x) : previous_serial;
       };
-      add(nu, nv);
-      add(qx0, qy0);
-      add(qx0 + 1, qy0);
-      add(qx0, qy0 + 1);
-      add(qx0 + 1, qy0 + 1);
-      bool have_previous = false;
-      for (int i = 0; i < n; ++i) have_previous = have_previous || candidates[i] == previous_serial;
-      if (!have_previous) candidates[n++] = previous_serial;
       uint8_t* dst = out.composite.ptr<uint8_t>(v) + 3 * u;
-      for (int i = 0; i < n; ++i) {
-        double seen = 0;
-        if (!sample(candidates[i], u, v, dst, &seen)) continue;
-        record.at<int32_t>(r, c) = candidates[i];
+      double seen = 0;
+      int chosen = source_of(nu, nv);
+      if (chosen < 0 || !sample(chosen, u, v, dst, &seen)) {
+        const int tried = chosen;
+        chosen = -1;
+        int others[5] = {source_of(qx0, qy0), source_of(qx0 + 1, qy0), source_of(qx0, qy0 + 1), source_of(qx0 + 1, qy0 + 1),
+                         previous_serial};
+        for (int i = 0; i < 5 && chosen < 0; ++i) {
+          if (others[i] < 0 || others[i] == tried) continue;
+          bool repeat = false;
+          for (int j = 0; j < i; ++j) repeat = repeat || others[j] == others[i];
+          if (!repeat && sample(others[i], u, v, dst, &seen)) chosen = others[i];
+        }
+      }
+      if (chosen >= 0) {
+        record.at<int32_t>(r, c) = chosen;
         out.observed.at<uint8_t>(r, c) = 255;
         out.age_s.at<float>(r, c) = static_cast<float>(t_s - seen);
         ++filled;
-        break;
       }
     }
   }
@@ -206,14 +204,19 @@ UnderbodyResult UnderbodyView::Update(double t_s, const BevFrame& frame, const E
   KeepCrop(t_s, frame.bgr, frame.unknown, odometry_from_current_);
 
   // Keep the frames still referenced, and the newest (the next frame's previous).
-  std::set<int> referenced;
+  const int first = sources_.front().serial;
+  std::vector<char> referenced(static_cast<size_t>(serial_ - first), 0);
+  int in_play = 0;
   for (int r = 0; r < record_.rows; ++r) {
     const int32_t* row = record_.ptr<int32_t>(r);
     for (int c = 0; c < record_.cols; ++c) {
-      if (row[c] >= 0) referenced.insert(row[c]);
+      if (row[c] >= 0 && !referenced[row[c] - first]) {
+        referenced[row[c] - first] = 1;
+        ++in_play;
+      }
     }
   }
-  if (static_cast<int>(referenced.size()) + 1 > options_.max_sources) {
+  if (in_play + 1 > options_.max_sources) {
     // Too many frames in play (a long creep): bake the composite into the newest
     // source, one extra resample for the pixels it takes over, ages kept.
     Source& newest = sources_.back();
@@ -224,11 +227,11 @@ UnderbodyResult UnderbodyView::Update(double t_s, const BevFrame& frame, const E
     cv::Mat seen_at = t_s - out.age_s;
     seen_at.copyTo(newest.t_obs(in_crop), out.observed);
     record_.setTo(newest.serial, out.observed);
-    referenced.clear();
+    std::fill(referenced.begin(), referenced.end(), 0);
   }
   const int newest_serial = sources_.back().serial;
   sources_.erase(std::remove_if(sources_.begin(), sources_.end(),
-                                [&](const Source& s) { return s.serial != newest_serial && !referenced.count(s.serial); }),
+                                [&](const Source& s) { return s.serial != newest_serial && !referenced[s.serial - first]; }),
                  sources_.end());
 
   out.filled_fraction = static_cast<double>(filled) / region_.area();

@@ -22,7 +22,7 @@
 namespace avm {
 
 struct UnderbodyOptions {
-  double margin_m = 1.5;  // each frame keeps its pixels this close to the footprint as history
+  double margin_m = 0.6;  // each frame keeps its pixels this close to the footprint as history (> a frame's travel)
   int max_sources = 64;   // frames kept at most; beyond, the composite is baked (one extra resample)
   double ok_fill = 0.99;  // filled fraction for status ok
   void Check() const;
@@ -31,7 +31,7 @@ struct UnderbodyOptions {
 struct UnderbodyResult {
   StageStatus status = StageStatus::kUnavailable;
   std::string reason;
-  cv::Mat composite;  // CV_8UC3 BEV with the region under the car filled; unknown pixels black
+  cv::Mat composite;  // CV_8UC3 BEV with the region under the car filled (the frame's own image); unknown black
   cv::Rect region;    // the under-car rectangle in BEV pixels
   cv::Mat observed;   // CV_8U over `region`: 255 where it shows history
   cv::Mat age_s;      // CV_32F over `region`: age of what each pixel shows [s]; -1 never observed
@@ -46,9 +46,10 @@ class UnderbodyView {
   UnderbodyView(const BevGeometry& bev, const cv::Mat& body_mask, const UnderbodyOptions& options = {});
 
   // One frame: its BEV and the ego-motion that moved the car since the previous
-  // frame. Motion "unavailable" drops the history (it cannot be placed) and
-  // says so.
-  UnderbodyResult Update(double t_s, const BevFrame& frame, const EgoMotionResult& motion);
+  // frame. Fills the region under the car in `frame.bgr` itself (no copy of the
+  // BEV); the result's composite shares that image. Motion "unavailable" drops
+  // the history (it cannot be placed) and says so.
+  UnderbodyResult Update(double t_s, BevFrame& frame, const EgoMotionResult& motion);
 
  private:
   struct Source {

@@ -87,6 +87,38 @@ Eigen::Isometry3d PlanarOf(const Eigen::Isometry3d& pose) {
   return ToIsometry(planar);
 }
 
+// Draws the pad outline and arrow at a pose (vehicle frame) into a BEV image.
+void DrawPadOutline(cv::Mat& image, const BevGeometry& bev, const Eigen::Vector2d& c, double yaw, const cv::Scalar& colour) {
+  const Eigen::Vector2d ax(std::cos(yaw), std::sin(yaw)), ay(-std::sin(yaw), std::cos(yaw));
+  auto px = [&](double x, double y) {
+    const Eigen::Vector2d p = bev.PixelFromVehicle(c + x * ax + y * ay);
+    return cv::Point(cvRound(p.x() * 4), cvRound(p.y() * 4));
+  };
+  const double hx = 0.3, hy = 0.25;
+  const std::vector<cv::Point> box = {px(-hx, -hy), px(hx, -hy), px(hx, hy), px(-hx, hy)};
+  cv::polylines(image, box, true, colour, 1, cv::LINE_AA, 2);
+  cv::line(image, px(0, 0), px(hx + 0.1, 0), colour, 1, cv::LINE_AA, 2);
+}
+
+// The pad overlay of the report: estimate (green), truth (magenta), coil (yellow
+// cross); returns the caption.
+std::string DrawPad(cv::Mat& image, const BevGeometry& bev, const PadResult& pad, const Eigen::Vector2d& truth_centre,
+                    double truth_yaw, const Eigen::Vector2d& coil) {
+  DrawPadOutline(image, bev, truth_centre, truth_yaw, cv::Scalar(255, 0, 255));
+  if (pad.status != StageStatus::kUnavailable) DrawPadOutline(image, bev, pad.centre_m, pad.yaw_rad, cv::Scalar(0, 255, 0));
+  const Eigen::Vector2d c = bev.PixelFromVehicle(coil);
+  cv::drawMarker(image, cv::Point(cvRound(c.x()), cvRound(c.y())), cv::Scalar(0, 255, 255), cv::MARKER_CROSS, 12, 1);
+  char text[200];
+  if (pad.status == StageStatus::kUnavailable) {
+    std::snprintf(text, sizeof(text), "pad: %s (truth magenta, coil yellow)", pad.reason.c_str());
+  } else {
+    std::snprintf(text, sizeof(text), "pad (green; truth magenta; coil yellow): %s, error %.1f mm, %.2f deg",
+                  pad.guidance.c_str(), 1000 * (pad.centre_m - truth_centre).norm(),
+                  std::abs(WrapAngle(pad.yaw_rad - truth_yaw)) * 180 / M_PI);
+  }
+  return text;
+}
+
 void WriteAtomically(const fs::path& path, const std::string& text) {
   const fs::path tmp = path.string() + ".tmp";
   {
@@ -209,12 +241,16 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     metrics.AddUnderbody(um, travelled_m, scenario.rig.vehicle.length_m, bev.m_per_px, result.underbody.ms);
     // The pad against its truth pose, while it is within the search.
     nlohmann::json pad_eval = nullptr;
+    Eigen::Vector2d pad_truth_centre = Eigen::Vector2d::Zero();
+    double pad_truth_yaw = 0;
     if (pad_object >= 0) {
       const Eigen::Isometry3d vehicle_from_pad =
           PlanarOf(world_from_vehicle).inverse() * world.objects[pad_object].WorldFromObjectAt(t);
       PadResult truth_pad;
       truth_pad.centre_m = vehicle_from_pad.translation().head<2>();
       truth_pad.yaw_rad = ToPose6(vehicle_from_pad).yaw_rad;
+      pad_truth_centre = truth_pad.centre_m;
+      pad_truth_yaw = truth_pad.yaw_rad;
       if ((truth_pad.centre_m - car_centre).cwiseAbs().maxCoeff() < pipeline_options.pad.search_half_m - 0.4) {
         truth_aligner.Offsets(truth_pad);
         const bool found = result.pad.status != StageStatus::kUnavailable;
@@ -253,7 +289,12 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       std::snprintf(name, sizeof(name), "%06d.png", f);
       cv::imwrite((dir / "bev" / name).string(), result.underbody.composite);
     }
-    if (snapshot_frames.count(f)) report.snapshots.push_back({t, result.underbody.composite.clone(), objects.bgr.clone()});
+    if (snapshot_frames.count(f)) {
+      ReportSnapshot snap{t, result.underbody.composite.clone(), objects.bgr.clone(), ""};
+      if (pad_eval.is_object()) snap.caption = DrawPad(snap.bev, bev, result.pad, pad_truth_centre, pad_truth_yaw,
+                                                       scenario.rig.vehicle.receiver_coil_in_vehicle.head<2>());
+      report.snapshots.push_back(std::move(snap));
+    }
     bar.Update(f + 1);
   }
   video.release();

@@ -98,7 +98,8 @@ void WriteReport(const ReportInput& in, const std::string& dir) {
   html << "</table>\n<h2>Bird's-eye view against truth</h2>\n";
   for (const ReportSnapshot& s : in.snapshots) {
     html << "<div class=snap>" << ImageTag(s.bev, 300) << ImageTag(s.truth, 300) << "<br>t = " << s.t_s
-         << " s: BEV (left), truth top view (right)</div>\n";
+         << " s: BEV with the under-vehicle view (left), truth top view (right)"
+         << (s.caption.empty() ? "" : "<br>" + s.caption) << "</div>\n";
   }
   html << "<h2>Over time</h2>\n" << plots << "</body></html>\n";
   const fs::path tmp = fs::path(dir) / "report.html.tmp";

@@ -14,6 +14,7 @@ namespace avm::sim {
 struct ReportSnapshot {
   double t_s = 0;
   cv::Mat bev, truth;  // BGR
+  std::string caption;  // what the BEV image shows, when more than the BEV
 };
 
 struct ReportInput {

@@ -1,0 +1,104 @@
+// Pad alignment on rendered top views of the generated pad at known poses.
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "core/birdseye/ground_projector.h"
+#include "core/pad/pad_aligner.h"
+#include "sim/render/renderer.h"
+#include "sim/scenario/scenario.h"
+#include "sim/scene/world.h"
+
+namespace avm {
+namespace {
+
+namespace fs = std::filesystem;
+constexpr double kDeg = M_PI / 180.0;
+
+sim::GlContext& Context() {
+  static std::unique_ptr<sim::GlContext> context = sim::CreateOsMesaContext();
+  return *context;
+}
+
+struct PadCase {
+  std::string name;
+  double x_m, y_m, yaw_deg;
+  std::string ground;
+  friend void PrintTo(const PadCase& c, std::ostream* os) { *os << c.name; }
+};
+
+class PadPose : public testing::TestWithParam<PadCase> {};
+
+TEST_P(PadPose, FoundWhereItIs) {
+  const PadCase& c = GetParam();
+  const nlohmann::json j = {
+      {"ego_body", {{"visible", false}}},
+      {"ground", {{"material", c.ground}}},
+      {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                    {"pose", {{"x_m", c.x_m}, {"y_m", c.y_m}, {"yaw_deg", c.yaw_deg}}}}}}};
+  const fs::path path = fs::temp_directory_path() / ("avm_pad_" + c.name + ".json");
+  std::ofstream(path) << j.dump();
+  const sim::Scenario s = sim::LoadScenario(path.string());
+  const sim::World world = sim::BuildWorld(s);
+  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  const BevGeometry bev = DefaultBev(s.rig);
+  const sim::TopView top = renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), 0.0, true);
+  const Eigen::Vector2d coil(1.4, 0.0), centre(1.35, 0.0);
+  PadAligner aligner(bev, coil, centre);
+  const PadResult r = aligner.Find(top.bgr, cv::Mat());
+  ASSERT_EQ(r.status, StageStatus::kOk) << r.reason;
+  // Measured 2.5-3.6 mm, biased towards the arrow end (the issue's bar is 10 mm).
+  EXPECT_LT((r.centre_m - Eigen::Vector2d(c.x_m, c.y_m)).norm(), 0.005) << r.centre_m.transpose();
+  EXPECT_LT(std::abs(std::remainder(r.yaw_rad - c.yaw_deg * kDeg, 2 * M_PI)), 0.2 * kDeg) << r.yaw_rad / kDeg;
+  EXPECT_NEAR(r.longitudinal_m, c.x_m - coil.x(), 0.005);
+  EXPECT_NEAR(r.lateral_m, c.y_m - coil.y(), 0.005);
+  // Found again from the last position (the tracking window).
+  const PadResult again = aligner.Find(top.bgr, cv::Mat());
+  EXPECT_EQ(again.status, StageStatus::kOk);
+  EXPECT_LT((again.centre_m - r.centre_m).norm(), 1e-4);
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Poses, PadPose,
+    testing::Values(PadCase{"ahead", 3.0, 0.2, 0.0, "asphalt"}, PadCase{"turned", 2.2, -0.8, 37.0, "asphalt"},
+                    PadCase{"backwards", 1.0, 0.5, 180.0, "concrete"}, PadCase{"brick", 1.6, 1.1, -95.0, "brick"},
+                    PadCase{"epoxy", 0.5, -0.3, 12.0, "epoxy"}),
+    [](const testing::TestParamInfo<PadCase>& param_info) { return param_info.param.name; });
+
+TEST(Pad, NoPadIsUnavailableNotGarbage) {
+  const fs::path path = fs::temp_directory_path() / "avm_pad_none.json";
+  std::ofstream(path) << R"({"ego_body": {"visible": false}, "ground": {"material": "parking_lot"}})";
+  const sim::Scenario s = sim::LoadScenario(path.string());
+  const sim::World world = sim::BuildWorld(s);
+  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  const BevGeometry bev = DefaultBev(s.rig);
+  PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
+  const PadResult r = aligner.Find(renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), 0.0, true).bgr, cv::Mat());
+  EXPECT_EQ(r.status, StageStatus::kUnavailable);
+  EXPECT_EQ(r.reason, "no pad in view");
+}
+
+TEST(Pad, GuidanceAndVerdict) {
+  EXPECT_EQ(PadAligner::Guidance(0.42, 0.06, false), "0.42 m forward, 0.06 m left");
+  EXPECT_EQ(PadAligner::Guidance(-0.1, -0.2, false), "0.10 m back, 0.20 m right");
+  EXPECT_EQ(PadAligner::Guidance(0.01, 0.0, true), "aligned");
+  const BevGeometry bev = BevGeometry::Centred(1.35, 0, 10, 0.01);
+  PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
+  PadResult r;
+  r.centre_m = {1.43, -0.02};
+  r.yaw_rad = M_PI + 1 * kDeg;  // a pad the other way round is aligned all the same
+  aligner.Offsets(r);
+  EXPECT_TRUE(r.aligned);
+  r.centre_m = {1.4, 0.15};
+  aligner.Offsets(r);
+  EXPECT_FALSE(r.aligned);
+  EXPECT_EQ(r.guidance, "0.00 m forward, 0.15 m left");
+  PadOptions bad;
+  bad.tolerance_lateral_m = 0;
+  EXPECT_THROW(PadAligner(bev, {1.4, 0.0}, {1.35, 0.0}, bad), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace avm
