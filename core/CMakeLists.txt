@@ -10,6 +10,7 @@ add_library(avm_core
   motion/ego_motion.cc
   underbody/underbody.cc
   pad/pad_aligner.cc
+  obstacles/near_obstacles.cc
 )
 target_include_directories(avm_core PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(avm_core PUBLIC ${OpenCV_LIBS} Eigen3::Eigen)

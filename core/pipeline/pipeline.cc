@@ -17,7 +17,8 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
     : options_(options),
       stitcher_(rig, bev, options.stitch),
       motion_(bev, options.motion),
-      underbody_(bev, stitcher_.body_mask(), options.underbody) {
+      underbody_(bev, stitcher_.body_mask(), options.underbody),
+      obstacles_(rig, bev, options.obstacles) {
   options_.Check();
   if (rig.receiver_coil_m) {
     const Eigen::Vector2d centre(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m));
@@ -43,6 +44,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   have_gains_ = true;
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  result.obstacles = obstacles_.Process(input.images, result.bev.frame.gains);
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
   if (pad_) {

@@ -11,6 +11,7 @@
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
 #include "core/pipeline/stage_status.h"
+#include "core/obstacles/near_obstacles.h"
 #include "core/pad/pad_aligner.h"
 #include "core/underbody/underbody.h"
 
@@ -22,11 +23,13 @@ struct PipelineOptions {
   EgoMotionOptions motion;
   UnderbodyOptions underbody;
   PadOptions pad;
+  NearObstacleOptions obstacles;
   void Check() const {
     stitch.Check();
     motion.Check();
     underbody.Check();
     pad.Check();
+    obstacles.Check();
   }
 };
 
@@ -48,6 +51,7 @@ struct FrameResult {
   EgoMotionResult motion;
   UnderbodyResult underbody;
   PadResult pad;  // unavailable with a reason when the rig names no receiver coil
+  NearObstacleResult obstacles;
   Eigen::Isometry3d odometry_from_vehicle = Eigen::Isometry3d::Identity();  // integrated motion, start = identity
 };
 
@@ -58,6 +62,7 @@ class Pipeline {
   // unknown), a wrong image size throws std::invalid_argument naming the camera.
   FrameResult Process(const FrameInput& input);
   const BevStitcher& stitcher() const { return stitcher_; }
+  const NearObstacleDetector& obstacle_detector() const { return obstacles_; }
 
  private:
   PipelineOptions options_;
@@ -65,6 +70,7 @@ class Pipeline {
   EgoMotionEstimator motion_;
   UnderbodyView underbody_;
   std::optional<PadAligner> pad_;
+  NearObstacleDetector obstacles_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   Motion2 last_step_;
   std::array<cv::Vec3d, 4> last_gains_;  // seeds the next frame's gain solve

@@ -57,6 +57,18 @@ std::vector<std::string> Shard(const std::vector<std::string>& all, const std::s
 }
 
 // One line of results.jsonl: the pipeline's output for a frame.
+nlohmann::json CornersJson(const NearObstacleResult& o) {
+  nlohmann::json out = nlohmann::json::object();
+  for (Corner c : kAllCorners) {
+    const CornerResult& r = o.corners[static_cast<int>(c)];
+    out[CornerName(c)] = {{"status", StatusName(r.status)}, {"reason", r.reason}, {"present", r.present},
+                          {"pixels", r.pixels}, {"threshold", r.threshold}, {"x_m", r.closest_m.x()},
+                          {"y_m", r.closest_m.y()}, {"distance_m", r.distance_m}};
+  }
+  out["ms"] = o.ms;
+  return out;
+}
+
 nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   nlohmann::json gains = nlohmann::json::array();
   for (const cv::Vec3d& g : r.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});
@@ -70,6 +82,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
           {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
                          {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
                          {"ms", r.underbody.ms}}},
+          {"obstacles", CornersJson(r.obstacles)},
           {"pad", {{"status", StatusName(r.pad.status)}, {"reason", r.pad.reason}, {"x_m", r.pad.centre_m.x()},
                    {"y_m", r.pad.centre_m.y()}, {"yaw_deg", r.pad.yaw_rad * 180 / M_PI},
                    {"longitudinal_m", r.pad.longitudinal_m}, {"lateral_m", r.pad.lateral_m},
@@ -262,6 +275,54 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                     {"truth_lateral_m", truth_pad.lateral_m}};
       }
     }
+    // Near obstacles per corner against the objects taller than 5 cm.
+    nlohmann::json corner_eval = nlohmann::json::array();
+    {
+      const Eigen::Isometry3d vehicle_from_world = PlanarOf(world_from_vehicle).inverse();
+      cv::Mat tall(bev.size(), CV_8U, cv::Scalar(0));
+      for (size_t i = 0; i < world.objects.size(); ++i) {
+        double height = 0;
+        const std::vector<Eigen::Vector2d> hull = world.FootprintAt(i, t, &height);
+        if (height <= 0.05 || hull.size() < 3) continue;
+        std::vector<cv::Point> poly;
+        for (const Eigen::Vector2d& w : hull) {
+          const Eigen::Vector3d g = vehicle_from_world * Eigen::Vector3d(w.x(), w.y(), 0.0);
+          const Eigen::Vector2d p = bev.PixelFromVehicle(g.head<2>());
+          poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
+        }
+        cv::fillConvexPoly(tall, poly, cv::Scalar(255));
+      }
+      metrics.AddObstacleTime(result.obstacles.ms);
+      for (Corner c : kAllCorners) {
+        const NearObstacleDetector& det = pipeline.obstacle_detector();
+        const cv::Rect& rect = det.region(c);
+        const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
+        if (rect.empty()) continue;
+        const cv::Mat inside = tall(rect) & det.region_mask(c);
+        bool truth_present = false;
+        double best = 1e9;
+        Eigen::Vector2d closest = Eigen::Vector2d::Zero();
+        for (int y = 0; y < inside.rows; ++y) {
+          for (int x = 0; x < inside.cols; ++x) {
+            if (!inside.at<uint8_t>(y, x)) continue;
+            truth_present = true;
+            const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x + rect.x, y + rect.y));
+            const double d = truth_body.DistanceToBody(g);
+            if (d < best) best = d, closest = g;
+          }
+        }
+        const bool available = cr.status != StageStatus::kUnavailable;
+        double ratio = -1, error = 0;
+        if (available && cr.present && truth_present) {
+          error = (cr.closest_m - closest).norm();
+          ratio = error / std::max(0.01 * best, 0.03);
+        }
+        metrics.AddCorner(available, cr.present, truth_present, ratio, error);
+        corner_eval.push_back({{"corner", CornerName(c)}, {"available", available}, {"present", cr.present},
+                               {"truth_present", truth_present}, {"truth_distance_m", truth_present ? best : -1.0},
+                               {"truth_x_m", closest.x()}, {"truth_y_m", closest.y()}, {"error_m", error}});
+      }
+    }
     // Per-feature truth for the obstacle filter.
     for (const TrackedFeature& feature : result.motion.features) {
       const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
@@ -276,7 +337,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                                 {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval},
                                 {"underbody", {{"filled_fraction", um.filled_fraction}, {"psnr_db", um.psnr_db}, {"shift_px", um.shift_px},
                                                {"travelled_m", travelled_m}}},
-                                {"pad", pad_eval}}
+                                {"pad", pad_eval}, {"corners", corner_eval}}
                      .dump()
               << "\n";
     report.t_s.push_back(t);
@@ -291,6 +352,26 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     }
     if (snapshot_frames.count(f)) {
       ReportSnapshot snap{t, result.underbody.composite.clone(), objects.bgr.clone(), ""};
+      // Near obstacles: off-ground pixels red, the closest point green, truth's magenta.
+      for (Corner c : kAllCorners) {
+        const NearObstacleDetector& det = pipeline.obstacle_detector();
+        if (det.region(c).empty()) continue;
+        cv::Mat roi = snap.bev(det.region(c));
+        cv::Mat edge;
+        cv::morphologyEx(det.region_mask(c), edge, cv::MORPH_GRADIENT, cv::Mat());
+        roi.setTo(cv::Scalar(255, 200, 0), edge);
+        roi.setTo(cv::Scalar(0, 0, 255), det.off_ground(c));
+        const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
+        if (cr.present) {
+          const Eigen::Vector2d p = bev.PixelFromVehicle(cr.closest_m);
+          cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), 5, cv::Scalar(0, 255, 0), 2);
+        }
+      }
+      for (const auto& ce : corner_eval) {
+        if (!ce["truth_present"].get<bool>()) continue;
+        const Eigen::Vector2d p = bev.PixelFromVehicle(Eigen::Vector2d(ce["truth_x_m"].get<double>(), ce["truth_y_m"].get<double>()));
+        cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), 3, cv::Scalar(255, 0, 255), 2);
+      }
       if (pad_eval.is_object()) snap.caption = DrawPad(snap.bev, bev, result.pad, pad_truth_centre, pad_truth_yaw,
                                                        scenario.rig.vehicle.receiver_coil_in_vehicle.head<2>());
       report.snapshots.push_back(std::move(snap));
@@ -326,7 +407,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     }
   }
   auto stage_ms = [&](const char* key) { return verdict.values.count(key) ? verdict.values.at(key) : 0.0; };
-  mj["stage_ms"] = {{"bev", stage_ms("bev_ms")}, {"motion", stage_ms("motion_ms")}, {"underbody", stage_ms("underbody_ms")}};
+  mj["stage_ms"] = {{"bev", stage_ms("bev_ms")}, {"motion", stage_ms("motion_ms")}, {"underbody", stage_ms("underbody_ms")},
+                    {"pad", stage_ms("pad_ms")}, {"obstacles", stage_ms("nod_ms")}};
   mj["verdict"] = verdict.pass ? "pass" : "fail";
   WriteAtomically(dir / "metrics.json", mj.dump(2) + "\n");  // last: only a finished run has a verdict
   return verdict;

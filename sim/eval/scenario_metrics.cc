@@ -33,6 +33,13 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"underbody_psnr_drop_db", "dB", "5 m figure minus 20 m figure (picture rot)"},
       {"underbody_shift_mm", "mm", "worst frame after one car length: phase-correlation shift of the under-car view against truth"},
       {"underbody_ms", "ms", "median wall time of the under-vehicle update per frame"},
+      {"nod_accuracy", "", "corner-frames (both cameras available) whose present / absent matches truth"},
+      {"nod_false_positive_rate", "", "corner-frames said present among those with nothing taller than 5 cm in the region"},
+      {"nod_recall", "", "corner-frames said present among those with an obstacle in the region"},
+      {"nod_loc_ratio", "", "worst true positive: closest-point error / max(1 % of its distance, 3 cm)"},
+      {"nod_loc_error_mm", "mm", "median true positive closest-point error"},
+      {"nod_unavailable_fraction", "", "corner-frames the detector said unavailable"},
+      {"nod_ms", "ms", "median wall time of the four corners per frame"},
       {"pad_found_fraction", "", "frames with a truth pad within reach where the pad was found"},
       {"pad_centre_error_mm", "mm", "final frame: pad centre against truth (vehicle frame)"},
       {"pad_yaw_error_deg", "deg", "final frame: pad yaw against truth"},
@@ -129,6 +136,26 @@ void ScenarioMetrics::AddPad(bool found, double centre_error_m, double yaw_error
   pad_final_yaw_rad_ = found ? std::optional<double>(yaw_error_rad) : std::nullopt;
 }
 
+void ScenarioMetrics::AddCorner(bool available, bool present, bool truth_present, double loc_ratio, double loc_error_m) {
+  if (!available) {
+    ++nod_unavailable_;
+    return;
+  }
+  ++nod_evaluated_;
+  nod_correct_ += present == truth_present;
+  if (truth_present) {
+    ++nod_positives_;
+    nod_true_positives_ += present;
+  } else {
+    ++nod_negatives_;
+    nod_false_positives_ += present;
+  }
+  if (present && truth_present && loc_ratio >= 0) {
+    nod_ratio_.push_back(loc_ratio);
+    nod_error_.push_back(loc_error_m);
+  }
+}
+
 std::map<std::string, double> ScenarioMetrics::Values() const {
   std::map<std::string, double> v;
   if (psnr_.empty()) return v;
@@ -167,6 +194,19 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
   if (under_psnr_5m_) v["underbody_psnr_5m_db"] = *under_psnr_5m_;
   if (under_psnr_20m_) v["underbody_psnr_20m_db"] = *under_psnr_20m_;
   if (under_psnr_5m_ && under_psnr_20m_) v["underbody_psnr_drop_db"] = *under_psnr_5m_ - *under_psnr_20m_;
+  if (nod_evaluated_ + nod_unavailable_ > 0) {
+    v["nod_unavailable_fraction"] = static_cast<double>(nod_unavailable_) / (nod_evaluated_ + nod_unavailable_);
+    if (!nod_ms_.empty()) v["nod_ms"] = Median(nod_ms_);
+  }
+  if (nod_evaluated_ > 0) {
+    v["nod_accuracy"] = static_cast<double>(nod_correct_) / nod_evaluated_;
+    if (nod_negatives_ > 0) v["nod_false_positive_rate"] = static_cast<double>(nod_false_positives_) / nod_negatives_;
+    if (nod_positives_ > 0) v["nod_recall"] = static_cast<double>(nod_true_positives_) / nod_positives_;
+    if (!nod_ratio_.empty()) {
+      v["nod_loc_ratio"] = *std::max_element(nod_ratio_.begin(), nod_ratio_.end());
+      v["nod_loc_error_mm"] = 1000.0 * Median(nod_error_);
+    }
+  }
   if (pad_frames_ > 0) {
     v["pad_found_fraction"] = static_cast<double>(pad_found_) / pad_frames_;
     v["pad_ms"] = Median(pad_ms_);
