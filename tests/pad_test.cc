@@ -49,7 +49,7 @@ TEST_P(PadPose, FoundWhereItIs) {
   PadAligner aligner(bev, coil, centre);
   const PadResult r = aligner.Find(top.bgr, cv::Mat());
   ASSERT_EQ(r.status, StageStatus::kOk) << r.reason;
-  // Measured 2.5-3.6 mm, biased towards the arrow end (the bar is 10 mm).
+  // Measured 2.6-3.6 mm (the bar is 10 mm).
   EXPECT_LT((r.centre_m - Eigen::Vector2d(c.x_m, c.y_m)).norm(), 0.005) << r.centre_m.transpose();
   EXPECT_LT(std::abs(std::remainder(r.yaw_rad - c.yaw_deg * kDeg, 2 * M_PI)), 0.2 * kDeg) << r.yaw_rad / kDeg;
   EXPECT_NEAR(r.longitudinal_m, c.x_m - coil.x(), 0.005);

@@ -72,7 +72,7 @@ DriveOutcome Drive(double yaw_per_frame) {
   BevFrame f = drive.Frame(0, 0, &previous);
   UnderbodyResult r = view.Update(0.0, f, EgoMotionResult{});
   EXPECT_EQ(r.status, StageStatus::kUnavailable);
-  EXPECT_EQ(r.reason, "no history yet: the car has not moved");
+  EXPECT_EQ(r.reason, "first frame: no history yet");
   double travelled = 0;
   DriveOutcome out;
   for (int k = 1; k <= 300; ++k) {

@@ -70,8 +70,8 @@ void NearObstacleOptions::Check() const {
     throw std::invalid_argument("obstacles: need 0 <= min_distance_m < max_distance_m");
   }
   if (threshold_floor < 1 || threshold_floor > 254) throw std::invalid_argument("obstacles.threshold_floor must be in [1, 254]");
-  if (on_pixels < 1 || off_pixels < 0 || off_pixels > on_pixels) {
-    throw std::invalid_argument("obstacles: need 0 <= off_pixels <= on_pixels, on_pixels >= 1");
+  if (off_pixels < 1 || off_pixels > on_pixels) {
+    throw std::invalid_argument("obstacles: need 1 <= off_pixels <= on_pixels");
   }
 }
 
@@ -150,6 +150,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         r.reason = std::string(CameraName(cams[k])) + " camera missing";
         usable = false;
         break;
+      }
+      const auto& proj = rig_.cameras[Index(cams[k])];
+      if (image.type() != CV_8UC3 || image.size() != proj->image_size()) {
+        throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(cams[k]) +
+                                    " image of the wrong size or type");
       }
       cv::Mat colour, grey;
       cv::remap(image, colour, t.map_x[k], t.map_y[k], cv::INTER_LINEAR, cv::BORDER_CONSTANT);

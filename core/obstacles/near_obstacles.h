@@ -27,7 +27,7 @@ struct NearObstacleOptions {
   double min_distance_m = 0.05;  // and starts this far out (the body's own edge) [m]
   int threshold_floor = 24;      // Otsu's threshold on the grey difference, never below this [grey levels]
   int on_pixels = 120;           // present from this many off-ground pixels ...
-  int off_pixels = 60;           // ... until fewer than this (hysteresis)
+  int off_pixels = 60;           // ... until fewer than this (hysteresis; >= 1)
   void Check() const;
 };
 

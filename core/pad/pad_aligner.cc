@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 #include <vector>
 
@@ -45,6 +46,10 @@ void PadOptions::Check() const {
   if (!(search_half_m > 0)) throw std::invalid_argument("pad.search_half_m must be > 0");
   if (!(size_tolerance > 0 && size_tolerance < 1)) throw std::invalid_argument("pad.size_tolerance must be in (0, 1)");
   if (idle_search_every < 1) throw std::invalid_argument("pad.idle_search_every must be >= 1");
+  if (!(track_half_m > 0)) throw std::invalid_argument("pad.track_half_m must be > 0");
+  if (!(design.arrow_from_centre_m > 0 && design.arrow_from_centre_m < design.light_length_m / 2)) {
+    throw std::invalid_argument("pad.design.arrow_from_centre_m must be inside the light field");
+  }
   if (!(tolerance_longitudinal_m > 0 && tolerance_lateral_m > 0 && tolerance_yaw_deg > 0)) {
     throw std::invalid_argument("pad tolerances must be > 0");
   }
@@ -118,12 +123,15 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
   if (composite.size() != bev_.size() || composite.type() != CV_8UC3) {
     throw std::invalid_argument("PadAligner::Find: composite of the wrong size or type");
   }
+  if (!unknown.empty() && (unknown.size() != bev_.size() || unknown.type() != CV_8U)) {
+    throw std::invalid_argument("PadAligner::Find: unknown mask of the wrong size or type");
+  }
   cv::Mat grey;
   if (window.width < 8 || window.height < 8) return done(StageStatus::kUnavailable, "no pad in view");
   cv::cvtColor(composite(window), grey, cv::COLOR_BGR2GRAY);
   const double m = bev_.m_per_px;
   // Light patches brighter than their surroundings, about the pad's size.
-  int block = static_cast<int>(std::lround(0.9 / m)) | 1;
+  const int block = std::max(3, static_cast<int>(std::lround(0.9 / m)) | 1);
   cv::Mat light;
   cv::adaptiveThreshold(grey, light, 255, cv::ADAPTIVE_THRESH_MEAN_C, cv::THRESH_BINARY, block, -20);
   if (!unknown.empty()) light.setTo(0, unknown(window));
@@ -154,9 +162,11 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
                            cv::Rect(0, 0, grey_f.cols, grey_f.rows);
     const cv::Mat image = grey_f(patch);
     // One orientation, the other only when the first does not fit (the arrow
-    // and the ring then disagree); the arrow test below picks the end.
+    // and the ring then disagree); the best fit over all candidates wins, and
+    // the arrow test below picks the end.
+    double candidate_cc = -1;
     for (double theta : {base, base + M_PI}) {
-      if (best_cc >= kMinCorrelation) break;
+      if (candidate_cc >= kMinCorrelation) break;
       const double ct = std::cos(theta), st = std::sin(theta);
       // Template px -> patch px.
       cv::Matx23f warp(static_cast<float>(ct), static_cast<float>(-st), 0, static_cast<float>(st), static_cast<float>(ct), 0);
@@ -170,6 +180,7 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
       } catch (const cv::Exception&) {
         continue;  // did not converge
       }
+      candidate_cc = std::max(candidate_cc, cc);
       if (cc > best_cc) {
         best_cc = cc;
         best_warp = cv::Matx23f(wm);

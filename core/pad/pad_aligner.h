@@ -19,8 +19,8 @@
 namespace avm {
 
 struct PadDesign {
-  double light_length_m = 0.51, light_width_m = 0.41;  // the light field inside the border [m]
-  double border_m = 0.03;                              // dark border around it [m]
+  double light_length_m = 0.54, light_width_m = 0.44;  // the light field inside the border [m]
+  double border_m = 0.03;                              // dark band around it [m]
   double arrow_from_centre_m = 0.21;                   // arrow centre on +x [m]
 };
 

@@ -47,7 +47,7 @@ struct BevStageResult {
 
 struct FrameResult {
   double t_s = 0;
-  BevStageResult bev;
+  BevStageResult bev;  // its image has the region under the car filled by the under-vehicle view (black where never seen)
   EgoMotionResult motion;
   UnderbodyResult underbody;
   PadResult pad;  // unavailable with a reason when the rig names no receiver coil

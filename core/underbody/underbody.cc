@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
@@ -43,11 +44,10 @@ void UnderbodyView::Reset() {
   odometry_from_current_ = cv::Matx33d::eye();
 }
 
-const UnderbodyView::Source* UnderbodyView::Find(int serial) const {
-  // Serials increase along the deque.
+int UnderbodyView::IndexOf(int serial) const {
   auto it = std::lower_bound(sources_.begin(), sources_.end(), serial,
                              [](const Source& s, int v) { return s.serial < v; });
-  return it != sources_.end() && it->serial == serial ? &*it : nullptr;
+  return it != sources_.end() && it->serial == serial ? static_cast<int>(it - sources_.begin()) : -1;
 }
 
 void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame) {
@@ -63,7 +63,8 @@ void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unkn
 
 UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMotionResult& motion) {
   const auto start = std::chrono::steady_clock::now();
-  if (frame.bgr.size() != bev_.size() || frame.bgr.type() != CV_8UC3 || frame.unknown.size() != bev_.size()) {
+  if (frame.bgr.size() != bev_.size() || frame.bgr.type() != CV_8UC3 || frame.unknown.size() != bev_.size() ||
+      frame.unknown.type() != CV_8U) {
     throw std::invalid_argument("UnderbodyView::Update: BEV frame of the wrong size or type");
   }
   UnderbodyResult out;
@@ -85,7 +86,7 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     KeepCrop(t_s, frame.bgr, frame.unknown, odometry_from_current_);
     have_previous_ = true;
     return finish(StageStatus::kUnavailable,
-                  dropped ? "ego-motion unavailable: history dropped" : "no history yet: the car has not moved");
+                  dropped ? "ego-motion unavailable: history dropped" : "first frame: no history yet");
   }
   const cv::Matx33d previous_from_current = To33(motion.previous_from_current);
   const int previous_serial = sources_.back().serial;
@@ -96,17 +97,22 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     const Source* source;
     cv::Matx33d crop_from_current;
   };
-  // Indexed by serial - first: every kept source, linked once per frame.
-  const int first_serial = sources_.front().serial;
-  std::vector<Link> links(static_cast<size_t>(serial_ - first_serial), Link{nullptr, cv::Matx33d::eye()});
+  // Every kept source (at most max_sources + 1), linked once per frame, found by
+  // serial through a one-entry cache (neighbouring pixels share their source).
+  std::vector<Link> links;
+  links.reserve(sources_.size());
   for (const Source& src : sources_) {
     const cv::Matx33d shift(1, 0, -src.offset.x, 0, 1, -src.offset.y, 0, 0, 1);
-    links[src.serial - first_serial] = Link{&src, shift * src.odometry_from_frame.inv() * odometry_from_current_};
+    links.push_back(Link{&src, shift * src.odometry_from_frame.inv() * odometry_from_current_});
   }
+  int cached_serial = -1;
+  const Link* cached = nullptr;
   auto link = [&](int serial) -> const Link* {
-    const int i = serial - first_serial;
-    if (i < 0 || i >= static_cast<int>(links.size()) || !links[i].source) return nullptr;
-    return &links[i];
+    if (serial == cached_serial) return cached;
+    const int i = IndexOf(serial);
+    cached_serial = serial;
+    cached = i >= 0 ? &links[static_cast<size_t>(i)] : nullptr;
+    return cached;
   };
 
   // Samples ground point `p` (current BEV px) from source `serial`; false when
@@ -204,16 +210,18 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   KeepCrop(t_s, frame.bgr, frame.unknown, odometry_from_current_);
 
   // Keep the frames still referenced, and the newest (the next frame's previous).
-  const int first = sources_.front().serial;
-  std::vector<char> referenced(static_cast<size_t>(serial_ - first), 0);
-  int in_play = 0;
+  // By position in sources_ (bounded), not by serial (which grows for ever).
+  std::vector<char> referenced(sources_.size(), 0);
+  int in_play = 0, last_serial = -1;
   for (int r = 0; r < record_.rows; ++r) {
     const int32_t* row = record_.ptr<int32_t>(r);
     for (int c = 0; c < record_.cols; ++c) {
-      if (row[c] >= 0 && !referenced[row[c] - first]) {
-        referenced[row[c] - first] = 1;
-        ++in_play;
-      }
+      if (row[c] < 0 || row[c] == last_serial) continue;
+      last_serial = row[c];
+      const int i = IndexOf(row[c]);
+      if (i < 0) continue;
+      char& mark = referenced[static_cast<size_t>(i)];
+      if (!mark) mark = 1, ++in_play;
     }
   }
   if (in_play + 1 > options_.max_sources) {
@@ -229,10 +237,11 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     record_.setTo(newest.serial, out.observed);
     std::fill(referenced.begin(), referenced.end(), 0);
   }
-  const int newest_serial = sources_.back().serial;
-  sources_.erase(std::remove_if(sources_.begin(), sources_.end(),
-                                [&](const Source& s) { return s.serial != newest_serial && !referenced[s.serial - first]; }),
-                 sources_.end());
+  std::deque<Source> kept;
+  for (size_t i = 0; i < sources_.size(); ++i) {
+    if (referenced[i] || i + 1 == sources_.size()) kept.push_back(std::move(sources_[i]));
+  }
+  sources_ = std::move(kept);
 
   out.filled_fraction = static_cast<double>(filled) / region_.area();
   if (out.filled_fraction >= options_.ok_fill) return finish(StageStatus::kOk, "");

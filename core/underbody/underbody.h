@@ -60,7 +60,7 @@ class UnderbodyView {
     cv::Mat t_obs;                    // CV_32F observation time per crop pixel; empty: all at t_s
     cv::Point offset;                 // crop origin in BEV px
   };
-  const Source* Find(int serial) const;
+  int IndexOf(int serial) const;  // position in sources_, -1 when dropped
   void KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame);
   void Reset();
 

@@ -16,6 +16,7 @@
 #include "sim/eval/scenario_metrics.h"
 #include "sim/render/camera_effects.h"
 #include "sim/render/renderer.h"
+#include "sim/scene/assets.h"
 #include "sim/scene/world.h"
 #include "sim/truth/frame_truth.h"
 
@@ -107,7 +108,7 @@ void DrawPadOutline(cv::Mat& image, const BevGeometry& bev, const Eigen::Vector2
     const Eigen::Vector2d p = bev.PixelFromVehicle(c + x * ax + y * ay);
     return cv::Point(cvRound(p.x() * 4), cvRound(p.y() * 4));
   };
-  const double hx = 0.3, hy = 0.25;
+  const double hx = kPadLengthM / 2, hy = kPadWidthM / 2;
   const std::vector<cv::Point> box = {px(-hx, -hy), px(hx, -hy), px(hx, hy), px(-hx, hy)};
   cv::polylines(image, box, true, colour, 1, cv::LINE_AA, 2);
   cv::line(image, px(0, 0), px(hx + 0.1, 0), colour, 1, cv::LINE_AA, 2);
@@ -297,7 +298,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
         const NearObstacleDetector& det = pipeline.obstacle_detector();
         const cv::Rect& rect = det.region(c);
         const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
-        if (rect.empty()) continue;
+        if (rect.empty()) {  // no overlap there: unavailable, and counted so
+          metrics.AddCorner(false, false, false, -1, 0);
+          continue;
+        }
         const cv::Mat inside = tall(rect) & det.region_mask(c);
         bool truth_present = false;
         double best = 1e9;

@@ -41,9 +41,9 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"nod_unavailable_fraction", "", "corner-frames the detector said unavailable"},
       {"nod_ms", "ms", "median wall time of the four corners per frame"},
       {"pad_found_fraction", "", "frames with a truth pad within reach where the pad was found"},
-      {"pad_centre_error_mm", "mm", "final frame: pad centre against truth (vehicle frame)"},
-      {"pad_yaw_error_deg", "deg", "final frame: pad yaw against truth"},
-      {"pad_verdict_correct", "", "final frame: 1 when aligned / not aligned matches truth"},
+      {"pad_centre_error_mm", "mm", "last frame with the pad within reach (the stopped pose): pad centre against truth"},
+      {"pad_yaw_error_deg", "deg", "the same frame: pad yaw against truth"},
+      {"pad_verdict_correct", "", "the same frame: 1 when aligned / not aligned matches truth"},
       {"pad_ms", "ms", "median wall time of the pad search per frame"},
   };
   return metrics;
@@ -130,7 +130,6 @@ void ScenarioMetrics::AddPad(bool found, double centre_error_m, double yaw_error
   ++pad_frames_;
   pad_found_ += found;
   pad_ms_.push_back(ms);
-  pad_final_found_ = found;
   pad_final_correct_ = found && verdict_correct;
   pad_final_centre_m_ = found ? std::optional<double>(centre_error_m) : std::nullopt;
   pad_final_yaw_rad_ = found ? std::optional<double>(yaw_error_rad) : std::nullopt;

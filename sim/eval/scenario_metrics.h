@@ -46,7 +46,8 @@ class ScenarioMetrics {
   // so far and its length (fill and fidelity count once it moved one length).
   void AddUnderbody(const UnderbodyFrameMetrics& m, double travelled_m, double car_length_m, double m_per_px, double ms);
   // Pad alignment of one frame where a truth pad is within reach; the last call
-  // is the final pose. `found` false: the errors are ignored.
+  // (the stopped pose in the pad scenarios) gives the pad metrics. `found`
+  // false: the errors are ignored.
   void AddPad(bool found, double centre_error_m, double yaw_error_rad, bool verdict_correct, double ms);
   // One corner of one frame: the detector's answer against truth (an object
   // taller than 5 cm inside the region); `loc_ratio` = position error over
@@ -74,7 +75,7 @@ class ScenarioMetrics {
   int pad_frames_ = 0, pad_found_ = 0;
   std::vector<double> pad_ms_;
   std::optional<double> pad_final_centre_m_, pad_final_yaw_rad_;
-  bool pad_final_correct_ = false, pad_final_found_ = false;
+  bool pad_final_correct_ = false;
   long removed_on_obstacle_ = 0, removed_on_ground_ = 0, kept_on_obstacle_ = 0;
 };
 

@@ -12,7 +12,6 @@ namespace {
 
 constexpr int kBlurGridPx = 4;     // motion field sampled every this many pixels
 constexpr int kMaxBlurSamples = 8;  // time samples over the exposure, at most
-constexpr int kNoisePad = 128;      // the per-frame noise is a random window of a larger field
 constexpr double kSkyDistanceM = 1e4;
 
 }  // namespace
@@ -66,11 +65,26 @@ CameraEffects::CameraEffects(const Rig& rig, const std::array<CameraEffectsSpec,
       w.start.create(gh, gw, CV_32FC2);
     }
     if (e.noise_sigma > 0 || e.shot_noise > 0) {
-      // One field per camera, drawn once; each frame takes a seeded random window
-      // of it, so frames are independent for any tracker at a fraction of the cost.
-      cv::RNG rng(static_cast<uint64_t>(seed) * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(i) + 1);
-      noise_[i].create(lens.height + kNoisePad, lens.width + kNoisePad, CV_32FC3);
-      rng.fill(noise_[i], cv::RNG::NORMAL, 0.0, 1.0);
+      // Fresh noise every frame, drawn as uniform bytes mapped through the
+      // normal quantile function (256 levels; much cheaper than normal draws).
+      if (gauss_lut_.empty()) {
+        gauss_lut_.create(1, 256, CV_32F);
+        for (int k = 0; k < 256; ++k) {
+          // The normal quantile of the byte's bin centre, by bisection (once).
+          const double p = (k + 0.5) / 256.0;
+          double lo = -8, hi = 8;
+          for (int it = 0; it < 60; ++it) {
+            const double mid = 0.5 * (lo + hi);
+            (0.5 * std::erfc(-mid / std::sqrt(2.0)) < p ? lo : hi) = mid;
+          }
+          gauss_lut_.at<float>(0, k) = static_cast<float>(0.5 * (lo + hi));
+        }
+        // Unit variance after quantisation.
+        cv::Scalar mean, sd;
+        cv::meanStdDev(gauss_lut_, mean, sd);
+        gauss_lut_ = (gauss_lut_ - mean[0]) / sd[0];
+      }
+      has_noise_[i] = true;
       sigma_lut_[i].create(1, 256, CV_32FC3);
       for (int k = 0; k < 256; ++k) {
         const float sd = static_cast<float>(std::sqrt(e.noise_sigma * e.noise_sigma + e.shot_noise * k));
@@ -140,19 +154,16 @@ cv::Mat CameraEffects::Apply(CameraId id, int frame, const CameraImages& view, c
                          e.exposure_gain * e.wb_gain_rgb[0]);
   if (!vignette_[i].empty()) cv::multiply(w.image, vignette_[i], w.image);
   else cv::multiply(w.image, gains, w.image);
-  if (!noise_[i].empty()) {
-    // Seeded per scenario, camera and frame: reruns give identical images.
+  if (has_noise_[i]) {
+    // Seeded per scenario, camera and frame: reruns give identical images, and
+    // consecutive frames independent noise.
     cv::RNG rng(static_cast<uint64_t>(seed_) * 0x9E3779B97F4A7C15ull + static_cast<uint64_t>(frame) * 4 + i + 1);
-    const int ox = rng.uniform(0, kNoisePad + 1), oy = rng.uniform(0, kNoisePad + 1);
-    const cv::Mat window = noise_[i](cv::Rect(ox, oy, w.image.cols, w.image.rows));
+    w.uniform.create(w.image.size(), CV_8UC3);
+    rng.fill(w.uniform, cv::RNG::UNIFORM, 0, 256);
+    cv::LUT(w.uniform, gauss_lut_, w.noise);
     w.image.convertTo(w.level, CV_8UC3);
     cv::LUT(w.level, sigma_lut_[i], w.sigma);
-    if (rng.uniform(0, 2)) {
-      cv::flip(window, w.noise, 1);
-      cv::multiply(w.noise, w.sigma, w.sigma);
-    } else {
-      cv::multiply(window, w.sigma, w.sigma);
-    }
+    cv::multiply(w.noise, w.sigma, w.sigma);
     cv::add(w.image, w.sigma, w.image);
   }
   cv::Mat out;

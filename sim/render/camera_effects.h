@@ -40,7 +40,7 @@ class CameraEffects {
   // Per-camera working images, reused frame after frame (no allocation, no page
   // faults): an effects object serves one thread.
   struct Scratch {
-    cv::Mat image, level, sigma, noise;             // CV_32FC3 working image and noise terms
+    cv::Mat image, level, sigma, noise, uniform;    // working image and noise terms
     cv::Mat grid_x, grid_y;                         // pixel -> motion grid coordinates
     cv::Mat start, end, s_full, e_full, at, sample;  // motion blur
   };
@@ -52,7 +52,8 @@ class CameraEffects {
   std::array<cv::Mat, 4> rays_;      // CV_32FC3 unit rays, 0 outside the lens
   std::array<cv::Mat, 4> inside_;    // CV_8U mask of the lens
   std::array<cv::Mat, 4> vignette_;  // CV_32FC3 brightness factor, empty when none
-  std::array<cv::Mat, 4> noise_;     // CV_32FC3 N(0, 1) field, kNoisePad larger than the image
+  std::array<bool, 4> has_noise_{};  // read or shot noise asked
+  cv::Mat gauss_lut_;                // 1 x 256 CV_32F: byte -> N(0, 1) quantile
   std::array<cv::Mat, 4> sigma_lut_;  // 1 x 256 CV_32FC3: noise sigma of an 8-bit value
 };
 

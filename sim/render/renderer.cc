@@ -304,7 +304,7 @@ struct Renderer::Impl {
     const glm::dvec3 up = std::abs(sun.z()) > 0.99 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 0, 1);
     const Eigen::Matrix4d view =
         FromGlm(glm::lookAt(glm::dvec3(eye.x(), eye.y(), eye.z()), glm::dvec3(centre.x(), centre.y(), centre.z()), up));
-    // A ground square of half-size h seen along the sun spans h / sin(elevation) at most.
+    // +-h across the sun's direction on the ground, +-h / sin(elevation) along it.
     const double h = kShadowHalfM;
     const Eigen::Matrix4d proj = FromGlm(glm::ortho(-h, h, -h, h, 1.0, 2.0 * kDistance));
     const Eigen::Matrix4d clip_from_world = proj * view;

@@ -107,12 +107,12 @@ cv::Mat MakePadTopTexture() {
   const int h = static_cast<int>(std::lround(kPadWidthM / kMPerPx));
   const cv::Scalar light = Rgba(0.82, 0.84, 0.86), blue = Rgba(0.08, 0.18, 0.48);
   cv::Mat t(h, w, CV_8UC4, light);
-  const int border = 15;  // 3 cm
+  const int border = 15;  // 3 cm of the texture (half of it under the housing's bevel)
   cv::rectangle(t, cv::Rect(0, 0, w, h), blue, 2 * border);
   constexpr int kShift = 4;  // sub-pixel drawing
   auto px = [&](double x_m, double y_m) {  // pad frame metres -> texel (fixed point)
-    return cv::Point(static_cast<int>(std::lround((x_m / kMPerPx + w / 2.0) * (1 << kShift))),
-                     static_cast<int>(std::lround((y_m / kMPerPx + h / 2.0) * (1 << kShift))));
+    return cv::Point(static_cast<int>(std::lround((x_m / kMPerPx + (w - 1) / 2.0) * (1 << kShift))),
+                     static_cast<int>(std::lround((y_m / kMPerPx + (h - 1) / 2.0) * (1 << kShift))));
   };
   cv::circle(t, px(0, 0), static_cast<int>(0.135 / kMPerPx * (1 << kShift)), blue, 15, cv::LINE_AA, kShift);
   cv::circle(t, px(0, 0), static_cast<int>(0.012 / kMPerPx * (1 << kShift)), blue, cv::FILLED, cv::LINE_AA, kShift);

@@ -17,9 +17,11 @@ namespace avm::sim {
 Model MakeConeModel(int segments = 32);
 
 // A wireless-charging ground pad: a 0.6 x 0.5 x 0.045 m slab centred on the
-// origin, long side along x. Its top is light grey with a dark blue border, a
-// coil ring around the centre and an arrow towards +x, so that its centre and
-// its yaw (modulo nothing: the arrow breaks the symmetry) are visible from above.
+// origin, long side along x. Seen from above: a light grey field of
+// 0.54 x 0.44 m inside a 3 cm dark band (1.5 cm of dark blue border on the top,
+// 1.5 cm of dark housing bevel), a coil ring around the centre and an arrow
+// towards +x, so that its centre and its yaw (the arrow breaks the symmetry)
+// are visible from above.
 inline constexpr double kPadLengthM = 0.6, kPadWidthM = 0.5, kPadHeightM = 0.045;
 Model MakeChargingPadModel();
 

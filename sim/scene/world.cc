@@ -51,11 +51,13 @@ World BuildWorld(const Scenario& s) {
   if (s.ego_body.visible) {
     const VehicleBody& v = s.rig.vehicle;
     CarShape shape;
-    shape.length_m = v.length_m;
-    shape.width_m = v.width_m;
+    // 2 cm inside the rig's body box: lights, plates and rims stand out up to
+    // 1 cm, and the BEV masks exactly that box.
+    shape.length_m = v.length_m - 0.02;
+    shape.width_m = v.width_m - 0.02;
     shape.height_m = v.height_m;
     shape.wheelbase_m = v.wheelbase_m;
-    shape.rear_overhang_m = v.rear_overhang_m;
+    shape.rear_overhang_m = v.rear_overhang_m - 0.01;  // axles stay where the rig has them
     shape.paint_rgb = s.ego_body.paint_rgb;
     w.ego_body = MakeCarModel(shape);
     w.ego_body->name = "ego";
