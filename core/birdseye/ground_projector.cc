@@ -144,8 +144,6 @@ class HomographyGroundProjector final : public GroundProjector {
   cv::Size size_;
 };
 
-}  // namespace
-
 // True when the open segment from a to b passes through the box (slab test).
 bool SegmentHitsBox(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::AlignedBox3d& box) {
   double t0 = 0.0, t1 = 1.0 - 1e-9;
@@ -163,6 +161,8 @@ bool SegmentHitsBox(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Ei
   }
   return true;
 }
+
+}  // namespace
 
 RigGroundProjector::RigGroundProjector(const RigCamera& camera, std::optional<VehicleBody> body)
     : camera_(camera), camera_from_vehicle_(camera.vehicle_from_camera.inverse()) {

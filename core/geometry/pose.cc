@@ -32,4 +32,13 @@ double WrapAngle(double a) {
   return a <= -M_PI ? a + 2.0 * M_PI : a;
 }
 
+Eigen::Isometry3d PlanarPart(const Eigen::Isometry3d& transform) {
+  const Pose6 p = ToPose6(transform);
+  Pose6 planar;
+  planar.x_m = p.x_m;
+  planar.y_m = p.y_m;
+  planar.yaw_rad = p.yaw_rad;
+  return ToIsometry(planar);
+}
+
 }  // namespace avm

@@ -20,6 +20,10 @@ struct Motion2 {
   double dx_m = 0, dy_m = 0, dyaw_rad = 0;
 };
 
+// The planar part (x, y, yaw) of a pose, on z = 0: a car's ground frame when
+// its body pitches and rolls.
+Eigen::Isometry3d PlanarPart(const Eigen::Isometry3d& transform);
+
 // Wraps an angle to (-pi, pi].
 double WrapAngle(double angle_rad);
 

@@ -65,6 +65,7 @@ PadAligner::PadAligner(const BevGeometry& bev, const Eigen::Vector2d& coil, cons
   const cv::Point lo(static_cast<int>(std::floor(std::min(a.x(), b.x()))), static_cast<int>(std::floor(std::min(a.y(), b.y()))));
   const cv::Point hi(static_cast<int>(std::ceil(std::max(a.x(), b.x()))), static_cast<int>(std::ceil(std::max(a.y(), b.y()))));
   search_ = cv::Rect(lo, hi) & cv::Rect(cv::Point(0, 0), bev_.size());
+  template_ = Template(options_.design, bev_.m_per_px, &template_centre_);
 }
 
 std::string PadAligner::Guidance(double longitudinal_m, double lateral_m, bool aligned) {
@@ -89,6 +90,12 @@ void PadAligner::Offsets(PadResult& r) const {
 
 PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) {
   const auto start = std::chrono::steady_clock::now();
+  if (composite.size() != bev_.size() || composite.type() != CV_8UC3) {
+    throw std::invalid_argument("PadAligner::Find: composite of the wrong size or type");
+  }
+  if (!unknown.empty() && (unknown.size() != bev_.size() || unknown.type() != CV_8U)) {
+    throw std::invalid_argument("PadAligner::Find: unknown mask of the wrong size or type");
+  }
   PadResult r;
   if (last_px_) {
     const int half = static_cast<int>(std::lround(options_.track_half_m / bev_.m_per_px));
@@ -120,12 +127,6 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
     r.reason = std::move(why);
     return r;
   };
-  if (composite.size() != bev_.size() || composite.type() != CV_8UC3) {
-    throw std::invalid_argument("PadAligner::Find: composite of the wrong size or type");
-  }
-  if (!unknown.empty() && (unknown.size() != bev_.size() || unknown.type() != CV_8U)) {
-    throw std::invalid_argument("PadAligner::Find: unknown mask of the wrong size or type");
-  }
   cv::Mat grey;
   if (window.width < 8 || window.height < 8) return done(StageStatus::kUnavailable, "no pad in view");
   cv::cvtColor(composite(window), grey, cv::COLOR_BGR2GRAY);
@@ -139,8 +140,8 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
   cv::findContours(light, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
   const PadDesign& d = options_.design;
   const double want_l = d.light_length_m / m, want_w = d.light_width_m / m, tol = options_.size_tolerance;
-  cv::Point2d tc;
-  const cv::Mat templ = Template(d, m, &tc);
+  const cv::Mat& templ = template_;
+  const cv::Point2d& tc = template_centre_;
   cv::Mat grey_f;
   grey.convertTo(grey_f, CV_32F, 1.0 / 255);
   double best_cc = -1;

@@ -72,6 +72,8 @@ class PadAligner {
   PadResult Search(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const;
 
   cv::Rect search_;  // BEV px
+  cv::Mat template_;         // the design at the BEV's scale (CV_32F)
+  cv::Point2d template_centre_;  // the pad centre in template px
   std::optional<cv::Point2d> last_px_;  // where the pad was last frame
   int idle_frames_ = 0;                 // frames since the last whole-window search without a pad
 };

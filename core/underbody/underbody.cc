@@ -157,7 +157,11 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     return true;
   };
 
-  cv::Mat record(region_.size(), CV_32S, cv::Scalar(-1));
+  next_record_.create(region_.size(), CV_32S);
+  next_record_.setTo(-1);
+  // Which kept sources this frame's pixels use, by position in sources_.
+  std::vector<char> referenced(sources_.size(), 0);
+  int in_play = 0;
   int filled = 0;
   const cv::Matx33d& pc = previous_from_current;
   for (int r = 0; r < region_.height; ++r) {
@@ -170,12 +174,11 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
       const int qx0 = static_cast<int>(std::floor(qx)), qy0 = static_cast<int>(std::floor(qy));
       if (qx0 < 0 || qy0 < 0 || qx0 + 1 >= body_.cols || qy0 + 1 >= body_.rows) continue;
       // Which frame saw it last: beside the car, the last frame; under the car,
-      // the record of the nearest previous pixel, else of its other neighbours
-      // (near the body's edge, or turning, the nearest pixel's ground may have
-      // been seen in a different frame than this point's), else the last frame
-      // (a point under the edge by less than a pixel, creeping).
-      // The nearest pixel's source first (almost always right); the others
-      // only when it did not see this point.
+      // the record of the nearest previous pixel (almost always right), else of
+      // its other neighbours (near the body's edge, or turning, the nearest
+      // pixel's ground may have been seen in a different frame than this
+      // point's), else the last frame (a point under the edge by less than a
+      // pixel, creeping).
       const int nu = static_cast<int>(std::lround(qx)), nv = static_cast<int>(std::lround(qy));
       auto source_of = [&](int cu, int cv_) {
         return body_.at<uint8_t>(cv_, cu) ? record_.at<int32_t>(cv_ - region_.y, cu - region_.x) : previous_serial;
@@ -196,34 +199,22 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         }
       }
       if (chosen >= 0) {
-        record.at<int32_t>(r, c) = chosen;
+        // The last successful sample() looked `chosen` up: `cached` is its link.
+        char& mark = referenced[static_cast<size_t>(cached - links.data())];
+        if (!mark) mark = 1, ++in_play;
+        next_record_.at<int32_t>(r, c) = chosen;
         out.observed.at<uint8_t>(r, c) = 255;
         out.age_s.at<float>(r, c) = static_cast<float>(t_s - seen);
         ++filled;
       }
     }
   }
-  // Pixels under the car that no frame has seen are black, not stale colour.
-  cv::Mat unknown_region = out.observed == 0;
-  out.composite(region_).setTo(cv::Scalar::all(0), unknown_region);
-  record_ = record;
+  // Pixels no frame has seen stay black (the region was cleared above), never
+  // stale colour.
+  cv::swap(record_, next_record_);
   KeepCrop(t_s, frame.bgr, frame.unknown, odometry_from_current_);
 
   // Keep the frames still referenced, and the newest (the next frame's previous).
-  // By position in sources_ (bounded), not by serial (which grows for ever).
-  std::vector<char> referenced(sources_.size(), 0);
-  int in_play = 0, last_serial = -1;
-  for (int r = 0; r < record_.rows; ++r) {
-    const int32_t* row = record_.ptr<int32_t>(r);
-    for (int c = 0; c < record_.cols; ++c) {
-      if (row[c] < 0 || row[c] == last_serial) continue;
-      last_serial = row[c];
-      const int i = IndexOf(row[c]);
-      if (i < 0) continue;
-      char& mark = referenced[static_cast<size_t>(i)];
-      if (!mark) mark = 1, ++in_play;
-    }
-  }
   if (in_play + 1 > options_.max_sources) {
     // Too many frames in play (a long creep): bake the composite into the newest
     // source, one extra resample for the pixels it takes over, ages kept.
@@ -239,7 +230,7 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   }
   std::deque<Source> kept;
   for (size_t i = 0; i < sources_.size(); ++i) {
-    if (referenced[i] || i + 1 == sources_.size()) kept.push_back(std::move(sources_[i]));
+    if ((i < referenced.size() && referenced[i]) || i + 1 == sources_.size()) kept.push_back(std::move(sources_[i]));
   }
   sources_ = std::move(kept);
 

@@ -71,6 +71,7 @@ class UnderbodyView {
   cv::Rect crop_;     // region_ grown by the margin, clipped
   std::deque<Source> sources_;
   cv::Mat record_;    // CV_32S over region_: serial of the source frame, -1 never observed
+  cv::Mat next_record_;  // the record being written this frame (swapped with record_)
   cv::Matx33d odometry_from_current_ = cv::Matx33d::eye();
   int serial_ = 0;
   bool have_previous_ = false;

@@ -91,16 +91,6 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
                    {"guidance", r.pad.guidance}, {"ms", r.pad.ms}}}};
 }
 
-// The planar part (x, y, yaw) of a pose: the ground frame of the car.
-Eigen::Isometry3d PlanarOf(const Eigen::Isometry3d& pose) {
-  const Pose6 p = ToPose6(pose);
-  Pose6 planar;
-  planar.x_m = p.x_m;
-  planar.y_m = p.y_m;
-  planar.yaw_rad = p.yaw_rad;
-  return ToIsometry(planar);
-}
-
 // Draws the pad outline and arrow at a pose (vehicle frame) into a BEV image.
 void DrawPadOutline(cv::Mat& image, const BevGeometry& bev, const Eigen::Vector2d& c, double yaw, const cv::Scalar& colour) {
   const Eigen::Vector2d ax(std::cos(yaw), std::sin(yaw)), ay(-std::sin(yaw), std::cos(yaw));
@@ -259,7 +249,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     double pad_truth_yaw = 0;
     if (pad_object >= 0) {
       const Eigen::Isometry3d vehicle_from_pad =
-          PlanarOf(world_from_vehicle).inverse() * world.objects[pad_object].WorldFromObjectAt(t);
+          PlanarPart(world_from_vehicle).inverse() * world.objects[pad_object].WorldFromObjectAt(t);
       PadResult truth_pad;
       truth_pad.centre_m = vehicle_from_pad.translation().head<2>();
       truth_pad.yaw_rad = ToPose6(vehicle_from_pad).yaw_rad;
@@ -277,55 +267,25 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       }
     }
     // Near obstacles per corner against the objects taller than 5 cm.
+    const NearObstacleDetector& detector = pipeline.obstacle_detector();
+    const std::array<CornerTruth, 4> corner_truth =
+        EvaluateCornerTruth(world, t, world_from_vehicle, bev, detector, truth_body);
     nlohmann::json corner_eval = nlohmann::json::array();
-    {
-      const Eigen::Isometry3d vehicle_from_world = PlanarOf(world_from_vehicle).inverse();
-      cv::Mat tall(bev.size(), CV_8U, cv::Scalar(0));
-      for (size_t i = 0; i < world.objects.size(); ++i) {
-        double height = 0;
-        const std::vector<Eigen::Vector2d> hull = world.FootprintAt(i, t, &height);
-        if (height <= 0.05 || hull.size() < 3) continue;
-        std::vector<cv::Point> poly;
-        for (const Eigen::Vector2d& w : hull) {
-          const Eigen::Vector3d g = vehicle_from_world * Eigen::Vector3d(w.x(), w.y(), 0.0);
-          const Eigen::Vector2d p = bev.PixelFromVehicle(g.head<2>());
-          poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
-        }
-        cv::fillConvexPoly(tall, poly, cv::Scalar(255));
+    metrics.AddObstacleTime(result.obstacles.ms);
+    for (Corner c : kAllCorners) {
+      const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
+      const CornerTruth& truth = corner_truth[static_cast<int>(c)];
+      const bool available = cr.status != StageStatus::kUnavailable;
+      double ratio = -1, error = 0;
+      if (available && cr.present && truth.present) {
+        error = (cr.closest_m - truth.closest_m).norm();
+        ratio = error / std::max(0.01 * truth.distance_m, 0.03);
       }
-      metrics.AddObstacleTime(result.obstacles.ms);
-      for (Corner c : kAllCorners) {
-        const NearObstacleDetector& det = pipeline.obstacle_detector();
-        const cv::Rect& rect = det.region(c);
-        const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
-        if (rect.empty()) {  // no overlap there: unavailable, and counted so
-          metrics.AddCorner(false, false, false, -1, 0);
-          continue;
-        }
-        const cv::Mat inside = tall(rect) & det.region_mask(c);
-        bool truth_present = false;
-        double best = 1e9;
-        Eigen::Vector2d closest = Eigen::Vector2d::Zero();
-        for (int y = 0; y < inside.rows; ++y) {
-          for (int x = 0; x < inside.cols; ++x) {
-            if (!inside.at<uint8_t>(y, x)) continue;
-            truth_present = true;
-            const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x + rect.x, y + rect.y));
-            const double d = truth_body.DistanceToBody(g);
-            if (d < best) best = d, closest = g;
-          }
-        }
-        const bool available = cr.status != StageStatus::kUnavailable;
-        double ratio = -1, error = 0;
-        if (available && cr.present && truth_present) {
-          error = (cr.closest_m - closest).norm();
-          ratio = error / std::max(0.01 * best, 0.03);
-        }
-        metrics.AddCorner(available, cr.present, truth_present, ratio, error);
-        corner_eval.push_back({{"corner", CornerName(c)}, {"available", available}, {"present", cr.present},
-                               {"truth_present", truth_present}, {"truth_distance_m", truth_present ? best : -1.0},
-                               {"truth_x_m", closest.x()}, {"truth_y_m", closest.y()}, {"error_m", error}});
-      }
+      metrics.AddCorner(available, cr.present, truth.present, ratio, error);
+      if (detector.region(c).empty()) continue;
+      corner_eval.push_back({{"corner", CornerName(c)}, {"available", available}, {"present", cr.present},
+                             {"truth_present", truth.present}, {"truth_distance_m", truth.distance_m},
+                             {"truth_x_m", truth.closest_m.x()}, {"truth_y_m", truth.closest_m.y()}, {"error_m", error}});
     }
     // Per-feature truth for the obstacle filter.
     for (const TrackedFeature& feature : result.motion.features) {
@@ -358,23 +318,20 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       ReportSnapshot snap{t, result.underbody.composite.clone(), objects.bgr.clone(), ""};
       // Near obstacles: off-ground pixels red, the closest point green, truth's magenta.
       for (Corner c : kAllCorners) {
-        const NearObstacleDetector& det = pipeline.obstacle_detector();
-        if (det.region(c).empty()) continue;
-        cv::Mat roi = snap.bev(det.region(c));
+        if (detector.region(c).empty()) continue;
+        cv::Mat roi = snap.bev(detector.region(c));
         cv::Mat edge;
-        cv::morphologyEx(det.region_mask(c), edge, cv::MORPH_GRADIENT, cv::Mat());
+        cv::morphologyEx(detector.region_mask(c), edge, cv::MORPH_GRADIENT, cv::Mat());
         roi.setTo(cv::Scalar(255, 200, 0), edge);
-        roi.setTo(cv::Scalar(0, 0, 255), det.off_ground(c));
+        roi.setTo(cv::Scalar(0, 0, 255), detector.off_ground(c));
+        auto mark = [&](const Eigen::Vector2d& g, int radius, const cv::Scalar& colour) {
+          const Eigen::Vector2d p = bev.PixelFromVehicle(g);
+          cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), radius, colour, 2);
+        };
         const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
-        if (cr.present) {
-          const Eigen::Vector2d p = bev.PixelFromVehicle(cr.closest_m);
-          cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), 5, cv::Scalar(0, 255, 0), 2);
-        }
-      }
-      for (const auto& ce : corner_eval) {
-        if (!ce["truth_present"].get<bool>()) continue;
-        const Eigen::Vector2d p = bev.PixelFromVehicle(Eigen::Vector2d(ce["truth_x_m"].get<double>(), ce["truth_y_m"].get<double>()));
-        cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), 3, cv::Scalar(255, 0, 255), 2);
+        if (cr.present) mark(cr.closest_m, 5, cv::Scalar(0, 255, 0));
+        const CornerTruth& truth = corner_truth[static_cast<int>(c)];
+        if (truth.present) mark(truth.closest_m, 3, cv::Scalar(255, 0, 255));
       }
       if (pad_eval.is_object()) snap.caption = DrawPad(snap.bev, bev, result.pad, pad_truth_centre, pad_truth_yaw,
                                                        scenario.rig.vehicle.receiver_coil_in_vehicle.head<2>());

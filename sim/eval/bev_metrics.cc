@@ -87,4 +87,40 @@ UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect
   return m;
 }
 
+std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, const Eigen::Isometry3d& world_from_vehicle,
+                                               const BevGeometry& bev, const NearObstacleDetector& detector,
+                                               const BevRig& body) {
+  const Eigen::Isometry3d vehicle_from_world = PlanarPart(world_from_vehicle).inverse();
+  cv::Mat tall(bev.size(), CV_8U, cv::Scalar(0));
+  for (size_t i = 0; i < world.objects.size(); ++i) {
+    double height = 0;
+    const std::vector<Eigen::Vector2d> hull = world.FootprintAt(i, t, &height);
+    if (height <= 0.05 || hull.size() < 3) continue;
+    std::vector<cv::Point> poly;
+    for (const Eigen::Vector2d& w : hull) {
+      const Eigen::Vector3d g = vehicle_from_world * Eigen::Vector3d(w.x(), w.y(), 0.0);
+      const Eigen::Vector2d p = bev.PixelFromVehicle(g.head<2>());
+      poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
+    }
+    cv::fillConvexPoly(tall, poly, cv::Scalar(255));
+  }
+  std::array<CornerTruth, 4> out;
+  for (Corner c : kAllCorners) {
+    const cv::Rect& rect = detector.region(c);
+    if (rect.empty()) continue;
+    const cv::Mat inside = tall(rect) & detector.region_mask(c);
+    CornerTruth& truth = out[static_cast<int>(c)];
+    for (int y = 0; y < inside.rows; ++y) {
+      for (int x = 0; x < inside.cols; ++x) {
+        if (!inside.at<uint8_t>(y, x)) continue;
+        const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x + rect.x, y + rect.y));
+        const double d = body.DistanceToBody(g);
+        if (!truth.present || d < truth.distance_m) truth.distance_m = d, truth.closest_m = g;
+        truth.present = true;
+      }
+    }
+  }
+  return out;
+}
+
 }  // namespace avm::sim

@@ -3,7 +3,9 @@
 // pipeline's output and the truth.
 
 #include "core/birdseye/stitcher.h"
+#include "core/obstacles/near_obstacles.h"
 #include "sim/render/renderer.h"
+#include "sim/scene/world.h"
 
 namespace avm::sim {
 
@@ -40,5 +42,17 @@ struct UnderbodyFrameMetrics {
 // it). `objects` masks out pixels where the truth shows an object (the pad).
 UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,
                                         const TopView& ground, const TopView& objects);
+
+// Near-obstacle truth of one corner: an object taller than 5 cm whose footprint
+// meets the detector's region, and the footprint point nearest to the body.
+struct CornerTruth {
+  bool present = false;
+  Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // vehicle frame
+  double distance_m = -1;                               // from the body
+};
+// Indexed by Corner; a corner without a region is absent.
+std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t_s, const Eigen::Isometry3d& world_from_vehicle,
+                                               const BevGeometry& bev, const NearObstacleDetector& detector,
+                                               const BevRig& body);
 
 }  // namespace avm::sim

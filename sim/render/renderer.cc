@@ -291,7 +291,7 @@ struct Renderer::Impl {
   bool ShadowsOn() const { return lighting.shadows && lighting.sun_strength > 0 && (has_ego || !objects.empty()); }
 
   // The sun's depth map of every caster (objects and the ego car; the flat ground
-  // casts nothing), orthographic over a square around the car; redrawn only when
+  // casts nothing), orthographic over a box around the car; redrawn only when
   // the pose or time changes.
   void UpdateShadows(const Eigen::Isometry3d& world_from_vehicle, double t, bool with_ego) {
     if (!ShadowsOn()) return;
@@ -581,12 +581,7 @@ struct Renderer::Impl {
     const int w = bev.width_px(), h = bev.height_px();
     TopViewTarget& target = TopViewFor(w, h);
     // The vehicle's ground frame: its planar pose (x, y, yaw) on z = 0.
-    const Pose6 p = ToPose6(world_from_vehicle);
-    Pose6 planar;
-    planar.x_m = p.x_m;
-    planar.y_m = p.y_m;
-    planar.yaw_rad = p.yaw_rad;
-    const Eigen::Isometry3d ground_from_world = ToIsometry(planar).inverse();
+    const Eigen::Isometry3d ground_from_world = PlanarPart(world_from_vehicle).inverse();
     // Ground frame -> NDC: image column u grows to the right (-y), framebuffer row
     // v grows with image row (towards -x); depth falls with height.
     constexpr double kZTop = 30.0, kZBottom = -1.0;

@@ -47,6 +47,13 @@ cv::Mat ToRgba(const cv::Mat& grey01, double r, double g, double b) {
   return rgba;
 }
 
+// A tone image kept off pure black and white (0.02..0.98), tinted.
+cv::Mat ClampedToRgba(const cv::Mat& tone, double r, double g, double b) {
+  cv::Mat clamped;
+  cv::min(cv::max(tone, 0.02), 0.98, clamped);
+  return ToRgba(clamped, r, g, b);
+}
+
 }  // namespace
 
 cv::Mat MakeAsphaltTexture(uint32_t seed, int size_px, double m_per_px) {
@@ -71,9 +78,7 @@ cv::Mat MakeAsphaltTexture(uint32_t seed, int size_px, double m_per_px) {
       }
     }
   }
-  cv::Mat clamped;
-  cv::min(cv::max(tone, 0.02), 0.98, clamped);
-  return ToRgba(clamped, 1.0, 1.0, 0.97);
+  return ClampedToRgba(tone, 1.0, 1.0, 0.97);
 }
 
 cv::Mat MakeBrickTexture(uint32_t seed, int size_px, double m_per_px) {
@@ -120,9 +125,7 @@ cv::Mat MakeCementTexture(uint32_t seed, int size_px, double m_per_px) {
     tone(cv::Rect(k, 0, joint_w, size_px)) -= 0.2;
     tone(cv::Rect(0, k, size_px, joint_w)) -= 0.2;
   }
-  cv::Mat clamped;
-  cv::min(cv::max(tone, 0.02), 0.98, clamped);
-  return ToRgba(clamped, 1.0, 1.0, 0.98);
+  return ClampedToRgba(tone, 1.0, 1.0, 0.98);
 }
 
 cv::Mat MakeConcreteTexture(uint32_t seed, int size_px, double m_per_px) {
@@ -161,9 +164,7 @@ cv::Mat MakeConcreteTexture(uint32_t seed, int size_px, double m_per_px) {
          rng.uniform(0.8, 2.5), 0);
   }
   tone -= 0.3 * crack;
-  cv::Mat clamped;
-  cv::min(cv::max(tone, 0.02), 0.98, clamped);
-  return ToRgba(clamped, 1.0, 0.99, 0.96);
+  return ClampedToRgba(tone, 1.0, 0.99, 0.96);
 }
 
 cv::Mat MakeParkingLotTexture(uint32_t seed, int size_px, double m_per_px) {
