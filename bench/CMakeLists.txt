@@ -9,3 +9,6 @@ target_compile_definitions(bench_motion PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR
 add_executable(bench_underbody bench_underbody.cc)
 target_link_libraries(bench_underbody PRIVATE avm_sim benchmark::benchmark)
 target_compile_definitions(bench_underbody PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}")
+add_executable(bench_obstacles bench_obstacles.cc)
+target_link_libraries(bench_obstacles PRIVATE avm_sim benchmark::benchmark)
+target_compile_definitions(bench_obstacles PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}")

@@ -6,6 +6,7 @@ add_library(avm_sim
   gl/gl_loader.cc
   scenario/json_reader.cc
   scenario/scenario.cc
+  scenario/generator.cc
   scenario/trajectory.cc
   scenario/calibration_scene.cc
   scene/mesh.cc
@@ -16,11 +17,13 @@ add_library(avm_sim
   scene/world.cc
   render/renderer.cc
   render/camera_effects.cc
+  render/faults.cc
   truth/frame_truth.cc
   cli/render_command.cc
   cli/assets_command.cc
   cli/process_command.cc
   cli/run_command.cc
+  cli/generate_command.cc
   eval/bev_metrics.cc
   eval/scenario_metrics.cc
   eval/report.cc

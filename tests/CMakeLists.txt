@@ -32,7 +32,22 @@ foreach(scenario ${AVM_SUITE} ${AVM_SOURCE_DIR}/scenes/default.json)
            COMMAND avmbench run ${scenario} --out ${CMAKE_BINARY_DIR}/closedloop ${frames} --resolution-scale 0.5)
   set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
 endforeach()
+# The near-obstacle scenarios (scenes/nod/) at CI size, whole clips: those whose
+# issue-8 bars hold today. The others miss them (figures and causes in the
+# README's near-obstacle section) and run with scripts/run_nod.sh.
+foreach(stem nod_exposure_mismatch nod_flat_markings nod_shadows)
+  add_test(NAME closedloop_${stem}
+           COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/${stem}.json --out ${CMAKE_BINARY_DIR}/closedloop --resolution-scale 0.5)
+  set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
+endforeach()
 avm_test(ego_motion_test ego_motion_test.cc)
 avm_test(underbody_test underbody_test.cc)
 avm_test(pad_test pad_test.cc)
 avm_test(obstacles_test obstacles_test.cc)
+# One process for all fault tests: they share the clean baseline run.
+add_executable(faults_test faults_test.cc)
+target_link_libraries(faults_test PRIVATE avm_sim GTest::gtest GTest::gtest_main)
+target_compile_definitions(faults_test PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}")
+add_test(NAME faults_test COMMAND faults_test)
+target_compile_definitions(faults_test PRIVATE AVM_CLI="$<TARGET_FILE:avmbench>")
+add_dependencies(faults_test avmbench)

@@ -90,6 +90,34 @@ TEST(NearObstacles, FlatThingsAndEmptyGroundAreAbsent) {
   }
 }
 
+// Something tall beside the front wheel: only the left camera sees its foot,
+// and its projection smears forward into the front-left overlap. The blob ends
+// where the front camera stops seeing, so its foot is not in the region.
+TEST(NearObstacles, PostBesideTheCarDoesNotCountInTheCorner) {
+  const Views v = Render("beside", {{{"shape", "box"}, {"size_m", {0.25, 0.25, 1.4}}, {"color_rgb", {0.9, 0.5, 0.1}},
+                                     {"pose", {{"x_m", 3.0}, {"y_m", 1.6}}}}});
+  NearObstacleDetector detector(v.rig, v.bev);
+  const NearObstacleResult r = detector.Process(v.images, v.gains);
+  const CornerResult& fl = r.corners[static_cast<int>(Corner::kFrontLeft)];
+  ASSERT_EQ(fl.status, StageStatus::kOk) << fl.reason;
+  EXPECT_FALSE(fl.present) << fl.pixels << " px, foot " << fl.distance_m << " m";
+  // The smear is there, marked as not counting.
+  EXPECT_GT(cv::countNonZero(detector.off_ground(Corner::kFrontLeft) == 128), 50);
+}
+
+// A white stop line across the rear corners: the side cameras see it at a
+// grazing angle and blurred, the rear camera sharp; the views are matched in
+// sharpness before they are compared.
+TEST(NearObstacles, StopLineSeenSharpAndBlurredStaysAbsent) {
+  const Views v = Render("line", {{{"shape", "box"}, {"size_m", {0.15, 6.0, 0.002}}, {"color_rgb", {0.92, 0.92, 0.9}},
+                                   {"pose", {{"x_m", -2.0}, {"y_m", 0.0}}}}});
+  NearObstacleDetector detector(v.rig, v.bev);
+  const NearObstacleResult r = detector.Process(v.images, v.gains);
+  for (Corner c : {Corner::kRearLeft, Corner::kRearRight}) {
+    EXPECT_FALSE(r.corners[static_cast<int>(c)].present) << CornerName(c) << ": " << r.corners[static_cast<int>(c)].pixels << " px";
+  }
+}
+
 // KNOWN MISS (issue 8 lists the charging pad among the negatives): the pad's
 // top is 4.5 cm above the ground, so its edges shift between the two views by
 // a pixel or two and 462 px survive the 3 x 3 opening at 2 cm/px.

@@ -1,10 +1,12 @@
 // Scenario loading: the shipped scenarios load; each kind of mistake gets its own message.
 #include <filesystem>
 #include <fstream>
+#include <set>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "sim/scenario/generator.h"
 #include "sim/scenario/scenario.h"
 
 namespace avm::sim {
@@ -16,7 +18,7 @@ std::string Scenes() { return std::string(AVM_SOURCE_DIR) + "/scenes"; }
 
 TEST(Scenario, ShippedScenariosLoad) {
   std::vector<std::string> files = {Scenes() + "/default.json", Scenes() + "/calibration_checkerboard.json"};
-  for (const char* dir : {"/suite", "/known_failures"}) {
+  for (const char* dir : {"/suite", "/known_failures", "/nod", "/faults"}) {
     for (const auto& entry : fs::directory_iterator(Scenes() + dir)) files.push_back(entry.path().string());
   }
   for (const std::string& file : files) {
@@ -24,6 +26,48 @@ TEST(Scenario, ShippedScenariosLoad) {
     EXPECT_GT(s.FrameCount(), 1) << file;
     EXPECT_NO_THROW(s.rig.Check()) << file;
   }
+}
+
+TEST(Generator, SameSeedSameScenariosAndEveryOneLoads) {
+  const fs::path dir = fs::temp_directory_path() / "avm_generated";
+  fs::create_directories(dir);
+  const std::string assets = fs::relative(Scenes() + "/assets", dir).generic_string();
+  const auto a = GenerateScenarios(5, 40, assets), b = GenerateScenarios(5, 40, assets), c = GenerateScenarios(6, 40, assets);
+  ASSERT_EQ(a.size(), 40u);
+  std::set<std::string> kinds;
+  int differ = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].json.dump(), b[i].json.dump()) << i;
+    differ += a[i].json.dump() != c[i].json.dump();
+    kinds.insert(a[i].klass);
+    const fs::path file = dir / (a[i].name + ".json");
+    std::ofstream(file) << a[i].json.dump(2);
+    const Scenario s = LoadScenario(file.string());
+    EXPECT_GT(s.FrameCount(), 20) << file;
+    EXPECT_EQ(s.render.resolution_scale, 0.5);
+  }
+  EXPECT_EQ(differ, 40);
+  EXPECT_GT(kinds.size(), 20u);  // a spread of classes, not one scene forty times
+}
+
+TEST(Scenario, FaultsAreValidated) {
+  const fs::path path = fs::temp_directory_path() / "avm_faults.json";
+  auto message = [&](const std::string& faults) {
+    std::ofstream(path) << R"({"faults": )" << faults << "}";
+    try {
+      LoadScenario(path.string());
+    } catch (const std::exception& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_THAT(message(R"([{"type": "black", "camera": "left", "from_s": 1, "to_s": 2}])"), ::testing::Eq("accepted"));
+  EXPECT_THAT(message(R"([{"type": "smoke", "camera": "left"}])"), ::testing::HasSubstr("$.faults[0].type"));
+  EXPECT_THAT(message(R"([{"type": "black"}])"), ::testing::HasSubstr("needs a camera"));
+  EXPECT_THAT(message(R"([{"type": "black", "camera": "roof"}])"), ::testing::HasSubstr("\"roof\" is not one of"));
+  EXPECT_THAT(message(R"([{"type": "drop", "from_s": 2, "to_s": 1}])"), ::testing::HasSubstr("to_s"));
+  EXPECT_THAT(message(R"([{"type": "calibration_yaw", "camera": "front", "deg": 30}])"), ::testing::HasSubstr("deg"));
+  EXPECT_THAT(message(R"([{"type": "noise", "sigma": 5, "colour": 1}])"), ::testing::HasSubstr("colour"));
 }
 
 TEST(Scenario, ResolutionScaleScalesTheRig) {

@@ -10,6 +10,30 @@ namespace avm {
 namespace {
 
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
+constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [BEV px]
+
+// The blur of a camera's view at each BEV pixel [BEV px]: a camera pixel spans
+// 1 / sigma_min(J) BEV pixels along its longest direction, J the Jacobian of the
+// lookup (camera px per BEV px); its bilinear footprint has about 0.4 of that as
+// standard deviation.
+cv::Mat ViewBlur(const cv::Mat& map_x, const cv::Mat& map_y) {
+  cv::Mat xu, xv, yu, yv;
+  cv::Sobel(map_x, xu, CV_32F, 1, 0, 3, 1.0 / 8);
+  cv::Sobel(map_x, xv, CV_32F, 0, 1, 3, 1.0 / 8);
+  cv::Sobel(map_y, yu, CV_32F, 1, 0, 3, 1.0 / 8);
+  cv::Sobel(map_y, yv, CV_32F, 0, 1, 3, 1.0 / 8);
+  cv::Mat blur(map_x.size(), CV_32F);
+  for (int y = 0; y < blur.rows; ++y) {
+    for (int x = 0; x < blur.cols; ++x) {
+      const double a = xu.at<float>(y, x), b = xv.at<float>(y, x), c = yu.at<float>(y, x), d = yv.at<float>(y, x);
+      // Smallest singular value of [[a, b], [c, d]].
+      const double s1 = a * a + b * b + c * c + d * d, det = std::abs(a * d - b * c);
+      const double smin = std::sqrt(std::max(0.0, 0.5 * (s1 - std::sqrt(std::max(0.0, s1 * s1 - 4 * det * det)))));
+      blur.at<float>(y, x) = static_cast<float>(0.4 / std::max(smin, 1e-3));
+    }
+  }
+  return blur;
+}
 
 // Otsu's threshold of the masked 8-bit values.
 int OtsuThreshold(const cv::Mat& values, const cv::Mat& mask) {
@@ -70,36 +94,55 @@ void NearObstacleOptions::Check() const {
     throw std::invalid_argument("obstacles: need 0 <= min_distance_m < max_distance_m");
   }
   if (threshold_floor < 1 || threshold_floor > 254) throw std::invalid_argument("obstacles.threshold_floor must be in [1, 254]");
-  if (off_pixels < 1 || off_pixels > on_pixels) {
-    throw std::invalid_argument("obstacles: need 1 <= off_pixels <= on_pixels");
+  if (!(off_area_m2 > 0 && off_area_m2 <= on_area_m2)) {
+    throw std::invalid_argument("obstacles: need 0 < off_area_m2 <= on_area_m2");
   }
+  if (!(search_margin_m >= 0)) throw std::invalid_argument("obstacles.search_margin_m must be >= 0");
+  if (!(cut_margin_m >= 0)) throw std::invalid_argument("obstacles.cut_margin_m must be >= 0");
 }
 
 NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry& bev, const NearObstacleOptions& options)
     : rig_(rig), bev_(bev), options_(options) {
   options_.Check();
   bev_.Check();
+  if (options_.grid_m_per_px > bev_.m_per_px) {
+    BevGeometry coarse = bev_;
+    coarse.m_per_px = options_.grid_m_per_px;
+    try {
+      coarse.Check();
+      bev_ = coarse;
+    } catch (const std::invalid_argument&) {
+      // The extent is not a whole number of cells at that pitch: keep the BEV's.
+    }
+  }
+  const double grow = options_.search_margin_m;
   for (Corner corner : kAllCorners) {
     CornerTable& t = corners_[static_cast<int>(corner)];
     const bool front = corner == Corner::kFrontLeft || corner == Corner::kFrontRight;
     const bool left = corner == Corner::kFrontLeft || corner == Corner::kRearLeft;
     const auto cams = CornerCameras(corner);
-    cv::Mat full(bev_.size(), CV_8U, cv::Scalar(0));
+    cv::Mat region(bev_.size(), CV_8U, cv::Scalar(0)), search(bev_.size(), CV_8U, cv::Scalar(0));
     std::array<cv::Mat, 2> mx, my;
     for (int k = 0; k < 2; ++k) {
       mx[k] = cv::Mat(bev_.size(), CV_32F, cv::Scalar(-1));
       my[k] = cv::Mat(bev_.size(), CV_32F, cv::Scalar(-1));
     }
     cv::Mat dist(bev_.size(), CV_32F, cv::Scalar(0));
+    // How far inside the corner box a ground point lies along x and y (> 0: inside).
+    auto inside_x = [&](const Eigen::Vector2d& g) {
+      return front ? g.x() - (rig_.body_x_max_m - kCornerReachM) : (rig_.body_x_min_m + kCornerReachM) - g.x();
+    };
+    auto inside_y = [&](const Eigen::Vector2d& g) {
+      return left ? g.y() - (rig_.body_y_max_m - kCornerReachM) : (rig_.body_y_min_m + kCornerReachM) - g.y();
+    };
     for (int v = 0; v < bev_.height_px(); ++v) {
       for (int u = 0; u < bev_.width_px(); ++u) {
         const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(u, v));
         if (rig_.InBody(g)) continue;
-        const bool in_x = front ? g.x() >= rig_.body_x_max_m - kCornerReachM : g.x() <= rig_.body_x_min_m + kCornerReachM;
-        const bool in_y = left ? g.y() >= rig_.body_y_max_m - kCornerReachM : g.y() <= rig_.body_y_min_m + kCornerReachM;
-        if (!in_x || !in_y) continue;
+        const double ix = inside_x(g), iy = inside_y(g);
+        if (ix < -grow || iy < -grow) continue;
         const double d = rig_.DistanceToBody(g);
-        if (d < options_.min_distance_m || d > options_.max_distance_m) continue;
+        if (d < options_.min_distance_m || d > options_.max_distance_m + grow) continue;
         bool both = true;
         for (int k = 0; k < 2 && both; ++k) {
           const auto& proj = rig_.cameras[Index(cams[k])];
@@ -113,19 +156,66 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
           my[k].at<float>(v, u) = static_cast<float>(p->y());
         }
         if (!both) continue;
-        full.at<uint8_t>(v, u) = 255;
+        search.at<uint8_t>(v, u) = 255;
         dist.at<float>(v, u) = static_cast<float>(d);
+        if (ix >= 0 && iy >= 0 && d <= options_.max_distance_m) region.at<uint8_t>(v, u) = 255;
       }
     }
-    t.rect = cv::boundingRect(full);
+    t.rect = cv::boundingRect(region);
     if (t.rect.empty()) continue;  // no overlap there: the corner stays unavailable
-    t.mask = full(t.rect).clone();
+    t.mask = region(t.rect).clone();
+    t.search = cv::boundingRect(search) | t.rect;
+    t.search_mask = search(t.search).clone();
+    t.in_region = region(t.search).clone();
+    std::array<cv::Mat, 2> map_x, map_y;
     for (int k = 0; k < 2; ++k) {
-      t.map_x[k] = mx[k](t.rect).clone();
-      t.map_y[k] = my[k](t.rect).clone();
+      map_x[k] = mx[k](t.search).clone();
+      map_y[k] = my[k](t.search).clone();
+      cv::convertMaps(map_x[k], map_y[k], t.map_a[k], t.map_b[k], CV_16SC2);
     }
-    t.distance = dist(t.rect).clone();
-    t.off = cv::Mat(t.rect.size(), CV_8U, cv::Scalar(0));
+    t.distance = dist(t.search).clone();
+    t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+    const std::array<cv::Mat, 2> blur = {ViewBlur(map_x[0], map_y[0]), ViewBlur(map_x[1], map_y[1])};
+    for (int k = 0; k < 2; ++k) {
+      t.smooth_level[k] = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+      for (int y = 0; y < t.search.height; ++y) {
+        for (int x = 0; x < t.search.width; ++x) {
+          const double self = blur[k].at<float>(y, x), other = blur[1 - k].at<float>(y, x);
+          const double extra = std::sqrt(std::max(0.0, other * other - self * self));
+          int level = 0;
+          for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
+            if (std::abs(kSmoothSigmas[i] - extra) < std::abs(kSmoothSigmas[level] - extra)) level = i;
+          }
+          t.smooth_level[k].at<uint8_t>(y, x) = static_cast<uint8_t>(level);
+        }
+      }
+      for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
+        const cv::Mat at = t.smooth_level[k] == i;
+        const cv::Rect box = cv::boundingRect(at);
+        if (box.empty()) continue;
+        const int grow = static_cast<int>(std::ceil(3 * kSmoothSigmas[i]));
+        t.smooth_rect[k][i] = cv::Rect(box.x - grow, box.y - grow, box.width + 2 * grow, box.height + 2 * grow) &
+                              cv::Rect(0, 0, t.search.width, t.search.height);
+        t.smooth_mask[k][i] = at(t.smooth_rect[k][i]).clone();
+      }
+    }
+    // The edge of the search area where one camera stops seeing (the body or the
+    // lens hides the ground), not where it ends by distance: a blob whose foot
+    // lies there may go on into ground only one camera sees, so its foot is
+    // unknown. It is a smear of something beside the car, or too close to tell.
+    cv::Mat inner;
+    cv::erode(t.search_mask, inner, cv::getStructuringElement(cv::MORPH_RECT, {5, 5}), {-1, -1}, 1, cv::BORDER_CONSTANT,
+              cv::Scalar(0));
+    t.cut = t.search_mask & ~inner;
+    const double band = 3 * bev_.m_per_px;
+    for (int y = 0; y < t.cut.rows; ++y) {
+      for (int x = 0; x < t.cut.cols; ++x) {
+        const float d = t.distance.at<float>(y, x);
+        if (d < options_.min_distance_m + band || d > options_.max_distance_m + grow - band) t.cut.at<uint8_t>(y, x) = 0;
+      }
+    }
+    cv::distanceTransform(~t.cut, t.from_cut, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+    t.from_cut *= bev_.m_per_px;
   }
 }
 
@@ -134,6 +224,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   const auto start = std::chrono::steady_clock::now();
   NearObstacleResult out;
   const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, {3, 3});
+  const double px_area = bev_.m_per_px * bev_.m_per_px;
   for (Corner corner : kAllCorners) {
     CornerTable& t = corners_[static_cast<int>(corner)];
     CornerResult& r = out.corners[static_cast<int>(corner)];
@@ -142,7 +233,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       continue;
     }
     const auto cams = CornerCameras(corner);
-    std::array<cv::Mat, 2> z;  // gain-corrected grey views
+    std::array<cv::Mat, 2> z;  // gain-corrected, lightly smoothed grey views
     bool usable = true;
     for (int k = 0; k < 2 && usable; ++k) {
       const cv::Mat& image = images[Index(cams[k])];
@@ -156,48 +247,104 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(cams[k]) +
                                     " image of the wrong size or type");
       }
+      // Gain-corrected grey in one pass (the BEV's gains per channel, then BT.601 luma).
       cv::Mat colour, grey;
-      cv::remap(image, colour, t.map_x[k], t.map_y[k], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+      cv::remap(image, colour, t.map_a[k], t.map_b[k], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
       const cv::Vec3d& g = gains[Index(cams[k])];
-      cv::multiply(colour, cv::Scalar(g[0], g[1], g[2]), colour);
-      cv::cvtColor(colour, grey, cv::COLOR_BGR2GRAY);
+      cv::transform(colour, grey, cv::Matx13f(static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
+                                              static_cast<float>(0.299 * g[2])));
       cv::Scalar mean, sd;
-      cv::meanStdDev(grey, mean, sd, t.mask);
+      cv::meanStdDev(grey, mean, sd, t.search_mask);
       if (sd[0] < 1.5) {
         // A dead (black, flat) camera: nothing to compare; not "absent".
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
         usable = false;
         break;
       }
-      z[k] = grey;
+      // As soft as the other view, level by level.
+      cv::GaussianBlur(grey, z[k], {3, 3}, 0);
+      for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
+        const cv::Rect& box = t.smooth_rect[k][i];
+        if (box.empty()) continue;
+        cv::Mat soft;
+        cv::GaussianBlur(z[k](box), soft, {0, 0}, kSmoothSigmas[i]);
+        soft.copyTo(z[k](box), t.smooth_mask[k][i]);
+      }
     }
     if (!usable) {
       t.present = false;
       t.off.setTo(0);
       continue;
     }
-    cv::Mat diff8;
-    cv::absdiff(z[0], z[1], diff8);
-    diff8.setTo(0, ~t.mask);
-    r.threshold = std::max(OtsuThreshold(diff8, t.mask), options_.threshold_floor);
-    cv::threshold(diff8, t.off, r.threshold, 255, cv::THRESH_BINARY);
-    cv::morphologyEx(t.off, t.off, cv::MORPH_OPEN, kernel);
-    r.pixels = cv::countNonZero(t.off);
-    t.present = t.present ? r.pixels >= options_.off_pixels : r.pixels >= options_.on_pixels;
-    r.present = t.present;
+    // A difference that forgives a one-pixel shift and the two lenses' different
+    // sharpness: how far each view lies outside the other's 3 x 3 range, the
+    // smaller of the two.
+    std::array<cv::Mat, 2> lo, hi;
+    for (int k = 0; k < 2; ++k) {
+      cv::erode(z[k], lo[k], kernel);
+      cv::dilate(z[k], hi[k], kernel);
+    }
+    cv::Mat above, below, d01, d10, diff8;
+    cv::subtract(z[0], hi[1], above);
+    cv::subtract(lo[1], z[0], below);
+    cv::max(above, below, d01);
+    cv::subtract(z[1], hi[0], above);
+    cv::subtract(lo[0], z[1], below);
+    cv::max(above, below, d10);
+    cv::min(d01, d10, diff8);
+    diff8.setTo(0, ~t.search_mask);
+    r.threshold = std::max(OtsuThreshold(diff8, t.search_mask), options_.threshold_floor);
+    cv::Mat off;
+    cv::threshold(diff8, off, r.threshold, 255, cv::THRESH_BINARY);
+    cv::morphologyEx(off, off, cv::MORPH_OPEN, kernel);
+    // Blobs, each followed to its foot: the pixel nearest the body. A blob
+    // counts when its foot lies in the region and is not explained by the edge
+    // where one camera stops seeing: its nearest pixel away from that edge must
+    // be (about) as near as its nearest pixel overall. A smear of something
+    // beside the car comes nearest at the edge; a curb along the flank is as near
+    // everywhere.
+    cv::Mat labels;
+    const int n = cv::connectedComponents(off, labels, 8, CV_32S);
+    std::vector<float> near_d(n, 1e9f), foot_d(n, 1e9f);
+    std::vector<cv::Point> foot(n);
+    std::vector<int> area(n, 0);
+    for (int y = 0; y < off.rows; ++y) {
+      const int* l = labels.ptr<int>(y);
+      const float* d = t.distance.ptr<float>(y);
+      const float* c = t.from_cut.ptr<float>(y);
+      for (int x = 0; x < off.cols; ++x) {
+        if (l[x] == 0) continue;
+        ++area[l[x]];
+        near_d[l[x]] = std::min(near_d[l[x]], d[x]);
+        if (c[x] > options_.cut_margin_m && d[x] < foot_d[l[x]]) foot_d[l[x]] = d[x], foot[l[x]] = {x, y};
+      }
+    }
+    const float tolerance = static_cast<float>(2 * bev_.m_per_px);
+    std::vector<uint8_t> counts(n, 0);
+    r.pixels = 0;
+    int best = -1;
+    for (int i = 1; i < n; ++i) {
+      counts[i] = foot_d[i] < near_d[i] + tolerance && t.in_region.at<uint8_t>(foot[i]) != 0;
+      if (!counts[i]) continue;
+      r.pixels += area[i];
+      if (best < 0 || foot_d[i] < foot_d[best]) best = i;
+    }
+    t.off.setTo(0);
+    for (int y = 0; y < off.rows; ++y) {
+      const int* l = labels.ptr<int>(y);
+      uint8_t* o = t.off.ptr<uint8_t>(y);
+      for (int x = 0; x < off.cols; ++x) {
+        if (l[x]) o[x] = counts[l[x]] ? 255 : 128;
+      }
+    }
+    const double area_m2 = r.pixels * px_area;
+    t.present = t.present ? area_m2 >= options_.off_area_m2 : area_m2 >= options_.on_area_m2;
+    r.present = t.present && best > 0;
+    t.present = r.present;
     r.status = StageStatus::kOk;
     if (r.present) {
-      double best = 1e9;
-      cv::Point at;
-      for (int y = 0; y < t.off.rows; ++y) {
-        const uint8_t* o = t.off.ptr<uint8_t>(y);
-        const float* d = t.distance.ptr<float>(y);
-        for (int x = 0; x < t.off.cols; ++x) {
-          if (o[x] && d[x] < best) best = d[x], at = {x, y};
-        }
-      }
-      r.distance_m = best;
-      r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.rect.x, at.y + t.rect.y));
+      r.distance_m = foot_d[best];
+      r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(foot[best].x + t.search.x, foot[best].y + t.search.y));
     }
   }
   out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();

@@ -23,11 +23,25 @@ const char* CornerName(Corner c);  // "front_left", ...
 std::array<CameraId, 2> CornerCameras(Corner c);
 
 struct NearObstacleOptions {
+  // The detector's own grid: the BEV's extent at this pitch or the BEV's own,
+  // whichever is coarser (obstacles are tens of centimetres; the BEV's 1 cm
+  // would cost four times as much for nothing) [m/px].
+  double grid_m_per_px = 0.02;
   double max_distance_m = 1.5;   // the region reaches this far from the body [m]
   double min_distance_m = 0.05;  // and starts this far out (the body's own edge) [m]
+  // The difference is computed over the region grown by this much (along the
+  // flanks and outwards), so that a blob can be followed to its foot: only a
+  // blob whose point nearest the body lies in the region counts. An object
+  // beside the car smears into a corner in one camera's projection; its foot
+  // does not [m].
+  double search_margin_m = 0.8;
+  // A blob whose foot lies this close to where one of the two cameras stops
+  // seeing may go on into ground only the other sees: its foot is unknown and
+  // it does not count (a smear of something beside the car) [m].
+  double cut_margin_m = 0.12;
   int threshold_floor = 24;      // Otsu's threshold on the grey difference, never below this [grey levels]
-  int on_pixels = 120;           // present from this many off-ground pixels ...
-  int off_pixels = 60;           // ... until fewer than this (hysteresis; >= 1)
+  double on_area_m2 = 0.02;      // present from this much off-ground area (blobs with their foot in the region) ...
+  double off_area_m2 = 0.01;     // ... until less than this (hysteresis)
   void Check() const;
 };
 
@@ -35,7 +49,7 @@ struct CornerResult {
   StageStatus status = StageStatus::kUnavailable;  // unavailable: a camera missing or dead
   std::string reason;
   bool present = false;
-  int pixels = 0;                                  // off-ground pixels after the opening
+  int pixels = 0;                                  // off-ground pixels of the blobs whose foot is in the region
   int threshold = 0;                               // the threshold used (8 bit)
   Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest off-ground point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
@@ -54,19 +68,38 @@ class NearObstacleDetector {
   // normalise the two views' intensities.
   NearObstacleResult Process(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
 
-  // The corner's detection region: a rectangle of the BEV and its mask there.
+  // The grid the regions and masks below live on (the BEV's extent, see
+  // NearObstacleOptions::grid_m_per_px).
+  const BevGeometry& geometry() const { return bev_; }
+  // The corner's detection region: a rectangle of geometry() and its mask there.
   const cv::Rect& region(Corner c) const { return corners_[static_cast<int>(c)].rect; }
   const cv::Mat& region_mask(Corner c) const { return corners_[static_cast<int>(c)].mask; }
-  // The last frame's off-ground pixels of a corner (CV_8U over region()), for overlays.
+  // Where the difference is computed: the region grown by search_margin_m.
+  const cv::Rect& search_region(Corner c) const { return corners_[static_cast<int>(c)].search; }
+  // The last frame's off-ground pixels of a corner (CV_8U over search_region()):
+  // 255 for blobs whose foot is in the region, 128 for the others; for overlays.
   const cv::Mat& off_ground(Corner c) const { return corners_[static_cast<int>(c)].off; }
 
  private:
   struct CornerTable {
-    cv::Rect rect;
+    cv::Rect rect;                     // the detection region's bounding box
     cv::Mat mask;                      // CV_8U over rect
-    std::array<cv::Mat, 2> map_x, map_y;  // per camera, CV_32F over rect
-    cv::Mat distance;                  // CV_32F distance from the body [m] over rect
-    cv::Mat off;                       // last off-ground mask
+    cv::Rect search;                   // the grown region's bounding box (contains rect)
+    cv::Mat search_mask;               // CV_8U over search: both cameras see
+    cv::Mat in_region;                 // CV_8U over search: the detection region
+    cv::Mat cut;                       // CV_8U over search: where the search ends because a camera stops seeing
+    cv::Mat from_cut;                  // CV_32F over search: distance to the nearest cut pixel [m]
+    std::array<cv::Mat, 2> map_a, map_b;  // per camera, the lookup over search in cv::remap's fixed point
+    // Per camera, which extra smoothing (an index into kSmoothSigmas) makes its
+    // view as soft as the other camera's there: a camera that sees the ground at
+    // a grazing angle spreads one pixel over several BEV pixels (CV_8U over search).
+    std::array<cv::Mat, 2> smooth_level;
+    // Per camera and level: the bounding box of its pixels grown by the kernel
+    // and the level's mask there (empty box: the level is not used).
+    std::array<std::array<cv::Rect, 4>, 2> smooth_rect;
+    std::array<std::array<cv::Mat, 4>, 2> smooth_mask;
+    cv::Mat distance;                  // CV_32F distance from the body [m] over search
+    cv::Mat off;                       // last off-ground mask (see off_ground())
     bool present = false;
   };
   BevRig rig_;

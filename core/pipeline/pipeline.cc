@@ -30,21 +30,40 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   const auto start = std::chrono::steady_clock::now();
   FrameResult result;
   result.t_s = input.t_s;
+  if (last_t_s_ && !(input.t_s > *last_t_s_)) {
+    throw std::invalid_argument("Pipeline: timestamp " + std::to_string(input.t_s) + " s does not follow " +
+                                std::to_string(*last_t_s_) + " s");
+  }
+  const double dt = last_t_s_ ? input.t_s - *last_t_s_ : 0.0;
+  last_t_s_ = input.t_s;
+  result.cameras = monitor_.Check(input.images, moving_);
+  std::array<cv::Mat, 4> images;
   std::array<bool, 4> available{};
   int missing = 0;
   for (CameraId id : kAllCameras) {
-    available[Index(id)] = !input.images[Index(id)].empty();
-    if (!available[Index(id)]) {
-      result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + CameraName(id) + " missing";
+    const CameraHealth& h = result.cameras[Index(id)];
+    available[Index(id)] = h.usable;
+    if (h.usable) {
+      images[Index(id)] = input.images[Index(id)];
+    } else {
+      result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + CameraName(id) + " " + h.reason;
       ++missing;
     }
   }
-  stitcher_.StitchInto(input.images, &result.bev.frame, available, have_gains_ ? &last_gains_ : nullptr);
+  stitcher_.StitchInto(images, &result.bev.frame, available, have_gains_ ? &last_gains_ : nullptr);
   last_gains_ = result.bev.frame.gains;
   have_gains_ = true;
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-  result.obstacles = obstacles_.Process(input.images, result.bev.frame.gains);
+  result.obstacles = obstacles_.Process(images, result.bev.frame.gains);
+  for (Corner c : kAllCorners) {  // say why a camera is out, not just that it is
+    CornerResult& r = result.obstacles.corners[static_cast<int>(c)];
+    for (CameraId id : CornerCameras(c)) {
+      if (r.status == StageStatus::kUnavailable && r.reason == std::string(CameraName(id)) + " camera missing") {
+        r.reason = std::string(CameraName(id)) + " camera " + result.cameras[Index(id)].reason;
+      }
+    }
+  }
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
   if (pad_) {
@@ -54,13 +73,24 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   } else {
     result.pad.reason = "the rig names no receiver coil";
   }
-  // Integrate; where the stage has no answer, carry the last motion on (constant
-  // velocity) so the pose does not stop dead; the status still says unavailable.
-  if (result.motion.status != StageStatus::kUnavailable) last_step_ = result.motion.motion;
+  // Integrate; where the stage has no answer, carry the last motion on at the
+  // same velocity (scaled to this frame's time step) so the pose does not stop
+  // dead; the status still says unavailable.
+  Motion2 step_motion;
+  if (result.motion.status != StageStatus::kUnavailable) {
+    step_motion = last_step_ = result.motion.motion;
+    last_step_dt_s_ = dt;
+  } else if (last_step_dt_s_ > 0) {
+    const double k = std::min(dt / last_step_dt_s_, 5.0);
+    step_motion.dx_m = k * last_step_.dx_m;
+    step_motion.dy_m = k * last_step_.dy_m;
+    step_motion.dyaw_rad = k * last_step_.dyaw_rad;
+  }
+  moving_ = std::abs(step_motion.dx_m) + std::abs(step_motion.dy_m) > 0.005 || std::abs(step_motion.dyaw_rad) > 0.002;
   Pose6 step;
-  step.x_m = last_step_.dx_m;
-  step.y_m = last_step_.dy_m;
-  step.yaw_rad = last_step_.dyaw_rad;
+  step.x_m = step_motion.dx_m;
+  step.y_m = step_motion.dy_m;
+  step.yaw_rad = step_motion.dyaw_rad;
   odometry_from_vehicle_ = odometry_from_vehicle_ * ToIsometry(step);
   result.odometry_from_vehicle = odometry_from_vehicle_;
   return result;

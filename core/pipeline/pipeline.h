@@ -10,6 +10,7 @@
 
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
+#include "core/pipeline/camera_health.h"
 #include "core/pipeline/stage_status.h"
 #include "core/obstacles/near_obstacles.h"
 #include "core/pad/pad_aligner.h"
@@ -47,6 +48,7 @@ struct BevStageResult {
 
 struct FrameResult {
   double t_s = 0;
+  std::array<CameraHealth, 4> cameras;  // per CameraId: an unusable camera is treated as missing by every stage
   BevStageResult bev;  // its image has the region under the car filled by the under-vehicle view (black where never seen)
   EgoMotionResult motion;
   UnderbodyResult underbody;
@@ -58,8 +60,10 @@ struct FrameResult {
 class Pipeline {
  public:
   Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options);
-  // Processes one frame; a missing camera degrades the BEV (its region is
-  // unknown), a wrong image size throws std::invalid_argument naming the camera.
+  // Processes one frame; a missing, dead or frozen camera degrades the BEV (its
+  // region is unknown) and makes its corners unavailable; a wrong image size
+  // throws std::invalid_argument naming the camera. Timestamps may jump (dropped
+  // frames); they must not go backwards.
   FrameResult Process(const FrameInput& input);
   const BevStitcher& stitcher() const { return stitcher_; }
   const NearObstacleDetector& obstacle_detector() const { return obstacles_; }
@@ -72,7 +76,11 @@ class Pipeline {
   std::optional<PadAligner> pad_;
   NearObstacleDetector obstacles_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
-  Motion2 last_step_;
+  CameraMonitor monitor_;
+  bool moving_ = false;       // the car moved over the last frame
+  Motion2 last_step_;         // the last motion the stage answered ...
+  double last_step_dt_s_ = 0; // ... and the time it spanned
+  std::optional<double> last_t_s_;
   std::array<cv::Vec3d, 4> last_gains_;  // seeds the next frame's gain solve
   bool have_gains_ = false;
 };

@@ -9,5 +9,6 @@ void RegisterRenderCommand(CLI::App& app);
 void RegisterAssetsCommand(CLI::App& app);
 void RegisterProcessCommand(CLI::App& app);
 void RegisterRunCommand(CLI::App& app);
+void RegisterGenerateCommand(CLI::App& app);
 
 }  // namespace avm::sim

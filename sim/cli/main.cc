@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
   avm::sim::RegisterAssetsCommand(app);
   avm::sim::RegisterProcessCommand(app);
   avm::sim::RegisterRunCommand(app);
+  avm::sim::RegisterGenerateCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

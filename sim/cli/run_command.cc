@@ -15,6 +15,7 @@
 #include "sim/eval/report.h"
 #include "sim/eval/scenario_metrics.h"
 #include "sim/render/camera_effects.h"
+#include "sim/render/faults.h"
 #include "sim/render/renderer.h"
 #include "sim/scene/assets.h"
 #include "sim/scene/world.h"
@@ -74,8 +75,14 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   nlohmann::json gains = nlohmann::json::array();
   for (const cv::Vec3d& g : r.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});
   const EgoMotionResult& m = r.motion;
+  nlohmann::json cameras = nlohmann::json::object();
+  for (CameraId id : kAllCameras) {
+    const CameraHealth& h = r.cameras[Index(id)];
+    cameras[CameraName(id)] = h.usable ? "ok" : h.reason;
+  }
   return {{"frame", frame},
           {"t_s", t_s},
+          {"cameras", cameras},
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
@@ -162,6 +169,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   // scenario's rig, or another one (a mis-calibrated rig, say) when asked.
   Rig pipeline_rig = scenario.rig;
   if (!args.pipeline_rig.empty()) pipeline_rig = LoadRig(args.pipeline_rig);
+  FaultInjector faults(scenario.faults, scenario.seed);
+  pipeline_rig = faults.PipelineRig(pipeline_rig);
   const BevRig bev_rig = MakeBevRig(pipeline_rig);
   // 1 cm/px at full resolution; coarser with the cameras at CI size, so the BEV
   // asks no more of the images than they hold.
@@ -192,6 +201,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   estimate_file << "# integrated ego-motion of " << scenario.name
                 << ", placed at the first truth pose (evaluation only): t tx ty tz qx qy qz qw\n";
   Eigen::Isometry3d previous_truth = Eigen::Isometry3d::Identity(), first_truth = Eigen::Isometry3d::Identity();
+  bool delivered_before = false;  // a frame has reached the pipeline (the first may be dropped)
   double travelled_m = 0;
   Eigen::Isometry3d estimate = Eigen::Isometry3d::Identity();  // the last frame's, placed at the first truth pose
   if (args.save_bev) fs::create_directories(dir / "bev");
@@ -209,10 +219,15 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   for (int f = 0; f < count; ++f) {
     const double t = scenario.FrameTime(f);
     const Eigen::Isometry3d world_from_vehicle = scenario.WorldFromVehicleAt(t);
+    if (faults.Dropped(t)) {  // nothing delivered: the pipeline sees a timestamp jump
+      bar.Update(f + 1);
+      continue;
+    }
     FrameInput input;
     input.t_s = t;
     const auto cams = RenderSensorFrame(renderer, effects, scenario, f);
-    for (int c = 0; c < 4; ++c) input.images[c] = cams[c].bgr;
+    for (int c = 0; c < 4; ++c) input.images[c] = cams[c].bgr.clone();
+    faults.Apply(f, t, input.images);
     const FrameResult result = pipeline.Process(input);
     // Truth side: the evaluator is the only code that sees both.
     const TopView ground = renderer.RenderTopView(bev, world_from_vehicle, t, false);
@@ -223,8 +238,9 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     metrics.AddFrame(m, result.bev.status == StageStatus::kOk, result.bev.ms);
     // Relative-motion truth: the current vehicle pose in the previous vehicle frame.
     nlohmann::json motion_eval = nullptr;
-    if (f == 0) {
+    if (!delivered_before) {
       first_truth = world_from_vehicle;
+      delivered_before = true;
     } else {
       const Pose6 truth_step = ToPose6(previous_truth.inverse() * world_from_vehicle);
       travelled_m += std::hypot(truth_step.x_m, truth_step.y_m);
@@ -301,7 +317,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                                 {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval},
                                 {"underbody", {{"filled_fraction", um.filled_fraction}, {"psnr_db", um.psnr_db}, {"shift_px", um.shift_px},
                                                {"travelled_m", travelled_m}}},
-                                {"pad", pad_eval}, {"corners", corner_eval}}
+                                {"pad", pad_eval}, {"corners", corner_eval}, {"faults", faults.ActiveAt(t)},
+                                {"pose_error_m", (estimate.translation() - world_from_vehicle.translation()).head<2>().norm()}}
                      .dump()
               << "\n";
     report.t_s.push_back(t);
@@ -319,11 +336,26 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       // Near obstacles: off-ground pixels red, the closest point green, truth's magenta.
       for (Corner c : kAllCorners) {
         if (detector.region(c).empty()) continue;
-        cv::Mat roi = snap.bev(detector.region(c));
+        // The detector's grid may be coarser than the BEV: scale its masks up.
+        const BevGeometry& grid = detector.geometry();
+        auto on_bev = [&](const cv::Rect& r) {
+          const Eigen::Vector2d a = bev.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.x - 0.5, r.y - 0.5)));
+          return cv::Rect(cvRound(a.x() + 0.5), cvRound(a.y() + 0.5), cvRound(r.width * grid.m_per_px / bev.m_per_px),
+                          cvRound(r.height * grid.m_per_px / bev.m_per_px)) & cv::Rect(0, 0, snap.bev.cols, snap.bev.rows);
+        };
+        auto scaled = [](const cv::Mat& mask, const cv::Size& size) {
+          cv::Mat out;
+          cv::resize(mask, out, size, 0, 0, cv::INTER_NEAREST);
+          return out;
+        };
+        const cv::Rect region = on_bev(detector.region(c)), search = on_bev(detector.search_region(c));
         cv::Mat edge;
-        cv::morphologyEx(detector.region_mask(c), edge, cv::MORPH_GRADIENT, cv::Mat());
-        roi.setTo(cv::Scalar(255, 200, 0), edge);
-        roi.setTo(cv::Scalar(0, 0, 255), detector.off_ground(c));
+        cv::morphologyEx(scaled(detector.region_mask(c), region.size()), edge, cv::MORPH_GRADIENT, cv::Mat());
+        snap.bev(region).setTo(cv::Scalar(255, 200, 0), edge);
+        // Blobs whose foot is in the region red, the others (smears from outside) orange.
+        const cv::Mat off = scaled(detector.off_ground(c), search.size());
+        snap.bev(search).setTo(cv::Scalar(0, 140, 255), off == 128);
+        snap.bev(search).setTo(cv::Scalar(0, 0, 255), off == 255);
         auto mark = [&](const Eigen::Vector2d& g, int radius, const cv::Scalar& colour) {
           const Eigen::Vector2d p = bev.PixelFromVehicle(g);
           cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), radius, colour, 2);
@@ -384,6 +416,19 @@ void PrintTable(const std::vector<Verdict>& verdicts) {
       std::printf("%-28s %-20s %12.4g %14s  %s\n", v.scenario.c_str(), name.c_str(), value,
                   has ? t->second.Describe().c_str() : "-", has ? (t->second.Holds(value) ? "pass" : "FAIL") : "");
     }
+  }
+  // Near-obstacle detection pooled over the scenarios (issue 8 counts all frames of a set together).
+  double frames = 0, wrong = 0, negatives = 0, false_positives = 0;
+  for (const Verdict& v : verdicts) {
+    auto get = [&](const char* name) { const auto it = v.values.find(name); return it == v.values.end() ? 0.0 : it->second; };
+    frames += get("nod_corner_frames");
+    wrong += get("nod_wrong_frames");
+    negatives += get("nod_negative_frames");
+    false_positives += get("nod_false_positive_frames");
+  }
+  if (verdicts.size() > 1 && frames > 0) {
+    std::printf("near obstacles, all scenarios: accuracy %.4f over %.0f corner-frames, false positives %.4f of %.0f negatives\n",
+                1 - wrong / frames, frames, negatives > 0 ? false_positives / negatives : 0.0, negatives);
   }
   int pass = 0;
   for (const Verdict& v : verdicts) pass += v.pass;

@@ -104,16 +104,20 @@ std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, con
     }
     cv::fillConvexPoly(tall, poly, cv::Scalar(255));
   }
+  // The footprints are drawn on the (finer) BEV grid; a footprint pixel belongs
+  // to a corner when its point falls in the detector's region on its own grid.
   std::array<CornerTruth, 4> out;
-  for (Corner c : kAllCorners) {
-    const cv::Rect& rect = detector.region(c);
-    if (rect.empty()) continue;
-    const cv::Mat inside = tall(rect) & detector.region_mask(c);
-    CornerTruth& truth = out[static_cast<int>(c)];
-    for (int y = 0; y < inside.rows; ++y) {
-      for (int x = 0; x < inside.cols; ++x) {
-        if (!inside.at<uint8_t>(y, x)) continue;
-        const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x + rect.x, y + rect.y));
+  const BevGeometry& grid = detector.geometry();
+  for (int y = 0; y < tall.rows; ++y) {
+    for (int x = 0; x < tall.cols; ++x) {
+      if (!tall.at<uint8_t>(y, x)) continue;
+      const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x, y));
+      const Eigen::Vector2d p = grid.PixelFromVehicle(g);
+      const cv::Point cell(cvRound(p.x()), cvRound(p.y()));
+      for (Corner c : kAllCorners) {
+        const cv::Rect& rect = detector.region(c);
+        if (rect.empty() || !rect.contains(cell) || !detector.region_mask(c).at<uint8_t>(cell - rect.tl())) continue;
+        CornerTruth& truth = out[static_cast<int>(c)];
         const double d = body.DistanceToBody(g);
         if (!truth.present || d < truth.distance_m) truth.distance_m = d, truth.closest_m = g;
         truth.present = true;

@@ -40,6 +40,10 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"nod_loc_error_mm", "mm", "median true positive closest-point error"},
       {"nod_unavailable_fraction", "", "corner-frames the detector said unavailable"},
       {"nod_ms", "ms", "median wall time of the four corners per frame"},
+      {"nod_corner_frames", "", "corner-frames evaluated (both cameras available); with the next three, pools scenarios"},
+      {"nod_wrong_frames", "", "corner-frames whose present / absent is wrong"},
+      {"nod_negative_frames", "", "corner-frames with nothing taller than 5 cm in the region"},
+      {"nod_false_positive_frames", "", "of those, the ones said present"},
       {"pad_found_fraction", "", "frames with a truth pad within reach where the pad was found"},
       {"pad_centre_error_mm", "mm", "last frame with the pad within reach (the stopped pose): pad centre against truth"},
       {"pad_yaw_error_deg", "deg", "the same frame: pad yaw against truth"},
@@ -199,6 +203,10 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
   }
   if (nod_evaluated_ > 0) {
     v["nod_accuracy"] = static_cast<double>(nod_correct_) / nod_evaluated_;
+    v["nod_corner_frames"] = static_cast<double>(nod_evaluated_);
+    v["nod_wrong_frames"] = static_cast<double>(nod_evaluated_ - nod_correct_);
+    v["nod_negative_frames"] = static_cast<double>(nod_negatives_);
+    v["nod_false_positive_frames"] = static_cast<double>(nod_false_positives_);
     if (nod_negatives_ > 0) v["nod_false_positive_rate"] = static_cast<double>(nod_false_positives_) / nod_negatives_;
     if (nod_positives_ > 0) v["nod_recall"] = static_cast<double>(nod_true_positives_) / nod_positives_;
     if (!nod_ratio_.empty()) {

@@ -225,6 +225,76 @@ bool CameraEffectsSpec::Identity() const {
          shot_noise == 0 && vignetting == 0 && exposure_time_s == 0 && jpeg_quality == 0;
 }
 
+namespace {
+
+FaultSpec ReadFault(const JsonReader& f) {
+  f.RequireObject();
+  FaultSpec spec;
+  using T = FaultSpec::Type;
+  const std::string type = f.String("type");
+  const std::vector<std::pair<const char*, T>> types = {
+      {"black", T::kBlack}, {"frozen", T::kFrozen}, {"drop", T::kDrop}, {"calibration_yaw", T::kCalibrationYaw},
+      {"lens_blob", T::kLensBlob}, {"noise", T::kNoise}, {"exposure_jump", T::kExposureJump}};
+  bool known = false;
+  for (const auto& [name, t] : types) {
+    if (type == name) spec.type = t, known = true;
+  }
+  if (!known) f.FailKey("type", "\"" + type + "\" is not one of black, frozen, drop, calibration_yaw, lens_blob, noise, exposure_jump");
+  if (f.Has("camera")) {
+    const std::string name = f.String("camera");
+    for (CameraId id : kAllCameras) {
+      if (name == CameraName(id)) spec.camera = id;
+    }
+    if (!spec.camera) f.FailKey("camera", "\"" + name + "\" is not one of front, rear, left, right");
+  }
+  const bool per_camera = spec.type != T::kDrop && spec.type != T::kNoise;
+  if (per_camera && !spec.camera) f.FailKey("camera", std::string("a ") + type + " fault needs a camera");
+  if (spec.type == T::kDrop && spec.camera) f.FailKey("camera", "a drop fault stops every camera; no camera key");
+  if (spec.type == T::kCalibrationYaw) {
+    if (f.Has("from_s") || f.Has("to_s")) f.FailKey("from_s", "a calibration error lasts the whole run; no from_s / to_s");
+    spec.value = f.Number("deg");
+    if (!(std::abs(spec.value) <= 10)) f.FailKey("deg", "must be within +-10 degrees");
+  } else {
+    spec.from_s = f.Number("from_s", 0);
+    spec.to_s = f.Number("to_s", 1e9);
+    if (!(spec.from_s >= 0)) f.FailKey("from_s", "must be >= 0");
+    if (!(spec.to_s > spec.from_s)) f.FailKey("to_s", "must be after from_s");
+  }
+  if (spec.type == T::kNoise) {
+    spec.value = f.Number("sigma");
+    if (!(spec.value > 0 && spec.value <= 100)) f.FailKey("sigma", "must be in (0, 100] DN");
+  }
+  if (spec.type == T::kExposureJump) {
+    spec.value = f.Number("gain");
+    if (!(spec.value > 0 && spec.value <= 10)) f.FailKey("gain", "must be in (0, 10]");
+  }
+  if (spec.type == T::kLensBlob) {
+    spec.u = f.Number("u", spec.u);
+    spec.v = f.Number("v", spec.v);
+    spec.radius = f.Number("radius", spec.radius);
+    if (!(spec.u >= 0 && spec.u <= 1)) f.FailKey("u", "must be in [0, 1]");
+    if (!(spec.v >= 0 && spec.v <= 1)) f.FailKey("v", "must be in [0, 1]");
+    if (!(spec.radius > 0 && spec.radius <= 1)) f.FailKey("radius", "must be in (0, 1]");
+  }
+  f.RejectUnknownKeys();
+  return spec;
+}
+
+}  // namespace
+
+const char* FaultTypeName(FaultSpec::Type type) {
+  switch (type) {
+    case FaultSpec::Type::kBlack: return "black";
+    case FaultSpec::Type::kFrozen: return "frozen";
+    case FaultSpec::Type::kDrop: return "drop";
+    case FaultSpec::Type::kCalibrationYaw: return "calibration_yaw";
+    case FaultSpec::Type::kLensBlob: return "lens_blob";
+    case FaultSpec::Type::kNoise: return "noise";
+    case FaultSpec::Type::kExposureJump: return "exposure_jump";
+  }
+  return "?";
+}
+
 Scenario LoadScenario(const std::string& path) {
   const nlohmann::json root = JsonReader::ParseFile(path);
   const JsonReader r(&root, path, "$");
@@ -329,6 +399,10 @@ Scenario LoadScenario(const std::string& path) {
     s.bounce.period_s = Positive(*bounce, "period_s", s.bounce.period_s);
     s.bounce.pivot_x_m = bounce->Number("pivot_x_m", s.bounce.pivot_x_m);
     bounce->RejectUnknownKeys();
+  }
+
+  if (const auto faults = r.OptionalChild("faults")) {
+    for (const JsonReader& f : faults->Elements()) s.faults.push_back(ReadFault(f));
   }
 
   if (const auto objects = r.OptionalChild("objects")) {

@@ -76,6 +76,29 @@ struct BounceSpec {
   double pivot_x_m = 1.4;  // vehicle-frame x of the pitch axis
 };
 
+// An injected fault (scenario key "faults"): what happens to a camera's images
+// (or to the frames, or to the calibration the pipeline is given) and when.
+struct FaultSpec {
+  enum class Type {
+    kBlack,           // the camera's image goes black
+    kFrozen,          // the camera keeps delivering the image of the fault's first frame
+    kDrop,            // no frames at all are delivered (the timestamps jump)
+    kCalibrationYaw,  // the pipeline's rig has the camera yawed by `value` degrees (whole run)
+    kLensBlob,        // a dark, soft blob of dirt on the lens
+    kNoise,           // extra Gaussian noise of `value` DN
+    kExposureJump,    // the image multiplied by `value`
+  };
+  Type type = Type::kBlack;
+  std::optional<CameraId> camera;  // none: every camera
+  double from_s = 0;
+  double to_s = 1e9;
+  double value = 0;                // see Type
+  double u = 0.5, v = 0.5;         // kLensBlob: centre, fraction of the image width / height
+  double radius = 0.1;             // kLensBlob: radius, fraction of the image height
+  bool ActiveAt(double t_s) const { return t_s >= from_s && t_s < to_s; }
+};
+const char* FaultTypeName(FaultSpec::Type type);
+
 struct LightingSpec {
   double sun_azimuth_rad = 0.6;     // direction towards the sun, from world +x towards +y [rad]
   double sun_elevation_rad = 0.9;   // above the horizon [rad]
@@ -107,6 +130,7 @@ struct Scenario {
   EgoBodySpec ego_body;
   std::array<CameraEffectsSpec, 4> camera_effects;  // indexed by CameraId
   BounceSpec bounce;
+  std::vector<FaultSpec> faults;
   Trajectory trajectory{TrajectoryOptions{}, {}};
   nlohmann::json expect = nlohmann::json::object();  // thresholds, read by the evaluator
 

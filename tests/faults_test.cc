@@ -1,0 +1,174 @@
+// Injected faults, closed loop: each scenario of scenes/faults/ runs through
+// `avmbench run` at CI size; the pipeline must keep running, say what it cannot
+// know, produce no NaN, no pose jump the fault does not explain, and be back to
+// its normal error within 10 frames of the fault clearing.
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <map>
+
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+struct ClipRun {
+  std::vector<json> results, evaluation;
+};
+
+ClipRun RunScenario(const std::string& name) {
+  // One folder per process: CTest runs these tests side by side.
+  const fs::path out = fs::temp_directory_path() / ("avm_faults_test_" + std::to_string(::getpid()));
+  const std::string cmd = std::string(AVM_CLI) + " run " + AVM_SOURCE_DIR + "/scenes/faults/" + name +
+                          ".json --out " + out.string() + " --resolution-scale 0.5 > " + (out / (name + ".log")).string() + " 2>&1";
+  fs::create_directories(out);
+  const int rc = std::system(cmd.c_str());
+  EXPECT_EQ(rc, 0) << cmd;
+  ClipRun run;
+  std::ifstream results(out / name / "results.jsonl"), evaluation(out / name / "evaluation.jsonl");
+  for (std::string line; std::getline(results, line);) run.results.push_back(json::parse(line));
+  for (std::string line; std::getline(evaluation, line);) run.evaluation.push_back(json::parse(line));
+  EXPECT_EQ(run.results.size(), run.evaluation.size());
+  return run;
+}
+
+// Every number anywhere in the value is finite.
+void ExpectFinite(const json& j, const std::string& where) {
+  if (j.is_number_float()) {
+    EXPECT_TRUE(std::isfinite(j.get<double>())) << where;
+  } else if (j.is_object()) {
+    for (const auto& [k, v] : j.items()) ExpectFinite(v, where + "." + k);
+  } else if (j.is_array()) {
+    for (size_t i = 0; i < j.size(); ++i) ExpectFinite(j[i], where + "[" + std::to_string(i) + "]");
+  }
+}
+
+const ClipRun& Baseline() {
+  static const ClipRun run = RunScenario("fault_none");
+  return run;
+}
+
+// Per-frame motion errors [mm] by frame time.
+std::map<long, double> MotionErrors(const ClipRun& run) {
+  std::map<long, double> out;
+  for (size_t i = 0; i < run.results.size(); ++i) {
+    if (run.evaluation[i]["motion"].is_null()) continue;
+    out[std::lround(10 * run.results[i]["t_s"].get<double>())] = run.evaluation[i]["motion"]["trans_error_mm"];
+  }
+  return out;
+}
+
+// The checks every fault shares. `fault` is [from_s, to_s).
+void ExpectSurvives(const ClipRun& run, double from_s, double to_s, size_t expected_frames) {
+  ASSERT_EQ(run.results.size(), expected_frames);
+  double last_pose_error = 0;
+  for (size_t i = 0; i < run.results.size(); ++i) {
+    const json& r = run.results[i];
+    const json& e = run.evaluation[i];
+    const double t = r["t_s"];
+    ExpectFinite(r, "results frame " + std::to_string(i));
+    ExpectFinite(e, "evaluation frame " + std::to_string(i));
+    // No jump of the integrated pose: its error against truth grows by at most
+    // 2 cm a frame (the car moves 15 cm a frame; a lost motion would be 15 cm).
+    const double pose_error = e["pose_error_m"];
+    EXPECT_LT(pose_error - last_pose_error, 0.02) << "pose jumps at t = " << t;
+    last_pose_error = pose_error;
+    if (t >= to_s + 1.0 - 1e-9) {  // 10 frames at 10 Hz after the fault cleared
+      EXPECT_EQ(r["bev"]["status"], "ok") << "t = " << t;
+      EXPECT_EQ(r["motion"]["status"], "ok") << "t = " << t;
+    }
+  }
+  // Back to normal: from 10 frames after the fault on, the motion error (RMS)
+  // is that of the same frames without the fault, to 25 % or 0.5 mm.
+  const auto faulty = MotionErrors(run), clean = MotionErrors(Baseline());
+  double sf = 0, sc = 0;
+  int n = 0;
+  for (const auto& [tenths, mm] : faulty) {
+    if (tenths < std::lround(10 * (to_s + 1.0)) || !clean.count(tenths)) continue;
+    sf += mm * mm;
+    sc += clean.at(tenths) * clean.at(tenths);
+    ++n;
+  }
+  if (to_s < 100) {
+    ASSERT_GT(n, 5);
+    EXPECT_LE(std::sqrt(sf / n), 1.25 * std::sqrt(sc / n) + 0.5) << "motion RMS after the fault against the clean run";
+  }
+}
+
+// Frames whose time lies in [from, to).
+std::vector<const json*> During(const ClipRun& run, double from_s, double to_s) {
+  std::vector<const json*> out;
+  for (const json& r : run.results) {
+    const double t = r["t_s"];
+    if (t >= from_s - 1e-9 && t < to_s - 1e-9) out.push_back(&r);
+  }
+  return out;
+}
+
+TEST(Faults, BlackCameraIsReportedAndItsCornersUnavailable) {
+  const ClipRun run = RunScenario("fault_black");
+  ExpectSurvives(run, 1.0, 1.5, 41);
+  const auto during = During(run, 1.0, 1.5);
+  ASSERT_EQ(during.size(), 5u);
+  for (const json* r : during) {
+    EXPECT_EQ((*r)["cameras"]["left"], "shows no image");
+    EXPECT_EQ((*r)["bev"]["status"], "degraded");
+    for (const char* c : {"front_left", "rear_left"}) {
+      EXPECT_EQ((*r)["obstacles"][c]["status"], "unavailable") << c;
+      EXPECT_EQ((*r)["obstacles"][c]["reason"], "left camera shows no image") << c;
+    }
+    EXPECT_EQ((*r)["obstacles"]["front_right"]["status"], "ok");
+  }
+}
+
+TEST(Faults, FrozenCameraIsReportedFromItsFirstRepeat) {
+  const ClipRun run = RunScenario("fault_frozen");
+  ExpectSurvives(run, 1.0, 1.5, 41);
+  const auto during = During(run, 1.0, 1.5);
+  ASSERT_EQ(during.size(), 5u);
+  EXPECT_EQ((*during[0])["cameras"]["front"], "ok");  // the image it then repeats is genuine
+  for (size_t i = 1; i < during.size(); ++i) {
+    EXPECT_EQ((*during[i])["cameras"]["front"], "frozen");
+    EXPECT_EQ((*during[i])["bev"]["status"], "degraded");
+    EXPECT_EQ((*during[i])["obstacles"]["front_left"]["reason"], "front camera frozen");
+  }
+}
+
+TEST(Faults, DroppedFramesAreATimestampJumpTheMotionSpans) {
+  const ClipRun run = RunScenario("fault_drop");
+  ExpectSurvives(run, 1.0, 1.3, 38);  // frames at 1.0, 1.1, 1.2 never arrive
+  EXPECT_TRUE(During(run, 1.0, 1.3).empty());
+  // The first frame after the gap: motion over 0.4 s (0.6 m), measured, not guessed.
+  for (size_t i = 0; i < run.results.size(); ++i) {
+    if (std::abs(run.results[i]["t_s"].get<double>() - 1.3) > 1e-6) continue;
+    EXPECT_EQ(run.results[i]["motion"]["status"], "ok");
+    EXPECT_NEAR(run.evaluation[i]["motion"]["truth_dx_m"].get<double>(), 0.6, 0.01);
+    EXPECT_LT(run.evaluation[i]["motion"]["trans_error_mm"].get<double>(), 5.0);
+  }
+}
+
+TEST(Faults, CalibrationErrorKeepsTheRunGoingAndTheBevFailsItsBars) {
+  const ClipRun run = RunScenario("fault_calibration");
+  ExpectSurvives(run, 1e9, 1e9, 41);
+  // The front camera's 2 degrees shift its ground by centimetres at the seams:
+  // the bench sees it in the tile shift (the BEV bar is 0.3 px).
+  double worst = 0;
+  for (const json& e : run.evaluation) worst = std::max(worst, e["bev_tile_shift_px"].get<double>());
+  EXPECT_GT(worst, 0.3);
+}
+
+TEST(Faults, LensBlobNoiseAndExposureJumpAreSurvived) {
+  for (const char* name : {"fault_lens_blob", "fault_noise", "fault_exposure_jump"}) {
+    SCOPED_TRACE(name);
+    ExpectSurvives(RunScenario(name), 1.0, 1.5, 41);
+  }
+}
+
+}  // namespace
