@@ -6,6 +6,7 @@ add_library(avm_core
   birdseye/bev_geometry.cc
   birdseye/ground_projector.cc
   birdseye/stitcher.cc
+  io/image_input.cc
   pipeline/camera_health.cc
   pipeline/pipeline.cc
   motion/ego_motion.cc

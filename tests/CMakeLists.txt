@@ -16,6 +16,7 @@ avm_test(geometry_test geometry_test.cc)
 add_test(NAME cli_render COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
 avm_test(birdseye_test birdseye_test.cc)
 avm_test(surround_view_test surround_view_test.cc)
+add_test(NAME generate_and_run COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/generate_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
 add_test(NAME closedloop_says_no COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/closedloop_fail_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
 set_tests_properties(closedloop_says_no PROPERTIES LABELS closedloop)
 # The scenario suite at CI size: 10 frames, cameras at half resolution; the pad
@@ -51,3 +52,4 @@ target_compile_definitions(faults_test PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}
 add_test(NAME faults_test COMMAND faults_test)
 target_compile_definitions(faults_test PRIVATE AVM_CLI="$<TARGET_FILE:avmbench>")
 add_dependencies(faults_test avmbench)
+avm_test(image_input_test image_input_test.cc)

@@ -26,6 +26,34 @@ std::array<cv::Mat, 4> SampleImages() {
   return images;
 }
 
+// Fuzz regressions (scripts/fuzz.sh found them): garbled matrix headers must be
+// clear errors, not a 48 GB allocation inside OpenCV's reader.
+TEST(SurroundView, GarbledMatrixHeaderIsAClearError) {
+  if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
+  const fs::path dir = fs::temp_directory_path() / "avm_garbled_rig";
+  fs::create_directories(dir);
+  for (const char* name : {"back.yaml", "left.yaml", "right.yaml"}) {
+    fs::copy_file(kSample / name, dir / name, fs::copy_options::overwrite_existing);
+  }
+  const fs::path crash = fs::path(AVM_SOURCE_DIR) / "tests/fuzz_regressions/surround_front_garbled_cols.yaml";
+  fs::copy_file(crash, dir / "front.yaml", fs::copy_options::overwrite_existing);
+  try {
+    LoadSurroundViewRig(dir.string());
+    FAIL() << "accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("front.yaml: project_matrix: rows and cols must be"));
+  }
+  // The same header in our rig format.
+  std::ofstream(dir / "rig.yaml") << "%YAML:1.0\n---\nfront:\n  camera_matrix: !!opencv-matrix\n    rows: 3\n"
+                                     "    cols: 4000000000\n    dt: d\n    data: [ 1., 0., 0. ]\n";
+  try {
+    LoadRig((dir / "rig.yaml").string());
+    FAIL() << "accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("front.camera_matrix"));
+  }
+}
+
 TEST(SurroundView, StitchesTheRealSampleOnItsCanvas) {
   if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
   const BevRig rig = LoadSurroundViewRig(kSample.string());

@@ -17,6 +17,7 @@ namespace {
 cv::Mat ReadMat(const cv::FileStorage& fs, const std::string& file, const std::string& key, int rows, int cols) {
   const cv::FileNode node = fs[key];
   if (node.empty()) Fail(file, key, "missing");
+  CheckMatrixNode(node, file, key);
   cv::Mat m;
   try {
     node >> m;

@@ -29,6 +29,7 @@ cv::Mat ReadMatrix(const cv::FileNode& parent, const std::string& file, const st
   const std::string path = cam + "." + key;
   const cv::FileNode node = parent[key];
   if (node.empty()) Fail(file, path, "missing");
+  CheckMatrixNode(node, file, path);
   cv::Mat m;
   try {
     if (node.isSeq()) {
@@ -188,6 +189,23 @@ Rig Rig::Scaled(double scale) const {
   Rig out = *this;
   for (auto& cam : out.cameras) cam.lens = cam.lens.Scaled(scale);
   return out;
+}
+
+void CheckMatrixNode(const cv::FileNode& node, const std::string& file, const std::string& key) {
+  auto fail = [&](const std::string& why) { throw std::runtime_error(file + ": " + key + ": " + why); };
+  if (node.isSeq()) {
+    if (node.size() > 4096) fail("a sequence of " + std::to_string(node.size()) + " elements (at most 4096)");
+    return;
+  }
+  if (!node.isMap()) return;  // OpenCV says "not a matrix"
+  const cv::FileNode rows = node["rows"], cols = node["cols"], data = node["data"];
+  if (!rows.isInt() || !cols.isInt()) fail("rows and cols must be integers");
+  const int r = static_cast<int>(rows), c = static_cast<int>(cols);
+  if (r < 1 || r > 64 || c < 1 || c > 64) fail("rows and cols must be in 1..64, got " + std::to_string(r) + "x" + std::to_string(c));
+  if (!data.isSeq()) fail("data must be a sequence");
+  if (data.size() != static_cast<size_t>(r) * static_cast<size_t>(c)) {
+    fail(std::to_string(data.size()) + " data elements for a " + std::to_string(r) + "x" + std::to_string(c) + " matrix");
+  }
 }
 
 Rig DefaultRig() {

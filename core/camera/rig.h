@@ -4,6 +4,8 @@
 #include <array>
 #include <string>
 
+#include <opencv2/core.hpp>
+
 #include <Eigen/Geometry>
 
 #include "core/camera/kannala_brandt.h"
@@ -55,6 +57,12 @@ Rig DefaultRig();
 
 // Reads a rig file (OpenCV FileStorage YAML). Throws std::runtime_error naming
 // the file, the key and the bad value.
+// Before OpenCV reads a matrix node: an opencv-matrix map must have small
+// integer rows and cols (1..64) and as many data elements, a sequence at most
+// 4096 elements; otherwise a std::runtime_error "FILE: KEY: why". (OpenCV's
+// reader allocates rows x cols first: a garbled "cols" asked for 48 GB.)
+void CheckMatrixNode(const cv::FileNode& node, const std::string& file, const std::string& key);
+
 Rig LoadRig(const std::string& path);
 void SaveRig(const Rig& rig, const std::string& path);
 

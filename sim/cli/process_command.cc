@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/birdseye/stitcher.h"
+#include "core/io/image_input.h"
 #include "sim/cli/commands.h"
 #include "sim/cli/progress.h"
 
@@ -50,8 +51,7 @@ cv::Mat ReadCameraImage(const fs::path& dir, CameraId id) {
   for (const std::string& name : names) {
     const fs::path path = dir / name;
     if (!fs::exists(path)) continue;
-    cv::Mat image = cv::imread(path.string(), cv::IMREAD_COLOR);
-    if (image.empty()) throw std::runtime_error(path.string() + ": not a readable image");
+    cv::Mat image = ReadCameraImageFile(path.string());
     return image;
   }
   throw std::runtime_error(dir.string() + ": no " + names[0] + (names.size() > 1 ? " or back.png" : ""));

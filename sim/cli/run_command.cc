@@ -437,8 +437,24 @@ void PrintTable(const std::vector<Verdict>& verdicts) {
 
 int RunAll(const RunArgs& args) {
   std::vector<Verdict> verdicts;
-  for (const std::string& file : Shard(args.scenarios, args.shard)) verdicts.push_back(RunScenario(file, args));
+  const std::vector<std::string> files = Shard(args.scenarios, args.shard);
+  if (files.size() == 1) verdicts.push_back(RunScenario(files[0], args));  // an error is the run's error
+  // A sweep goes on past a scenario that stops with an error, says which, and
+  // exits 2 at the end.
+  int errors = 0;
+  for (size_t i = 0; files.size() > 1 && i < files.size(); ++i) {
+    try {
+      verdicts.push_back(RunScenario(files[i], args));
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "avmbench: error: %s: %s\n", files[i].c_str(), e.what());
+      ++errors;
+    }
+  }
   PrintTable(verdicts);
+  if (errors > 0) {
+    throw std::runtime_error(std::to_string(errors) + " of " + std::to_string(files.size()) +
+                             " scenarios stopped with an error (named above)");
+  }
   for (const Verdict& v : verdicts) std::printf("report: %s/%s/report.html\n", args.out.c_str(), v.scenario.c_str());
   for (const Verdict& v : verdicts) {
     if (!v.pass) return 1;
