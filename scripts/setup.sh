@@ -9,7 +9,7 @@ PACKAGES=(
   libosmesa6-dev libglm-dev libtinygltf-dev libstb-dev nlohmann-json3-dev libcli11-dev
   libopencv-dev libopencv-contrib-dev libeigen3-dev
   googletest libgtest-dev libgmock-dev libbenchmark-dev
-  ffmpeg gnuplot-nox
+  ffmpeg gnuplot-nox python3
 )
 missing=()
 for p in "${PACKAGES[@]}"; do

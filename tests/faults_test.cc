@@ -162,6 +162,22 @@ TEST(Faults, CalibrationErrorKeepsTheRunGoingAndTheBevFailsItsBars) {
   double worst = 0;
   for (const json& e : run.evaluation) worst = std::max(worst, e["bev_tile_shift_px"].get<double>());
   EXPECT_GT(worst, 0.3);
+  // The pipeline sees it too: the front corners' ground stops lining up with
+  // the side cameras' while the rear corners agree. Not at once (it needs three
+  // of four measurements, one every 5 frames), but within the clip, and it
+  // names the front camera only.
+  int suspect = 0;
+  for (const json& r : run.results) {
+    const std::string reason = r["bev"]["reason"];
+    if (reason.find("calibration suspect") == std::string::npos) continue;
+    ++suspect;
+    EXPECT_EQ(reason.rfind("front calibration suspect", 0), 0u) << reason;
+    EXPECT_EQ(r["bev"]["status"], "degraded");
+  }
+  EXPECT_GT(suspect, 5);
+  for (const json& r : Baseline().results) {
+    EXPECT_EQ(r["bev"]["reason"].get<std::string>().find("calibration"), std::string::npos) << "clean run, t = " << r["t_s"];
+  }
 }
 
 TEST(Faults, LensBlobNoiseAndExposureJumpAreSurvived) {

@@ -99,6 +99,7 @@ void NearObstacleOptions::Check() const {
   }
   if (!(search_margin_m >= 0)) throw std::invalid_argument("obstacles.search_margin_m must be >= 0");
   if (!(cut_margin_m >= 0)) throw std::invalid_argument("obstacles.cut_margin_m must be >= 0");
+  if (agreement_every < 0) throw std::invalid_argument("obstacles.agreement_every must be >= 0");
 }
 
 NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry& bev, const NearObstacleOptions& options)
@@ -292,11 +293,32 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     cv::subtract(lo[0], z[1], below);
     cv::max(above, below, d10);
     cv::min(d01, d10, diff8);
+    if (options_.agreement_every > 0 && frame_ % options_.agreement_every == 0) {
+      // The ground's texture lines up when both calibrations are right.
+      std::array<cv::Mat, 2> f;
+      r.agreement_texture = 1e9;
+      for (int k = 0; k < 2; ++k) {
+        z[k].convertTo(f[k], CV_32F);
+        cv::Scalar mean, sd;
+        cv::meanStdDev(f[k], mean, sd, t.search_mask);
+        r.agreement_texture = std::min(r.agreement_texture, sd[0]);
+        f[k] -= mean;
+        f[k].setTo(0, ~t.search_mask);
+      }
+      double peak = 0;
+      if (t.window.empty()) cv::createHanningWindow(t.window, f[0].size(), CV_32F);
+      const cv::Point2d shift = cv::phaseCorrelate(f[0], f[1], t.window, &peak);
+      // Grid rows run against vehicle x, columns against vehicle y.
+      r.agreement_shift_m = Eigen::Vector2d(-shift.y, -shift.x) * bev_.m_per_px;
+      r.agreement_peak = std::isfinite(peak) ? peak : 0.0;
+      r.agreement_measured = true;
+    }
     diff8.setTo(0, ~t.search_mask);
     r.threshold = std::max(OtsuThreshold(diff8, t.search_mask), options_.threshold_floor);
     cv::Mat off;
     cv::threshold(diff8, off, r.threshold, 255, cv::THRESH_BINARY);
     cv::morphologyEx(off, off, cv::MORPH_OPEN, kernel);
+    r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, cv::countNonZero(t.search_mask));
     // Blobs, each followed to its foot: the pixel nearest the body. A blob
     // counts when its foot lies in the region and is not explained by the edge
     // where one camera stops seeing: its nearest pixel away from that edge must
@@ -347,6 +369,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(foot[best].x + t.search.x, foot[best].y + t.search.y));
     }
   }
+  ++frame_;
   out.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return out;
 }

@@ -42,6 +42,7 @@ struct NearObstacleOptions {
   int threshold_floor = 24;      // Otsu's threshold on the grey difference, never below this [grey levels]
   double on_area_m2 = 0.02;      // present from this much off-ground area (blobs with their foot in the region) ...
   double off_area_m2 = 0.01;     // ... until less than this (hysteresis)
+  int agreement_every = 5;       // measure the views' agreement every this many frames (0: never)
   void Check() const;
 };
 
@@ -53,6 +54,16 @@ struct CornerResult {
   int threshold = 0;                               // the threshold used (8 bit)
   Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest off-ground point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
+  // How the two views' ground lines up (phase correlation of the two grey
+  // views over the search area, every `agreement_every` frames; a calibration
+  // check): the shift of the second camera's view against the first [m] and
+  // the correlation peak (0..1; low on featureless ground). NaN-free: zero and
+  // 0 when not measured this frame.
+  Eigen::Vector2d agreement_shift_m = Eigen::Vector2d::Zero();
+  double agreement_peak = 0;
+  double agreement_texture = 0;  // the less textured view's grey standard deviation there
+  double off_fraction = 0;       // all off-ground pixels (counting or not) over the search area
+  bool agreement_measured = false;
 };
 
 struct NearObstacleResult {
@@ -100,12 +111,14 @@ class NearObstacleDetector {
     std::array<std::array<cv::Mat, 4>, 2> smooth_mask;
     cv::Mat distance;                  // CV_32F distance from the body [m] over search
     cv::Mat off;                       // last off-ground mask (see off_ground())
+    cv::Mat window;                    // Hann window for the agreement check
     bool present = false;
   };
   BevRig rig_;
   BevGeometry bev_;
   NearObstacleOptions options_;
   std::array<CornerTable, 4> corners_;
+  long frame_ = 0;
 };
 
 }  // namespace avm

@@ -36,4 +36,38 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
   return out;
 }
 
+std::array<std::string, 4> CalibrationMonitor::Update(const NearObstacleResult& result) {
+  bool measured = false;
+  for (Corner c : kAllCorners) {
+    const CornerResult& r = result.corners[static_cast<int>(c)];
+    if (!r.agreement_measured || r.status == StageStatus::kUnavailable || r.agreement_texture < options_.min_texture ||
+        r.off_fraction > options_.max_off_fraction) {
+      continue;
+    }
+    measured = true;
+    const bool disagree = r.agreement_peak < options_.min_peak || r.agreement_shift_m.norm() > options_.max_shift_m;
+    std::vector<int>& h = history_[static_cast<int>(c)];
+    h.push_back(disagree ? 1 : 0);
+    if (static_cast<int>(h.size()) > options_.window) h.erase(h.begin());
+  }
+  if (!measured) return verdict_;
+  auto bad = [&](Corner c) {
+    const std::vector<int>& h = history_[static_cast<int>(c)];
+    int n = 0;
+    for (int v : h) n += v;
+    return static_cast<int>(h.size()) >= options_.needed && n >= options_.needed;
+  };
+  for (CameraId id : kAllCameras) {
+    std::vector<Corner> mine, others;
+    for (Corner c : kAllCorners) {
+      const auto cams = CornerCameras(c);
+      (cams[0] == id || cams[1] == id ? mine : others).push_back(c);
+    }
+    const bool all_mine = bad(mine[0]) && bad(mine[1]);
+    const bool others_fine = !bad(others[0]) || !bad(others[1]);
+    verdict_[Index(id)] = all_mine && others_fine ? "calibration suspect: its ground does not line up with its neighbours'" : "";
+  }
+  return verdict_;
+}
+
 }  // namespace avm

@@ -56,6 +56,12 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   result.obstacles = obstacles_.Process(images, result.bev.frame.gains);
+  result.calibration = calibration_.Update(result.obstacles);
+  for (CameraId id : kAllCameras) {
+    if (result.calibration[Index(id)].empty()) continue;
+    result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + CameraName(id) + " " + result.calibration[Index(id)];
+    if (result.bev.status == StageStatus::kOk) result.bev.status = StageStatus::kDegraded;
+  }
   for (Corner c : kAllCorners) {  // say why a camera is out, not just that it is
     CornerResult& r = result.obstacles.corners[static_cast<int>(c)];
     for (CameraId id : CornerCameras(c)) {

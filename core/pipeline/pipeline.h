@@ -49,6 +49,7 @@ struct BevStageResult {
 struct FrameResult {
   double t_s = 0;
   std::array<CameraHealth, 4> cameras;  // per CameraId: an unusable camera is treated as missing by every stage
+  std::array<std::string, 4> calibration;  // per CameraId: empty, or why its calibration is suspect (BEV degraded)
   BevStageResult bev;  // its image has the region under the car filled by the under-vehicle view (black where never seen)
   EgoMotionResult motion;
   UnderbodyResult underbody;
@@ -77,6 +78,7 @@ class Pipeline {
   NearObstacleDetector obstacles_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   CameraMonitor monitor_;
+  CalibrationMonitor calibration_;
   bool moving_ = false;       // the car moved over the last frame
   Motion2 last_step_;         // the last motion the stage answered ...
   double last_step_dt_s_ = 0; // ... and the time it spanned

@@ -66,6 +66,11 @@ nlohmann::json CornersJson(const NearObstacleResult& o) {
     out[CornerName(c)] = {{"status", StatusName(r.status)}, {"reason", r.reason}, {"present", r.present},
                           {"pixels", r.pixels}, {"threshold", r.threshold}, {"x_m", r.closest_m.x()},
                           {"y_m", r.closest_m.y()}, {"distance_m", r.distance_m}};
+    if (r.agreement_measured) {
+      out[CornerName(c)]["agreement"] = {{"dx_m", r.agreement_shift_m.x()}, {"dy_m", r.agreement_shift_m.y()},
+                                         {"peak", r.agreement_peak}, {"texture", r.agreement_texture},
+                                         {"off_fraction", r.off_fraction}};
+    }
   }
   out["ms"] = o.ms;
   return out;
