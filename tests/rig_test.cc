@@ -63,7 +63,7 @@ class BadRig : public testing::TestWithParam<BadRigCase> {};
 
 TEST_P(BadRig, NamesFileKeyAndValue) {
   const BadRigCase& c = GetParam();
-  const std::string good = TempPath("good.yaml");
+  const std::string good = TempPath(c.name + "_good.yaml");  // one per case: CTest runs them side by side
   SaveRig(DefaultRig(), good);
   const std::string text = ReadFile(good);
   const std::string bad_text = std::regex_replace(text, std::regex(c.from), c.to, std::regex_constants::format_first_only);
@@ -78,7 +78,7 @@ INSTANTIATE_TEST_SUITE_P(
     Cases, BadRig,
     testing::Values(
         BadRigCase{"missing_camera", "\nleft:", "\nleft_typo:", "left: missing camera node"},
-        BadRigCase{"matrix_data", "(front:\\n   camera_matrix: !!opencv-matrix\\n      rows: )3", "$012", "front.camera_matrix: not a matrix"},
+        BadRigCase{"matrix_data", "(front:\\n   camera_matrix: !!opencv-matrix\\n      rows: )3", "$012", "front.camera_matrix: 9 data elements for a 2x3 matrix"},
         BadRigCase{"matrix_size", "(front:\\n   camera_matrix: !!opencv-matrix\\n      rows: 3\\n      cols: 3\\n      dt: d\\n      data: \\[ 330\\., 0\\., 6\\.3950000000000000e\\+02, 0\\., 330\\.,\\n\\s+3\\.9950000000000000e\\+02, 0\\., 0\\., 1\\. \\])", "front:\n   camera_matrix: [ 330., 0., 639.5, 0., 330., 399.5 ]", "front.camera_matrix: expected a 3x3 matrix, got 2x3"},
         BadRigCase{"negative_fx", "(front:\\n   camera_matrix: !!opencv-matrix\\n      rows: 3\\n      cols: 3\\n      dt: d\\n      data: \\[ )330", "$01-330", "front.camera_matrix: fx must be > 0"},
         BadRigCase{"resolution", "data: \\[ 1280, 800 \\]", "data: [ 1280, -800 ]", "front.resolution: expected positive integers"},

@@ -212,7 +212,7 @@ INSTANTIATE_TEST_SUITE_P(
         BadYamlCase{"singular_homography", "left.yaml", "(project_matrix: !!opencv-matrix\\n   rows: 3\\n   cols: 3\\n   dt: d\\n   data: \\[)[^\\]]*\\]",
                     "$01 1., 2., 3., 2., 4., 6., 1., 1., 1. ]", "left.yaml: project_matrix: not invertible"},
         BadYamlCase{"nan", "right.yaml", "(camera_matrix: !!opencv-matrix\\n   rows: 3\\n   cols: 3\\n   dt: d\\n   data: \\[ )[0-9.e+-]+", "$01.nan", "right.yaml: camera_matrix: element 0 is not finite"},
-        BadYamlCase{"wrong_size", "front.yaml", "(dist_coeffs: !!opencv-matrix\\n   rows: )4", "$012", "front.yaml: dist_coeffs: not a matrix"}),
+        BadYamlCase{"wrong_size", "front.yaml", "(dist_coeffs: !!opencv-matrix\\n   rows: )4", "$012", "front.yaml: dist_coeffs: 4 data elements for a 2x1 matrix"}),
     [](const testing::TestParamInfo<BadYamlCase>& param_info) { return param_info.param.name; });
 
 }  // namespace

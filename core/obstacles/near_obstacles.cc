@@ -194,8 +194,8 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
         const cv::Mat at = t.smooth_level[k] == i;
         const cv::Rect box = cv::boundingRect(at);
         if (box.empty()) continue;
-        const int grow = static_cast<int>(std::ceil(3 * kSmoothSigmas[i]));
-        t.smooth_rect[k][i] = cv::Rect(box.x - grow, box.y - grow, box.width + 2 * grow, box.height + 2 * grow) &
+        const int reach = static_cast<int>(std::ceil(3 * kSmoothSigmas[i]));
+        t.smooth_rect[k][i] = cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) &
                               cv::Rect(0, 0, t.search.width, t.search.height);
         t.smooth_mask[k][i] = at(t.smooth_rect[k][i]).clone();
       }
