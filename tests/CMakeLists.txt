@@ -50,6 +50,7 @@ add_executable(faults_test faults_test.cc)
 target_link_libraries(faults_test PRIVATE avm_sim GTest::gtest GTest::gtest_main)
 target_compile_definitions(faults_test PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}")
 add_test(NAME faults_test COMMAND faults_test)
+set_tests_properties(faults_test PROPERTIES COST 1000)  # the longest single test: start it first
 target_compile_definitions(faults_test PRIVATE AVM_CLI="$<TARGET_FILE:avmbench>")
 add_dependencies(faults_test avmbench)
 avm_test(image_input_test image_input_test.cc)
