@@ -167,6 +167,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.mask = region(t.rect).clone();
     t.search = cv::boundingRect(search) | t.rect;
     t.search_mask = search(t.search).clone();
+    t.search_cells = cv::countNonZero(t.search_mask);
     t.in_region = region(t.search).clone();
     std::array<cv::Mat, 2> map_x, map_y;
     for (int k = 0; k < 2; ++k) {
@@ -318,7 +319,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     cv::Mat off;
     cv::threshold(diff8, off, r.threshold, 255, cv::THRESH_BINARY);
     cv::morphologyEx(off, off, cv::MORPH_OPEN, kernel);
-    r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, cv::countNonZero(t.search_mask));
+    r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, t.search_cells);
     // Blobs, each followed to its foot: the pixel nearest the body. A blob
     // counts when its foot lies in the region and is not explained by the edge
     // where one camera stops seeing: its nearest pixel away from that edge must

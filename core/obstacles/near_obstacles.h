@@ -97,6 +97,7 @@ class NearObstacleDetector {
     cv::Mat mask;                      // CV_8U over rect
     cv::Rect search;                   // the grown region's bounding box (contains rect)
     cv::Mat search_mask;               // CV_8U over search: both cameras see
+    int search_cells = 0;              // its non-zero count
     cv::Mat in_region;                 // CV_8U over search: the detection region
     cv::Mat cut;                       // CV_8U over search: where the search ends because a camera stops seeing
     cv::Mat from_cut;                  // CV_32F over search: distance to the nearest cut pixel [m]

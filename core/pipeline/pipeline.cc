@@ -65,8 +65,10 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   for (Corner c : kAllCorners) {  // say why a camera is out, not just that it is
     CornerResult& r = result.obstacles.corners[static_cast<int>(c)];
     for (CameraId id : CornerCameras(c)) {
-      if (r.status == StageStatus::kUnavailable && r.reason == std::string(CameraName(id)) + " camera missing") {
-        r.reason = std::string(CameraName(id)) + " camera " + result.cameras[Index(id)].reason;
+      const CameraHealth& h = result.cameras[Index(id)];
+      if (r.status == StageStatus::kUnavailable && !h.usable) {
+        r.reason = std::string(CameraName(id)) + " camera " + h.reason;
+        break;
       }
     }
   }

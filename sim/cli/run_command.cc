@@ -231,7 +231,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     FrameInput input;
     input.t_s = t;
     const auto cams = RenderSensorFrame(renderer, effects, scenario, f);
-    for (int c = 0; c < 4; ++c) input.images[c] = cams[c].bgr.clone();
+    // Faults change the images in place; only then does the pipeline get copies.
+    for (int c = 0; c < 4; ++c) input.images[c] = scenario.faults.empty() ? cams[c].bgr : cams[c].bgr.clone();
     faults.Apply(f, t, input.images);
     const FrameResult result = pipeline.Process(input);
     // Truth side: the evaluator is the only code that sees both.
