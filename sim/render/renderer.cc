@@ -300,13 +300,21 @@ struct Renderer::Impl {
     const Eigen::Vector3d sun = lighting.SunDirectionInWorld();
     const Eigen::Vector3d centre(world_from_vehicle.translation().x(), world_from_vehicle.translation().y(), 0.0);
     constexpr double kDistance = 60.0;
-    const Eigen::Vector3d eye = centre + kDistance * sun;
+    // The light's view is fixed to the world (looking at the origin along the
+    // sun), and the map's window follows the car in whole texels: a window that
+    // slid continuously with the car would re-quantise every shadow edge each
+    // frame, so static shadows would shimmer by a fraction of a texel (about
+    // 1 cm), which the ego-motion tracks as motion.
+    const Eigen::Vector3d eye = kDistance * sun;
     const glm::dvec3 up = std::abs(sun.z()) > 0.99 ? glm::dvec3(1, 0, 0) : glm::dvec3(0, 0, 1);
-    const Eigen::Matrix4d view =
-        FromGlm(glm::lookAt(glm::dvec3(eye.x(), eye.y(), eye.z()), glm::dvec3(centre.x(), centre.y(), centre.z()), up));
-    // +-h across the sun's direction on the ground, +-h / sin(elevation) along it.
+    const Eigen::Matrix4d view = FromGlm(glm::lookAt(glm::dvec3(eye.x(), eye.y(), eye.z()), glm::dvec3(0, 0, 0), up));
+    const Eigen::Vector4d c = view * Eigen::Vector4d(centre.x(), centre.y(), centre.z(), 1.0);
     const double h = kShadowHalfM;
-    const Eigen::Matrix4d proj = FromGlm(glm::ortho(-h, h, -h, h, 1.0, 2.0 * kDistance));
+    const double texel = 2.0 * h / kShadowPx;
+    const double cx = std::round(c.x() / texel) * texel, cy = std::round(c.y() / texel) * texel;
+    const double depth = -c.z();  // of the car's ground point along the view
+    // +-h across the sun's direction on the ground, +-h / sin(elevation) along it.
+    const Eigen::Matrix4d proj = FromGlm(glm::ortho(cx - h, cx + h, cy - h, cy + h, depth - kDistance + 1.0, depth + kDistance));
     const Eigen::Matrix4d clip_from_world = proj * view;
     Eigen::Matrix4d bias = Eigen::Matrix4d::Identity() * 0.5;
     bias(3, 3) = 1.0;
