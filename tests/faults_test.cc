@@ -55,6 +55,12 @@ const ClipRun& Baseline() {
   return run;
 }
 
+// The same, 12 m long, for the lens-dirt clip.
+const ClipRun& LongBaseline() {
+  static const ClipRun run = RunScenario("fault_none_long");
+  return run;
+}
+
 // Per-frame motion errors [mm] by frame time.
 std::map<long, double> MotionErrors(const ClipRun& run) {
   std::map<long, double> out;
@@ -65,8 +71,9 @@ std::map<long, double> MotionErrors(const ClipRun& run) {
   return out;
 }
 
-// The checks every fault shares. `fault` is [from_s, to_s).
-void ExpectSurvives(const ClipRun& run, double from_s, double to_s, size_t expected_frames) {
+// The checks every fault shares; the fault clears at to_s; the motion error
+// after it is compared with `baseline`, the same clip without the fault.
+void ExpectSurvives(const ClipRun& run, double to_s, size_t expected_frames, const ClipRun& baseline = Baseline()) {
   ASSERT_EQ(run.results.size(), expected_frames);
   double last_pose_error = 0;
   for (size_t i = 0; i < run.results.size(); ++i) {
@@ -87,7 +94,7 @@ void ExpectSurvives(const ClipRun& run, double from_s, double to_s, size_t expec
   }
   // Back to normal: from 10 frames after the fault on, the motion error (RMS)
   // is that of the same frames without the fault, to 25 % or 0.5 mm.
-  const auto faulty = MotionErrors(run), clean = MotionErrors(Baseline());
+  const auto faulty = MotionErrors(run), clean = MotionErrors(baseline);
   double sf = 0, sc = 0;
   int n = 0;
   for (const auto& [tenths, mm] : faulty) {
@@ -114,7 +121,7 @@ std::vector<const json*> During(const ClipRun& run, double from_s, double to_s) 
 
 TEST(Faults, BlackCameraIsReportedAndItsCornersUnavailable) {
   const ClipRun run = RunScenario("fault_black");
-  ExpectSurvives(run, 1.0, 1.5, 41);
+  ExpectSurvives(run, 1.5, 41);
   const auto during = During(run, 1.0, 1.5);
   ASSERT_EQ(during.size(), 5u);
   for (const json* r : during) {
@@ -125,12 +132,15 @@ TEST(Faults, BlackCameraIsReportedAndItsCornersUnavailable) {
       EXPECT_EQ((*r)["obstacles"][c]["reason"], "left camera shows no image") << c;
     }
     EXPECT_EQ((*r)["obstacles"]["front_right"]["status"], "ok");
+    // The ego-motion has the right side alone and says so (issue 6, bar 4).
+    EXPECT_EQ((*r)["motion"]["status"], "degraded");
+    EXPECT_NE((*r)["motion"]["reason"].get<std::string>().find("left ROI not seen"), std::string::npos);
   }
 }
 
 TEST(Faults, FrozenCameraIsReportedFromItsFirstRepeat) {
   const ClipRun run = RunScenario("fault_frozen");
-  ExpectSurvives(run, 1.0, 1.5, 41);
+  ExpectSurvives(run, 1.5, 41);
   const auto during = During(run, 1.0, 1.5);
   ASSERT_EQ(during.size(), 5u);
   EXPECT_EQ((*during[0])["cameras"]["front"], "ok");  // the image it then repeats is genuine
@@ -143,7 +153,7 @@ TEST(Faults, FrozenCameraIsReportedFromItsFirstRepeat) {
 
 TEST(Faults, DroppedFramesAreATimestampJumpTheMotionSpans) {
   const ClipRun run = RunScenario("fault_drop");
-  ExpectSurvives(run, 1.0, 1.3, 38);  // frames at 1.0, 1.1, 1.2 never arrive
+  ExpectSurvives(run, 1.3, 38);  // frames at 1.0, 1.1, 1.2 never arrive
   EXPECT_TRUE(During(run, 1.0, 1.3).empty());
   // The first frame after the gap: motion over 0.4 s (0.6 m), measured, not guessed.
   for (size_t i = 0; i < run.results.size(); ++i) {
@@ -156,7 +166,7 @@ TEST(Faults, DroppedFramesAreATimestampJumpTheMotionSpans) {
 
 TEST(Faults, CalibrationErrorKeepsTheRunGoingAndTheBevFailsItsBars) {
   const ClipRun run = RunScenario("fault_calibration");
-  ExpectSurvives(run, 1e9, 1e9, 41);
+  ExpectSurvives(run, 1e9, 41);
   // The front camera's 2 degrees shift its ground by centimetres at the seams:
   // the bench sees it in the tile shift (the BEV bar is 0.3 px).
   double worst = 0;
@@ -180,10 +190,46 @@ TEST(Faults, CalibrationErrorKeepsTheRunGoingAndTheBevFailsItsBars) {
   }
 }
 
-TEST(Faults, LensBlobNoiseAndExposureJumpAreSurvived) {
-  for (const char* name : {"fault_lens_blob", "fault_noise", "fault_exposure_jump"}) {
+// Frames in which a camera's view is reported obstructed (dirt on the lens).
+int ObstructedFrames(const ClipRun& run, const char* camera) {
+  int n = 0;
+  for (const json& r : run.results) {
+    if (r["cameras"][camera].get<std::string>().find("obstructed") != std::string::npos) ++n;
+  }
+  return n;
+}
+
+TEST(Faults, LensBlobIsReportedWhileItLasts) {
+  const ClipRun run = RunScenario("fault_lens_blob");
+  ExpectSurvives(run, 5.5, 91, LongBaseline());
+  // The dirt is on the right camera from 1.0 s to 5.5 s while the car drives
+  // 1.5 m/s. The monitor speaks once the patch has stayed still over 6 m of
+  // driving (so that a parked car's flat side, passing by, is not taken for
+  // dirt), i.e. from about 5.1 s; it degrades the BEV with the camera's name,
+  // and stops as soon as the dirt is gone.
+  const auto during = During(run, 5.2, 5.5);
+  ASSERT_EQ(during.size(), 3u);
+  for (const json* r : during) {
+    const std::string said = (*r)["cameras"]["right"];
+    EXPECT_NE(said.find("view obstructed"), std::string::npos) << "t = " << (*r)["t_s"] << ": " << said;
+    EXPECT_EQ((*r)["bev"]["status"], "degraded");
+    EXPECT_NE((*r)["bev"]["reason"].get<std::string>().find("right view obstructed"), std::string::npos);
+  }
+  for (const json& r : run.results) {
+    const double t = r["t_s"];
+    if (t >= 1.0 - 1e-9 && t < 5.5 - 1e-9) continue;
+    for (const char* camera : {"front", "rear", "left", "right"}) EXPECT_EQ(r["cameras"][camera], "ok") << camera << " t = " << t;
+  }
+  for (const char* camera : {"front", "rear", "left"}) EXPECT_EQ(ObstructedFrames(run, camera), 0) << camera;
+  for (const char* camera : {"front", "rear", "left", "right"}) EXPECT_EQ(ObstructedFrames(LongBaseline(), camera), 0) << camera;
+}
+
+TEST(Faults, NoiseAndExposureJumpAreSurvivedAndNotTakenForDirt) {
+  for (const char* name : {"fault_noise", "fault_exposure_jump"}) {
     SCOPED_TRACE(name);
-    ExpectSurvives(RunScenario(name), 1.0, 1.5, 41);
+    const ClipRun run = RunScenario(name);
+    ExpectSurvives(run, 1.5, 41);
+    for (const char* camera : {"front", "rear", "left", "right"}) EXPECT_EQ(ObstructedFrames(run, camera), 0) << camera;
   }
 }
 

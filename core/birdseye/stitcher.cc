@@ -272,6 +272,25 @@ cv::Mat BevStitcher::ProjectCamera(CameraId camera, const cv::Mat& image, int in
   return out;
 }
 
+cv::Mat BevStitcher::ImageCellsUsed(CameraId camera, cv::Size grid) const {
+  const int c = Index(camera);
+  const cv::Size image = tables_[c].image_size;
+  cv::Mat cells(grid, CV_8U, cv::Scalar(0));
+  if (grid.width <= 0 || grid.height <= 0 || image.width <= 0 || image.height <= 0) return cells;
+  for (int y = 0; y < coverage_[c].rows; ++y) {
+    const uint8_t* seen = coverage_[c].ptr<uint8_t>(y);
+    const float* mx = full_map_x_[c].ptr<float>(y);
+    const float* my = full_map_y_[c].ptr<float>(y);
+    for (int x = 0; x < coverage_[c].cols; ++x) {
+      if (!seen[x]) continue;
+      const int gx = std::clamp(static_cast<int>(mx[x] * grid.width / image.width), 0, grid.width - 1);
+      const int gy = std::clamp(static_cast<int>(my[x] * grid.height / image.height), 0, grid.height - 1);
+      cells.at<uint8_t>(gy, gx) = 255;
+    }
+  }
+  return cells;
+}
+
 BevFrame BevStitcher::Stitch(const std::array<cv::Mat, 4>& images) const {
   BevFrame out;
   StitchInto(images, &out);

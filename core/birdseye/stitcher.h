@@ -75,6 +75,10 @@ class BevStitcher {
   const std::array<cv::Mat, 4>& coverage() const { return coverage_; }
   // 255 on the car's footprint.
   const cv::Mat& body_mask() const { return body_; }
+  // The cells of a grid laid over a camera's image (grid.width x grid.height
+  // equal cells) that hold a pixel the BEV takes from that camera: where dirt on
+  // its lens shows in the BEV. CV_8U, 255 for such cells.
+  cv::Mat ImageCellsUsed(CameraId camera, cv::Size grid) const;
 
  private:
   struct CameraTable {

@@ -20,6 +20,7 @@ void EgoMotionOptions::Check() const {
   if (ransac_iterations < 1) throw std::invalid_argument("motion ransac_iterations must be >= 1");
   if (klt_window_px < 5 || klt_levels < 0) throw std::invalid_argument("motion klt window must be >= 5, levels >= 0");
   if (min_inliers < 3) throw std::invalid_argument("motion min_inliers must be >= 3");
+  if (!(track_residual_px >= 0)) throw std::invalid_argument("motion track_residual_px must be >= 0");
 }
 
 EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOptions& options)
@@ -187,6 +188,10 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
                                        [](const auto& a, const auto& b) { return a.second < b.second; });
     const double centre = mode->first + 0.5;
     for (size_t i = 0; i < kept.size(); ++i) keep[i] = std::abs(distance[i] - centre) <= options_.histogram_band_px + 0.5;
+  } else if (options_.filter == ObstacleFilter::kMotionField && options_.track_residual_px > 0) {
+    for (size_t i = 0; i < kept.size(); ++i) {
+      keep[i] = kept[i].residual_frames < 2 || kept[i].residual_px <= options_.track_residual_px;
+    }
   }
   std::vector<cv::Point2f> cur, prev;
   std::vector<size_t> index;
@@ -236,6 +241,16 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     r.previous_from_current = cv::Matx23d(std::cos(angle), -std::sin(angle), a.at<double>(0, 2), std::sin(angle),
                                           std::cos(angle), a.at<double>(1, 2));
     r.motion = MotionFromPixels(r.previous_from_current);
+    // Each track's residual under the accepted motion, for the next frames.
+    const cv::Matx23d& m = r.previous_from_current;
+    for (Track& t : tracks_) {
+      const auto& h = t.history;
+      if (h.size() < 2) continue;
+      const cv::Point2f c = h.back() + offset, p = h[h.size() - 2] + offset;
+      const double e = std::hypot(m(0, 0) * c.x + m(0, 1) * c.y + m(0, 2) - p.x, m(1, 0) * c.x + m(1, 1) * c.y + m(1, 2) - p.y);
+      t.residual_px = (t.residual_px * t.residual_frames + e) / (t.residual_frames + 1);
+      ++t.residual_frames;
+    }
     cv::Mat inverse;
     cv::invertAffineTransform(cv::Mat(r.previous_from_current), inverse);
     last_current_from_previous_ = cv::Matx23d(inverse);
@@ -243,6 +258,15 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     const double inlier_ratio = static_cast<double>(r.inliers) / static_cast<double>(cur.size());
     r.status = inlier_ratio >= 0.5 ? StageStatus::kOk : StageStatus::kDegraded;
     if (r.status == StageStatus::kDegraded) r.reason = "inlier ratio " + std::to_string(inlier_ratio);
+    // A side whose ROI is mostly unseen (its camera dead, frozen or missing)
+    // leaves the motion to one side: yaw rests on a short baseline.
+    for (int side = 0; side < 2; ++side) {
+      const int seen = cv::countNonZero(roi_masks_[side] & (unknown == 0));
+      if (seen >= cv::countNonZero(roi_masks_[side]) / 2) continue;
+      r.status = StageStatus::kDegraded;
+      r.reason += std::string(r.reason.empty() ? "" : ", ") + (side == 0 ? "left" : "right") +
+                  " ROI not seen: motion from one side only";
+    }
   }
   finish(r);
   return r;

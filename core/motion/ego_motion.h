@@ -40,6 +40,12 @@ struct EgoMotionOptions {
   double fb_max_error_px = 2.0;   // drop at this error or more (paper: 2)
   ObstacleFilter filter = ObstacleFilter::kMotionField;
   double histogram_band_px = 1.0; // kHistogram: keep within this of the mode (paper: 1)
+  // kMotionField: a track whose residual under the accepted motion stays above
+  // this (running mean over its frames, from its second frame) is left out of
+  // RANSAC: a point a few cm above the ground disagrees with the ground motion by
+  // a fraction of a pixel every frame, systematically, which one frame's 1 px
+  // gate lets through; ground tracks scatter around zero. 0: off.
+  double track_residual_px = 0.5;
   int ransac_iterations = 10;     // paper: 10
   double ransac_threshold_px = 1.0;
   double max_scale_error = 0.02;  // |s - 1| above this: no answer
@@ -74,6 +80,8 @@ class EgoMotionEstimator {
   struct Track {
     std::deque<cv::Point2f> history;  // newest last, at most fb_frames + 1
     int roi = 0;
+    double residual_px = 0;  // running mean residual under the accepted motions
+    int residual_frames = 0;
   };
   void Detect(const cv::Mat& grey, const cv::Mat& unknown);
   Motion2 MotionFromPixels(const cv::Matx23d& previous_from_current) const;

@@ -1,10 +1,143 @@
 #include "core/pipeline/camera_health.h"
 
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <stdexcept>
+
 #include <opencv2/imgproc.hpp>
 
 namespace avm {
 
-std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& images, bool moving) {
+namespace {
+
+double Median(std::vector<float>* v) {
+  if (v->empty()) return 0;
+  auto mid = v->begin() + static_cast<std::ptrdiff_t>(v->size() / 2);
+  std::nth_element(v->begin(), mid, v->end());
+  return *mid;
+}
+
+}  // namespace
+
+LensMonitor::LensMonitor(const std::array<cv::Mat, 4>& used, const Options& options) : options_(options) {
+  for (int c = 0; c < 4; ++c) {
+    if (used[c].empty()) continue;
+    if (used[c].size() != options.grid || used[c].type() != CV_8U) {
+      throw std::invalid_argument("LensMonitor: used cells must be CV_8U at the grid size");
+    }
+    states_[c].used = used[c].clone();
+  }
+}
+
+std::array<double, 4> LensMonitor::Update(const std::array<cv::Mat, 4>& images, double sweep_m) {
+  const bool moving = sweep_m > 0;
+  std::array<double, 4> out{};
+  const cv::Size grid = options_.grid;
+  const cv::Size reduced(grid.width * 8, grid.height * 8);
+  for (int c = 0; c < 4; ++c) {
+    State& s = states_[c];
+    if (s.used.empty() || images[c].empty()) continue;
+    cv::Mat small, grey;
+    cv::resize(images[c], small, reduced, 0, 0, cv::INTER_NEAREST);
+    cv::cvtColor(small, grey, cv::COLOR_BGR2GRAY);
+    cv::Mat last = s.last;
+    s.last = grey;
+    if (!moving || last.empty()) continue;
+    // Per cell: how much the view changed since the last frame, and its texture.
+    cv::Mat diff, change, texture, dx, dy;
+    cv::absdiff(grey, last, diff);
+    diff.convertTo(diff, CV_32F);
+    cv::resize(diff, change, grid, 0, 0, cv::INTER_AREA);
+    const cv::Rect inner(0, 0, reduced.width - 1, reduced.height - 1);
+    cv::absdiff(grey(inner), grey(inner + cv::Point(1, 0)), dx);
+    cv::absdiff(grey(inner), grey(inner + cv::Point(0, 1)), dy);
+    cv::Mat sum;
+    cv::add(dx, dy, sum, cv::noArray(), CV_32F);
+    cv::resize(sum, texture, grid, 0, 0, cv::INTER_AREA);
+    if (s.learnt == 0) {
+      s.usual_change = change.clone();
+      s.usual_texture = texture.clone();
+    }
+    const double a = options_.learn_rate;
+    if (s.learnt < options_.learn_frames) {
+      if (s.learnt > 0) {
+        s.usual_change = (1 - a) * s.usual_change + a * change;
+        s.usual_texture = (1 - a) * s.usual_texture + a * texture;
+      }
+      ++s.learnt;
+      continue;
+    }
+    // Ratios to each cell's usual, for the cells that take part.
+    cv::Mat part = s.used & (s.usual_change >= options_.min_usual_change) & (s.usual_texture > 0);
+    cv::Mat rc, rt;
+    cv::divide(change, s.usual_change, rc);
+    cv::divide(texture, s.usual_texture, rt);
+    std::vector<float> vc, vt;
+    for (int i = 0; i < grid.area(); ++i) {
+      if (!part.data[i]) continue;
+      vc.push_back(reinterpret_cast<const float*>(rc.data)[i]);
+      vt.push_back(reinterpret_cast<const float*>(rt.data)[i]);
+    }
+    const double mc = Median(&vc), mt = Median(&vt);
+    const int used = cv::countNonZero(s.used);
+    auto report = [&] {
+      int cells = 0;
+      for (const Patch& p : s.patches) {
+        if (p.still_m >= options_.still_distance_m) cells += p.area;
+      }
+      return used > 0 ? static_cast<double>(cells) / used : 0.0;
+    };
+    if (static_cast<int>(vc.size()) < 2 * options_.min_cells || mc < options_.min_median_ratio) {
+      // Nothing to say: too little of the view takes part, or all of it changed
+      // less than usual (slower, darker, smoother ground): no cell stands out.
+      // What was found stays as it was.
+      out[c] = report();
+      continue;
+    }
+    cv::Mat still = part & (rc < options_.change_ratio * mc) & (rt < options_.texture_ratio * mt);
+    // The usual is learnt where the view is not still (dirt must not become it).
+    cv::Mat learn = still == 0;
+    cv::Mat blended_change = (1 - a) * s.usual_change + a * change;
+    cv::Mat blended_texture = (1 - a) * s.usual_texture + a * texture;
+    blended_change.copyTo(s.usual_change, learn);
+    blended_texture.copyTo(s.usual_texture, learn);
+    // Patches of still cells (single cells at a patch's rim come and go: close
+    // the mask first). A patch that overlaps one of the last frame and has not
+    // moved from where that one started carries its travel on; anything else
+    // starts again. Dirt stays where it is; the flat side of a parked car
+    // slides through the view as the car drives past.
+    cv::morphologyEx(still, still, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_RECT, {3, 3}));
+    still &= s.used;
+    cv::Mat labels, stats, centroids;
+    const int n = cv::connectedComponentsWithStats(still, labels, stats, centroids, 8, CV_32S);
+    std::vector<Patch> patches;
+    for (int k = 1; k < n; ++k) {
+      Patch p;
+      p.area = stats.at<int>(k, cv::CC_STAT_AREA);
+      if (p.area < options_.min_cells) continue;
+      p.cells = labels == k;
+      const cv::Point2d centroid(centroids.at<double>(k, 0), centroids.at<double>(k, 1));
+      p.anchor = centroid;
+      p.still_m = sweep_m;
+      int best_overlap = 0;
+      for (const Patch& q : s.patches) {
+        const int overlap = cv::countNonZero(p.cells & q.cells);
+        if (overlap > best_overlap && cv::norm(centroid - q.anchor) <= options_.max_drift_cells) {
+          best_overlap = overlap;
+          p.still_m = q.still_m + sweep_m;
+          p.anchor = q.anchor;
+        }
+      }
+      patches.push_back(std::move(p));
+    }
+    s.patches = std::move(patches);
+    out[c] = report();
+  }
+  return out;
+}
+
+std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& images, bool moving, double sweep_m) {
   std::array<CameraHealth, 4> out;
   for (CameraId id : kAllCameras) {
     const cv::Mat& image = images[Index(id)];
@@ -32,6 +165,23 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
       h.usable = true;
     }
     last_[Index(id)] = rows;
+  }
+  if (check_lens_) {
+    std::array<cv::Mat, 4> usable;
+    for (CameraId id : kAllCameras) {
+      if (out[Index(id)].usable) usable[Index(id)] = images[Index(id)];
+    }
+    const std::array<double, 4> obstructed = lens_.Update(usable, moving ? sweep_m : 0.0);
+    for (CameraId id : kAllCameras) {
+      CameraHealth& h = out[Index(id)];
+      h.obstructed_fraction = obstructed[Index(id)];
+      if (h.obstructed_fraction > 0) {
+        char text[96];
+        std::snprintf(text, sizeof text, "view obstructed over %.0f %% of its ground (dirt on the lens?)",
+                      100 * h.obstructed_fraction);
+        h.warning = text;
+      }
+    }
   }
   return out;
 }

@@ -17,18 +17,88 @@ namespace avm {
 struct CameraHealth {
   bool usable = false;
   std::string reason;  // why not: "missing", "shows no image", "frozen"
+  // A usable camera can still be partly blind: the fraction of its ground view
+  // (the image cells the BEV takes from it) that looks obstructed, and why.
+  double obstructed_fraction = 0;
+  std::string warning;
+};
+
+// Dirt on a lens: a patch of the camera's ground view that stops changing, and
+// loses its texture, while the car moves and the rest of the view changes as it
+// usually does. Each cell of a grid over the image (only cells the BEV uses)
+// learns how much its view usually changes from frame to frame and how much
+// texture it shows, while the car moves; a cell whose change and texture both
+// fall far below its own usual (each relative to the camera's median cell, so a
+// slower car, an exposure change or a new ground texture move all cells
+// together and say nothing) is still; a connected patch of `min_cells` or more
+// such cells that stayed in place (its centroid within `max_drift_cells`) while
+// the car travelled `still_distance_m` is reported. Distance and place are what
+// tell dirt from the flat side of a parked car or a large painted area: those
+// also change little and show no texture, but they slide through the view as
+// the car drives by; dirt stays where it is.
+// It needs `learn_frames` moving frames first: dirt already there at start is
+// learnt as the cell's usual and not seen, and a patch of the view that truly
+// moves with the car (a car driving alongside at the same speed) looks the same.
+class LensMonitor {
+ public:
+  struct Options {
+    cv::Size grid{40, 25};             // cells over the image
+    double min_usual_change = 1.0;     // grey levels: cells changing less take no part (featureless, far, blurred)
+    double change_ratio = 0.3;         // still: change below this times the camera's median ratio ...
+    double texture_ratio = 0.5;        // ... and texture below this times the camera's median ratio
+    double min_median_ratio = 0.5;     // the view as a whole must change at least this much of its usual
+    int learn_frames = 5;              // moving frames before any verdict
+    double learn_rate = 0.1;           // of the usual per moving frame
+    double still_distance_m = 6.0;     // travel [m] (plus 2 m per radian turned) a patch must stay still
+    double max_drift_cells = 1.5;      // ... without its centroid leaving where it started by more than this
+    int min_cells = 8;                 // connected still cells that make a report
+  };
+  LensMonitor() = default;
+  // `used`: per CameraId, the cells the BEV takes from the camera (CV_8U at
+  // options.grid; empty: that camera is not checked).
+  LensMonitor(const std::array<cv::Mat, 4>& used, const Options& options);
+  // Per CameraId, the fraction of its used cells found obstructed (0 when
+  // nothing is found or nothing can be said). Images may be empty (skipped).
+  // `sweep_m`: how far the car moved since the last frame (ego-motion; turning
+  // counts 2 m per radian); 0 while it stands.
+  std::array<double, 4> Update(const std::array<cv::Mat, 4>& images, double sweep_m);
+
+ private:
+  struct Patch {
+    cv::Mat cells;        // CV_8U, 255 on the patch
+    int area = 0;
+    cv::Point2d anchor;   // centroid [cells] where it was first seen
+    double still_m = 0;   // travel [m] over which it stayed
+  };
+  struct State {
+    cv::Mat used;                  // CV_8U cells
+    cv::Mat last;                  // CV_8U reduced grey image of the last frame
+    cv::Mat usual_change, usual_texture;  // CV_32F per cell
+    std::vector<Patch> patches;  // of still cells, this frame
+    int learnt = 0;
+  };
+  Options options_;
+  std::array<State, 4> states_;
 };
 
 class CameraMonitor {
  public:
+  CameraMonitor() = default;
+  // With the cells of each image the BEV uses (BevStitcher::ImageCellsUsed at
+  // LensMonitor's grid), dirty lenses are reported too.
+  explicit CameraMonitor(const std::array<cv::Mat, 4>& used_cells, const LensMonitor::Options& lens = {})
+      : lens_(used_cells, lens), check_lens_(true) {}
   // `moving`: the car moved over the last frame (ego-motion), so a camera's
   // view must change; a bit-identical image then means a frozen camera. A
   // standing car with a noise-free camera and a still scene would also repeat
   // itself, harmlessly, so nothing is said then.
-  std::array<CameraHealth, 4> Check(const std::array<cv::Mat, 4>& images, bool moving);
+  // `sweep_m`: as LensMonitor::Update.
+  std::array<CameraHealth, 4> Check(const std::array<cv::Mat, 4>& images, bool moving, double sweep_m = 0);
 
  private:
   std::array<cv::Mat, 4> last_;  // every 8th row of the last image per camera
+  LensMonitor lens_;
+  bool check_lens_ = false;
 };
 
 // Calibration check from the overlaps: where two cameras see the same textured

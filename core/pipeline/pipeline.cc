@@ -1,6 +1,7 @@
 #include "core/pipeline/pipeline.h"
 
 #include <chrono>
+#include <cmath>
 
 namespace avm {
 
@@ -13,12 +14,23 @@ const char* StatusName(StageStatus status) {
   return "?";
 }
 
+namespace {
+
+std::array<cv::Mat, 4> ImageCellsUsed(const BevStitcher& stitcher, cv::Size grid) {
+  std::array<cv::Mat, 4> out;
+  for (CameraId id : kAllCameras) out[Index(id)] = stitcher.ImageCellsUsed(id, grid);
+  return out;
+}
+
+}  // namespace
+
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
     : options_(options),
       stitcher_(rig, bev, options.stitch),
       motion_(bev, options.motion),
       underbody_(bev, stitcher_.body_mask(), options.underbody),
-      obstacles_(rig, bev, options.obstacles) {
+      obstacles_(rig, bev, options.obstacles),
+      monitor_(ImageCellsUsed(stitcher_, options.lens.grid), options.lens) {
   options_.Check();
   if (rig.receiver_coil_m) {
     const Eigen::Vector2d centre(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m));
@@ -36,7 +48,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   }
   const double dt = last_t_s_ ? input.t_s - *last_t_s_ : 0.0;
   last_t_s_ = input.t_s;
-  result.cameras = monitor_.Check(input.images, moving_);
+  result.cameras = monitor_.Check(input.images, moving_, sweep_m_);
   std::array<cv::Mat, 4> images;
   std::array<bool, 4> available{};
   int missing = 0;
@@ -45,6 +57,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
     available[Index(id)] = h.usable;
     if (h.usable) {
       images[Index(id)] = input.images[Index(id)];
+      if (!h.warning.empty()) result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + CameraName(id) + " " + h.warning;
     } else {
       result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + CameraName(id) + " " + h.reason;
       ++missing;
@@ -54,6 +67,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   last_gains_ = result.bev.frame.gains;
   have_gains_ = true;
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
+  if (result.bev.status == StageStatus::kOk && !result.bev.reason.empty()) result.bev.status = StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   result.obstacles = obstacles_.Process(images, result.bev.frame.gains);
   result.calibration = calibration_.Update(result.obstacles);
@@ -95,6 +109,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
     step_motion.dyaw_rad = k * last_step_.dyaw_rad;
   }
   moving_ = std::abs(step_motion.dx_m) + std::abs(step_motion.dy_m) > 0.005 || std::abs(step_motion.dyaw_rad) > 0.002;
+  sweep_m_ = std::hypot(step_motion.dx_m, step_motion.dy_m) + 2.0 * std::abs(step_motion.dyaw_rad);
   Pose6 step;
   step.x_m = step_motion.dx_m;
   step.y_m = step_motion.dy_m;

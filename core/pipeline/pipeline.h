@@ -25,6 +25,7 @@ struct PipelineOptions {
   UnderbodyOptions underbody;
   PadOptions pad;
   NearObstacleOptions obstacles;
+  LensMonitor::Options lens;
   void Check() const {
     stitch.Check();
     motion.Check();
@@ -80,6 +81,7 @@ class Pipeline {
   CameraMonitor monitor_;
   CalibrationMonitor calibration_;
   bool moving_ = false;       // the car moved over the last frame
+  double sweep_m_ = 0;        // how far (turning: 2 m per radian) it moved
   Motion2 last_step_;         // the last motion the stage answered ...
   double last_step_dt_s_ = 0; // ... and the time it spanned
   std::optional<double> last_t_s_;

@@ -83,7 +83,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   nlohmann::json cameras = nlohmann::json::object();
   for (CameraId id : kAllCameras) {
     const CameraHealth& h = r.cameras[Index(id)];
-    cameras[CameraName(id)] = h.usable ? "ok" : h.reason;
+    cameras[CameraName(id)] = !h.usable ? h.reason : h.warning.empty() ? std::string("ok") : h.warning;
   }
   return {{"frame", frame},
           {"t_s", t_s},
