@@ -188,6 +188,9 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   // In kMotionField mode, what the filter removes is what RANSAC rejects.
   const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
   const BevRig truth_body = MakeBevRig(scenario.rig);
+  // The evaluator's own lookups from the true rig (the pipeline's may be wrong on purpose).
+  const BevStitcher truth_stitcher(truth_body, bev, pipeline_options.stitch);
+  const SurfaceHeightTruth height_truth(scenario.rig, truth_stitcher);
   // The pad the evaluator checks: the first object of class charging_pad; the
   // truth verdict uses the scenario rig's coil and the pipeline's tolerances.
   int pad_object = -1;
@@ -309,13 +312,21 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                              {"truth_present", truth.present}, {"truth_distance_m", truth.distance_m},
                              {"truth_x_m", truth.closest_m.x()}, {"truth_y_m", truth.closest_m.y()}, {"error_m", error}});
     }
-    // Per-feature truth for the obstacle filter.
-    for (const TrackedFeature& feature : result.motion.features) {
-      const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
-      if (p.x < 0 || p.y < 0 || p.x >= m.off_ground.cols || p.y >= m.off_ground.rows) continue;
-      const bool on_obstacle = m.off_ground.at<uint8_t>(p) != 0;
-      const bool removed = histogram ? feature.removed_by_filter : !feature.inlier;
-      metrics.AddFilterOutcome(on_obstacle, removed);
+    // Per-feature truth for the obstacle filter: the height of the surface
+    // under each feature, translation and rotation apart.
+    if (!result.motion.features.empty() && motion_eval.is_object()) {
+      std::array<cv::Mat, 4> distances;
+      for (int c = 0; c < 4; ++c) distances[c] = cams[c].distance_m;
+      const cv::Mat heights = height_truth.Heights(distances);
+      const bool rotating = std::abs(motion_eval["truth_dyaw_rad"].get<double>()) >= 0.5 * M_PI / 180;
+      for (const TrackedFeature& feature : result.motion.features) {
+        const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
+        if (p.x < 0 || p.y < 0 || p.x >= heights.cols || p.y >= heights.rows) continue;
+        const float h = heights.at<float>(p);
+        if (!std::isfinite(h)) continue;
+        const bool removed = histogram ? feature.removed_by_filter : !feature.inlier;
+        metrics.AddFilterOutcome(h > 0.05f, removed, rotating);
+      }
     }
     estimate = first_truth * result.odometry_from_vehicle;
     estimate_file << TumLine(t, estimate) << "\n";

@@ -1,6 +1,7 @@
 #include "sim/eval/bev_metrics.h"
 
 #include <cmath>
+#include <limits>
 
 #include <opencv2/imgproc.hpp>
 
@@ -55,6 +56,46 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
     }
   }
   return m;
+}
+
+SurfaceHeightTruth::SurfaceHeightTruth(const Rig& rig, const BevStitcher& stitcher) : stitcher_(stitcher) {
+  for (CameraId id : kAllCameras) {
+    const RigCamera& cam = rig.camera(id);
+    const int w = cam.lens.width, h = cam.lens.height;
+    // The ray's z varies smoothly over the image: unproject every 4th pixel
+    // and interpolate.
+    const int step = 4;
+    cv::Mat coarse(h / step + 2, w / step + 2, CV_32F, cv::Scalar(0));
+    for (int v = 0; v < coarse.rows; ++v) {
+      for (int u = 0; u < coarse.cols; ++u) {
+        const auto ray = cam.lens.Unproject(Eigen::Vector2d(u * step, v * step));
+        coarse.at<float>(v, u) = ray ? static_cast<float>((cam.vehicle_from_camera.linear() * ray->normalized()).z()) : 0.f;
+      }
+    }
+    cv::Mat map_x(h, w, CV_32F), map_y(h, w, CV_32F);
+    for (int v = 0; v < h; ++v) {
+      for (int u = 0; u < w; ++u) {
+        map_x.at<float>(v, u) = static_cast<float>(u) / step;
+        map_y.at<float>(v, u) = static_cast<float>(v) / step;
+      }
+    }
+    cv::remap(coarse, ray_z_[Index(id)], map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    camera_z_m_[Index(id)] = cam.vehicle_from_camera.translation().z();
+  }
+}
+
+cv::Mat SurfaceHeightTruth::Heights(const std::array<cv::Mat, 4>& distance_m) const {
+  const cv::Mat& dominant = stitcher_.dominant_camera();
+  cv::Mat out(dominant.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  for (CameraId id : kAllCameras) {
+    const cv::Mat& d = distance_m[Index(id)];
+    if (d.empty() || d.size() != ray_z_[Index(id)].size()) continue;
+    cv::Mat height = camera_z_m_[Index(id)] + d.mul(ray_z_[Index(id)]);
+    height.setTo(std::numeric_limits<float>::quiet_NaN(), d <= 0);
+    const cv::Mat on_bev = stitcher_.ProjectCamera(id, height, cv::INTER_NEAREST);
+    on_bev.copyTo(out, (dominant == static_cast<int>(Index(id))) & stitcher_.coverage()[Index(id)]);
+  }
+  return out;
 }
 
 UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,

@@ -31,6 +31,23 @@ BevFrameMetrics EvaluateBev(const BevFrame& bev, const TopView& ground, const To
                             const std::array<cv::Mat, 4>& camera_ids, const BevStitcher& stitcher,
                             const BevRig& body, const BevMetricsOptions& options = {});
 
+// Truth height of what each BEV pixel shows: the surface point that the pixel's
+// dominant camera sees on its ray towards that ground point (from the camera's
+// distance buffer), as a height above the ground [m]; NaN where no camera sees
+// the pixel or the ray hits nothing. A feature on an obstacle's foot is at
+// height 0 and moves with the ground; one 10 cm up does not.
+class SurfaceHeightTruth {
+ public:
+  // `stitcher`: lookup tables from the scenario's (true) rig; kept by reference.
+  SurfaceHeightTruth(const Rig& rig, const BevStitcher& stitcher);
+  cv::Mat Heights(const std::array<cv::Mat, 4>& distance_m) const;  // CV_32F at the BEV geometry
+
+ private:
+  const BevStitcher& stitcher_;
+  std::array<cv::Mat, 4> ray_z_;  // per camera pixel: z of the unit ray in the vehicle frame
+  std::array<double, 4> camera_z_m_{};
+};
+
 struct UnderbodyFrameMetrics {
   double filled_fraction = 0;  // of the under-car region
   double psnr_db = -1;         // over filled ground pixels; -1 none

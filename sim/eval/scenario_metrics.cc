@@ -22,9 +22,14 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"motion_answer_fraction", "", "fraction of frames after the first with a motion (ok or degraded)"},
       {"motion_drift_percent", "%", "end-point error of the integrated motion, % of the distance travelled"},
       {"motion_ms", "ms", "median wall time of the motion stage per frame"},
-      {"motion_filter_recall", "", "removed on-obstacle features / all on-obstacle features (the paper's Table II)"},
+      {"motion_filter_recall", "", "removed on-obstacle features / all on-obstacle features (the paper's Table II; on an obstacle: the surface it shows is over 5 cm high)"},
       {"motion_filter_precision", "", "removed on-obstacle features / all removed features"},
+      {"motion_filter_recall_translating", "", "the same over frames turning less than 0.5 deg (the paper's translation case)"},
+      {"motion_filter_precision_translating", "", "the same over frames turning less than 0.5 deg"},
+      {"motion_filter_recall_rotating", "", "the same over frames turning 0.5 deg or more (the paper's rotation case)"},
+      {"motion_filter_precision_rotating", "", "the same over frames turning 0.5 deg or more"},
       {"motion_obstacle_features", "", "tracked features that sat on an obstacle (truth), all frames"},
+      {"motion_removed_features", "", "tracked features the filter removed, all frames"},
       {"underbody_fill_fraction", "", "worst frame after one car length: fraction of the ground under the car observed"},
       {"underbody_psnr_db", "dB", "median frame after one car length: under-car view against the ground-only truth, filled ground pixels"},
       {"underbody_psnr_min_db", "dB", "worst frame after one car length of the same"},
@@ -107,10 +112,11 @@ void ScenarioMetrics::AddMotion(bool answered, bool ok, double trans_error_m, do
   yaw_err_.push_back(yaw_error_rad);
 }
 
-void ScenarioMetrics::AddFilterOutcome(bool on_obstacle, bool removed) {
-  if (on_obstacle && removed) ++removed_on_obstacle_;
-  if (!on_obstacle && removed) ++removed_on_ground_;
-  if (on_obstacle && !removed) ++kept_on_obstacle_;
+void ScenarioMetrics::AddFilterOutcome(bool on_obstacle, bool removed, bool rotating) {
+  FilterCounts& c = filter_[rotating ? 1 : 0];
+  if (on_obstacle && removed) ++c.removed_on_obstacle;
+  if (!on_obstacle && removed) ++c.removed_on_ground;
+  if (on_obstacle && !removed) ++c.kept_on_obstacle;
 }
 
 void ScenarioMetrics::SetDrift(double end_error_m, double distance_m) {
@@ -181,12 +187,22 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
     v["motion_answer_fraction"] = static_cast<double>(trans_err_.size()) / motion_frames_;
     v["motion_ms"] = Median(motion_ms_);
   }
-  const long on_obstacle = removed_on_obstacle_ + kept_on_obstacle_;
-  if (motion_frames_ > 0) v["motion_obstacle_features"] = static_cast<double>(on_obstacle);
-  if (on_obstacle > 0) v["motion_filter_recall"] = static_cast<double>(removed_on_obstacle_) / on_obstacle;
-  if (removed_on_obstacle_ + removed_on_ground_ > 0) {
-    v["motion_filter_precision"] = static_cast<double>(removed_on_obstacle_) / (removed_on_obstacle_ + removed_on_ground_);
+  auto filter_figures = [&](const FilterCounts& c, const std::string& suffix) {
+    const long on_obstacle = c.removed_on_obstacle + c.kept_on_obstacle;
+    const long removed = c.removed_on_obstacle + c.removed_on_ground;
+    if (on_obstacle > 0) v["motion_filter_recall" + suffix] = static_cast<double>(c.removed_on_obstacle) / on_obstacle;
+    if (removed > 0) v["motion_filter_precision" + suffix] = static_cast<double>(c.removed_on_obstacle) / removed;
+  };
+  const FilterCounts all{filter_[0].removed_on_obstacle + filter_[1].removed_on_obstacle,
+                         filter_[0].removed_on_ground + filter_[1].removed_on_ground,
+                         filter_[0].kept_on_obstacle + filter_[1].kept_on_obstacle};
+  if (motion_frames_ > 0) {
+    v["motion_obstacle_features"] = static_cast<double>(all.removed_on_obstacle + all.kept_on_obstacle);
+    v["motion_removed_features"] = static_cast<double>(all.removed_on_obstacle + all.removed_on_ground);
   }
+  filter_figures(all, "");
+  filter_figures(filter_[0], "_translating");
+  filter_figures(filter_[1], "_rotating");
   if (!under_ms_.empty()) v["underbody_ms"] = Median(under_ms_);
   if (!under_fill_.empty()) v["underbody_fill_fraction"] = *std::min_element(under_fill_.begin(), under_fill_.end());
   if (!under_psnr_.empty()) {

@@ -2,6 +2,7 @@
 // Per-scenario metrics: aggregation over frames, thresholds from the scenario's
 // `expect` block, verdicts.
 
+#include <array>
 #include <map>
 #include <optional>
 #include <string>
@@ -40,8 +41,10 @@ class ScenarioMetrics {
   // End-point error of the integrated motion and the distance the truth travelled.
   void SetDrift(double end_error_m, double distance_m);
   // Obstacle filter against per-feature truth: a feature is on an obstacle when
-  // the BEV pixel under it does not show clean ground.
-  void AddFilterOutcome(bool on_obstacle, bool removed);
+  // the surface its BEV pixel shows is more than 5 cm above the ground (a
+  // cone's foot moves with the ground); `rotating`: the frame turned 0.5 deg or
+  // more (the paper's Table II keeps translation and rotation apart).
+  void AddFilterOutcome(bool on_obstacle, bool removed, bool rotating);
   // The under-vehicle view of one frame, with the distance the car has driven
   // so far and its length (fill and fidelity count once it moved one length).
   void AddUnderbody(const UnderbodyFrameMetrics& m, double travelled_m, double car_length_m, double m_per_px, double ms);
@@ -76,7 +79,10 @@ class ScenarioMetrics {
   std::vector<double> pad_ms_;
   std::optional<double> pad_final_centre_m_, pad_final_yaw_rad_;
   bool pad_final_correct_ = false;
-  long removed_on_obstacle_ = 0, removed_on_ground_ = 0, kept_on_obstacle_ = 0;
+  struct FilterCounts {
+    long removed_on_obstacle = 0, removed_on_ground = 0, kept_on_obstacle = 0;
+  };
+  std::array<FilterCounts, 2> filter_;  // translating, rotating
 };
 
 double Median(std::vector<double> values);
