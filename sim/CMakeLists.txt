@@ -24,6 +24,8 @@ add_library(avm_sim
   cli/process_command.cc
   cli/run_command.cc
   cli/generate_command.cc
+  cli/experiment_command.cc
+  experiments/motion_experiments.cc
   eval/bev_metrics.cc
   eval/scenario_metrics.cc
   eval/report.cc

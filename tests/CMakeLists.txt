@@ -54,3 +54,8 @@ set_tests_properties(faults_test PROPERTIES COST 1000)  # the longest single tes
 target_compile_definitions(faults_test PRIVATE AVM_CLI="$<TARGET_FILE:avmbench>")
 add_dependencies(faults_test avmbench)
 avm_test(image_input_test image_input_test.cc)
+avm_test(motion_experiments_test motion_experiments_test.cc)
+# The paper's experiments verb end to end on a short CI-size clip.
+add_test(NAME experiment_smoke
+         COMMAND avmbench experiment all ${AVM_SOURCE_DIR}/scenes/suite/straight_asphalt.json --frames 12
+                 --resolution-scale 0.5 --trials 5 --out ${CMAKE_BINARY_DIR}/experiment_smoke.json)

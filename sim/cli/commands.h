@@ -10,5 +10,6 @@ void RegisterAssetsCommand(CLI::App& app);
 void RegisterProcessCommand(CLI::App& app);
 void RegisterRunCommand(CLI::App& app);
 void RegisterGenerateCommand(CLI::App& app);
+void RegisterExperimentCommand(CLI::App& app);
 
 }  // namespace avm::sim

@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
   avm::sim::RegisterProcessCommand(app);
   avm::sim::RegisterRunCommand(app);
   avm::sim::RegisterGenerateCommand(app);
+  avm::sim::RegisterExperimentCommand(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
