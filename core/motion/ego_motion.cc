@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <stdexcept>
 
@@ -21,6 +22,7 @@ void EgoMotionOptions::Check() const {
   if (klt_window_px < 5 || klt_levels < 0) throw std::invalid_argument("motion klt window must be >= 5, levels >= 0");
   if (min_inliers < 3) throw std::invalid_argument("motion min_inliers must be >= 3");
   if (!(track_residual_px >= 0)) throw std::invalid_argument("motion track_residual_px must be >= 0");
+  if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
 }
 
 EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOptions& options)
@@ -258,6 +260,38 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     const double inlier_ratio = static_cast<double>(r.inliers) / static_cast<double>(cur.size());
     r.status = inlier_ratio >= 0.5 ? StageStatus::kOk : StageStatus::kDegraded;
     if (r.status == StageStatus::kDegraded) r.reason = "inlier ratio " + std::to_string(inlier_ratio);
+    // How well the inliers pin the translation at the car (least squares on
+    // their layout and residuals).
+    {
+      const Eigen::Vector2d origin = bev_.PixelFromVehicle({0, 0});
+      double n = 0, sx = 0, sy = 0;
+      for (size_t k = 0; k < inlier.size(); ++k) {
+        if (!inlier[k]) continue;
+        sx += cur[k].x;
+        sy += cur[k].y;
+        ++n;
+      }
+      const cv::Point2d c(sx / n, sy / n);
+      const cv::Matx23d& m = r.previous_from_current;
+      double spread = 0, residual = 0;
+      for (size_t k = 0; k < inlier.size(); ++k) {
+        if (!inlier[k]) continue;
+        spread += (cur[k].x - c.x) * (cur[k].x - c.x) + (cur[k].y - c.y) * (cur[k].y - c.y);
+        const double ex = m(0, 0) * cur[k].x + m(0, 1) * cur[k].y + m(0, 2) - prev[k].x;
+        const double ey = m(1, 0) * cur[k].x + m(1, 1) * cur[k].y + m(1, 2) - prev[k].y;
+        residual += ex * ex + ey * ey;
+      }
+      const double sigma = std::max(0.05, std::sqrt(residual / (2 * n)));  // per axis [px]
+      const double d2 = (origin.x() - c.x) * (origin.x() - c.x) + (origin.y() - c.y) * (origin.y() - c.y);
+      const double s2 = std::max(spread / n, 1.0);
+      r.predicted_error_mm = 1000 * bev_.m_per_px * sigma * std::sqrt((1 + d2 / s2) / n);
+      if (options_.max_predicted_error_mm > 0 && r.predicted_error_mm > options_.max_predicted_error_mm) {
+        r.status = StageStatus::kDegraded;
+        char text[96];
+        std::snprintf(text, sizeof text, "motion poorly constrained (inliers bunched: +-%.1f mm)", r.predicted_error_mm);
+        r.reason += std::string(r.reason.empty() ? "" : ", ") + text;
+      }
+    }
     // A side whose ROI is mostly unseen (its camera dead, frozen or missing)
     // leaves the motion to one side: yaw rests on a short baseline.
     for (int side = 0; side < 2; ++side) {

@@ -50,6 +50,9 @@ struct EgoMotionOptions {
   double ransac_threshold_px = 1.0;
   double max_scale_error = 0.02;  // |s - 1| above this: no answer
   int min_inliers = 12;           // fewer: unavailable
+  // Above: degraded ("motion poorly constrained"): a per-axis standard error
+  // over half the 3 mm per-frame bar puts the 2-D error likely past it. 0: no check.
+  double max_predicted_error_mm = 1.5;
   void Check() const;
 };
 
@@ -66,6 +69,11 @@ struct EgoMotionResult {
   cv::Matx23d previous_from_current = cv::Matx23d(1, 0, 0, 0, 1, 0);  // BEV px, the paper's [sR | t]
   Motion2 motion;   // pose of the current vehicle in the previous vehicle frame
   int tracked = 0, after_fb = 0, after_filter = 0, inliers = 0;
+  // Standard error of the translation (per axis, at the vehicle origin) that
+  // the inliers' residuals and layout imply [mm]: a few inliers bunched in one
+  // place far from the car constrain the rotation, and so the translation at
+  // the car, poorly. 0 without an answer.
+  double predicted_error_mm = 0;
   std::vector<TrackedFeature> features;
   double ms = 0;
 };

@@ -136,14 +136,17 @@ nlohmann::json Fig11(const std::vector<BevClip>& clips, const EgoMotionOptions& 
   nlohmann::json out = nlohmann::json::array();
   const std::vector<int> iterations = {1, 2, 3, 4, 5, 7, 10, 15, 20, 30, 40, 50};
   std::printf("\nFig. 11: RANSAC iterations against the best inlier count (share of the count at 50), %d trials a frame\n", trials);
-  std::printf("paper: more than 90 %% at 10 iterations\n");
+  std::printf("paper: more than 90 %% at 10 iterations; input: plain KLT pairs that pass the %d-frame forward-backward check\n",
+              options.fb_frames);
   for (const BevClip& clip : clips) {
-    std::printf("%s\n%10s %14s %16s %14s\n", clip.name.c_str(), "iterations", "of 50 [%]", "of truth [%]", "motion [mm]");
+    std::printf("%s\n%10s %14s %16s %16s %18s\n", clip.name.c_str(), "iterations", "of 50 [%]", "of truth [%]",
+                "motion RMS [mm]", "motion median [mm]");
     nlohmann::json rows = nlohmann::json::array();
     for (const RansacRow& r : RunFig11(clip, options, iterations, trials)) {
-      std::printf("%10d %14.1f %16.1f %14.2f\n", r.iterations, 100 * r.share_of_max, 100 * r.share_of_truth, r.trans_rms_mm);
+      std::printf("%10d %14.1f %16.1f %16.2f %18.2f\n", r.iterations, 100 * r.share_of_max, 100 * r.share_of_truth,
+                  r.trans_rms_mm, r.trans_median_mm);
       rows.push_back({{"iterations", r.iterations}, {"share_of_50", r.share_of_max}, {"share_of_truth", r.share_of_truth},
-                      {"trans_rms_mm", r.trans_rms_mm}});
+                      {"trans_rms_mm", r.trans_rms_mm}, {"trans_median_mm", r.trans_median_mm}, {"frames", r.frames}});
     }
     out.push_back({{"scenario", clip.name}, {"rows", rows}});
   }

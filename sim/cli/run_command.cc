@@ -91,7 +91,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
-                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"ms", m.ms}}},
+                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", m.predicted_error_mm}, {"ms", m.ms}}},
           {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
                          {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
                          {"ms", r.underbody.ms}}},

@@ -67,7 +67,7 @@ class ScenarioMetrics {
   std::vector<double> psnr_, shift_, seen_, ms_;
   int ok_ = 0;
   std::vector<double> trans_err_, yaw_err_, motion_ms_;
-  int motion_frames_ = 0, motion_ok_ = 0;
+  int motion_frames_ = 0, motion_ok_ = 0, motion_wrong_ok_ = 0;
   double drift_error_m_ = -1, drift_distance_m_ = 0;
   std::vector<double> under_fill_, under_psnr_, under_shift_, under_ms_;
   std::optional<double> under_psnr_5m_, under_psnr_20m_;

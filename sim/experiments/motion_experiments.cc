@@ -328,6 +328,7 @@ std::vector<RansacRow> RunFig11(const BevClip& clip, const EgoMotionOptions& opt
   const int k = options.fb_frames;
   HistoryTracker tracker(clip, options, k);
   std::vector<double> share_max(iterations.size(), 0), share_truth(iterations.size(), 0), sq_error(iterations.size(), 0);
+  std::vector<std::vector<double>> errors_mm(iterations.size());
   int runs = 0;
   for (int f = 0; f < static_cast<int>(clip.grey.size()); ++f) {
     tracker.Step(f);
@@ -419,6 +420,7 @@ std::vector<RansacRow> RunFig11(const BevClip& clip, const EgoMotionOptions& opt
         const Motion2 model = MotionOf(clip.bev, fa, fb);
         const double e = std::hypot(model.dx_m - truth.dx_m, model.dy_m - truth.dy_m);
         sq_error[r] += e * e;
+        errors_mm[r].push_back(1000 * e);
       }
       ++runs;
     }
@@ -431,6 +433,10 @@ std::vector<RansacRow> RunFig11(const BevClip& clip, const EgoMotionOptions& opt
       row.share_of_max = share_max[r] / runs;
       row.share_of_truth = share_truth[r] / runs;
       row.trans_rms_mm = 1000 * std::sqrt(sq_error[r] / runs);
+      std::vector<double>& e = errors_mm[r];
+      std::nth_element(e.begin(), e.begin() + static_cast<std::ptrdiff_t>(e.size() / 2), e.end());
+      row.trans_median_mm = e[e.size() / 2];
+      row.frames = runs / trials;
     }
     rows.push_back(row);
   }

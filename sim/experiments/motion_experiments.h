@@ -79,6 +79,8 @@ struct RansacRow {
   double share_of_max = 0;        // mean best count / mean best count at max_iterations
   double share_of_truth = 0;      // mean best count / truth inliers
   double trans_rms_mm = 0;        // of the best model, refitted to its inliers, against truth
+  double trans_median_mm = 0;     // the same, median over frames and trials
+  int frames = 0;                 // frames that took part
 };
 std::vector<RansacRow> RunFig11(const BevClip& clip, const EgoMotionOptions& options, const std::vector<int>& iterations,
                                 int trials = 50, uint64_t seed = 1);
