@@ -12,3 +12,6 @@ target_compile_definitions(bench_underbody PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_
 add_executable(bench_obstacles bench_obstacles.cc)
 target_link_libraries(bench_obstacles PRIVATE avm_sim benchmark::benchmark)
 target_compile_definitions(bench_obstacles PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}")
+add_executable(bench_camera_health bench_camera_health.cc)
+target_link_libraries(bench_camera_health PRIVATE avm_sim benchmark::benchmark)
+target_compile_definitions(bench_camera_health PRIVATE AVM_SOURCE_DIR="${AVM_SOURCE_DIR}")

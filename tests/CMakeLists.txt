@@ -60,3 +60,4 @@ avm_test(motion_experiments_test motion_experiments_test.cc)
 add_test(NAME experiment_smoke
          COMMAND avmbench experiment all ${AVM_SOURCE_DIR}/scenes/suite/straight_asphalt.json --frames 12
                  --resolution-scale 0.5 --trials 5 --out ${CMAKE_BINARY_DIR}/experiment_smoke.json)
+avm_test(camera_health_test camera_health_test.cc)

@@ -20,7 +20,20 @@ double Median(std::vector<float>* v) {
 
 }  // namespace
 
+void LensMonitor::Options::Check() const {
+  if (grid.width < 4 || grid.height < 4) throw std::invalid_argument("lens grid must be at least 4 x 4 cells");
+  if (!(change_ratio > 0) || !(texture_ratio > 0) || !(min_median_ratio > 0)) {
+    throw std::invalid_argument("lens change_ratio, texture_ratio and min_median_ratio must be > 0");
+  }
+  if (!(learn_rate > 0 && learn_rate <= 1)) throw std::invalid_argument("lens learn_rate must be in (0, 1]");
+  if (learn_frames < 1 || min_cells < 1) throw std::invalid_argument("lens learn_frames and min_cells must be >= 1");
+  if (!(still_distance_m > 0) || !(max_drift_cells >= 0) || !(min_usual_change >= 0)) {
+    throw std::invalid_argument("lens still_distance_m must be > 0, max_drift_cells and min_usual_change >= 0");
+  }
+}
+
 LensMonitor::LensMonitor(const std::array<cv::Mat, 4>& used, const Options& options) : options_(options) {
+  options_.Check();
   for (int c = 0; c < 4; ++c) {
     if (used[c].empty()) continue;
     if (used[c].size() != options.grid || used[c].type() != CV_8U) {

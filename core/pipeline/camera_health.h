@@ -52,6 +52,7 @@ class LensMonitor {
     double still_distance_m = 6.0;     // travel [m] (plus 2 m per radian turned) a patch must stay still
     double max_drift_cells = 1.5;      // ... without its centroid leaving where it started by more than this
     int min_cells = 8;                 // connected still cells that make a report
+    void Check() const;  // throws std::invalid_argument naming the bad option
   };
   LensMonitor() = default;
   // `used`: per CameraId, the cells the BEV takes from the camera (CV_8U at

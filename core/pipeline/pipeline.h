@@ -32,6 +32,7 @@ struct PipelineOptions {
     underbody.Check();
     pad.Check();
     obstacles.Check();
+    lens.Check();
   }
 };
 

@@ -1,0 +1,69 @@
+// Camera health per frame (dead / frozen check and the lens-dirt monitor), four
+// full-size cameras, one core, on the rendered frames of scenes/suite/
+// parked_both_sides.json (a moving car, parked cars on both sides).
+#include <benchmark/benchmark.h>
+#include <opencv2/core.hpp>
+
+#include "core/birdseye/stitcher.h"
+#include "core/pipeline/camera_health.h"
+#include "sim/render/camera_effects.h"
+#include "sim/render/renderer.h"
+#include "sim/scene/world.h"
+
+namespace {
+
+using namespace avm;
+
+struct Clip {
+  std::array<cv::Mat, 4> used;
+  std::vector<std::array<cv::Mat, 4>> images;
+};
+
+const Clip& Frames() {
+  static const Clip clip = [] {
+    Clip c;
+    const sim::Scenario s = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/suite/parked_both_sides.json");
+    const sim::World world = sim::BuildWorld(s);
+    auto context = sim::CreateOsMesaContext();
+    sim::Renderer renderer(*context, world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+    const sim::CameraEffects effects(s.rig, s.camera_effects, s.seed);
+    const BevStitcher stitcher(MakeBevRig(s.rig), DefaultBev(s.rig));
+    for (CameraId id : kAllCameras) c.used[Index(id)] = stitcher.ImageCellsUsed(id, LensMonitor::Options{}.grid);
+    for (int i = 0; i < 16; ++i) {
+      const auto cams = sim::RenderSensorFrame(renderer, effects, s, i);
+      c.images.push_back({cams[0].bgr, cams[1].bgr, cams[2].bgr, cams[3].bgr});
+    }
+    return c;
+  }();
+  return clip;
+}
+
+// The monitor as the pipeline runs it: moving, 0.2 m a frame.
+void BM_CameraHealth(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Clip& c = Frames();
+  CameraMonitor monitor(c.used);
+  size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(monitor.Check(c.images[i % c.images.size()], true, 0.2));
+    ++i;
+  }
+}
+BENCHMARK(BM_CameraHealth)->Unit(benchmark::kMillisecond)->Iterations(64)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// Without the lens-dirt monitor (dead and frozen checks only), for the ratio.
+void BM_CameraHealthWithoutLens(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Clip& c = Frames();
+  CameraMonitor monitor;
+  size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(monitor.Check(c.images[i % c.images.size()], true, 0.2));
+    ++i;
+  }
+}
+BENCHMARK(BM_CameraHealthWithoutLens)->Unit(benchmark::kMillisecond)->Iterations(64)->Repetitions(5)->ReportAggregatesOnly(true);
+
+}  // namespace
+
+BENCHMARK_MAIN();
