@@ -160,10 +160,12 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
       last_[Index(id)].release();
       continue;
     }
-    // A thumbnail (every pixel averaged into it) shows a dead sensor; every
-    // 8th row kept exactly shows a bit-identical repeat.
-    cv::Mat small;
-    cv::resize(image, small, {80, 50}, 0, 0, cv::INTER_AREA);
+    // A thumbnail shows a dead sensor: every 4th pixel of every 4th row,
+    // averaged 4 x 4 (averaging all pixels cost 1 ms a camera at 1280 x 800);
+    // every 8th row kept exactly shows a bit-identical repeat.
+    cv::Mat sampled, small;
+    cv::resize(image, sampled, {320, 200}, 0, 0, cv::INTER_NEAREST);
+    cv::resize(sampled, small, {80, 50}, 0, 0, cv::INTER_AREA);
     cv::Scalar mean, sd;
     cv::meanStdDev(small, mean, sd);
     const double spread = std::max({sd[0], sd[1], sd[2]});
