@@ -87,5 +87,47 @@ TEST(EgoMotion, FeaturelessGroundHasNoAnswer) {
   }
 }
 
+TEST(EgoMotion, OneSideUnseenIsDegradedButRight) {
+  // The left camera is out: its half of the BEV is unknown. The right ROI
+  // still gives the motion, and the status says it rests on one side.
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const auto frames = Sequence(bev, 0.08, 0.0, 6);
+  cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  unknown(cv::Rect(0, 0, bev.width_px() / 2 - 60, bev.height_px())).setTo(255);  // left of the body
+  EgoMotionEstimator estimator(bev, EgoMotionOptions{});
+  estimator.Process(frames[0], unknown);
+  for (size_t k = 1; k < frames.size(); ++k) {
+    const EgoMotionResult r = estimator.Process(frames[k], unknown);
+    ASSERT_EQ(r.status, StageStatus::kDegraded) << r.reason;
+    EXPECT_NE(r.reason.find("left ROI not seen"), std::string::npos) << r.reason;
+    EXPECT_NEAR(r.motion.dx_m, 0.08, 0.002);
+  }
+}
+
+TEST(EgoMotion, InliersBunchedFarFromTheCarArePoorlyConstrained) {
+  // Ground texture only in a 40 cm patch at the outer edge of the left ROI,
+  // the rest of the view featureless: the translation at the car rests on a
+  // short lever, and the status says so.
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.02);
+  const auto frames = Sequence(bev, 0.06, 0.02, 6);
+  const Eigen::Vector2d a = bev.PixelFromVehicle({1.6, 2.75}), b = bev.PixelFromVehicle({1.2, 2.35});
+  const cv::Rect patch(cv::Point(cvRound(a.x()), cvRound(a.y())), cv::Point(cvRound(b.x()), cvRound(b.y())));
+  cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  EgoMotionOptions options;
+  options.min_inliers = 6;
+  EgoMotionEstimator estimator(bev, options);
+  bool said = false;
+  for (size_t k = 0; k < frames.size(); ++k) {
+    cv::Mat frame(bev.size(), CV_8UC3, cv::Scalar(120, 120, 118));
+    frames[k](patch).copyTo(frame(patch));
+    const EgoMotionResult r = estimator.Process(frame, unknown);
+    if (r.status == StageStatus::kUnavailable) continue;
+    EXPECT_GT(r.predicted_error_mm, 0.0);
+    EXPECT_NE(r.status, StageStatus::kOk) << "frame " << k << ": predicted " << r.predicted_error_mm << " mm";
+    said = said || r.reason.find("poorly constrained") != std::string::npos;
+  }
+  EXPECT_TRUE(said);
+}
+
 }  // namespace
 }  // namespace avm
