@@ -25,19 +25,28 @@ void EgoMotionOptions::Check() const {
   if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
 }
 
+std::array<cv::Rect, 2> MotionRois(const BevGeometry& bev, const EgoMotionOptions& options) {
+  std::array<cv::Rect, 2> out;
+  for (int side = 0; side < 2; ++side) {
+    const double sign = side == 0 ? 1.0 : -1.0;
+    const Eigen::Vector2d a = bev.PixelFromVehicle({options.roi_x_max_m, sign * options.roi_y_outer_m});
+    const Eigen::Vector2d b = bev.PixelFromVehicle({options.roi_x_min_m, sign * options.roi_y_inner_m});
+    out[side] = cv::Rect(cv::Point(static_cast<int>(std::floor(std::min(a.x(), b.x()))), static_cast<int>(std::floor(std::min(a.y(), b.y())))),
+                         cv::Point(static_cast<int>(std::ceil(std::max(a.x(), b.x()))), static_cast<int>(std::ceil(std::max(a.y(), b.y()))))) &
+                cv::Rect(0, 0, bev.width_px(), bev.height_px());
+    if (out[side].area() <= 0) throw std::invalid_argument("motion roi lies outside the BEV");
+  }
+  return out;
+}
+
 EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOptions& options)
     : bev_(bev), options_(options) {
   bev_.Check();
   options_.Check();
   // ROI boxes in pixels (left: +y, right: -y).
+  const std::array<cv::Rect, 2> rois = MotionRois(bev_, options_);
   for (int side = 0; side < 2; ++side) {
-    const double sign = side == 0 ? 1.0 : -1.0;
-    const Eigen::Vector2d a = bev_.PixelFromVehicle({options_.roi_x_max_m, sign * options_.roi_y_outer_m});
-    const Eigen::Vector2d b = bev_.PixelFromVehicle({options_.roi_x_min_m, sign * options_.roi_y_inner_m});
-    cv::Rect r(cv::Point(static_cast<int>(std::floor(std::min(a.x(), b.x()))), static_cast<int>(std::floor(std::min(a.y(), b.y())))),
-               cv::Point(static_cast<int>(std::ceil(std::max(a.x(), b.x()))), static_cast<int>(std::ceil(std::max(a.y(), b.y())))));
-    r &= cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
-    if (r.area() <= 0) throw std::invalid_argument("motion roi lies outside the BEV");
+    const cv::Rect& r = rois[side];
     roi_masks_[side] = cv::Mat(bev_.size(), CV_8U, cv::Scalar(0));
     roi_masks_[side](r).setTo(255);
     work_ = side == 0 ? r : (work_ | r);
@@ -272,7 +281,6 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
         ++n;
       }
       const cv::Point2d c(sx / n, sy / n);
-      const cv::Matx23d& m = r.previous_from_current;
       double spread = 0, residual = 0;
       for (size_t k = 0; k < inlier.size(); ++k) {
         if (!inlier[k]) continue;

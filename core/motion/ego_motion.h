@@ -56,6 +56,10 @@ struct EgoMotionOptions {
   void Check() const;
 };
 
+// The two ROI boxes (left, right) of the options in BEV pixels, clipped to the
+// BEV; throws std::invalid_argument when one lies outside it.
+std::array<cv::Rect, 2> MotionRois(const BevGeometry& bev, const EgoMotionOptions& options);
+
 // One tracked feature of the current frame, for evaluation and reports.
 struct TrackedFeature {
   cv::Point2f current_px, previous_px;  // BEV pixels

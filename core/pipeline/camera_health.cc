@@ -51,9 +51,9 @@ std::array<double, 4> LensMonitor::Update(const std::array<cv::Mat, 4>& images, 
   for (int c = 0; c < 4; ++c) {
     State& s = states_[c];
     if (s.used.empty() || images[c].empty()) continue;
-    cv::Mat small, grey;
-    cv::resize(images[c], small, reduced, 0, 0, cv::INTER_NEAREST);
-    cv::cvtColor(small, grey, cv::COLOR_BGR2GRAY);
+    cv::Mat grey;
+    cv::resize(images[c], s.sampled, reduced, 0, 0, cv::INTER_NEAREST);
+    cv::cvtColor(s.sampled, grey, cv::COLOR_BGR2GRAY);
     cv::Mat last = s.last;
     s.last = grey;
     if (!moving || last.empty()) continue;
@@ -163,13 +163,17 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
     // A thumbnail shows a dead sensor: every 4th pixel of every 4th row,
     // averaged 4 x 4 (averaging all pixels cost 1 ms a camera at 1280 x 800);
     // every 8th row kept exactly shows a bit-identical repeat.
-    cv::Mat sampled, small;
+    cv::Mat& sampled = sampled_[Index(id)];
+    cv::Mat small;
     cv::resize(image, sampled, {320, 200}, 0, 0, cv::INTER_NEAREST);
     cv::resize(sampled, small, {80, 50}, 0, 0, cv::INTER_AREA);
     cv::Scalar mean, sd;
     cv::meanStdDev(small, mean, sd);
     const double spread = std::max({sd[0], sd[1], sd[2]});
-    cv::Mat rows(image.rows / 8, image.cols, image.type());
+    // Into a buffer kept from frame to frame (a fresh 384 kB each time costs
+    // page faults).
+    cv::Mat& rows = spare_[Index(id)];
+    rows.create(image.rows / 8, image.cols, image.type());
     for (int r = 0; r < rows.rows; ++r) image.row(8 * r).copyTo(rows.row(r));
     const cv::Mat& last = last_[Index(id)];
     if (spread < 1.5) {
@@ -179,7 +183,7 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
     } else {
       h.usable = true;
     }
-    last_[Index(id)] = rows;
+    std::swap(last_[Index(id)], rows);
   }
   if (check_lens_) {
     std::array<cv::Mat, 4> usable;

@@ -73,6 +73,7 @@ class LensMonitor {
   };
   struct State {
     cv::Mat used;                  // CV_8U cells
+    cv::Mat sampled;               // CV_8UC3 reduced image (kept from frame to frame)
     cv::Mat last;                  // CV_8U reduced grey image of the last frame
     cv::Mat usual_change, usual_texture;  // CV_32F per cell
     std::vector<Patch> patches;  // of still cells, this frame
@@ -97,7 +98,9 @@ class CameraMonitor {
   std::array<CameraHealth, 4> Check(const std::array<cv::Mat, 4>& images, bool moving, double sweep_m = 0);
 
  private:
-  std::array<cv::Mat, 4> last_;  // every 8th row of the last image per camera
+  std::array<cv::Mat, 4> last_;   // every 8th row of the last image per camera
+  std::array<cv::Mat, 4> spare_;  // the buffer the next frame's rows go into
+  std::array<cv::Mat, 4> sampled_;  // every 4th pixel of every 4th row (kept: no page faults)
   LensMonitor lens_;
   bool check_lens_ = false;
 };
