@@ -190,20 +190,6 @@ cv::Point2f BevClip::TruthPrevious(int f, const cv::Point2f& p) const {
   return ToCv(bev.PixelFromVehicle({c * v.x() - n * v.y() + s.dx_m, n * v.x() + c * v.y() + s.dy_m}));
 }
 
-std::array<cv::Rect, 2> MotionRois(const BevGeometry& bev, const EgoMotionOptions& options) {
-  std::array<cv::Rect, 2> out;
-  for (int side = 0; side < 2; ++side) {
-    const double sign = side == 0 ? 1.0 : -1.0;
-    const Eigen::Vector2d a = bev.PixelFromVehicle({options.roi_x_max_m, sign * options.roi_y_outer_m});
-    const Eigen::Vector2d b = bev.PixelFromVehicle({options.roi_x_min_m, sign * options.roi_y_inner_m});
-    out[side] = cv::Rect(cv::Point(cvFloor(std::min(a.x(), b.x())), cvFloor(std::min(a.y(), b.y()))),
-                         cv::Point(cvCeil(std::max(a.x(), b.x())), cvCeil(std::max(a.y(), b.y())))) &
-                cv::Rect(0, 0, bev.width_px(), bev.height_px());
-    if (out[side].area() <= 0) throw std::invalid_argument("motion roi lies outside the BEV");
-  }
-  return out;
-}
-
 std::vector<DetectorRow> RunTable1(const BevClip& clip, const EgoMotionOptions& options) {
   CheckClip(clip);
   const std::array<cv::Rect, 2> rois = MotionRois(clip.bev, options);

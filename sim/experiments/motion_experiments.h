@@ -30,9 +30,6 @@ struct BevClip {
   cv::Point2f TruthPrevious(int f, const cv::Point2f& p) const;
 };
 
-// The two ROI boxes (left, right) of the ego-motion options, in BEV pixels.
-std::array<cv::Rect, 2> MotionRois(const BevGeometry& bev, const EgoMotionOptions& options);
-
 // Table I: features detected per detection (up to 100 per ROI) and frames a
 // feature is tracked by plain pyramidal KLT (lost when KLT loses it or it leaves
 // the ROI; a new set is detected when 10 or fewer remain, as in the paper).
