@@ -40,6 +40,7 @@ LensMonitor::LensMonitor(const std::array<cv::Mat, 4>& used, const Options& opti
       throw std::invalid_argument("LensMonitor: used cells must be CV_8U at the grid size");
     }
     states_[c].used = used[c].clone();
+    states_[c].used_cells = cv::countNonZero(used[c]);
   }
 }
 
@@ -52,8 +53,12 @@ std::array<double, 4> LensMonitor::Update(const std::array<cv::Mat, 4>& images, 
     State& s = states_[c];
     if (s.used.empty() || images[c].empty()) continue;
     cv::Mat grey;
-    cv::resize(images[c], s.sampled, reduced, 0, 0, cv::INTER_NEAREST);
-    cv::cvtColor(s.sampled, grey, cv::COLOR_BGR2GRAY);
+    if (images[c].size() == reduced) {
+      cv::cvtColor(images[c], grey, cv::COLOR_BGR2GRAY);  // already sampled (CameraMonitor's)
+    } else {
+      cv::resize(images[c], s.sampled, reduced, 0, 0, cv::INTER_NEAREST);
+      cv::cvtColor(s.sampled, grey, cv::COLOR_BGR2GRAY);
+    }
     cv::Mat last = s.last;
     s.last = grey;
     if (!moving || last.empty()) continue;
@@ -93,7 +98,7 @@ std::array<double, 4> LensMonitor::Update(const std::array<cv::Mat, 4>& images, 
       vt.push_back(reinterpret_cast<const float*>(rt.data)[i]);
     }
     const double mc = Median(&vc), mt = Median(&vt);
-    const int used = cv::countNonZero(s.used);
+    const int used = s.used_cells;
     auto report = [&] {
       int cells = 0;
       for (const Patch& p : s.patches) {
@@ -165,7 +170,7 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
     // every 8th row kept exactly shows a bit-identical repeat.
     cv::Mat& sampled = sampled_[Index(id)];
     cv::Mat small;
-    cv::resize(image, sampled, {320, 200}, 0, 0, cv::INTER_NEAREST);
+    cv::resize(image, sampled, LensMonitor::kReduced, 0, 0, cv::INTER_NEAREST);
     cv::resize(sampled, small, {80, 50}, 0, 0, cv::INTER_AREA);
     cv::Scalar mean, sd;
     cv::meanStdDev(small, mean, sd);
@@ -185,10 +190,12 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
     }
     std::swap(last_[Index(id)], rows);
   }
-  if (check_lens_) {
+  {
+    // The dirt check works on the same sample (a monitor without used cells
+    // checks no camera and reports nothing).
     std::array<cv::Mat, 4> usable;
     for (CameraId id : kAllCameras) {
-      if (out[Index(id)].usable) usable[Index(id)] = images[Index(id)];
+      if (out[Index(id)].usable) usable[Index(id)] = sampled_[Index(id)];
     }
     const std::array<double, 4> obstructed = lens_.Update(usable, moving ? sweep_m : 0.0);
     for (CameraId id : kAllCameras) {

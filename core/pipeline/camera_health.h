@@ -54,6 +54,9 @@ class LensMonitor {
     int min_cells = 8;                 // connected still cells that make a report
     void Check() const;  // throws std::invalid_argument naming the bad option
   };
+  // The reduced image the monitor works on at the default grid (8 x 8 samples
+  // a cell); images of this size are used as they are.
+  static inline const cv::Size kReduced{320, 200};
   LensMonitor() = default;
   // `used`: per CameraId, the cells the BEV takes from the camera (CV_8U at
   // options.grid; empty: that camera is not checked).
@@ -73,6 +76,7 @@ class LensMonitor {
   };
   struct State {
     cv::Mat used;                  // CV_8U cells
+    int used_cells = 0;            // its non-zero count
     cv::Mat sampled;               // CV_8UC3 reduced image (kept from frame to frame)
     cv::Mat last;                  // CV_8U reduced grey image of the last frame
     cv::Mat usual_change, usual_texture;  // CV_32F per cell
@@ -89,7 +93,7 @@ class CameraMonitor {
   // With the cells of each image the BEV uses (BevStitcher::ImageCellsUsed at
   // LensMonitor's grid), dirty lenses are reported too.
   explicit CameraMonitor(const std::array<cv::Mat, 4>& used_cells, const LensMonitor::Options& lens = {})
-      : lens_(used_cells, lens), check_lens_(true) {}
+      : lens_(used_cells, lens) {}
   // `moving`: the car moved over the last frame (ego-motion), so a camera's
   // view must change; a bit-identical image then means a frozen camera. A
   // standing car with a noise-free camera and a still scene would also repeat
@@ -100,9 +104,8 @@ class CameraMonitor {
  private:
   std::array<cv::Mat, 4> last_;   // every 8th row of the last image per camera
   std::array<cv::Mat, 4> spare_;  // the buffer the next frame's rows go into
-  std::array<cv::Mat, 4> sampled_;  // every 4th pixel of every 4th row (kept: no page faults)
-  LensMonitor lens_;
-  bool check_lens_ = false;
+  std::array<cv::Mat, 4> sampled_;  // every 4th pixel of every 4th row (LensMonitor::kReduced; kept: no page faults)
+  LensMonitor lens_;  // without used cells: checks nothing
 };
 
 // Calibration check from the overlaps: where two cameras see the same textured
