@@ -57,6 +57,7 @@ EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOp
   work_ = cv::Rect(work_.x - margin, work_.y - margin, work_.width + 2 * margin, work_.height + 2 * margin) &
           cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
   for (auto& m : roi_masks_) m = m(work_).clone();
+  for (int side = 0; side < 2; ++side) roi_rects_[side] = rois[side] - work_.tl();
 }
 
 void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
@@ -303,8 +304,8 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     // A side whose ROI is mostly unseen (its camera dead, frozen or missing)
     // leaves the motion to one side: yaw rests on a short baseline.
     for (int side = 0; side < 2; ++side) {
-      const int seen = cv::countNonZero(roi_masks_[side] & (unknown == 0));
-      if (seen >= cv::countNonZero(roi_masks_[side]) / 2) continue;
+      const int unseen = cv::countNonZero(unknown(roi_rects_[side]));
+      if (roi_rects_[side].area() - unseen >= roi_rects_[side].area() / 2) continue;
       r.status = StageStatus::kDegraded;
       r.reason += std::string(r.reason.empty() ? "" : ", ") + (side == 0 ? "left" : "right") +
                   " ROI not seen: motion from one side only";

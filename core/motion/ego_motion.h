@@ -102,6 +102,7 @@ class EgoMotionEstimator {
   EgoMotionOptions options_;
   cv::Rect work_;                      // the part of the BEV the tracker looks at
   std::array<cv::Mat, 2> roi_masks_;   // in work_ coordinates
+  std::array<cv::Rect, 2> roi_rects_;  // the same boxes, in work_ coordinates
   std::deque<std::vector<cv::Mat>> pyramids_;  // newest last, at most fb_frames + 1
   std::vector<Track> tracks_;
   cv::Matx23d last_current_from_previous_ = cv::Matx23d(1, 0, 0, 0, 1, 0);  // prediction for the next frame
