@@ -170,6 +170,39 @@ class HistoryTracker {
   std::vector<Track> tracks_;
 };
 
+// Whether the similarity w = a z + b (current -> previous) carries z to within
+// `threshold` px of w.
+bool Fits(std::complex<double> a, std::complex<double> b, std::complex<double> z, std::complex<double> w, double threshold) {
+  return std::abs(a * z + b - w) < threshold;
+}
+
+// The least-squares similarity on the pairs that (a, b) fits, in place; left
+// as it is when fewer than two fit.
+void RefitSimilarity(const std::vector<std::complex<double>>& cur, const std::vector<std::complex<double>>& prev,
+                     double threshold, std::complex<double>* a, std::complex<double>* b) {
+  std::complex<double> zm(0, 0), wm(0, 0);
+  int n = 0;
+  for (size_t m = 0; m < cur.size(); ++m) {
+    if (!Fits(*a, *b, cur[m], prev[m], threshold)) continue;
+    zm += cur[m];
+    wm += prev[m];
+    ++n;
+  }
+  if (n < 2) return;
+  zm /= static_cast<double>(n);
+  wm /= static_cast<double>(n);
+  std::complex<double> num(0, 0);
+  double den = 0;
+  for (size_t m = 0; m < cur.size(); ++m) {
+    if (!Fits(*a, *b, cur[m], prev[m], threshold)) continue;
+    num += (prev[m] - wm) * std::conj(cur[m] - zm);
+    den += std::norm(cur[m] - zm);
+  }
+  if (den <= 0) return;
+  *a = num / den;
+  *b = wm - *a * zm;
+}
+
 // The BEV-pixel similarity current -> previous as a vehicle motion.
 Motion2 MotionOf(const BevGeometry& bev, std::complex<double> a, std::complex<double> b) {
   auto apply = [&](const Eigen::Vector2d& p) {
@@ -348,7 +381,7 @@ std::vector<RansacRow> RunFig11(const BevClip& clip, const EgoMotionOptions& opt
       auto inliers_of = [&](std::complex<double> a, std::complex<double> b) {
         int count = 0;
         for (int m = 0; m < n; ++m) {
-          if (std::abs(a * cur[static_cast<size_t>(m)] + b - prev[static_cast<size_t>(m)]) < options.ransac_threshold_px) ++count;
+          if (Fits(a, b, cur[static_cast<size_t>(m)], prev[static_cast<size_t>(m)], options.ransac_threshold_px)) ++count;
         }
         return count;
       };
@@ -378,31 +411,8 @@ std::vector<RansacRow> RunFig11(const BevClip& clip, const EgoMotionOptions& opt
         share_truth[r] += static_cast<double>(best_at[it]) / truth_inliers;
         // The best sample's model refitted (least squares) to its inliers, as
         // the stage does after RANSAC.
-        const std::complex<double> a = a_at[it], b = b_at[it];
-        std::complex<double> zm(0, 0), wm(0, 0);
-        int k_in = 0;
-        for (int m = 0; m < n; ++m) {
-          if (std::abs(a * cur[static_cast<size_t>(m)] + b - prev[static_cast<size_t>(m)]) >= options.ransac_threshold_px) continue;
-          zm += cur[static_cast<size_t>(m)];
-          wm += prev[static_cast<size_t>(m)];
-          ++k_in;
-        }
-        std::complex<double> fa = a, fb = b;
-        if (k_in >= 2) {
-          zm /= static_cast<double>(k_in);
-          wm /= static_cast<double>(k_in);
-          std::complex<double> num(0, 0);
-          double den = 0;
-          for (int m = 0; m < n; ++m) {
-            if (std::abs(a * cur[static_cast<size_t>(m)] + b - prev[static_cast<size_t>(m)]) >= options.ransac_threshold_px) continue;
-            num += (prev[static_cast<size_t>(m)] - wm) * std::conj(cur[static_cast<size_t>(m)] - zm);
-            den += std::norm(cur[static_cast<size_t>(m)] - zm);
-          }
-          if (den > 0) {
-            fa = num / den;
-            fb = wm - fa * zm;
-          }
-        }
+        std::complex<double> fa = a_at[it], fb = b_at[it];
+        RefitSimilarity(cur, prev, options.ransac_threshold_px, &fa, &fb);
         const Motion2 model = MotionOf(clip.bev, fa, fb);
         const double e = std::hypot(model.dx_m - truth.dx_m, model.dy_m - truth.dy_m);
         sq_error[r] += e * e;
