@@ -11,6 +11,12 @@
 namespace avm {
 namespace {
 
+// floor() without a library call (baseline x86-64 has no rounding instruction).
+inline int FloorInt(double x) {
+  const int i = static_cast<int>(x);
+  return i - (i > x);
+}
+
 cv::Matx33d To33(const cv::Matx23d& m) {
   return cv::Matx33d(m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2), 0, 0, 1);
 }
@@ -36,18 +42,14 @@ UnderbodyView::UnderbodyView(const BevGeometry& bev, const cv::Mat& body_mask, c
   crop_ = cv::Rect(region_.x - margin, region_.y - margin, region_.width + 2 * margin, region_.height + 2 * margin) &
           cv::Rect(0, 0, body_.cols, body_.rows);
   record_ = cv::Mat(region_.size(), CV_32S, cv::Scalar(-1));
+  body_region_ = body_(region_).clone();
+  outside_body_region_ = body_region_ == 0;
 }
 
 void UnderbodyView::Reset() {
   sources_.clear();
   record_.setTo(-1);
   odometry_from_current_ = cv::Matx33d::eye();
-}
-
-int UnderbodyView::IndexOf(int serial) const {
-  auto it = std::lower_bound(sources_.begin(), sources_.end(), serial,
-                             [](const Source& s, int v) { return s.serial < v; });
-  return it != sources_.end() && it->serial == serial ? static_cast<int>(it - sources_.begin()) : -1;
 }
 
 void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame) {
@@ -97,22 +99,21 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     const Source* source;
     cv::Matx33d crop_from_current;
   };
-  // Every kept source (at most max_sources + 1), linked once per frame, found by
-  // serial through a one-entry cache (neighbouring pixels share their source).
+  // Every kept source (at most max_sources + 1), linked once per frame.
   std::vector<Link> links;
   links.reserve(sources_.size());
   for (const Source& src : sources_) {
     const cv::Matx33d shift(1, 0, -src.offset.x, 0, 1, -src.offset.y, 0, 0, 1);
     links.push_back(Link{&src, shift * src.odometry_from_frame.inv() * odometry_from_current_});
   }
-  int cached_serial = -1;
-  const Link* cached = nullptr;
+  // By serial from the oldest kept source (serials only grow).
+  const int first_serial = sources_.front().serial;
+  std::vector<const Link*> by_serial(static_cast<size_t>(sources_.back().serial - first_serial + 1), nullptr);
+  for (const Link& l : links) by_serial[static_cast<size_t>(l.source->serial - first_serial)] = &l;
   auto link = [&](int serial) -> const Link* {
-    if (serial == cached_serial) return cached;
-    const int i = IndexOf(serial);
-    cached_serial = serial;
-    cached = i >= 0 ? &links[static_cast<size_t>(i)] : nullptr;
-    return cached;
+    return serial >= first_serial && serial - first_serial < static_cast<int>(by_serial.size())
+               ? by_serial[static_cast<size_t>(serial - first_serial)]
+               : nullptr;
   };
 
   // Samples ground point `p` (current BEV px) from source `serial`; false when
@@ -123,7 +124,7 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     const Source& src = *l->source;
     const cv::Matx33d& m = l->crop_from_current;
     const double sx = m(0, 0) * u + m(0, 1) * v + m(0, 2), sy = m(1, 0) * u + m(1, 1) * v + m(1, 2);
-    const int x0 = static_cast<int>(std::floor(sx)), y0 = static_cast<int>(std::floor(sy));
+    const int x0 = FloorInt(sx), y0 = FloorInt(sy);
     if (x0 < 0 || y0 < 0 || x0 + 1 >= src.bgr.cols || y0 + 1 >= src.bgr.rows) return false;
     const uint8_t* k0 = src.unknown.ptr<uint8_t>(y0) + x0;
     const uint8_t* k1 = src.unknown.ptr<uint8_t>(y0 + 1) + x0;
@@ -158,55 +159,165 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   };
 
   next_record_.create(region_.size(), CV_32S);
-  next_record_.setTo(-1);
   // Which kept sources this frame's pixels use, by position in sources_.
   std::vector<char> referenced(sources_.size(), 0);
   int in_play = 0;
   int filled = 0;
   const cv::Matx33d& pc = previous_from_current;
+  // The general path for one pixel: the source of the nearest previous pixel,
+  // else of its other neighbours, else the last frame. Which frame saw it
+  // last: beside the car, the last frame; under the car, the record of the
+  // nearest previous pixel (almost always right), else of its other neighbours
+  // (near the body's edge, or turning, the nearest pixel's ground may have been
+  // seen in a different frame than this point's), else the last frame (a point
+  // under the edge by less than a pixel, creeping). Returns the source used, -1
+  // for none.
+  auto source_of = [&](int cu, int cv_) {
+    return body_.at<uint8_t>(cv_, cu) ? record_.at<int32_t>(cv_ - region_.y, cu - region_.x) : previous_serial;
+  };
+  auto general_pixel = [&](int u, int v, int first_choice, uint8_t* dst, double* seen) {
+    const double qx = pc(0, 0) * u + pc(0, 1) * v + pc(0, 2);
+    const double qy = pc(1, 0) * u + pc(1, 1) * v + pc(1, 2);
+    const int qx0 = FloorInt(qx), qy0 = FloorInt(qy);
+    if (qx0 < 0 || qy0 < 0 || qx0 + 1 >= body_.cols || qy0 + 1 >= body_.rows) return -1;  // off the BEV
+    if (first_choice >= 0 && sample(first_choice, u, v, dst, seen)) return first_choice;
+    const int others[5] = {source_of(qx0, qy0), source_of(qx0 + 1, qy0), source_of(qx0, qy0 + 1),
+                           source_of(qx0 + 1, qy0 + 1), previous_serial};
+    for (int i = 0; i < 5; ++i) {
+      if (others[i] < 0 || others[i] == first_choice) continue;
+      bool repeat = false;
+      for (int j = 0; j < i; ++j) repeat = repeat || others[j] == others[i];
+      if (!repeat && sample(others[i], u, v, dst, seen)) return others[i];
+    }
+    return -1;
+  };
+  // Each pixel's first choice, the source of its nearest previous pixel: the
+  // record warped through the motion (beside the car and off the record, the
+  // last frame).
+  record_.setTo(previous_serial, outside_body_region_);
+  const cv::Matx23d first_from_region(pc(0, 0), pc(0, 1), pc(0, 0) * region_.x + pc(0, 1) * region_.y + pc(0, 2) - region_.x,
+                                      pc(1, 0), pc(1, 1), pc(1, 0) * region_.x + pc(1, 1) * region_.y + pc(1, 2) - region_.y);
+  cv::warpAffine(record_, first_, first_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
+                 cv::BORDER_CONSTANT, cv::Scalar(previous_serial));
+  // Pixels nothing can fill, as whole images: their four previous neighbours
+  // are under the car and never observed, and the last frame saw none of the
+  // four either. Made when first needed (not while driving on observed ground).
+  bool have_hopeless = false;
+  auto hopeless_map = [&]() -> const cv::Mat& {
+    if (have_hopeless) return hopeless_;
+    have_hopeless = true;
+    const cv::Mat square = cv::Mat::ones(2, 2, CV_8U);  // a pixel and its right, lower neighbours
+    cv::compare(record_, -1, never_, cv::CMP_EQ);       // only under the car: the rest holds the last frame
+    cv::erode(never_, never_, square, cv::Point(0, 0), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+    // Floor of the previous position (nearest of the position half a pixel back).
+    cv::Matx23d floor_from_region = first_from_region;
+    floor_from_region(0, 2) -= 0.5;
+    floor_from_region(1, 2) -= 0.5;
+    cv::warpAffine(never_, hopeless_, floor_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
+                   cv::BORDER_CONSTANT, cv::Scalar(0));
+    const Link* last = link(previous_serial);
+    cv::erode(last->source->unknown, unseen_, square, cv::Point(0, 0), 1, cv::BORDER_CONSTANT, cv::Scalar(255));
+    const cv::Matx33d& m = last->crop_from_current;
+    const cv::Matx23d crop_from_region(m(0, 0), m(0, 1), m(0, 0) * region_.x + m(0, 1) * region_.y + m(0, 2) - 0.5,
+                                       m(1, 0), m(1, 1), m(1, 0) * region_.x + m(1, 1) * region_.y + m(1, 2) - 0.5);
+    cv::warpAffine(unseen_, last_unseen_, crop_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
+                   cv::BORDER_CONSTANT, cv::Scalar(255));
+    hopeless_ &= last_unseen_;
+    return hopeless_;
+  };
+  // Row by row, runs of one first-choice source, sampled with incremental
+  // fixed-point coordinates; a pixel whose four neighbours that source did not
+  // all see takes the general path.
+  std::vector<int> failed;  // columns of a run that take the general path
+  failed.reserve(static_cast<size_t>(region_.width));
   for (int r = 0; r < region_.height; ++r) {
     const int v = region_.y + r;
-    for (int c = 0; c < region_.width; ++c) {
-      const int u = region_.x + c;
-      // Where this ground point was in the previous frame.
-      const double qx = pc(0, 0) * u + pc(0, 1) * v + pc(0, 2);
-      const double qy = pc(1, 0) * u + pc(1, 1) * v + pc(1, 2);
-      const int qx0 = static_cast<int>(std::floor(qx)), qy0 = static_cast<int>(std::floor(qy));
-      if (qx0 < 0 || qy0 < 0 || qx0 + 1 >= body_.cols || qy0 + 1 >= body_.rows) continue;
-      // Which frame saw it last: beside the car, the last frame; under the car,
-      // the record of the nearest previous pixel (almost always right), else of
-      // its other neighbours (near the body's edge, or turning, the nearest
-      // pixel's ground may have been seen in a different frame than this
-      // point's), else the last frame (a point under the edge by less than a
-      // pixel, creeping).
-      const int nu = static_cast<int>(std::lround(qx)), nv = static_cast<int>(std::lround(qy));
-      auto source_of = [&](int cu, int cv_) {
-        return body_.at<uint8_t>(cv_, cu) ? record_.at<int32_t>(cv_ - region_.y, cu - region_.x) : previous_serial;
-      };
-      uint8_t* dst = out.composite.ptr<uint8_t>(v) + 3 * u;
-      double seen = 0;
-      int chosen = source_of(nu, nv);
-      if (chosen < 0 || !sample(chosen, u, v, dst, &seen)) {
-        const int tried = chosen;
-        chosen = -1;
-        int others[5] = {source_of(qx0, qy0), source_of(qx0 + 1, qy0), source_of(qx0, qy0 + 1), source_of(qx0 + 1, qy0 + 1),
-                         previous_serial};
-        for (int i = 0; i < 5 && chosen < 0; ++i) {
-          if (others[i] < 0 || others[i] == tried) continue;
-          bool repeat = false;
-          for (int j = 0; j < i; ++j) repeat = repeat || others[j] == others[i];
-          if (!repeat && sample(others[i], u, v, dst, &seen)) chosen = others[i];
+    const int u_begin = region_.x;
+    const int32_t* first = first_.ptr<int32_t>(r);
+    uint8_t* dst_row = out.composite.ptr<uint8_t>(v) + 3 * u_begin;
+    int32_t* record_row = next_record_.ptr<int32_t>(r);
+    uint8_t* observed_row = out.observed.ptr<uint8_t>(r);
+    float* age_row = out.age_s.ptr<float>(r);
+    std::fill(record_row, record_row + region_.width, -1);
+    for (int c0 = 0; c0 < region_.width;) {
+      const int serial = first[c0];
+      int c1 = c0 + 1;
+      while (c1 < region_.width && first[c1] == serial) ++c1;
+      // The run's pixels its source saw all four neighbours of, in fixed point
+      // (16 fractional bits, stepped along the row); the others take the
+      // general path after the run. Everything the loop reads is local, so the
+      // byte stores do not force reloads.
+      failed.clear();
+      if (const Link* l = serial >= 0 ? link(serial) : nullptr) {
+        const Source& src = *l->source;
+        const cv::Matx33d& m = l->crop_from_current;
+        const uint8_t* const bgr = src.bgr.data;
+        const uint8_t* const unknown = src.unknown.data;
+        const size_t bgr_step = src.bgr.step[0], unknown_step = src.unknown.step[0];
+        const int64_t cols = src.bgr.cols - 1, rows = src.bgr.rows - 1;
+        const float* const t_obs = src.t_obs.empty() ? nullptr : src.t_obs.ptr<float>();
+        const size_t t_obs_step = src.t_obs.empty() ? 0 : src.t_obs.step1();
+        const float run_age = static_cast<float>(t_s - src.t_s);
+        const double u0 = u_begin + c0;
+        int64_t fx = std::llround((m(0, 0) * u0 + m(0, 1) * v + m(0, 2)) * 65536.0);
+        int64_t fy = std::llround((m(1, 0) * u0 + m(1, 1) * v + m(1, 2)) * 65536.0);
+        const int64_t dfx = std::llround(m(0, 0) * 65536.0), dfy = std::llround(m(1, 0) * 65536.0);
+        int done = 0;
+        for (int c = c0; c < c1; ++c, fx += dfx, fy += dfy) {
+          const int64_t x0 = fx >> 16, y0 = fy >> 16;
+          if (x0 < 0 || y0 < 0 || x0 >= cols || y0 >= rows) {
+            failed.push_back(c);
+            continue;
+          }
+          const uint8_t* k0 = unknown + y0 * unknown_step + x0;
+          if (k0[0] | k0[1] | k0[unknown_step] | k0[unknown_step + 1]) {
+            failed.push_back(c);
+            continue;
+          }
+          const int wx = static_cast<int>(fx >> 8) & 255, wy = static_cast<int>(fy >> 8) & 255;
+          const uint8_t* p0 = bgr + y0 * bgr_step + 3 * x0;
+          const uint8_t* p1 = p0 + bgr_step;
+          uint8_t* dst = dst_row + 3 * c;
+          for (int ch = 0; ch < 3; ++ch) {
+            const int top = p0[ch] * (256 - wx) + p0[3 + ch] * wx;
+            const int bottom = p1[ch] * (256 - wx) + p1[3 + ch] * wx;
+            dst[ch] = static_cast<uint8_t>((top * (256 - wy) + bottom * wy + 32768) >> 16);
+          }
+          record_row[c] = serial;
+          observed_row[c] = 255;
+          age_row[c] = t_obs ? static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]) : run_age;
+          ++done;
         }
+        if (done > 0) {
+          char& mark = referenced[static_cast<size_t>(l - links.data())];
+          if (!mark) mark = 1, ++in_play;
+          filled += done;
+        }
+      } else if (serial == -1) {
+        // Never observed at the nearest previous pixel: most such pixels are
+        // deep in ground no frame has seen yet. Leave a pixel unfilled here when
+        // its four previous neighbours are all under the car and never observed
+        // and the last frame saw none of them either; the rest take the general
+        // path.
+        const uint8_t* hopeless = hopeless_map().ptr<uint8_t>(r);
+        for (int c = c0; c < c1; ++c) {
+          if (!hopeless[c]) failed.push_back(c);
+        }
+      } else {
+        for (int c = c0; c < c1; ++c) failed.push_back(c);
       }
-      if (chosen >= 0) {
-        // The last successful sample() looked `chosen` up: `cached` is its link.
-        char& mark = referenced[static_cast<size_t>(cached - links.data())];
+      for (const int c : failed) {
+        double seen = 0;
+        const int chosen = general_pixel(u_begin + c, v, serial, dst_row + 3 * c, &seen);
+        if (chosen < 0) continue;
+        char& mark = referenced[static_cast<size_t>(link(chosen) - links.data())];
         if (!mark) mark = 1, ++in_play;
-        next_record_.at<int32_t>(r, c) = chosen;
-        out.observed.at<uint8_t>(r, c) = 255;
-        out.age_s.at<float>(r, c) = static_cast<float>(t_s - seen);
+        record_row[c] = chosen;
+        observed_row[c] = 255;
+        age_row[c] = static_cast<float>(t_s - seen);
         ++filled;
       }
+      c0 = c1;
     }
   }
   // Pixels no frame has seen stay black (the region was cleared above), never

@@ -60,18 +60,21 @@ class UnderbodyView {
     cv::Mat t_obs;                    // CV_32F observation time per crop pixel; empty: all at t_s
     cv::Point offset;                 // crop origin in BEV px
   };
-  int IndexOf(int serial) const;  // position in sources_, -1 when dropped
   void KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame);
   void Reset();
 
   BevGeometry bev_;
   UnderbodyOptions options_;
   cv::Mat body_;      // footprint mask
+  cv::Mat body_region_;  // the footprint mask over region_
+  cv::Mat outside_body_region_;  // its complement
   cv::Rect region_;   // bounding box of the footprint
   cv::Rect crop_;     // region_ grown by the margin, clipped
   std::deque<Source> sources_;
   cv::Mat record_;    // CV_32S over region_: serial of the source frame, -1 never observed
   cv::Mat next_record_;  // the record being written this frame (swapped with record_)
+  cv::Mat first_;        // CV_32S over region_: each pixel's first-choice source this frame
+  cv::Mat never_, unseen_, last_unseen_, hopeless_;  // per-frame scratch (see Update)
   cv::Matx33d odometry_from_current_ = cv::Matx33d::eye();
   int serial_ = 0;
   bool have_previous_ = false;
