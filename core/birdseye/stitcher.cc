@@ -89,12 +89,41 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     pack_y[c].push_back(reinterpret_cast<const float*>(map_y[c].data)[i]);
     return static_cast<int32_t>(pack_x[c].size()) - 1;
   };
+  auto add_exclusive = [&](int c, int i, int32_t sample) {
+    std::vector<Run>& runs = exclusive_[c];
+    if (!runs.empty() && runs.back().bev + runs.back().length == i && runs.back().sample + runs.back().length == sample) {
+      ++runs.back().length;
+    } else {
+      runs.push_back(Run{i, sample, 1});
+    }
+  };
+  auto add_overlap = [&](int cam_a, int cam_b, int i, int32_t sample_a, int32_t sample_b, uint16_t weight_a) {
+    overlap_weight_.push_back(weight_a);
+    if (!overlaps_.empty()) {
+      OverlapRun& r = overlaps_.back();
+      if (r.cam_a == cam_a && r.cam_b == cam_b && r.bev + r.length == i && r.sample_a + r.length == sample_a &&
+          r.sample_b + r.length == sample_b) {
+        ++r.length;
+        return;
+      }
+    }
+    overlaps_.push_back(OverlapRun{i, sample_a, sample_b, 1, static_cast<int32_t>(overlap_weight_.size()) - 1,
+                                   static_cast<uint8_t>(cam_a), static_cast<uint8_t>(cam_b)});
+  };
+  size_t overlap_count = 0;
   for (int i = 0; i < w * h; ++i) {
     int seen[4], n = 0;
     for (int c = 0; c < 4; ++c) {
       if (coverage_[c].data[i]) seen[n++] = c;
     }
-    if (n == 0) continue;
+    if (n == 0) {
+      if (!unknown_runs_.empty() && unknown_runs_.back().bev + unknown_runs_.back().length == i) {
+        ++unknown_runs_.back().length;
+      } else {
+        unknown_runs_.push_back(Run{i, 0, 1});
+      }
+      continue;
+    }
     unknown_.data[i] = 0;
     // Keep the two cameras that see the pixel best (more than two only at odd rigs).
     std::sort(seen, seen + n, [&](int a, int b) {
@@ -115,17 +144,25 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
       weight_a = 256;
     }
     if (weight_a == 256) {  // one camera: no second sample
-      exclusive_[seen[0]].emplace_back(i, add_sample(seen[0], i));
+      add_exclusive(seen[0], i, add_sample(seen[0], i));
       continue;
     }
-    Overlap o;
-    o.bev_index = i;
-    o.cam_a = static_cast<uint8_t>(seen[0]);
-    o.cam_b = static_cast<uint8_t>(seen[1]);
-    o.sample_a = add_sample(seen[0], i);
-    o.sample_b = add_sample(seen[1], i);
-    o.weight_a = weight_a;
-    overlaps_.push_back(o);
+    const int32_t sample_a = add_sample(seen[0], i), sample_b = add_sample(seen[1], i);
+    add_overlap(seen[0], seen[1], i, sample_a, sample_b, weight_a);
+    if (overlap_count++ % options_.gain_stride == 0) {
+      const bool in_order = seen[0] < seen[1];
+      const int lo = in_order ? seen[0] : seen[1], hi = in_order ? seen[1] : seen[0];
+      auto pair = std::find_if(gain_pairs_.begin(), gain_pairs_.end(),
+                               [&](const GainPair& p) { return p.cam_a == lo && p.cam_b == hi; });
+      if (pair == gain_pairs_.end()) {
+        gain_pairs_.emplace_back();
+        pair = gain_pairs_.end() - 1;
+        pair->cam_a = static_cast<uint8_t>(lo);
+        pair->cam_b = static_cast<uint8_t>(hi);
+      }
+      pair->sample_a.push_back(in_order ? sample_a : sample_b);
+      pair->sample_b.push_back(in_order ? sample_b : sample_a);
+    }
   }
   for (int c = 0; c < 4; ++c) {
     const size_t count = pack_x[c].size();
@@ -152,26 +189,54 @@ void BevStitcher::SolveGains(const std::array<bool, 4>& available, const std::ar
   const double alpha = 1.0 / (options_.gain_sigma_n * options_.gain_sigma_n);
   const double beta = 1.0 / (options_.gain_sigma_g * options_.gain_sigma_g);
   const double agree = options_.gain_agreement_levels;
+  // This frame's samples of the solve, gathered once (3 passes read them).
+  for (const GainPair& p : gain_pairs_) {
+    if (!available[p.cam_a] || !available[p.cam_b]) continue;
+    const size_t n = p.sample_a.size();
+    p.bgr_a.resize(3 * n);
+    p.bgr_b.resize(3 * n);
+    const uint8_t* a = tables_[p.cam_a].samples.data;
+    const uint8_t* b = tables_[p.cam_b].samples.data;
+    for (size_t k = 0; k < n; ++k) {
+      std::memcpy(&p.bgr_a[3 * k], a + 3 * static_cast<size_t>(p.sample_a[k]), 3);
+      std::memcpy(&p.bgr_b[3 * k], b + 3 * static_cast<size_t>(p.sample_b[k]), 3);
+    }
+  }
   for (int pass = prior ? 1 : 0; pass < 3; ++pass) {
     double sum[4][4][3] = {}, count[4][4] = {};
-    for (size_t k = 0; k < overlaps_.size(); k += static_cast<size_t>(options_.gain_stride)) {
-      const Overlap& o = overlaps_[k];
-      if (!available[o.cam_a] || !available[o.cam_b]) continue;
-      const cv::Vec3b a = tables_[o.cam_a].samples.at<cv::Vec3b>(o.sample_a);
-      const cv::Vec3b b = tables_[o.cam_b].samples.at<cv::Vec3b>(o.sample_b);
-      if (pass > 0) {
-        bool ok = true;
-        for (int ch = 0; ch < 3 && ok; ++ch) {
-          ok = std::abs((*gains)[o.cam_a][ch] * a[ch] - (*gains)[o.cam_b][ch] * b[ch]) < agree;
+    for (const GainPair& p : gain_pairs_) {
+      if (!available[p.cam_a] || !available[p.cam_b]) continue;
+      const size_t n = p.sample_a.size();
+      const uint8_t* a = p.bgr_a.data();
+      const uint8_t* b = p.bgr_b.data();
+      int64_t sum_a[3] = {}, sum_b[3] = {}, used = 0;
+      if (pass == 0) {
+        for (size_t k = 0; k < 3 * n; k += 3) {
+          for (int ch = 0; ch < 3; ++ch) sum_a[ch] += a[k + ch], sum_b[ch] += b[k + ch];
         }
-        if (!ok) continue;
+        used = static_cast<int64_t>(n);
+      } else {
+        float ga[3], gb[3];
+        for (int ch = 0; ch < 3; ++ch) {
+          ga[ch] = static_cast<float>((*gains)[p.cam_a][ch]);
+          gb[ch] = static_cast<float>((*gains)[p.cam_b][ch]);
+        }
+        const float agree_f = static_cast<float>(agree);
+        for (size_t k = 0; k < 3 * n; k += 3) {  // branch-free: disagreement is not rare
+          const int ok = (std::abs(ga[0] * a[k] - gb[0] * b[k]) < agree_f) &
+                         (std::abs(ga[1] * a[k + 1] - gb[1] * b[k + 1]) < agree_f) &
+                         (std::abs(ga[2] * a[k + 2] - gb[2] * b[k + 2]) < agree_f);
+          const int mask = -ok;
+          for (int ch = 0; ch < 3; ++ch) sum_a[ch] += a[k + ch] & mask, sum_b[ch] += b[k + ch] & mask;
+          used += ok;
+        }
       }
       for (int ch = 0; ch < 3; ++ch) {
-        sum[o.cam_a][o.cam_b][ch] += a[ch];
-        sum[o.cam_b][o.cam_a][ch] += b[ch];
+        sum[p.cam_a][p.cam_b][ch] += static_cast<double>(sum_a[ch]);
+        sum[p.cam_b][p.cam_a][ch] += static_cast<double>(sum_b[ch]);
       }
-      count[o.cam_a][o.cam_b] += 1;
-      count[o.cam_b][o.cam_a] += 1;
+      count[p.cam_a][p.cam_b] += static_cast<double>(used);
+      count[p.cam_b][p.cam_a] += static_cast<double>(used);
     }
     for (int ch = 0; ch < 3; ++ch) {
       Eigen::Matrix4d m = Eigen::Matrix4d::Zero();
@@ -223,43 +288,59 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
   }
   out->bgr.create(bev_.height_px(), bev_.width_px(), CV_8UC3);
-  out->bgr.setTo(cv::Scalar(options_.unknown_bgr[0], options_.unknown_bgr[1], options_.unknown_bgr[2]), unknown_);
   unknown_.copyTo(out->unknown);
   uint8_t* dst = out->bgr.data;
   const cv::Vec3b unknown_bgr = options_.unknown_bgr;
+  auto fill_unknown = [&](int32_t bev, int32_t length) {
+    for (uint8_t *d = dst + 3 * static_cast<size_t>(bev), *end = d + 3 * static_cast<size_t>(length); d < end; d += 3) {
+      std::memcpy(d, &unknown_bgr[0], 3);
+    }
+  };
+  for (const Run& r : unknown_runs_) fill_unknown(r.bev, r.length);
+  // One camera's gained samples into the BEV.
+  auto copy_gained = [&](int c, int32_t sample, int32_t bev, int32_t length) {
+    const uint8_t(&l)[3][256] = lut[c];
+    const uint8_t* s = tables_[c].samples.data + 3 * static_cast<size_t>(sample);
+    uint8_t* d = dst + 3 * static_cast<size_t>(bev);
+    for (int32_t k = 0; k < 3 * length; k += 3) {
+      d[k] = l[0][s[k]];
+      d[k + 1] = l[1][s[k + 1]];
+      d[k + 2] = l[2][s[k + 2]];
+    }
+  };
   for (int c = 0; c < 4; ++c) {
-    if (!available[c]) {
-      for (const auto& entry : exclusive_[c]) {
-        std::memcpy(dst + 3 * entry.first, &unknown_bgr[0], 3);
-        out->unknown.data[entry.first] = 255;
+    for (const Run& r : exclusive_[c]) {
+      if (available[c]) {
+        copy_gained(c, r.sample, r.bev, r.length);
+      } else {
+        fill_unknown(r.bev, r.length);
+        std::memset(out->unknown.data + r.bev, 255, static_cast<size_t>(r.length));
+      }
+    }
+  }
+  for (const OverlapRun& r : overlaps_) {
+    if (!available[r.cam_a] || !available[r.cam_b]) {
+      if (available[r.cam_a]) {
+        copy_gained(r.cam_a, r.sample_a, r.bev, r.length);
+      } else if (available[r.cam_b]) {
+        copy_gained(r.cam_b, r.sample_b, r.bev, r.length);
+      } else {
+        fill_unknown(r.bev, r.length);
+        std::memset(out->unknown.data + r.bev, 255, static_cast<size_t>(r.length));
       }
       continue;
     }
-    const uint8_t* src = tables_[c].samples.data;
-    for (const auto& [bev_index, sample] : exclusive_[c]) {
-      const uint8_t* s = src + 3 * sample;
-      uint8_t* d = dst + 3 * bev_index;
-      d[0] = lut[c][0][s[0]];
-      d[1] = lut[c][1][s[1]];
-      d[2] = lut[c][2][s[2]];
-    }
-  }
-  for (const Overlap& o : overlaps_) {
-    const uint8_t* a = tables_[o.cam_a].samples.data + 3 * o.sample_a;
-    const uint8_t* b = tables_[o.cam_b].samples.data + 3 * o.sample_b;
-    uint8_t* d = dst + 3 * o.bev_index;
-    int wa = o.weight_a, wb = 256 - o.weight_a;
-    if (!available[o.cam_a] || !available[o.cam_b]) {
-      if (!available[o.cam_a] && !available[o.cam_b]) {
-        std::memcpy(d, &unknown_bgr[0], 3);
-        out->unknown.data[o.bev_index] = 255;
-        continue;
+    const uint8_t(&la)[3][256] = lut[r.cam_a];
+    const uint8_t(&lb)[3][256] = lut[r.cam_b];
+    const uint8_t* a = tables_[r.cam_a].samples.data + 3 * static_cast<size_t>(r.sample_a);
+    const uint8_t* b = tables_[r.cam_b].samples.data + 3 * static_cast<size_t>(r.sample_b);
+    const uint16_t* weight = overlap_weight_.data() + r.weight;
+    uint8_t* d = dst + 3 * static_cast<size_t>(r.bev);
+    for (int32_t k = 0; k < r.length; ++k) {
+      const int wa = weight[k], wb = 256 - wa;
+      for (int ch = 0; ch < 3; ++ch) {
+        d[3 * k + ch] = static_cast<uint8_t>((la[ch][a[3 * k + ch]] * wa + lb[ch][b[3 * k + ch]] * wb + 128) >> 8);
       }
-      wa = available[o.cam_a] ? 256 : 0;
-      wb = 256 - wa;
-    }
-    for (int ch = 0; ch < 3; ++ch) {
-      d[ch] = static_cast<uint8_t>((lut[o.cam_a][ch][a[ch]] * wa + lut[o.cam_b][ch][b[ch]] * wb + 128) >> 8);
     }
   }
 }

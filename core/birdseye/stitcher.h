@@ -86,11 +86,20 @@ class BevStitcher {
     cv::Mat map_xy, map_frac;  // packed fixed-point remap tables (1024 columns)
     mutable cv::Mat samples;   // per-frame remap output, same packing
   };
-  struct Overlap {
-    int32_t bev_index;
+  // Runs of consecutive BEV pixels whose samples are consecutive too.
+  struct Run {
+    int32_t bev, sample, length;
+  };
+  struct OverlapRun {
+    int32_t bev, sample_a, sample_b, length;
+    int32_t weight;  // first entry in overlap_weight_
     uint8_t cam_a, cam_b;
-    int32_t sample_a, sample_b;  // packed sample positions
-    uint16_t weight_a;           // of 256
+  };
+  // The overlap samples the gain solve uses (every gain_stride-th), per camera pair.
+  struct GainPair {
+    uint8_t cam_a = 0, cam_b = 0;  // cam_a < cam_b
+    std::vector<int32_t> sample_a, sample_b;
+    mutable std::vector<uint8_t> bgr_a, bgr_b;  // this frame's samples, 3 bytes each
   };
 
   void SolveGains(const std::array<bool, 4>& available, const std::array<cv::Vec3d, 4>* prior,
@@ -99,8 +108,11 @@ class BevStitcher {
   BevGeometry bev_;
   StitchOptions options_;
   std::array<CameraTable, 4> tables_;
-  std::array<std::vector<std::pair<int32_t, int32_t>>, 4> exclusive_;  // (bev index, sample)
-  std::vector<Overlap> overlaps_;
+  std::array<std::vector<Run>, 4> exclusive_;  // pixels one camera alone covers
+  std::vector<OverlapRun> overlaps_;             // pixels two cameras blend
+  std::vector<uint16_t> overlap_weight_;         // per overlap pixel, cam_a's weight of 256
+  std::vector<GainPair> gain_pairs_;
+  std::vector<Run> unknown_runs_;                // pixels no camera covers (sample unused)
   cv::Mat unknown_;
   cv::Mat dominant_;
   cv::Mat body_;
