@@ -104,6 +104,42 @@ TEST(EgoMotion, OneSideUnseenIsDegradedButRight) {
   }
 }
 
+TEST(EgoMotion, CoveredSidesFallBackToTheGroundAheadAndBehind) {
+  // Both side boxes show featureless flanks (vans alongside, close); the
+  // ground ahead of and behind the car is visible. The side boxes alone give
+  // no answer; with the boxes ahead and behind (filled once a side is
+  // covered) the motion comes back, right, two frames later.
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const auto frames = Sequence(bev, 0.08, 0.01, 8);
+  const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  const Eigen::Vector2d a = bev.PixelFromVehicle({3.5, 3.0}), b = bev.PixelFromVehicle({-0.8, -3.0});
+  const cv::Rect flanks(cv::Point(cvRound(a.x()), cvRound(a.y())), cv::Point(cvRound(b.x()), cvRound(b.y())));
+  for (const bool end_rois : {false, true}) {
+    EgoMotionOptions options;
+    if (!end_rois) options.end_max_corners = 0;
+    EgoMotionEstimator estimator(bev, options);
+    int answered = 0;
+    for (size_t k = 0; k < frames.size(); ++k) {
+      cv::Mat frame = frames[k].clone();
+      frame(flanks).setTo(cv::Scalar(90, 92, 95));
+      const EgoMotionResult r = estimator.Process(frame, unknown);
+      if (!end_rois) {
+        EXPECT_EQ(r.status, StageStatus::kUnavailable) << "frame " << k;
+        continue;
+      }
+      if (k < 2) continue;  // the first frame, then the one that finds the sides covered
+      ASSERT_NE(r.status, StageStatus::kUnavailable) << "frame " << k << ": " << r.reason;
+      EXPECT_NEAR(r.motion.dx_m, 0.08, 0.002) << "frame " << k;
+      EXPECT_NEAR(r.motion.dy_m, 0.0, 0.002) << "frame " << k;
+      EXPECT_NEAR(r.motion.dyaw_rad, 0.01, 0.0005) << "frame " << k;
+      ++answered;
+    }
+    if (end_rois) {
+      EXPECT_EQ(answered, static_cast<int>(frames.size()) - 2);
+    }
+  }
+}
+
 TEST(EgoMotion, InliersBunchedFarFromTheCarArePoorlyConstrained) {
   // Ground texture only in a 40 cm patch at the outer edge of the left ROI,
   // the rest of the view featureless: the translation at the car rests on a

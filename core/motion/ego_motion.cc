@@ -15,6 +15,13 @@ namespace avm {
 
 void EgoMotionOptions::Check() const {
   if (!(roi_x_max_m > roi_x_min_m) || !(roi_y_outer_m > roi_y_inner_m)) throw std::invalid_argument("motion roi is empty");
+  if (end_max_corners < 0 || end_rois_below < 0) {
+    throw std::invalid_argument("motion end_max_corners and end_rois_below must be >= 0");
+  }
+  if (end_max_corners > 0 && (!(roi_ahead_x_max_m > roi_ahead_x_min_m) || !(roi_behind_x_max_m > roi_behind_x_min_m) ||
+                              !(roi_end_half_width_m > 0))) {
+    throw std::invalid_argument("motion ahead / behind roi is empty");
+  }
   if (max_corners < 1 || redetect_at < 0) throw std::invalid_argument("motion max_corners must be >= 1, redetect_at >= 0");
   if (fb_frames < 1) throw std::invalid_argument("motion fb_frames must be >= 1");
   if (!(fb_max_error_px > 0) || !(ransac_threshold_px > 0)) throw std::invalid_argument("motion thresholds must be > 0");
@@ -43,13 +50,28 @@ EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOp
     : bev_(bev), options_(options) {
   bev_.Check();
   options_.Check();
-  // ROI boxes in pixels (left: +y, right: -y).
-  const std::array<cv::Rect, 2> rois = MotionRois(bev_, options_);
-  for (int side = 0; side < 2; ++side) {
-    const cv::Rect& r = rois[side];
-    roi_masks_[side] = cv::Mat(bev_.size(), CV_8U, cv::Scalar(0));
-    roi_masks_[side](r).setTo(255);
-    work_ = side == 0 ? r : (work_ | r);
+  // ROI boxes in pixels (left: +y, right: -y; then ahead, behind).
+  std::vector<cv::Rect> rois;
+  for (const cv::Rect& r : MotionRois(bev_, options_)) rois.push_back(r);
+  if (options_.end_max_corners > 0) {
+    for (const auto& [x_min, x_max] : {std::pair(options_.roi_ahead_x_min_m, options_.roi_ahead_x_max_m),
+                                       std::pair(options_.roi_behind_x_min_m, options_.roi_behind_x_max_m)}) {
+      const Eigen::Vector2d a = bev_.PixelFromVehicle({x_max, options_.roi_end_half_width_m});
+      const Eigen::Vector2d b = bev_.PixelFromVehicle({x_min, -options_.roi_end_half_width_m});
+      const cv::Rect r = cv::Rect(cv::Point(static_cast<int>(std::floor(std::min(a.x(), b.x()))),
+                                            static_cast<int>(std::floor(std::min(a.y(), b.y())))),
+                                  cv::Point(static_cast<int>(std::ceil(std::max(a.x(), b.x()))),
+                                            static_cast<int>(std::ceil(std::max(a.y(), b.y()))))) &
+                         cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
+      if (r.area() <= 0) throw std::invalid_argument("motion ahead / behind roi lies outside the BEV");
+      rois.push_back(r);
+    }
+  }
+  for (size_t i = 0; i < rois.size(); ++i) {
+    cv::Mat mask(bev_.size(), CV_8U, cv::Scalar(0));
+    mask(rois[i]).setTo(255);
+    roi_masks_.push_back(mask);
+    work_ = i == 0 ? rois[i] : (work_ | rois[i]);
   }
   // Track inside the ROIs' bounding box plus room for the KLT window at the top
   // pyramid level: no need to build pyramids of the whole BEV.
@@ -57,14 +79,16 @@ EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOp
   work_ = cv::Rect(work_.x - margin, work_.y - margin, work_.width + 2 * margin, work_.height + 2 * margin) &
           cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
   for (auto& m : roi_masks_) m = m(work_).clone();
-  for (int side = 0; side < 2; ++side) roi_rects_[side] = rois[side] - work_.tl();
+  for (const cv::Rect& r : rois) roi_rects_.push_back(r - work_.tl());
 }
 
 void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
-  int count[2] = {0, 0};
-  for (const Track& t : tracks_) ++count[t.roi];
-  for (int side = 0; side < 2; ++side) {
-    if (count[side] > options_.redetect_at) continue;
+  std::vector<int> count(roi_rects_.size(), 0);
+  for (const Track& t : tracks_) ++count[static_cast<size_t>(t.roi)];
+  for (int side = 0; side < static_cast<int>(roi_rects_.size()); ++side) {
+    if (side >= 2 && !want_end_rois_) continue;
+    const int most = side < 2 ? options_.max_corners : options_.end_max_corners;
+    if (count[side] > most * options_.redetect_at / options_.max_corners) continue;
     // Keep the survivors, top the ROI up to max_corners away from them. Only
     // around the ROI (corner strengths need 3 px beyond it): the same corners as
     // over the whole image, at a fraction of the cost.
@@ -75,7 +99,7 @@ void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
       if (t.roi == side) cv::circle(mask, t.history.back() - origin, static_cast<int>(options_.corner_min_distance_px), 0, -1);
     }
     std::vector<cv::Point2f> corners;
-    cv::goodFeaturesToTrack(grey(area), corners, options_.max_corners - count[side], options_.corner_quality,
+    cv::goodFeaturesToTrack(grey(area), corners, most - count[side], options_.corner_quality,
                             options_.corner_min_distance_px, mask, 5);
     for (const cv::Point2f& c : corners) tracks_.push_back({{c + origin}, side});
   }
@@ -111,8 +135,10 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   std::vector<cv::Mat> pyramid;
   const cv::Size window(options_.klt_window_px, options_.klt_window_px);
   cv::buildOpticalFlowPyramid(grey, pyramid, window, options_.klt_levels);
+  bool side_covered = true;  // unless an answer shows both side boxes hold
   auto finish = [&](EgoMotionResult& out) {
     if (out.status == StageStatus::kUnavailable) have_prediction_ = false;
+    want_end_rois_ = side_covered && !pyramids_.empty();
     pyramids_.push_back(pyramid);
     while (static_cast<int>(pyramids_.size()) > options_.fb_frames + 1) pyramids_.pop_front();
     Detect(grey, unknown);
@@ -239,12 +265,16 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     finish(r);
     return r;
   }
+  int side_inliers[2] = {0, 0};
   for (size_t k = 0; k < inlier.size(); ++k) {
     if (inlier[k]) {
       ++r.inliers;
       r.features[index[k]].inlier = true;
+      const int roi = kept[index[k]].roi;
+      if (roi < 2) ++side_inliers[roi];
     }
   }
+  side_covered = std::min(side_inliers[0], side_inliers[1]) < options_.end_rois_below;
   const double scale = std::hypot(a.at<double>(0, 0), a.at<double>(1, 0));
   if (r.inliers < options_.min_inliers) {
     r.reason = "too few inliers (" + std::to_string(r.inliers) + ")";

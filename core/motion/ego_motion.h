@@ -1,6 +1,7 @@
 #pragma once
 // Ego-motion from the bird's-eye view (downward-view paper, sections IV-VI):
-// Shi-Tomasi corners in side ROIs, pyramidal KLT, a forward-backward check over
+// Shi-Tomasi corners in side ROIs (and, past the paper, two more ahead of and
+// behind the car), pyramidal KLT, a forward-backward check over
 // k frames, obstacle filtering, and a RANSAC similarity from current to previous.
 
 #include <array>
@@ -27,6 +28,18 @@ struct EgoMotionOptions {
   // seams (the paper uses only the side boxes: features there live longest).
   double roi_x_min_m = -0.6, roi_x_max_m = 3.3;
   double roi_y_inner_m = 1.05, roi_y_outer_m = 2.8;  // |y| range of the left and right boxes
+  // Past the paper: two more boxes, ahead of and behind the car (|y| up to
+  // roi_end_half_width_m), filled with up to end_max_corners each only while a
+  // side box is covered (the last answer had fewer than end_rois_below inliers
+  // from it, or there was no answer): where parked cars or passing traffic
+  // cover a side the ground in the driving path is usually clear, and the
+  // longer baseline pins the yaw. On open ground the side boxes alone track
+  // straight driving better at full size. 0 corners: off.
+  double roi_ahead_x_min_m = 4.0, roi_ahead_x_max_m = 5.5;
+  double roi_behind_x_min_m = -2.8, roi_behind_x_max_m = -1.3;
+  double roi_end_half_width_m = 0.8;
+  int end_max_corners = 50;
+  int end_rois_below = 30;
   int max_corners = 100;          // per ROI (paper: 100)
   double corner_quality = 0.01;   // Shi-Tomasi quality level
   double corner_min_distance_px = 8;
@@ -101,12 +114,14 @@ class EgoMotionEstimator {
   BevGeometry bev_;
   EgoMotionOptions options_;
   cv::Rect work_;                      // the part of the BEV the tracker looks at
-  std::array<cv::Mat, 2> roi_masks_;   // in work_ coordinates
-  std::array<cv::Rect, 2> roi_rects_;  // the same boxes, in work_ coordinates
+  // Left, right, then (when on) ahead and behind.
+  std::vector<cv::Mat> roi_masks_;   // in work_ coordinates
+  std::vector<cv::Rect> roi_rects_;  // the same boxes, in work_ coordinates
   std::deque<std::vector<cv::Mat>> pyramids_;  // newest last, at most fb_frames + 1
   std::vector<Track> tracks_;
   cv::Matx23d last_current_from_previous_ = cv::Matx23d(1, 0, 0, 0, 1, 0);  // prediction for the next frame
   bool have_prediction_ = false;
+  bool want_end_rois_ = false;  // a side box was covered in the last frame
 };
 
 }  // namespace avm
