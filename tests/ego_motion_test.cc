@@ -106,9 +106,10 @@ TEST(EgoMotion, OneSideUnseenIsDegradedButRight) {
 
 TEST(EgoMotion, CoveredSidesFallBackToTheGroundAheadAndBehind) {
   // Both side boxes show featureless flanks (vans alongside, close); the
-  // ground ahead of and behind the car is visible. The side boxes alone give
-  // no answer; with the boxes ahead and behind (filled once a side is
-  // covered) the motion comes back, right, two frames later.
+  // ground ahead of and behind the car is visible. The side boxes alone (the
+  // default) give no answer; with the boxes ahead and behind switched on
+  // (filled once a side is covered) the motion comes back, right, two frames
+  // later.
   const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
   const auto frames = Sequence(bev, 0.08, 0.01, 8);
   const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
@@ -116,7 +117,7 @@ TEST(EgoMotion, CoveredSidesFallBackToTheGroundAheadAndBehind) {
   const cv::Rect flanks(cv::Point(cvRound(a.x()), cvRound(a.y())), cv::Point(cvRound(b.x()), cvRound(b.y())));
   for (const bool end_rois : {false, true}) {
     EgoMotionOptions options;
-    if (!end_rois) options.end_max_corners = 0;
+    options.end_max_corners = end_rois ? 50 : 0;
     EgoMotionEstimator estimator(bev, options);
     int answered = 0;
     for (size_t k = 0; k < frames.size(); ++k) {

@@ -28,17 +28,19 @@ struct EgoMotionOptions {
   // seams (the paper uses only the side boxes: features there live longest).
   double roi_x_min_m = -0.6, roi_x_max_m = 3.3;
   double roi_y_inner_m = 1.05, roi_y_outer_m = 2.8;  // |y| range of the left and right boxes
-  // Past the paper: two more boxes, ahead of and behind the car (|y| up to
-  // roi_end_half_width_m), filled with up to end_max_corners each only while a
-  // side box is covered (the last answer had fewer than end_rois_below inliers
-  // from it, or there was no answer): where parked cars or passing traffic
-  // cover a side the ground in the driving path is usually clear, and the
-  // longer baseline pins the yaw. On open ground the side boxes alone track
-  // straight driving better at full size. 0 corners: off.
+  // Past the paper, off by default: two more boxes, ahead of and behind the car
+  // (|y| up to roi_end_half_width_m), filled with up to end_max_corners each
+  // only while a side box is covered (the last answer had fewer than
+  // end_rois_below inliers from it, or there was no answer). Where parked cars
+  // or passing traffic cover a side the ground in the driving path is usually
+  // clear and the longer baseline pins the yaw (the tight turn past parked
+  // cars: 3.7 -> 2.0 mm RMS at CI size); but a charging pad in the path moves
+  // with parallax and the ground ahead is seen obliquely, which cost the pad
+  // scenes their alignment (pad_reverse 1.1 -> 11.6 mm) at full size. 50: on.
   double roi_ahead_x_min_m = 4.0, roi_ahead_x_max_m = 5.5;
   double roi_behind_x_min_m = -2.8, roi_behind_x_max_m = -1.3;
   double roi_end_half_width_m = 0.8;
-  int end_max_corners = 50;
+  int end_max_corners = 0;
   int end_rois_below = 30;
   int max_corners = 100;          // per ROI (paper: 100)
   double corner_quality = 0.01;   // Shi-Tomasi quality level

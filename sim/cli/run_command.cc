@@ -34,6 +34,7 @@ struct RunArgs {
   int frames = -1;
   double resolution_scale = 0;  // > 0: overrides the scenario's render.resolution_scale
   std::string motion_filter = "motion-field";
+  bool motion_end_rois = false;
   bool save_bev = false;
 };
 
@@ -184,6 +185,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   PipelineOptions pipeline_options;
   if (args.motion_filter == "histogram") pipeline_options.motion.filter = ObstacleFilter::kHistogram;
   else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
+  if (args.motion_end_rois) pipeline_options.motion.end_max_corners = 50;
   Pipeline pipeline(bev_rig, bev, pipeline_options);
   // In kMotionField mode, what the filter removes is what RANSAC rejects.
   const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
@@ -528,6 +530,8 @@ void RegisterRunCommand(CLI::App& app) {
       ->check(CLI::Range(0.05, 4.0));
   cmd->add_option("--motion-filter", args->motion_filter, "Ego-motion obstacle filter: motion-field or histogram (the paper's)")
       ->capture_default_str();
+  cmd->add_flag("--motion-end-rois", args->motion_end_rois,
+               "Ego-motion: also track boxes ahead of and behind the car while a side box is covered");
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
   cmd->callback([args] {
     const int rc = RunAll(*args);
