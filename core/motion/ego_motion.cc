@@ -185,7 +185,8 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   // (or as far back as the track goes), starting there: a correct track
   // converges at once, a wrong or drifted one moves off and fails the check.
   // One backward pass instead of the paper's k chained ones (the experiments
-  // keep the paper's chain); the same errors show, at a third of the cost.
+  // keep the paper's chain): wrong tracks still fail, fewer good ones are lost
+  // to the chain's own errors (README: ego-motion), at a third of the cost.
   std::vector<bool> fb_ok(alive.size(), true);
   const int frames_back = std::min<int>(options_.fb_frames, static_cast<int>(pyramids_.size()));
   for (int depth = frames_back; depth >= 1; --depth) {
