@@ -297,6 +297,11 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
   };
   for (const Run& r : unknown_runs_) fill_unknown(r.bev, r.length);
+  // Pixels of an unavailable camera: unknown in both images.
+  auto mark_unknown = [&](int32_t bev, int32_t length) {
+    fill_unknown(bev, length);
+    std::memset(out->unknown.data + bev, 255, static_cast<size_t>(length));
+  };
   // One camera's gained samples into the BEV.
   auto copy_gained = [&](int c, int32_t sample, int32_t bev, int32_t length) {
     const uint8_t(&l)[3][256] = lut[c];
@@ -313,8 +318,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
       if (available[c]) {
         copy_gained(c, r.sample, r.bev, r.length);
       } else {
-        fill_unknown(r.bev, r.length);
-        std::memset(out->unknown.data + r.bev, 255, static_cast<size_t>(r.length));
+        mark_unknown(r.bev, r.length);
       }
     }
   }
@@ -325,8 +329,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
       } else if (available[r.cam_b]) {
         copy_gained(r.cam_b, r.sample_b, r.bev, r.length);
       } else {
-        fill_unknown(r.bev, r.length);
-        std::memset(out->unknown.data + r.bev, 255, static_cast<size_t>(r.length));
+        mark_unknown(r.bev, r.length);
       }
       continue;
     }

@@ -32,16 +32,29 @@ void EgoMotionOptions::Check() const {
   if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
 }
 
+namespace {
+
+// The box x_min..x_max, y_a..y_b in the vehicle frame as BEV pixels, clipped to
+// the BEV; throws std::invalid_argument naming `what` when nothing is left.
+cv::Rect BoxInPixels(const BevGeometry& bev, double x_min, double x_max, double y_a, double y_b, const char* what) {
+  const Eigen::Vector2d a = bev.PixelFromVehicle({x_max, y_a});
+  const Eigen::Vector2d b = bev.PixelFromVehicle({x_min, y_b});
+  const cv::Rect r =
+      cv::Rect(cv::Point(static_cast<int>(std::floor(std::min(a.x(), b.x()))), static_cast<int>(std::floor(std::min(a.y(), b.y())))),
+               cv::Point(static_cast<int>(std::ceil(std::max(a.x(), b.x()))), static_cast<int>(std::ceil(std::max(a.y(), b.y()))))) &
+      cv::Rect(0, 0, bev.width_px(), bev.height_px());
+  if (r.area() <= 0) throw std::invalid_argument(std::string(what) + " lies outside the BEV");
+  return r;
+}
+
+}  // namespace
+
 std::array<cv::Rect, 2> MotionRois(const BevGeometry& bev, const EgoMotionOptions& options) {
   std::array<cv::Rect, 2> out;
   for (int side = 0; side < 2; ++side) {
     const double sign = side == 0 ? 1.0 : -1.0;
-    const Eigen::Vector2d a = bev.PixelFromVehicle({options.roi_x_max_m, sign * options.roi_y_outer_m});
-    const Eigen::Vector2d b = bev.PixelFromVehicle({options.roi_x_min_m, sign * options.roi_y_inner_m});
-    out[side] = cv::Rect(cv::Point(static_cast<int>(std::floor(std::min(a.x(), b.x()))), static_cast<int>(std::floor(std::min(a.y(), b.y())))),
-                         cv::Point(static_cast<int>(std::ceil(std::max(a.x(), b.x()))), static_cast<int>(std::ceil(std::max(a.y(), b.y()))))) &
-                cv::Rect(0, 0, bev.width_px(), bev.height_px());
-    if (out[side].area() <= 0) throw std::invalid_argument("motion roi lies outside the BEV");
+    out[side] = BoxInPixels(bev, options.roi_x_min_m, options.roi_x_max_m, sign * options.roi_y_outer_m,
+                            sign * options.roi_y_inner_m, "motion roi");
   }
   return out;
 }
@@ -54,18 +67,9 @@ EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOp
   std::vector<cv::Rect> rois;
   for (const cv::Rect& r : MotionRois(bev_, options_)) rois.push_back(r);
   if (options_.end_max_corners > 0) {
-    for (const auto& [x_min, x_max] : {std::pair(options_.roi_ahead_x_min_m, options_.roi_ahead_x_max_m),
-                                       std::pair(options_.roi_behind_x_min_m, options_.roi_behind_x_max_m)}) {
-      const Eigen::Vector2d a = bev_.PixelFromVehicle({x_max, options_.roi_end_half_width_m});
-      const Eigen::Vector2d b = bev_.PixelFromVehicle({x_min, -options_.roi_end_half_width_m});
-      const cv::Rect r = cv::Rect(cv::Point(static_cast<int>(std::floor(std::min(a.x(), b.x()))),
-                                            static_cast<int>(std::floor(std::min(a.y(), b.y())))),
-                                  cv::Point(static_cast<int>(std::ceil(std::max(a.x(), b.x()))),
-                                            static_cast<int>(std::ceil(std::max(a.y(), b.y()))))) &
-                         cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
-      if (r.area() <= 0) throw std::invalid_argument("motion ahead / behind roi lies outside the BEV");
-      rois.push_back(r);
-    }
+    const double w = options_.roi_end_half_width_m;
+    rois.push_back(BoxInPixels(bev_, options_.roi_ahead_x_min_m, options_.roi_ahead_x_max_m, w, -w, "motion ahead roi"));
+    rois.push_back(BoxInPixels(bev_, options_.roi_behind_x_min_m, options_.roi_behind_x_max_m, w, -w, "motion behind roi"));
   }
   for (size_t i = 0; i < rois.size(); ++i) {
     cv::Mat mask(bev_.size(), CV_8U, cv::Scalar(0));

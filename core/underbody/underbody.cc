@@ -162,6 +162,10 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   // Which kept sources this frame's pixels use, by position in sources_.
   std::vector<char> referenced(sources_.size(), 0);
   int in_play = 0;
+  auto mark_referenced = [&](const Link* l) {
+    char& mark = referenced[static_cast<size_t>(l - links.data())];
+    if (!mark) mark = 1, ++in_play;
+  };
   int filled = 0;
   const cv::Matx33d& pc = previous_from_current;
   // The general path for one pixel: the source of the nearest previous pixel,
@@ -289,8 +293,7 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
           ++done;
         }
         if (done > 0) {
-          char& mark = referenced[static_cast<size_t>(l - links.data())];
-          if (!mark) mark = 1, ++in_play;
+          mark_referenced(l);
           filled += done;
         }
       } else if (serial == -1) {
@@ -310,8 +313,7 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         double seen = 0;
         const int chosen = general_pixel(u_begin + c, v, serial, dst_row + 3 * c, &seen);
         if (chosen < 0) continue;
-        char& mark = referenced[static_cast<size_t>(link(chosen) - links.data())];
-        if (!mark) mark = 1, ++in_play;
+        mark_referenced(link(chosen));
         record_row[c] = chosen;
         observed_row[c] = 255;
         age_row[c] = static_cast<float>(t_s - seen);
