@@ -63,10 +63,12 @@ TEST(NearObstacles, ConeAtTheFrontLeftCornerIsPresentAndLocated) {
 }
 
 // KNOWN MISS (issue 8, localisation within max(1 %, 3 cm)): the cone's base
-// plate (0.38 m square) reaches 0.19 m towards the car, so its nearest point is
-// 0.37 m from the corner; the detector reports 0.73 m. Both views show the
-// cone near its foot (they agree there); the nearest disagreement lies farther
-// out. Enable when the closest point is found from the foot of the difference.
+// plate (0.38 m square, 3 cm high) reaches 0.19 m towards the car, so its
+// nearest point is 0.37 m from the corner. The height layers find the cone
+// where its surface has structure (the white band, the outline against the
+// asphalt where a 3 x 3 patch of both views agrees): 0.42 m here (0.73 m from
+// the nearest disagreement of the ground views before the layers). The plate
+// is below the lowest layer, and the cone's body starts 3 cm inside it.
 TEST(NearObstacles, DISABLED_ConeLocatedWithinTheBar) {
   const double front = 3.65, half_w = 0.925;
   const Views v = Render("cone_loc", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
@@ -118,14 +120,50 @@ TEST(NearObstacles, StopLineSeenSharpAndBlurredStaysAbsent) {
   }
 }
 
-// KNOWN MISS (issue 8 lists the charging pad among the negatives): the pad's
-// top is 4.5 cm above the ground, so its edges shift between the two views by
-// a pixel or two and 462 px survive the 3 x 3 opening at 2 cm/px.
-TEST(NearObstacles, DISABLED_ChargingPadStaysAbsent) {
+// The pad's top is 4.5 cm above the ground, so its edges shift between the two
+// ground views by a cell or two (462 px survive the 3 x 3 opening at 2 cm/px);
+// nothing of it stands at the lowest layer, 9 cm. (Over the whole
+// nod_charging_pad clip it is still said present in some frames.)
+TEST(NearObstacles, ChargingPadStaysAbsent) {
   const Views v = Render("pad", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                                   {"pose", {{"x_m", -1.3}, {"y_m", 0.925 + 0.5}}}}});
   NearObstacleDetector detector(v.rig, v.bev);
   EXPECT_FALSE(detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kRearLeft)].present);
+}
+
+// The same cameras without their 3-D, as a ground homography calibration is.
+class GroundOnly final : public GroundProjector {
+ public:
+  explicit GroundOnly(std::shared_ptr<const GroundProjector> inner) : inner_(std::move(inner)) {}
+  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override { return inner_->PixelOfGround(g); }
+  cv::Size image_size() const override { return inner_->image_size(); }
+
+ private:
+  std::shared_ptr<const GroundProjector> inner_;
+};
+
+// Without 3-D there are no height layers: the difference of the two ground
+// views decides, and the cone is still found, nearer its far side.
+TEST(NearObstacles, GroundOnlyCalibrationDecidesByTheGroundViews) {
+  const double front = 3.65, half_w = 0.925;
+  Views v = Render("cone_ground_only", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
+                                         {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}});
+  NearObstacleDetector layered(v.rig, v.bev);
+  const CornerResult with_layers = layered.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
+  for (auto& camera : v.rig.cameras) camera = std::make_shared<GroundOnly>(camera);
+  NearObstacleDetector detector(v.rig, v.bev);
+  const NearObstacleResult r = detector.Process(v.images, v.gains);
+  const CornerResult& fl = r.corners[static_cast<int>(Corner::kFrontLeft)];
+  ASSERT_EQ(fl.status, StageStatus::kOk) << fl.reason;
+  EXPECT_TRUE(fl.present) << fl.pixels << " px";
+  EXPECT_EQ(cv::countNonZero(detector.standing(Corner::kFrontLeft)), 0);
+  for (Corner c : {Corner::kFrontRight, Corner::kRearLeft, Corner::kRearRight}) {
+    EXPECT_FALSE(r.corners[static_cast<int>(c)].present) << CornerName(c);
+  }
+  // The layers place it nearer the truth (0.37 m).
+  ASSERT_TRUE(with_layers.present);
+  EXPECT_GT(cv::countNonZero(layered.standing(Corner::kFrontLeft)), 0);
+  EXPECT_LT(with_layers.distance_m, fl.distance_m);
 }
 
 TEST(NearObstacles, DeadOrMissingCameraMakesItsCornersUnavailable) {

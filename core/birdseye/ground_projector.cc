@@ -177,11 +177,12 @@ RigGroundProjector::RigGroundProjector(const RigCamera& camera, std::optional<Ve
 }
 
 std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfGround(const Eigen::Vector2d& g) const {
-  if (body_box_ && SegmentHitsBox(camera_.vehicle_from_camera.translation(), Eigen::Vector3d(g.x(), g.y(), 0.0), *body_box_)) {
-    return std::nullopt;
-  }
-  const Eigen::Vector3d p = camera_from_vehicle_ * Eigen::Vector3d(g.x(), g.y(), 0.0);
-  return camera_.lens.Project(p);
+  return PixelOfPoint(Eigen::Vector3d(g.x(), g.y(), 0.0));
+}
+
+std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfPoint(const Eigen::Vector3d& point) const {
+  if (body_box_ && SegmentHitsBox(camera_.vehicle_from_camera.translation(), point, *body_box_)) return std::nullopt;
+  return camera_.lens.Project(camera_from_vehicle_ * point);
 }
 
 bool BevRig::InBody(const Eigen::Vector2d& g) const {

@@ -33,6 +33,15 @@ class GroundProjector {
     return out;
   }
   virtual cv::Size image_size() const = 0;
+  // Calibrations that know the camera in 3-D (our rig; not a ground homography)
+  // also answer for points above the ground, and say where the camera is.
+  // Image pixel showing the point of the vehicle frame; nullopt when not seen
+  // or when the calibration cannot tell.
+  virtual std::optional<Eigen::Vector2d> PixelOfPoint(const Eigen::Vector3d& /*point_in_vehicle*/) const {
+    return std::nullopt;
+  }
+  // The camera's centre in the vehicle frame [m].
+  virtual std::optional<Eigen::Vector3d> Centre() const { return std::nullopt; }
 };
 
 // Our rig: the ray from the camera centre to the ground point, through the lens.
@@ -44,6 +53,8 @@ class RigGroundProjector final : public GroundProjector {
   explicit RigGroundProjector(const RigCamera& camera, std::optional<VehicleBody> body = std::nullopt);
   std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& ground_in_vehicle) const override;
   cv::Size image_size() const override { return {camera_.lens.width, camera_.lens.height}; }
+  std::optional<Eigen::Vector2d> PixelOfPoint(const Eigen::Vector3d& point_in_vehicle) const override;
+  std::optional<Eigen::Vector3d> Centre() const override { return camera_.vehicle_from_camera.translation(); }
 
  private:
   RigCamera camera_;

@@ -100,6 +100,15 @@ void NearObstacleOptions::Check() const {
   if (!(search_margin_m >= 0)) throw std::invalid_argument("obstacles.search_margin_m must be >= 0");
   if (!(cut_margin_m >= 0)) throw std::invalid_argument("obstacles.cut_margin_m must be >= 0");
   if (agreement_every < 0) throw std::invalid_argument("obstacles.agreement_every must be >= 0");
+  for (double h : layer_heights_m) {
+    if (!(h > 0 && h < 5)) throw std::invalid_argument("obstacles.layer_heights_m: each must be in (0, 5) m");
+  }
+  if (layer_agree < 0 || layer_contrast < 0 || layer_structure < 0) {
+    throw std::invalid_argument("obstacles: layer_agree, layer_contrast and layer_structure must be >= 0");
+  }
+  if (!(standing_off_m2 > 0 && standing_off_m2 <= standing_on_m2)) {
+    throw std::invalid_argument("obstacles: need 0 < standing_off_m2 <= standing_on_m2");
+  }
 }
 
 NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry& bev, const NearObstacleOptions& options)
@@ -177,6 +186,8 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     }
     t.distance = dist(t.search).clone();
     t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+    t.standing = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+    BuildLayers(cams, t);
     const std::array<cv::Mat, 2> blur = {ViewBlur(map_x[0], map_y[0]), ViewBlur(map_x[1], map_y[1])};
     for (int k = 0; k < 2; ++k) {
       t.smooth_level[k] = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
@@ -219,6 +230,144 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     cv::distanceTransform(~t.cut, t.from_cut, cv::DIST_L2, cv::DIST_MASK_PRECISE);
     t.from_cut *= bev_.m_per_px;
   }
+}
+
+void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const {
+  std::array<std::shared_ptr<const GroundProjector>, 2> proj;
+  std::array<Eigen::Vector3d, 2> centre;
+  for (int k = 0; k < 2; ++k) {
+    proj[k] = rig_.cameras[Index(cams[k])];
+    const auto c = proj[k] ? proj[k]->Centre() : std::nullopt;
+    if (!c) return;  // a ground-only calibration: no layers
+    centre[k] = *c;
+  }
+  auto in_image = [](const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
+    return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
+  };
+  for (double h : options_.layer_heights_m) {
+    if (!(h > 0 && h < 0.9 * std::min(centre[0].z(), centre[1].z()))) continue;
+    std::array<cv::Mat, 2> ax, ay, px, py;
+    for (int k = 0; k < 2; ++k) {
+      ax[k] = cv::Mat(t.search.size(), CV_32F, cv::Scalar(-1));
+      ay[k] = ax[k].clone();
+      px[k] = ax[k].clone();
+      py[k] = ax[k].clone();
+    }
+    CornerTable::Layer layer;
+    layer.valid = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+    for (int y = 0; y < t.search.height; ++y) {
+      for (int x = 0; x < t.search.width; ++x) {
+        if (!t.search_mask.at<uint8_t>(y, x)) continue;
+        const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
+        const Eigen::Vector3d point(g.x(), g.y(), h);
+        std::array<Eigen::Vector2d, 2> lands;  // where each camera's ray through the point meets the ground
+        for (int k = 0; k < 2; ++k) {
+          lands[k] = (centre[k] + (point - centre[k]) * (centre[k].z() / (centre[k].z() - h))).head<2>();
+        }
+        bool ok = true;
+        for (int k = 0; k < 2 && ok; ++k) {
+          const cv::Size size = proj[k]->image_size();
+          const auto at = proj[k]->PixelOfPoint(point);
+          const auto past = proj[k]->PixelOfGround(lands[1 - k]);
+          ok = in_image(at, size) && in_image(past, size);
+          if (!ok) break;
+          ax[k].at<float>(y, x) = static_cast<float>(at->x());
+          ay[k].at<float>(y, x) = static_cast<float>(at->y());
+          px[k].at<float>(y, x) = static_cast<float>(past->x());
+          py[k].at<float>(y, x) = static_cast<float>(past->y());
+        }
+        if (ok) layer.valid.at<uint8_t>(y, x) = 255;
+      }
+    }
+    for (int k = 0; k < 2; ++k) {
+      cv::convertMaps(ax[k], ay[k], layer.at_a[k], layer.at_b[k], CV_16SC2);
+      cv::convertMaps(px[k], py[k], layer.past_a[k], layer.past_b[k], CV_16SC2);
+    }
+    t.layers.push_back(std::move(layer));
+  }
+}
+
+void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
+                                        const std::array<CameraId, 2>& cams, const cv::Rect& zone, CornerTable& t) const {
+  t.standing.setTo(0);
+  if (t.layers.empty() || zone.empty()) return;
+  cv::Mat standing = t.standing(zone);
+  const cv::Vec3f gain_a = gains[Index(cams[0])], gain_b = gains[Index(cams[1])];
+  const cv::Mat& image_a = images[Index(cams[0])];
+  const cv::Mat& image_b = images[Index(cams[1])];
+  auto sample = [&](const cv::Mat& image, const cv::Mat& map_a, const cv::Mat& map_b, cv::Mat& out) {
+    cv::remap(image, out, map_a(zone), map_b(zone), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  };
+  cv::Mat a, b, a_past, b_past;
+  cv::Mat agree(zone.size(), CV_8U), unlike_a(zone.size(), CV_8U), unlike_b(zone.size(), CV_8U);
+  cv::Mat grey_a(zone.size(), CV_8U), grey_b(zone.size(), CV_8U);
+  cv::Mat lo_a, hi_a, lo_b, hi_b;
+  for (const CornerTable::Layer& layer : t.layers) {
+    sample(image_a, layer.at_a[0], layer.at_b[0], a);
+    sample(image_b, layer.at_a[1], layer.at_b[1], b);
+    sample(image_a, layer.past_a[0], layer.past_b[0], a_past);
+    sample(image_b, layer.past_a[1], layer.past_b[1], b_past);
+    // Per cell, with the BEV's gains: how unlike the two views are (mean absolute
+    // colour difference of the three channels), how unlike each view is to its
+    // own view of the ground past the point, and each view's grey.
+    for (int y = 0; y < zone.height; ++y) {
+      const uint8_t* pa = a.ptr<uint8_t>(y);
+      const uint8_t* pb = b.ptr<uint8_t>(y);
+      const uint8_t* qa = a_past.ptr<uint8_t>(y);
+      const uint8_t* qb = b_past.ptr<uint8_t>(y);
+      uint8_t* d_ab = agree.ptr<uint8_t>(y);
+      uint8_t* d_a = unlike_a.ptr<uint8_t>(y);
+      uint8_t* d_b = unlike_b.ptr<uint8_t>(y);
+      uint8_t* g_a = grey_a.ptr<uint8_t>(y);
+      uint8_t* g_b = grey_b.ptr<uint8_t>(y);
+      for (int x = 0; x < zone.width; ++x) {
+        float sab = 0, sa = 0, sb = 0, ma = 0, mb = 0;
+        for (int c = 0; c < 3; ++c) {
+          const float va = pa[3 * x + c] * gain_a[c], vb = pb[3 * x + c] * gain_b[c];
+          sab += std::abs(va - vb);
+          sa += std::abs(va - qa[3 * x + c] * gain_a[c]);
+          sb += std::abs(vb - qb[3 * x + c] * gain_b[c]);
+          ma += va;
+          mb += vb;
+        }
+        d_ab[x] = cv::saturate_cast<uint8_t>(sab / 3);
+        d_a[x] = cv::saturate_cast<uint8_t>(sa / 3);
+        d_b[x] = cv::saturate_cast<uint8_t>(sb / 3);
+        g_a[x] = cv::saturate_cast<uint8_t>(ma / 3);
+        g_b[x] = cv::saturate_cast<uint8_t>(mb / 3);
+      }
+    }
+    // Differences summed over 3 x 3 cells, so that single cells that agree by
+    // chance (two shifted copies of a white pad overlapping) do not count; and
+    // the grey range over 3 x 3 of each view: agreement on a plain surface says
+    // nothing about where it is (two rays through a point in front of a plain
+    // wall both meet the wall).
+    cv::blur(agree, agree, {3, 3});
+    cv::blur(unlike_a, unlike_a, {3, 3});
+    cv::blur(unlike_b, unlike_b, {3, 3});
+    cv::erode(grey_a, lo_a, cv::Mat());
+    cv::dilate(grey_a, hi_a, cv::Mat());
+    cv::erode(grey_b, lo_b, cv::Mat());
+    cv::dilate(grey_b, hi_b, cv::Mat());
+    for (int y = 0; y < zone.height; ++y) {
+      const uint8_t* d_ab = agree.ptr<uint8_t>(y);
+      const uint8_t* d_a = unlike_a.ptr<uint8_t>(y);
+      const uint8_t* d_b = unlike_b.ptr<uint8_t>(y);
+      const uint8_t *l_a = lo_a.ptr<uint8_t>(y), *h_a = hi_a.ptr<uint8_t>(y);
+      const uint8_t *l_b = lo_b.ptr<uint8_t>(y), *h_b = hi_b.ptr<uint8_t>(y);
+      const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
+      uint8_t* out = standing.ptr<uint8_t>(y);
+      for (int x = 0; x < zone.width; ++x) {
+        const int contrast = std::min(d_a[x], d_b[x]) - d_ab[x];
+        const int texture = std::min(h_a[x] - l_a[x], h_b[x] - l_b[x]);
+        if (valid[x] && d_ab[x] <= options_.layer_agree && contrast >= options_.layer_contrast &&
+            texture >= options_.layer_structure) {
+          out[x] = 255;
+        }
+      }
+    }
+  }
+  standing &= t.in_region(zone);
 }
 
 NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& images,
@@ -276,6 +425,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     if (!usable) {
       t.present = false;
       t.off.setTo(0);
+      t.standing.setTo(0);
       continue;
     }
     // A difference that forgives a one-pixel shift and the two lenses' different
@@ -360,11 +510,42 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         if (l[x]) o[x] = counts[l[x]] ? 255 : 128;
       }
     }
+    r.status = StageStatus::kOk;
+    if (!t.layers.empty()) {
+      // A 3-D calibration: present when points of the region stand above the
+      // ground (the blobs above only show where to look and what smears).
+      // Only near what the ground view already finds off the ground: an object
+      // in the region shows there, and the layers cost more than the rest.
+      const cv::Rect off_box = cv::boundingRect(off);
+      const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
+      const cv::Rect zone = off_box.empty() ? cv::Rect()
+                                            : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
+                                                       off_box.height + 2 * reach) &
+                                                  (t.rect - t.search.tl());
+      FindStanding(images, gains, cams, zone, t);
+      r.pixels = cv::countNonZero(t.standing);
+      const double area_m2 = r.pixels * px_area;
+      t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;
+      r.present = t.present;
+      if (r.present) {
+        float nearest = 1e9f;
+        cv::Point at;
+        for (int y = 0; y < t.standing.rows; ++y) {
+          const uint8_t* s = t.standing.ptr<uint8_t>(y);
+          const float* d = t.distance.ptr<float>(y);
+          for (int x = 0; x < t.standing.cols; ++x) {
+            if (s[x] && d[x] < nearest) nearest = d[x], at = {x, y};
+          }
+        }
+        r.distance_m = nearest;
+        r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.search.x, at.y + t.search.y));
+      }
+      continue;
+    }
     const double area_m2 = r.pixels * px_area;
     t.present = t.present ? area_m2 >= options_.off_area_m2 : area_m2 >= options_.on_area_m2;
     r.present = t.present && best > 0;
     t.present = r.present;
-    r.status = StageStatus::kOk;
     if (r.present) {
       r.distance_m = foot_d[best];
       r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(foot[best].x + t.search.x, foot[best].y + t.search.y));

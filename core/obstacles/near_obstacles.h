@@ -4,6 +4,7 @@
 // differenced; what is not on the ground disagrees between the two views.
 
 #include <array>
+#include <vector>
 #include <string>
 
 #include <Eigen/Core>
@@ -43,6 +44,22 @@ struct NearObstacleOptions {
   double on_area_m2 = 0.02;      // present from this much off-ground area (blobs with their foot in the region) ...
   double off_area_m2 = 0.01;     // ... until less than this (hysteresis)
   int agreement_every = 5;       // measure the views' agreement every this many frames (0: never)
+  // Calibrations that know the cameras in 3-D decide by where things stand: the
+  // two views are compared again on planes at these heights above the ground.
+  // A point of an object at height h looks the same from both cameras on the
+  // plane at h, and unlike the ground that each camera's ray would meet past it;
+  // the region holds an obstacle when enough of its cells have such a point, and
+  // the nearest of them is the closest point. (A ground-only calibration, like
+  // the open surround-view project's homographies, decides by the blobs above.)
+  // The lowest layer is 9 cm: a layer also answers for edges a few centimetres
+  // below it, and the 4.5 cm charging pad must stay absent [m].
+  std::vector<double> layer_heights_m = {0.09, 0.13, 0.18, 0.24, 0.31, 0.40, 0.50};
+  int layer_agree = 16;      // the two views agree at a point: mean colour difference over 3 x 3 at most this ...
+  int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
+  int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
+  double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground [m]
+  double standing_on_m2 = 0.0048;  // present from this much standing area in the region (12 cells of 2 cm) ...
+  double standing_off_m2 = 0.0024; // ... until less than this (hysteresis)
   void Check() const;
 };
 
@@ -50,7 +67,10 @@ struct CornerResult {
   StageStatus status = StageStatus::kUnavailable;  // unavailable: a camera missing or dead
   std::string reason;
   bool present = false;
-  int pixels = 0;                                  // off-ground pixels of the blobs whose foot is in the region
+  // The cells behind the decision: with a 3-D calibration those of the region
+  // where something stands above the ground, otherwise the off-ground pixels of
+  // the blobs whose foot is in the region.
+  int pixels = 0;
   int threshold = 0;                               // the threshold used (8 bit)
   Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest off-ground point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
@@ -90,6 +110,9 @@ class NearObstacleDetector {
   // The last frame's off-ground pixels of a corner (CV_8U over search_region()):
   // 255 for blobs whose foot is in the region, 128 for the others; for overlays.
   const cv::Mat& off_ground(Corner c) const { return corners_[static_cast<int>(c)].off; }
+  // The last frame's points found standing above the ground in the region
+  // (CV_8U over search_region(), 255; empty ones where not looked for).
+  const cv::Mat& standing(Corner c) const { return corners_[static_cast<int>(c)].standing; }
 
  private:
   struct CornerTable {
@@ -112,9 +135,25 @@ class NearObstacleDetector {
     std::array<std::array<cv::Mat, 4>, 2> smooth_mask;
     cv::Mat distance;                  // CV_32F distance from the body [m] over search
     cv::Mat off;                       // last off-ground mask (see off_ground())
+    cv::Mat standing;                  // last standing points (see standing())
     cv::Mat window;                    // Hann window for the agreement check
+    // Per height layer (options.layer_heights_m; none without a 3-D calibration),
+    // fixed-point lookups over search: each camera at the point (x, y, h), and
+    // each camera at the ground point where the other camera's ray through that
+    // point lands; and where all four exist (CV_8U).
+    struct Layer {
+      std::array<cv::Mat, 2> at_a, at_b, past_a, past_b;
+      cv::Mat valid;
+    };
+    std::vector<Layer> layers;
     bool present = false;
   };
+  // The height layers' lookups of a corner (none for a ground-only calibration).
+  void BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const;
+  // Marks t.standing over the zone (a rectangle of search) where some layer finds
+  // a point standing above the ground, inside the region.
+  void FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
+                    const std::array<CameraId, 2>& cams, const cv::Rect& zone, CornerTable& t) const;
   BevRig rig_;
   BevGeometry bev_;
   NearObstacleOptions options_;

@@ -352,7 +352,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     }
     if (snapshot_frames.count(f)) {
       ReportSnapshot snap{t, result.underbody.composite.clone(), objects.bgr.clone(), ""};
-      // Near obstacles: off-ground pixels red, the closest point green, truth's magenta.
+      // Near obstacles: off-ground pixels red, standing points yellow, the closest point green, truth's magenta.
       for (Corner c : kAllCorners) {
         if (detector.region(c).empty()) continue;
         // The detector's grid may be coarser than the BEV: scale its masks up.
@@ -375,6 +375,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
         const cv::Mat off = scaled(detector.off_ground(c), search.size());
         snap.bev(search).setTo(cv::Scalar(0, 140, 255), off == 128);
         snap.bev(search).setTo(cv::Scalar(0, 0, 255), off == 255);
+        // Where the height layers find something standing (yellow).
+        snap.bev(search).setTo(cv::Scalar(0, 255, 255), scaled(detector.standing(c), search.size()));
         auto mark = [&](const Eigen::Vector2d& g, int radius, const cv::Scalar& colour) {
           const Eigen::Vector2d p = bev.PixelFromVehicle(g);
           cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), radius, colour, 2);
