@@ -131,6 +131,24 @@ TEST(NearObstacles, ChargingPadStaysAbsent) {
   EXPECT_FALSE(detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kRearLeft)].present);
 }
 
+// KNOWN MISS (issue 8): the pad's counterpart. The issue's 6 cm speed bump is
+// taller than the 5 cm bar and must be found; 0.5 m ahead of the front corners
+// 6 and 10 cells of it stand (12 needed): its crest is a smooth hump a
+// centimetre above the 5 cm the lowest layer (9 cm) still answers for, and the
+// layer is there to keep the 4.5 cm pad out (nod_speed_bump at full size:
+// found in 13 of 28 corner-frames).
+TEST(NearObstacles, DISABLED_SpeedBumpAheadIsPresent) {
+  const double front = 3.65;
+  const std::string bump = std::string(AVM_SOURCE_DIR) + "/scenes/assets/speed_bump.gltf";
+  const Views v = Render("bump", {{{"asset", bump}, {"pose", {{"x_m", front + 0.5}, {"y_m", 1.0}}}},
+                                  {{"asset", bump}, {"pose", {{"x_m", front + 0.5}, {"y_m", -1.0}}}}});
+  NearObstacleDetector detector(v.rig, v.bev);
+  const NearObstacleResult r = detector.Process(v.images, v.gains);
+  for (Corner c : {Corner::kFrontLeft, Corner::kFrontRight}) {
+    EXPECT_TRUE(r.corners[static_cast<int>(c)].present) << CornerName(c) << ": " << r.corners[static_cast<int>(c)].pixels << " cells";
+  }
+}
+
 // The same cameras without their 3-D, as a ground homography calibration is.
 class GroundOnly final : public GroundProjector {
  public:
