@@ -12,6 +12,11 @@ namespace {
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
 constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [BEV px]
 
+// A projection that landed inside the image (bilinear sampling needs x <= width - 1).
+bool InImage(const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
+  return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
+}
+
 // The blur of a camera's view at each BEV pixel [BEV px]: a camera pixel spans
 // 1 / sigma_min(J) BEV pixels along its longest direction, J the Jacobian of the
 // lookup (camera px per BEV px); its bilinear footprint has about 0.4 of that as
@@ -158,7 +163,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
           const auto& proj = rig_.cameras[Index(cams[k])];
           const auto p = proj ? proj->PixelOfGround(g) : std::nullopt;
           const cv::Size size = proj ? proj->image_size() : cv::Size();
-          if (!p || p->x() < 0 || p->y() < 0 || p->x() > size.width - 1 || p->y() > size.height - 1) {
+          if (!InImage(p, size)) {
             both = false;
             break;
           }
@@ -241,9 +246,8 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
     if (!c) return;  // a ground-only calibration: no layers
     centre[k] = *c;
   }
-  auto in_image = [](const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
-    return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
-  };
+  // Only over the region's box: FindStanding's zones never leave it.
+  const cv::Rect box = t.rect - t.search.tl();
   for (double h : options_.layer_heights_m) {
     if (!(h > 0 && h < 0.9 * std::min(centre[0].z(), centre[1].z()))) continue;
     std::array<cv::Mat, 2> ax, ay, px, py;
@@ -255,8 +259,8 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
     }
     CornerTable::Layer layer;
     layer.valid = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
-    for (int y = 0; y < t.search.height; ++y) {
-      for (int x = 0; x < t.search.width; ++x) {
+    for (int y = box.y; y < box.y + box.height; ++y) {
+      for (int x = box.x; x < box.x + box.width; ++x) {
         if (!t.search_mask.at<uint8_t>(y, x)) continue;
         const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
         const Eigen::Vector3d point(g.x(), g.y(), h);
@@ -269,14 +273,14 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
           const cv::Size size = proj[k]->image_size();
           const auto at = proj[k]->PixelOfPoint(point);
           const auto past = proj[k]->PixelOfGround(lands[1 - k]);
-          ok = in_image(at, size) && in_image(past, size);
-          if (!ok) break;
+          ok = InImage(at, size) && InImage(past, size);
+          if (!ok) continue;
           ax[k].at<float>(y, x) = static_cast<float>(at->x());
           ay[k].at<float>(y, x) = static_cast<float>(at->y());
           px[k].at<float>(y, x) = static_cast<float>(past->x());
           py[k].at<float>(y, x) = static_cast<float>(past->y());
         }
-        if (ok) layer.valid.at<uint8_t>(y, x) = 255;
+        if (ok && t.in_region.at<uint8_t>(y, x)) layer.valid.at<uint8_t>(y, x) = 255;
       }
     }
     for (int k = 0; k < 2; ++k) {
@@ -367,7 +371,6 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       }
     }
   }
-  standing &= t.in_region(zone);
 }
 
 NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& images,
@@ -530,10 +533,10 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       if (r.present) {
         float nearest = 1e9f;
         cv::Point at;
-        for (int y = 0; y < t.standing.rows; ++y) {
+        for (int y = zone.y; y < zone.y + zone.height; ++y) {
           const uint8_t* s = t.standing.ptr<uint8_t>(y);
           const float* d = t.distance.ptr<float>(y);
-          for (int x = 0; x < t.standing.cols; ++x) {
+          for (int x = zone.x; x < zone.x + zone.width; ++x) {
             if (s[x] && d[x] < nearest) nearest = d[x], at = {x, y};
           }
         }

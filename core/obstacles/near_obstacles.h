@@ -4,8 +4,8 @@
 // differenced; what is not on the ground disagrees between the two views.
 
 #include <array>
-#include <vector>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
@@ -72,7 +72,7 @@ struct CornerResult {
   // the blobs whose foot is in the region.
   int pixels = 0;
   int threshold = 0;                               // the threshold used (8 bit)
-  Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest off-ground point to the body, vehicle frame
+  Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest standing (or off-ground) point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
   // How the two views' ground lines up (phase correlation of the two grey
   // views over the search area, every `agreement_every` frames; a calibration
@@ -111,7 +111,7 @@ class NearObstacleDetector {
   // 255 for blobs whose foot is in the region, 128 for the others; for overlays.
   const cv::Mat& off_ground(Corner c) const { return corners_[static_cast<int>(c)].off; }
   // The last frame's points found standing above the ground in the region
-  // (CV_8U over search_region(), 255; empty ones where not looked for).
+  // (CV_8U over search_region(), 255; zero where not looked for).
   const cv::Mat& standing(Corner c) const { return corners_[static_cast<int>(c)].standing; }
 
  private:
@@ -138,9 +138,10 @@ class NearObstacleDetector {
     cv::Mat standing;                  // last standing points (see standing())
     cv::Mat window;                    // Hann window for the agreement check
     // Per height layer (options.layer_heights_m; none without a 3-D calibration),
-    // fixed-point lookups over search: each camera at the point (x, y, h), and
-    // each camera at the ground point where the other camera's ray through that
-    // point lands; and where all four exist (CV_8U).
+    // fixed-point lookups over search (filled inside the region's box): each
+    // camera at the point (x, y, h), and each camera at the ground point where
+    // the other camera's ray through that point lands; and the region's cells
+    // where all four exist (CV_8U).
     struct Layer {
       std::array<cv::Mat, 2> at_a, at_b, past_a, past_b;
       cv::Mat valid;
@@ -150,8 +151,8 @@ class NearObstacleDetector {
   };
   // The height layers' lookups of a corner (none for a ground-only calibration).
   void BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const;
-  // Marks t.standing over the zone (a rectangle of search) where some layer finds
-  // a point standing above the ground, inside the region.
+  // Marks t.standing over the zone (a rectangle of search inside the region's
+  // box) where some layer finds a point standing above the ground, in the region.
   void FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                     const std::array<CameraId, 2>& cams, const cv::Rect& zone, CornerTable& t) const;
   BevRig rig_;
