@@ -1,5 +1,6 @@
 // Pad alignment on rendered top views of the generated pad at known poses.
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 
@@ -7,6 +8,7 @@
 
 #include "core/birdseye/ground_projector.h"
 #include "core/pad/pad_aligner.h"
+#include "core/pipeline/pipeline.h"
 #include "sim/render/renderer.h"
 #include "sim/scenario/scenario.h"
 #include "sim/scene/world.h"
@@ -66,6 +68,40 @@ INSTANTIATE_TEST_SUITE_P(
                     PadCase{"backwards", 1.0, 0.5, 180.0, "concrete"}, PadCase{"brick", 1.6, 1.1, -95.0, "brick"},
                     PadCase{"epoxy", 0.5, -0.3, 12.0, "epoxy"}),
     [](const testing::TestParamInfo<PadCase>& param_info) { return param_info.param.name; });
+
+// The pad's top stands 4.5 cm up, so the BEV, which projects it onto the ground
+// along the front camera's rays, shows it pushed away from that camera (about
+// 6 cm here); the pipeline knows which camera saw it and undoes that.
+TEST(Pad, ParallaxOfTheTopUndoneInTheLiveView) {
+  const double x = 4.45, y = 0.25, yaw_deg = 8;  // 0.8 m ahead of the front bumper
+  const nlohmann::json j = {
+      {"ego_body", {{"visible", false}}},
+      {"ground", {{"material", "asphalt"}}},
+      {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                    {"pose", {{"x_m", x}, {"y_m", y}, {"yaw_deg", yaw_deg}}}}}}};
+  const fs::path path = fs::temp_directory_path() / "avm_pad_parallax.json";
+  std::ofstream(path) << j.dump();
+  const sim::Scenario s = sim::LoadScenario(path.string());
+  const sim::World world = sim::BuildWorld(s);
+  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  const auto cams = renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
+  FrameInput input;
+  for (CameraId id : kAllCameras) input.images[Index(id)] = cams[Index(id)].bgr;
+  const BevRig rig = MakeBevRig(s.rig);
+  ASSERT_TRUE(rig.receiver_coil_m);
+  const BevGeometry bev = DefaultBev(s.rig);
+  Pipeline pipeline(rig, bev, PipelineOptions{});
+  const FrameResult r = pipeline.Process(input);
+  ASSERT_EQ(r.pad.status, StageStatus::kOk) << r.pad.reason;
+  const Eigen::Vector2d truth(x, y);  // measured: seen 64 mm off, corrected 2.9 mm
+  const Eigen::Vector2d seen = r.pad.centre_m - r.pad.parallax_m;  // where the BEV shows it
+  EXPECT_GT((seen - truth).norm(), 0.04) << seen.transpose();
+  EXPECT_GT((seen - truth).dot(truth - rig.cameras[Index(CameraId::kFront)]->Centre()->head<2>()), 0);  // away from the camera
+  // Measured 3.1 mm.
+  EXPECT_LT((r.pad.centre_m - truth).norm(), 0.01) << r.pad.centre_m.transpose();
+  std::printf("pad seen %.1f mm off, corrected %.1f mm off\n", 1000 * (seen - truth).norm(), 1000 * (r.pad.centre_m - truth).norm());
+  EXPECT_LT(std::abs(std::remainder(r.pad.yaw_rad - yaw_deg * kDeg, 2 * M_PI)), 0.3 * kDeg) << r.pad.yaw_rad / kDeg;
+}
 
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
   const fs::path path = fs::temp_directory_path() / "avm_pad_none.json";

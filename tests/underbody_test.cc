@@ -115,6 +115,33 @@ TEST(Underbody, KeepsUpWhileTurning) {
   EXPECT_GT(d.psnr_end, 30.0);
 }
 
+// Which frame saw a hidden pixel, and where: driving forward, the ground under
+// the car was last seen just ahead of the front edge of the footprint.
+TEST(Underbody, SaysWhereAHiddenPixelWasSeen) {
+  const SyntheticDrive drive;
+  UnderbodyView view(drive.bev, drive.body);
+  cv::Matx23d previous, current;
+  BevFrame first = drive.Frame(0, 0, &previous);
+  view.Update(0.0, first, EgoMotionResult{});
+  const cv::Point hidden(250, 250), beside(100, 250);
+  EXPECT_FALSE(view.CurrentFromObservation(hidden));  // never seen yet
+  for (int k = 1; k <= 40; ++k) {
+    BevFrame f = drive.Frame(7.3 * k, 0, &current);
+    view.Update(0.1 * k, f, MotionBetween(previous, current));
+    previous = current;
+  }
+  const auto off = view.CurrentFromObservation(beside);
+  ASSERT_TRUE(off);
+  EXPECT_LT(cv::norm(*off - cv::Matx33d::eye()), 1e-12);
+  const auto seen = view.CurrentFromObservation(hidden);
+  ASSERT_TRUE(seen);
+  const cv::Vec3d q = seen->inv() * cv::Vec3d(hidden.x, hidden.y, 1);
+  EXPECT_NEAR(q[0], hidden.x, 1e-6);
+  EXPECT_GE(q[1], 135 - 2 * 7.3);  // the footprint starts at row 135; a frame moves 7.3 px (measured 125.9)
+  EXPECT_LT(q[1], 135);
+  EXPECT_FALSE(view.CurrentFromObservation(cv::Point(-1, 0)));
+}
+
 TEST(Underbody, LostMotionDropsHistoryAndSaysSo) {
   const SyntheticDrive drive;
   UnderbodyView view(drive.bev, drive.body);

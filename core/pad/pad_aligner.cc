@@ -47,6 +47,9 @@ void PadOptions::Check() const {
   if (!(size_tolerance > 0 && size_tolerance < 1)) throw std::invalid_argument("pad.size_tolerance must be in (0, 1)");
   if (idle_search_every < 1) throw std::invalid_argument("pad.idle_search_every must be >= 1");
   if (!(track_half_m > 0)) throw std::invalid_argument("pad.track_half_m must be > 0");
+  if (!(design.top_height_m >= 0 && design.top_height_m < 0.5)) {
+    throw std::invalid_argument("pad.design.top_height_m must be in [0, 0.5) m");
+  }
   if (!(design.arrow_from_centre_m > 0 && design.arrow_from_centre_m < design.light_length_m / 2)) {
     throw std::invalid_argument("pad.design.arrow_from_centre_m must be inside the light field");
   }
@@ -88,7 +91,7 @@ void PadAligner::Offsets(PadResult& r) const {
   r.guidance = Guidance(r.longitudinal_m, r.lateral_m, r.aligned);
 }
 
-PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) {
+PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown, const ObserverLookup& observer) {
   const auto start = std::chrono::steady_clock::now();
   if (composite.size() != bev_.size() || composite.type() != CV_8UC3) {
     throw std::invalid_argument("PadAligner::Find: composite of the wrong size or type");
@@ -115,6 +118,16 @@ PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown) {
     idle_frames_ = 0;
     const Eigen::Vector2d p = bev_.PixelFromVehicle(r.centre_m);
     last_px_ = cv::Point2d(p.x(), p.y());
+    // The top's ground projection lies on the observing camera's ray through
+    // it: move the centre back along that ray to the top's height.
+    const double h = options_.design.top_height_m;
+    if (const auto c = h > 0 && observer ? observer(r.centre_m) : std::nullopt; c && c->z() > 2 * h) {
+      const Eigen::Vector2d nadir = c->head<2>();
+      const Eigen::Vector2d corrected = nadir + (r.centre_m - nadir) * ((c->z() - h) / c->z());
+      r.parallax_m = corrected - r.centre_m;
+      r.centre_m = corrected;
+      Offsets(r);
+    }
   }
   r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return r;

@@ -7,6 +7,7 @@
 // border with a coil ring at the centre and an arrow towards its +x end. The
 // detector knows that design (PadDesign), never where a pad is.
 
+#include <functional>
 #include <optional>
 #include <string>
 
@@ -22,6 +23,12 @@ struct PadDesign {
   double light_length_m = 0.54, light_width_m = 0.44;  // the light field inside the border [m]
   double border_m = 0.03;                              // dark band around it [m]
   double arrow_from_centre_m = 0.21;                   // arrow centre on +x [m]
+  // Height of the top above the ground [m]. The BEV projects the top onto the
+  // ground along the viewing camera's rays, so it appears pushed away from that
+  // camera by top_height / (camera height - top_height) of its distance (7 % for
+  // a 4.5 cm pad seen from 0.65 m); the finder undoes this where it knows the
+  // camera. 0: a flat pad.
+  double top_height_m = 0.045;
 };
 
 struct PadOptions {
@@ -40,12 +47,19 @@ struct PadResult {
   std::string reason;
   Eigen::Vector2d centre_m = Eigen::Vector2d::Zero();  // pad centre in the vehicle frame
   double yaw_rad = 0;                                  // pad +x against the vehicle's +x
+  // The parallax correction applied to the centre (see PadDesign::top_height_m)
+  // [m], zero when the viewing camera is not known.
+  Eigen::Vector2d parallax_m = Eigen::Vector2d::Zero();
   // Coil -> pad: how far the car must still move (forward, left) and turn.
   double longitudinal_m = 0, lateral_m = 0, yaw_offset_rad = 0;
   bool aligned = false;
   std::string guidance;  // "0.42 m forward, 0.06 m left"
   double ms = 0;
 };
+
+// Where the camera that saw a ground point (vehicle frame [m]) was, in the
+// current vehicle frame [m]; nullopt when not known.
+using ObserverLookup = std::function<std::optional<Eigen::Vector3d>(const Eigen::Vector2d& ground_m)>;
 
 class PadAligner {
  public:
@@ -56,8 +70,9 @@ class PadAligner {
   // `composite`: CV_8UC3 BEV with the under-vehicle view; `unknown`: CV_8U, 255
   // where nothing is known (may be empty). Once a pad is found, the next frames
   // search only around where it was (the car moves little between frames) and
-  // fall back to the whole search window when it is lost.
-  PadResult Find(const cv::Mat& composite, const cv::Mat& unknown);
+  // fall back to the whole search window when it is lost. `observer`, when
+  // given, says which camera saw the pad's centre, for the parallax of its top.
+  PadResult Find(const cv::Mat& composite, const cv::Mat& unknown, const ObserverLookup& observer = {});
 
   // "0.42 m forward, 0.06 m left" (or "back", "right"; "aligned" inside the box).
   static std::string Guidance(double longitudinal_m, double lateral_m, bool aligned);

@@ -32,6 +32,9 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
       obstacles_(rig, bev, options.obstacles),
       monitor_(ImageCellsUsed(stitcher_, options.lens.grid), options.lens) {
   options_.Check();
+  for (CameraId id : kAllCameras) {
+    if (rig.cameras[Index(id)]) camera_centres_[Index(id)] = rig.cameras[Index(id)]->Centre();
+  }
   if (rig.receiver_coil_m) {
     const Eigen::Vector2d centre(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m));
     pad_.emplace(bev, *rig.receiver_coil_m, centre, options.pad);
@@ -91,7 +94,25 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   if (pad_) {
     cv::Mat unknown = result.bev.frame.unknown.clone();
     unknown(result.underbody.region).setTo(0, result.underbody.observed);
-    result.pad = pad_->Find(result.underbody.composite, unknown);
+    // The camera that saw a ground point: the current frame's beside the car,
+    // under it the frame's from which the under-vehicle view shows it.
+    const BevGeometry& bev = stitcher_.geometry();
+    auto observer = [&](const Eigen::Vector2d& ground_m) -> std::optional<Eigen::Vector3d> {
+      const Eigen::Vector2d px = bev.PixelFromVehicle(ground_m);
+      const auto current_from_seen = underbody_.CurrentFromObservation(cv::Point(cvRound(px.x()), cvRound(px.y())));
+      if (!current_from_seen) return std::nullopt;
+      const cv::Vec3d q = current_from_seen->inv() * cv::Vec3d(px.x(), px.y(), 1);
+      const cv::Point qi(cvRound(q[0]), cvRound(q[1]));
+      const cv::Mat& dominant = stitcher_.dominant_camera();
+      if (!cv::Rect(cv::Point(0, 0), dominant.size()).contains(qi) || dominant.at<uint8_t>(qi) >= 4) return std::nullopt;
+      const std::optional<Eigen::Vector3d>& centre = camera_centres_[dominant.at<uint8_t>(qi)];
+      if (!centre) return std::nullopt;
+      const Eigen::Vector2d c_px = bev.PixelFromVehicle(centre->head<2>());
+      const cv::Vec3d c_now = *current_from_seen * cv::Vec3d(c_px.x(), c_px.y(), 1);
+      const Eigen::Vector2d c_m = bev.VehicleFromPixel(Eigen::Vector2d(c_now[0], c_now[1]));
+      return Eigen::Vector3d(c_m.x(), c_m.y(), centre->z());
+    };
+    result.pad = pad_->Find(result.underbody.composite, unknown, observer);
   } else {
     result.pad.reason = "the rig names no receiver coil";
   }

@@ -77,6 +77,7 @@ class Pipeline {
   EgoMotionEstimator motion_;
   UnderbodyView underbody_;
   std::optional<PadAligner> pad_;
+  std::array<std::optional<Eigen::Vector3d>, 4> camera_centres_;  // vehicle frame [m], where the rig knows them
   NearObstacleDetector obstacles_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   CameraMonitor monitor_;

@@ -52,6 +52,20 @@ void UnderbodyView::Reset() {
   odometry_from_current_ = cv::Matx33d::eye();
 }
 
+std::optional<cv::Matx33d> UnderbodyView::CurrentFromObservation(const cv::Point& px) const {
+  if (!cv::Rect(cv::Point(0, 0), body_.size()).contains(px)) return std::nullopt;
+  if (!body_.at<uint8_t>(px)) return cv::Matx33d::eye();
+  const int serial = record_.at<int32_t>(px - region_.tl());
+  const auto src = std::find_if(sources_.begin(), sources_.end(), [&](const Source& s) { return s.serial == serial; });
+  if (serial < 0 || src == sources_.end()) return std::nullopt;
+  const cv::Matx33d current_from_source = odometry_from_current_.inv() * src->odometry_from_frame;
+  // A pixel baked into that frame lies under its footprint: not seen there.
+  const cv::Vec3d q = current_from_source.inv() * cv::Vec3d(px.x, px.y, 1);
+  const cv::Point qi(cvRound(q[0]), cvRound(q[1]));
+  if (!cv::Rect(cv::Point(0, 0), body_.size()).contains(qi) || body_.at<uint8_t>(qi)) return std::nullopt;
+  return current_from_source;
+}
+
 void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame) {
   Source s;
   s.serial = serial_++;

@@ -9,6 +9,7 @@
 // observed stay unknown; each pixel's age is kept.
 
 #include <deque>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -50,6 +51,12 @@ class UnderbodyView {
   // BEV); the result's composite shares that image. Motion "unavailable" drops
   // the history (it cannot be placed) and says so.
   UnderbodyResult Update(double t_s, BevFrame& frame, const EgoMotionResult& motion);
+
+  // Where the ground the last composite shows at BEV pixel `px` was seen
+  // directly: that frame's BEV px -> the current frame's BEV px (identity off
+  // the footprint, where the current frame sees it). nullopt where the pixel
+  // shows nothing, or shows a baked composite (the observing frame is lost).
+  std::optional<cv::Matx33d> CurrentFromObservation(const cv::Point& px) const;
 
  private:
   struct Source {

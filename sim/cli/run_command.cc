@@ -101,6 +101,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
                    {"y_m", r.pad.centre_m.y()}, {"yaw_deg", r.pad.yaw_rad * 180 / M_PI},
                    {"longitudinal_m", r.pad.longitudinal_m}, {"lateral_m", r.pad.lateral_m},
                    {"yaw_offset_deg", r.pad.yaw_offset_rad * 180 / M_PI}, {"aligned", r.pad.aligned},
+                   {"parallax_x_mm", 1000 * r.pad.parallax_m.x()}, {"parallax_y_mm", 1000 * r.pad.parallax_m.y()},
                    {"guidance", r.pad.guidance}, {"ms", r.pad.ms}}}};
 }
 
