@@ -5,6 +5,7 @@
 #include <fstream>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/ground_projector.h"
 #include "core/pad/pad_aligner.h"
@@ -51,8 +52,8 @@ TEST_P(PadPose, FoundWhereItIs) {
   PadAligner aligner(bev, coil, centre);
   const PadResult r = aligner.Find(top.bgr, cv::Mat());
   ASSERT_EQ(r.status, StageStatus::kOk) << r.reason;
-  // Measured 2.6-3.6 mm (the bar is 10 mm).
-  EXPECT_LT((r.centre_m - Eigen::Vector2d(c.x_m, c.y_m)).norm(), 0.005) << r.centre_m.transpose();
+  // Measured 0.5-0.8 mm (2.6-3.6 mm with an anti-aliased template; the bar is 10 mm).
+  EXPECT_LT((r.centre_m - Eigen::Vector2d(c.x_m, c.y_m)).norm(), 0.002) << r.centre_m.transpose();
   EXPECT_LT(std::abs(std::remainder(r.yaw_rad - c.yaw_deg * kDeg, 2 * M_PI)), 0.2 * kDeg) << r.yaw_rad / kDeg;
   EXPECT_NEAR(r.longitudinal_m, c.x_m - coil.x(), 0.005);
   EXPECT_NEAR(r.lateral_m, c.y_m - coil.y(), 0.005);
@@ -93,12 +94,12 @@ TEST(Pad, ParallaxOfTheTopUndoneInTheLiveView) {
   Pipeline pipeline(rig, bev, PipelineOptions{});
   const FrameResult r = pipeline.Process(input);
   ASSERT_EQ(r.pad.status, StageStatus::kOk) << r.pad.reason;
-  const Eigen::Vector2d truth(x, y);  // measured: seen 64 mm off, corrected 2.9 mm
+  const Eigen::Vector2d truth(x, y);  // measured: seen 61 mm off, corrected 0.5 mm
   const Eigen::Vector2d seen = r.pad.centre_m - r.pad.parallax_m;  // where the BEV shows it
   EXPECT_GT((seen - truth).norm(), 0.04) << seen.transpose();
   EXPECT_GT((seen - truth).dot(truth - rig.cameras[Index(CameraId::kFront)]->Centre()->head<2>()), 0);  // away from the camera
   // Measured 3.1 mm.
-  EXPECT_LT((r.pad.centre_m - truth).norm(), 0.01) << r.pad.centre_m.transpose();
+  EXPECT_LT((r.pad.centre_m - truth).norm(), 0.005) << r.pad.centre_m.transpose();
   std::printf("pad seen %.1f mm off, corrected %.1f mm off\n", 1000 * (seen - truth).norm(), 1000 * (r.pad.centre_m - truth).norm());
   EXPECT_LT(std::abs(std::remainder(r.pad.yaw_rad - yaw_deg * kDeg, 2 * M_PI)), 0.3 * kDeg) << r.pad.yaw_rad / kDeg;
 }

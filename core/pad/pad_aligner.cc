@@ -15,25 +15,33 @@ namespace {
 constexpr double kMinCorrelation = 0.6;
 
 // The design as a grey template at `m_per_px`: light field 1, border and marks 0,
-// pad +x along template columns; origin-centred at `centre` px.
+// pad +x along template columns; origin-centred at `centre` px. Drawn at 8x
+// and area-averaged, so each pixel holds its exact coverage (OpenCV's
+// anti-aliased fill is up to half a pixel off on some edges, which biased the
+// fitted centre by 0.3 px along the pad).
 cv::Mat Template(const PadDesign& d, double m_per_px, cv::Point2d* centre) {
   const double w_m = d.light_length_m + 2 * d.border_m, h_m = d.light_width_m + 2 * d.border_m;
   const int w = static_cast<int>(std::ceil(w_m / m_per_px)) + 1, h = static_cast<int>(std::ceil(h_m / m_per_px)) + 1;
-  cv::Mat t(h, w, CV_32F, cv::Scalar(0));
   *centre = cv::Point2d((w - 1) / 2.0, (h - 1) / 2.0);
-  constexpr int kShift = 4;
+  constexpr int kUp = 8, kShift = 4;
+  cv::Mat fine(h * kUp, w * kUp, CV_8U, cv::Scalar(0));
+  // Template px (pixel centres at integers) -> fine px: pixel i covers fine [8i, 8i + 8).
   auto px = [&](double x_m, double y_m) {
-    return cv::Point(static_cast<int>(std::lround((centre->x + x_m / m_per_px) * (1 << kShift))),
-                     static_cast<int>(std::lround((centre->y + y_m / m_per_px) * (1 << kShift))));
+    return cv::Point(static_cast<int>(std::lround(((centre->x + x_m / m_per_px + 0.5) * kUp - 0.5) * (1 << kShift))),
+                     static_cast<int>(std::lround(((centre->y + y_m / m_per_px + 0.5) * kUp - 0.5) * (1 << kShift))));
   };
   const double hx = d.light_length_m / 2, hy = d.light_width_m / 2;
   const std::vector<cv::Point> field = {px(-hx, -hy), px(hx, -hy), px(hx, hy), px(-hx, hy)};
-  cv::fillConvexPoly(t, field, cv::Scalar(1.0), cv::LINE_AA, kShift);
-  const int ring_r = static_cast<int>(std::lround(0.135 / m_per_px * (1 << kShift)));
-  cv::circle(t, px(0, 0), ring_r, cv::Scalar(0), std::max(1, static_cast<int>(std::lround(0.03 / m_per_px))), cv::LINE_AA, kShift);
+  cv::fillConvexPoly(fine, field, cv::Scalar(255), cv::LINE_8, kShift);
+  const int ring_r = static_cast<int>(std::lround(0.135 / m_per_px * kUp * (1 << kShift)));
+  cv::circle(fine, px(0, 0), ring_r, cv::Scalar(0), std::max(1, static_cast<int>(std::lround(0.03 / m_per_px * kUp))), cv::LINE_8,
+             kShift);
   const std::vector<cv::Point> arrow = {px(d.arrow_from_centre_m - 0.035, -0.06), px(d.arrow_from_centre_m + 0.035, 0.0),
                                         px(d.arrow_from_centre_m - 0.035, 0.06)};
-  cv::fillConvexPoly(t, arrow, cv::Scalar(0), cv::LINE_AA, kShift);
+  cv::fillConvexPoly(fine, arrow, cv::Scalar(0), cv::LINE_8, kShift);
+  cv::Mat t;
+  cv::resize(fine, t, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+  t.convertTo(t, CV_32F, 1.0 / 255);
   return t;
 }
 
