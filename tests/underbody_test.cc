@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/underbody/underbody.h"
+#include "sim/eval/bev_metrics.h"
 
 namespace avm {
 namespace {
@@ -162,6 +163,30 @@ TEST(Underbody, LostMotionDropsHistoryAndSaysSo) {
   EXPECT_EQ(cv::countNonZero(r.observed), 0);
   // Unknown is black, never stale colour.
   EXPECT_EQ(cv::norm(r.composite(r.region), cv::NORM_INF), 0);
+}
+
+// The bench's position check of the under-car view: a composite whose ground
+// sits (2.3, -1.6) px off truth, with a pad-like object on it that the
+// ground-only truth does not show, reads that shift.
+TEST(UnderbodyEvaluation, ReadsTheShiftOfTheGroundNotOfObjects) {
+  const SyntheticDrive drive;
+  sim::TopView ground, objects;
+  drive.world(cv::Rect(300, 1000, 500, 500)).copyTo(ground.bgr);
+  ground.instance_id = cv::Mat(ground.bgr.size(), CV_16U, cv::Scalar(sim::kGroundId));
+  objects.instance_id = ground.instance_id.clone();
+  const cv::Rect region(204, 135, 93, 230), pad(220, 200, 30, 25);
+  objects.instance_id(pad).setTo(7);
+  cv::Mat composite;
+  const cv::Matx23d shift(1, 0, 2.3, 0, 1, -1.6);
+  cv::warpAffine(ground.bgr, composite, cv::Mat(shift), ground.bgr.size(), cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  composite(pad).setTo(cv::Scalar(230, 230, 230));
+  const cv::Mat observed(region.size(), CV_8U, cv::Scalar(255));
+  const sim::UnderbodyFrameMetrics m = sim::EvaluateUnderbody(composite, region, observed, ground, objects, 10);
+  EXPECT_NEAR(m.shift.x, 2.3, 0.1) << m.shift;  // measured within 0.01 px
+  EXPECT_NEAR(m.shift.y, -1.6, 0.1) << m.shift;
+  EXPECT_GT(m.psnr_db, 10);
+  // Unfilled: no position.
+  EXPECT_LT(sim::EvaluateUnderbody(composite, region, cv::Mat(region.size(), CV_8U, cv::Scalar(0)), ground, objects, 10).shift_px, 0);
 }
 
 }  // namespace

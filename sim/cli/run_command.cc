@@ -269,7 +269,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                                    ? renderer.RenderTopView(bev, world_from_vehicle, t, false, /*ego_shadow=*/false)
                                    : ground;
     const UnderbodyFrameMetrics um =
-        EvaluateUnderbody(result.underbody.composite, result.underbody.region, result.underbody.observed, unshadowed, objects);
+        EvaluateUnderbody(result.underbody.composite, result.underbody.region, result.underbody.observed, unshadowed, objects,
+                          static_cast<int>(std::lround(0.1 / bev.m_per_px)));
     metrics.AddUnderbody(um, travelled_m, scenario.rig.vehicle.length_m, bev.m_per_px, result.underbody.ms);
     // The pad against its truth pose, while it is within the search.
     nlohmann::json pad_eval = nullptr;
@@ -336,6 +337,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
                                 {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval},
                                 {"underbody", {{"filled_fraction", um.filled_fraction}, {"psnr_db", um.psnr_db}, {"shift_px", um.shift_px},
+                                               {"shift_forward_mm", -1000 * bev.m_per_px * um.shift.y},
+                                               {"shift_left_mm", -1000 * bev.m_per_px * um.shift.x},
                                                {"travelled_m", travelled_m}}},
                                 {"pad", pad_eval}, {"corners", corner_eval}, {"faults", faults.ActiveAt(t)},
                                 {"pose_error_m", (estimate.translation() - world_from_vehicle.translation()).head<2>().norm()}}

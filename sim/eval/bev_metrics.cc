@@ -99,7 +99,7 @@ cv::Mat SurfaceHeightTruth::Heights(const std::array<cv::Mat, 4>& distance_m) co
 }
 
 UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,
-                                        const TopView& ground, const TopView& objects) {
+                                        const TopView& ground, const TopView& objects, int max_shift_px) {
   UnderbodyFrameMetrics m;
   m.filled_fraction = static_cast<double>(cv::countNonZero(observed)) / region.area();
   const cv::Mat clean = observed & (objects.instance_id(region) == kGroundId);
@@ -114,16 +114,32 @@ UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect
     const double mse = (sum[0] + sum[1] + sum[2]) / (3.0 * n);
     m.psnr_db = mse > 0 ? 10.0 * std::log10(255.0 * 255.0 / mse) : 99.0;
   }
-  if (m.filled_fraction >= 0.999) {
-    cv::Mat ga, gb;
-    cv::cvtColor(composite(region), ga, cv::COLOR_BGR2GRAY);
-    cv::cvtColor(ground.bgr(region), gb, cv::COLOR_BGR2GRAY);
-    ga.convertTo(ga, CV_32F);
-    gb.convertTo(gb, CV_32F);
-    cv::Mat window;
-    cv::createHanningWindow(window, ga.size(), CV_32F);
-    const cv::Point2d shift = cv::phaseCorrelate(gb, ga, window);
-    m.shift_px = std::hypot(shift.x, shift.y);
+  // Position: the composite's ground pixels as a masked template over the
+  // truth around the region (the truth is whole there; only the template is
+  // masked, so the mask itself cannot pull the peak to zero).
+  const cv::Rect around = cv::Rect(region.x - max_shift_px, region.y - max_shift_px, region.width + 2 * max_shift_px,
+                                   region.height + 2 * max_shift_px);
+  if (m.filled_fraction >= 0.999 && n > region.area() / 4 && (around & cv::Rect(cv::Point(0, 0), ground.bgr.size())) == around) {
+    cv::Mat templ, image, score;
+    cv::cvtColor(composite(region), templ, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(ground.bgr(around), image, cv::COLOR_BGR2GRAY);
+    templ.convertTo(templ, CV_32F);
+    image.convertTo(image, CV_32F);
+    cv::matchTemplate(image, templ, score, cv::TM_CCOEFF_NORMED, clean);
+    cv::patchNaNs(score, -1);
+    cv::Point peak;
+    cv::minMaxLoc(score, nullptr, nullptr, nullptr, &peak);
+    // Sub-pixel: a parabola through the peak and its neighbours on each axis.
+    auto refine = [&](int i, int n_cells, auto at) {
+      if (i <= 0 || i >= n_cells - 1) return static_cast<double>(i);
+      const double l = at(i - 1), c = at(i), r = at(i + 1), d = l - 2 * c + r;
+      return d < 0 ? i + 0.5 * (l - r) / d : static_cast<double>(i);
+    };
+    const double px = refine(peak.x, score.cols, [&](int x) { return score.at<float>(peak.y, x); });
+    const double py = refine(peak.y, score.rows, [&](int y) { return score.at<float>(y, peak.x); });
+    // The template sits at `max_shift_px` in `image` when truth and composite agree.
+    m.shift = cv::Point2d(max_shift_px - px, max_shift_px - py);
+    m.shift_px = std::hypot(m.shift.x, m.shift.y);
   }
   return m;
 }

@@ -51,14 +51,21 @@ class SurfaceHeightTruth {
 struct UnderbodyFrameMetrics {
   double filled_fraction = 0;  // of the under-car region
   double psnr_db = -1;         // over filled ground pixels; -1 none
-  double shift_px = -1;        // phase correlation of the region against truth; -1 when not fully filled
+  // Where the under-car ground sits against truth: the shift of the best
+  // normalised correlation of its ground pixels with the truth (sub-pixel), in
+  // BEV px (+x right, +y down); -1 magnitude when not fully filled.
+  double shift_px = -1;
+  cv::Point2d shift = {0, 0};
 };
 
 // The under-vehicle view against the ground-only truth top view (without the
 // ego car's shadow: history shows the ground as it was before the car covered
-// it). `objects` masks out pixels where the truth shows an object (the pad).
+// it). `objects` masks out pixels where the truth shows an object (the pad):
+// from the PSNR and from the position, which correlates only the ground the
+// composite shows with the truth's ground, searched up to `max_shift_px` away
+// (a shift at that bound means "that far or more").
 UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,
-                                        const TopView& ground, const TopView& objects);
+                                        const TopView& ground, const TopView& objects, int max_shift_px);
 
 // Near-obstacle truth of one corner: an object taller than 5 cm whose footprint
 // meets the detector's region, and the footprint point nearest to the body.

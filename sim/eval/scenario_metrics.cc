@@ -37,7 +37,7 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"underbody_psnr_5m_db", "dB", "the same at the first frame after 5 m of driving"},
       {"underbody_psnr_20m_db", "dB", "the same at the first frame after 20 m of driving"},
       {"underbody_psnr_drop_db", "dB", "5 m figure minus 20 m figure (picture rot)"},
-      {"underbody_shift_mm", "mm", "worst frame after one car length: phase-correlation shift of the under-car view against truth"},
+      {"underbody_shift_mm", "mm", "worst frame after one car length: shift of the under-car ground against truth (masked normalised correlation, searched to 10 cm)"},
       {"underbody_ms", "ms", "median wall time of the under-vehicle update per frame"},
       {"nod_accuracy", "", "corner-frames (both cameras available) whose present / absent matches truth"},
       {"nod_false_positive_rate", "", "corner-frames said present among those with nothing taller than 5 cm in the region"},
