@@ -189,5 +189,30 @@ TEST(UnderbodyEvaluation, ReadsTheShiftOfTheGroundNotOfObjects) {
   EXPECT_LT(sim::EvaluateUnderbody(composite, region, cv::Mat(region.size(), CV_8U, cv::Scalar(0)), ground, objects, 10).shift_px, 0);
 }
 
+// Ground the view saw in the ego car's shadow is compared with truth darkened
+// as it was then: the car moved 0.5 m forward since a frame whose shadow
+// halved the ground's brightness.
+TEST(UnderbodyEvaluation, TruthLitAsTheGroundWasWhenSeen) {
+  const BevGeometry bev = BevGeometry::Centred(0.0, 0.0, 10.0, 0.02);
+  const cv::Rect region(204, 135, 93, 230);
+  sim::ObservedLighting lighting(bev, region, 0.7);
+  const cv::Mat unshadowed(bev.size(), CV_8UC3, cv::Scalar(200, 100, 50));
+  cv::Mat shadowed = unshadowed.clone();
+  shadowed(cv::Rect(0, 0, bev.width_px(), 150)).setTo(cv::Scalar(100, 50, 25));  // ahead of row 150, in shadow
+  Eigen::Isometry3d first = Eigen::Isometry3d::Identity(), now = Eigen::Isometry3d::Identity();
+  now.translation().x() = 0.5;  // 25 px forward
+  lighting.Add(0.0, first, shadowed, unshadowed);
+  lighting.Add(0.5, now, unshadowed, unshadowed);
+  const cv::Mat observed(region.size(), CV_8U, cv::Scalar(255));
+  cv::Mat age(region.size(), CV_32F, cv::Scalar(0.5f));  // all seen by the first frame
+  age.rowRange(200, 230).setTo(-1.0f);                  // never seen: unshadowed
+  const cv::Mat lit = lighting.LitTruth(0.5, now, unshadowed, observed, age);
+  // Now-row r was row r - 25 then: in shadow where r - 25 < 150.
+  EXPECT_EQ(lit.at<cv::Vec3b>(region.y + 10, 250), cv::Vec3b(100, 50, 25));
+  EXPECT_EQ(lit.at<cv::Vec3b>(region.y + 100, 250), cv::Vec3b(200, 100, 50));
+  EXPECT_EQ(lit.at<cv::Vec3b>(region.y + 210, 250), cv::Vec3b(200, 100, 50));
+  EXPECT_EQ(lit.at<cv::Vec3b>(10, 10), cv::Vec3b(200, 100, 50));  // outside the region: untouched
+}
+
 }  // namespace
 }  // namespace avm

@@ -226,6 +226,9 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   report.scenario = scenario.name;
   report.description = scenario.description;
   const std::set<int> snapshot_frames = {0, count / 2, count - 1};
+  // The under-car truth lit as the view saw its ground (the ego car's shadow then).
+  const bool ego_shadow = scenario.lighting.shadows && world.ego_body;
+  ObservedLighting lighting(bev, cv::boundingRect(pipeline.stitcher().body_mask()), pipeline_options.underbody.margin_m + 0.1);
   ProgressBar bar("run " + scenario.name, count);
   for (int f = 0; f < count; ++f) {
     const double t = scenario.FrameTime(f);
@@ -264,12 +267,16 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                      {"truth_dx_m", truth_step.x_m}, {"truth_dy_m", truth_step.y_m}, {"truth_dyaw_rad", truth_step.yaw_rad}};
     }
     previous_truth = world_from_vehicle;
-    // The under-vehicle view against the ground as it looks without the car on it.
-    const TopView unshadowed = scenario.lighting.shadows && world.ego_body
-                                   ? renderer.RenderTopView(bev, world_from_vehicle, t, false, /*ego_shadow=*/false)
-                                   : ground;
+    // The under-vehicle view against the ground as it looks without the car on
+    // it, lit as it was when the view saw it.
+    TopView under_truth = ground;
+    if (ego_shadow) {
+      const TopView unshadowed = renderer.RenderTopView(bev, world_from_vehicle, t, false, /*ego_shadow=*/false);
+      lighting.Add(t, world_from_vehicle, ground.bgr, unshadowed.bgr);
+      under_truth.bgr = lighting.LitTruth(t, world_from_vehicle, unshadowed.bgr, result.underbody.observed, result.underbody.age_s);
+    }
     const UnderbodyFrameMetrics um =
-        EvaluateUnderbody(result.underbody.composite, result.underbody.region, result.underbody.observed, unshadowed, objects,
+        EvaluateUnderbody(result.underbody.composite, result.underbody.region, result.underbody.observed, under_truth, objects,
                           static_cast<int>(std::lround(0.1 / bev.m_per_px)));
     metrics.AddUnderbody(um, travelled_m, scenario.rig.vehicle.length_m, bev.m_per_px, result.underbody.ms);
     // The pad against its truth pose, while it is within the search.

@@ -1,5 +1,7 @@
 #include "sim/eval/bev_metrics.h"
 
+#include "core/geometry/pose.h"
+
 #include <cmath>
 #include <limits>
 
@@ -142,6 +144,89 @@ UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect
     m.shift_px = std::hypot(m.shift.x, m.shift.y);
   }
   return m;
+}
+
+ObservedLighting::ObservedLighting(const BevGeometry& bev, const cv::Rect& region, double margin_m) : bev_(bev), region_(region) {
+  const int m = static_cast<int>(std::ceil(margin_m / bev.m_per_px));
+  crop_ = cv::Rect(region.x - m, region.y - m, region.width + 2 * m, region.height + 2 * m) & cv::Rect(cv::Point(0, 0), bev.size());
+}
+
+void ObservedLighting::Add(double t_s, const Eigen::Isometry3d& world_from_vehicle, const cv::Mat& shadowed,
+                           const cv::Mat& unshadowed) {
+  cv::Mat a, b, factor;
+  shadowed(crop_).convertTo(a, CV_32FC3);
+  unshadowed(crop_).convertTo(b, CV_32FC3);
+  cv::max(b, 1.0, b);  // no division by zero on black
+  cv::divide(a, b, factor, 255.0);
+  factor.convertTo(factor, CV_8UC3);  // saturates above 1 (no brightening kept)
+  frames_.push_back(Frame{t_s, PlanarPart(world_from_vehicle), factor});
+}
+
+cv::Mat ObservedLighting::LitTruth(double t_s, const Eigen::Isometry3d& world_from_vehicle, const cv::Mat& unshadowed,
+                                   const cv::Mat& observed, const cv::Mat& age_s) {
+  cv::Mat lit = unshadowed.clone();
+  if (frames_.empty()) return lit;
+  // BEV px -> vehicle metres as a 3 x 3 (the geometry is affine).
+  const Eigen::Vector2d o = bev_.VehicleFromPixel({0, 0}), du = bev_.VehicleFromPixel({1, 0}) - o,
+                        dv = bev_.VehicleFromPixel({0, 1}) - o;
+  Eigen::Matrix3d metres_from_px = Eigen::Matrix3d::Identity();
+  metres_from_px.block<2, 1>(0, 0) = du;
+  metres_from_px.block<2, 1>(0, 1) = dv;
+  metres_from_px.block<2, 1>(0, 2) = o;
+  auto planar = [](const Eigen::Isometry3d& p) {
+    Eigen::Matrix3d m = Eigen::Matrix3d::Identity();
+    m.block<2, 2>(0, 0) = p.linear().block<2, 2>(0, 0);
+    m.block<2, 1>(0, 2) = p.translation().head<2>();
+    return m;
+  };
+  const Eigen::Matrix3d world_from_px = planar(PlanarPart(world_from_vehicle)) * metres_from_px;
+  std::vector<char> used(frames_.size(), 0);
+  std::vector<Eigen::Matrix3d> crop_from_px(frames_.size());
+  for (size_t k = 0; k < frames_.size(); ++k) {
+    Eigen::Matrix3d shift = Eigen::Matrix3d::Identity();
+    shift(0, 2) = -crop_.x;
+    shift(1, 2) = -crop_.y;
+    crop_from_px[k] = shift * metres_from_px.inverse() * planar(frames_[k].world_from_vehicle).inverse() * world_from_px;
+  }
+  size_t hint = 0;
+  for (int r = 0; r < region_.height; ++r) {
+    const uint8_t* seen = observed.ptr<uint8_t>(r);
+    const float* age = age_s.ptr<float>(r);
+    cv::Vec3b* out = lit.ptr<cv::Vec3b>(region_.y + r) + region_.x;
+    for (int c = 0; c < region_.width; ++c) {
+      if (!seen[c] || age[c] < 0) continue;
+      const double t0 = t_s - age[c];
+      if (std::abs(frames_[hint].t_s - t0) > 1e-3) {
+        hint = frames_.size();
+        for (size_t k = 0; k < frames_.size(); ++k) {
+          if (std::abs(frames_[k].t_s - t0) <= 1e-3) hint = k;
+        }
+        if (hint == frames_.size()) {
+          hint = 0;
+          continue;
+        }
+      }
+      used[hint] = 1;
+      const Eigen::Vector3d q = crop_from_px[hint] * Eigen::Vector3d(region_.x + c, region_.y + r, 1);
+      const cv::Mat& f = frames_[hint].factor;
+      const int x0 = static_cast<int>(std::floor(q.x())), y0 = static_cast<int>(std::floor(q.y()));
+      if (x0 < 0 || y0 < 0 || x0 + 1 >= f.cols || y0 + 1 >= f.rows) continue;
+      const double ax = q.x() - x0, ay = q.y() - y0;
+      const cv::Vec3b* f0 = f.ptr<cv::Vec3b>(y0) + x0;
+      const cv::Vec3b* f1 = f.ptr<cv::Vec3b>(y0 + 1) + x0;
+      for (int ch = 0; ch < 3; ++ch) {
+        const double top = f0[0][ch] + ax * (f0[1][ch] - f0[0][ch]), bottom = f1[0][ch] + ax * (f1[1][ch] - f1[0][ch]);
+        out[c][ch] = cv::saturate_cast<uint8_t>(out[c][ch] * (top + ay * (bottom - top)) / 255.0);
+      }
+    }
+  }
+  // Keep what a pixel refers to and the newest (the next frame's history).
+  std::vector<Frame> kept;
+  for (size_t k = 0; k < frames_.size(); ++k) {
+    if (used[k] || k + 1 == frames_.size()) kept.push_back(std::move(frames_[k]));
+  }
+  frames_ = std::move(kept);
+  return lit;
 }
 
 std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, const Eigen::Isometry3d& world_from_vehicle,

@@ -2,6 +2,8 @@
 // The evaluator's view of a BEV frame: the only code that sees both the
 // pipeline's output and the truth.
 
+#include <vector>
+
 #include "core/birdseye/stitcher.h"
 #include "core/obstacles/near_obstacles.h"
 #include "sim/render/renderer.h"
@@ -66,6 +68,36 @@ struct UnderbodyFrameMetrics {
 // (a shift at that bound means "that far or more").
 UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,
                                         const TopView& ground, const TopView& objects, int max_shift_px);
+
+// The ground under the car lit as the under-vehicle view last saw it. History
+// shows ground that was seen inside the ego car's own shadow (reversing away
+// from the sun, sweeping a side over it while turning) dark, and rightly so;
+// against unshadowed truth that would read as a wrong picture. Per frame this
+// keeps how much the ego car's shadow darkened the ground around the car
+// (truth with it over truth without it); a pixel the view says it saw `age`
+// ago is compared with the unshadowed truth darkened as its ground was then.
+class ObservedLighting {
+ public:
+  // `region`: the under-car rectangle (BEV px); the kept crops reach `margin_m` past it.
+  ObservedLighting(const BevGeometry& bev, const cv::Rect& region, double margin_m);
+  // This frame's truth top views with and without the ego car's shadow (CV_8UC3, BEV size).
+  void Add(double t_s, const Eigen::Isometry3d& world_from_vehicle, const cv::Mat& shadowed, const cv::Mat& unshadowed);
+  // `unshadowed` (BEV size) with the region's observed pixels darkened as
+  // their ground was at t_s - age_s (the view's ages over the region); pixels
+  // whose frame is not kept stay unshadowed. Drops the frames no pixel refers to.
+  cv::Mat LitTruth(double t_s, const Eigen::Isometry3d& world_from_vehicle, const cv::Mat& unshadowed,
+                   const cv::Mat& observed, const cv::Mat& age_s);
+
+ private:
+  struct Frame {
+    double t_s;
+    Eigen::Isometry3d world_from_vehicle;
+    cv::Mat factor;  // CV_8UC3 over crop_: shadowed / unshadowed x 255
+  };
+  BevGeometry bev_;
+  cv::Rect region_, crop_;
+  std::vector<Frame> frames_;
+};
 
 // Near-obstacle truth of one corner: an object taller than 5 cm whose footprint
 // meets the detector's region, and the footprint point nearest to the body.
