@@ -44,6 +44,7 @@ UnderbodyView::UnderbodyView(const BevGeometry& bev, const cv::Mat& body_mask, c
   record_ = cv::Mat(region_.size(), CV_32S, cv::Scalar(-1));
   body_region_ = body_(region_).clone();
   outside_body_region_ = body_region_ == 0;
+  body_fills_region_ = cv::countNonZero(outside_body_region_) == 0;
 }
 
 void UnderbodyView::Reset() {
@@ -212,14 +213,15 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   // Each pixel's first choice, the source of its nearest previous pixel: the
   // record warped through the motion (beside the car and off the record, the
   // last frame).
-  record_.setTo(previous_serial, outside_body_region_);
+  if (!body_fills_region_) record_.setTo(previous_serial, outside_body_region_);
   const cv::Matx23d first_from_region(pc(0, 0), pc(0, 1), pc(0, 0) * region_.x + pc(0, 1) * region_.y + pc(0, 2) - region_.x,
                                       pc(1, 0), pc(1, 1), pc(1, 0) * region_.x + pc(1, 1) * region_.y + pc(1, 2) - region_.y);
   cv::warpAffine(record_, first_, first_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
                  cv::BORDER_CONSTANT, cv::Scalar(previous_serial));
-  // Pixels nothing can fill, as whole images: their four previous neighbours
-  // are under the car and never observed, and the last frame saw none of the
-  // four either. Made when first needed (not while driving on observed ground).
+  // Pixels nothing can fill, as a whole image: their four previous neighbours
+  // are under the car and never observed. (The last frame cannot have seen
+  // them either: every frame's BEV is unknown on the footprint.) Made when
+  // first needed (not while driving on observed ground).
   bool have_hopeless = false;
   auto hopeless_map = [&]() -> const cv::Mat& {
     if (have_hopeless) return hopeless_;
@@ -233,14 +235,6 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     floor_from_region(1, 2) -= 0.5;
     cv::warpAffine(never_, hopeless_, floor_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
                    cv::BORDER_CONSTANT, cv::Scalar(0));
-    const Link* last = link(previous_serial);
-    cv::erode(last->source->unknown, unseen_, square, cv::Point(0, 0), 1, cv::BORDER_CONSTANT, cv::Scalar(255));
-    const cv::Matx33d& m = last->crop_from_current;
-    const cv::Matx23d crop_from_region(m(0, 0), m(0, 1), m(0, 0) * region_.x + m(0, 1) * region_.y + m(0, 2) - 0.5,
-                                       m(1, 0), m(1, 1), m(1, 0) * region_.x + m(1, 1) * region_.y + m(1, 2) - 0.5);
-    cv::warpAffine(unseen_, last_unseen_, crop_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
-                   cv::BORDER_CONSTANT, cv::Scalar(255));
-    hopeless_ &= last_unseen_;
     return hopeless_;
   };
   // Row by row, runs of one first-choice source, sampled with incremental
@@ -280,7 +274,6 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         int64_t fx = std::llround((m(0, 0) * u0 + m(0, 1) * v + m(0, 2)) * 65536.0);
         int64_t fy = std::llround((m(1, 0) * u0 + m(1, 1) * v + m(1, 2)) * 65536.0);
         const int64_t dfx = std::llround(m(0, 0) * 65536.0), dfy = std::llround(m(1, 0) * 65536.0);
-        int done = 0;
         for (int c = c0; c < c1; ++c, fx += dfx, fy += dfy) {
           const int64_t x0 = fx >> 16, y0 = fy >> 16;
           if (x0 < 0 || y0 < 0 || x0 >= cols || y0 >= rows) {
@@ -301,12 +294,20 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
             const int bottom = p1[ch] * (256 - wx) + p1[3 + ch] * wx;
             dst[ch] = static_cast<uint8_t>((top * (256 - wy) + bottom * wy + 32768) >> 16);
           }
-          record_row[c] = serial;
-          observed_row[c] = 255;
-          age_row[c] = t_obs ? static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]) : run_age;
-          ++done;
+          if (t_obs) age_row[c] = static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]);
         }
+        // The run's records, marks and ages at once; the failed pixels are
+        // unset again (the general path below fills them if it can).
+        const int done = c1 - c0 - static_cast<int>(failed.size());
         if (done > 0) {
+          std::fill(record_row + c0, record_row + c1, serial);
+          std::fill(observed_row + c0, observed_row + c1, uint8_t{255});
+          if (!t_obs) std::fill(age_row + c0, age_row + c1, run_age);
+          for (const int c : failed) {
+            record_row[c] = -1;
+            observed_row[c] = 0;
+            age_row[c] = -1.0f;
+          }
           mark_referenced(l);
           filled += done;
         }

@@ -75,13 +75,14 @@ class UnderbodyView {
   cv::Mat body_;      // footprint mask
   cv::Mat body_region_;  // the footprint mask over region_
   cv::Mat outside_body_region_;  // its complement
+  bool body_fills_region_ = false;  // the footprint is its bounding box (outside_body_region_ empty)
   cv::Rect region_;   // bounding box of the footprint
   cv::Rect crop_;     // region_ grown by the margin, clipped
   std::deque<Source> sources_;
   cv::Mat record_;    // CV_32S over region_: serial of the source frame, -1 never observed
   cv::Mat next_record_;  // the record being written this frame (swapped with record_)
   cv::Mat first_;        // CV_32S over region_: each pixel's first-choice source this frame
-  cv::Mat never_, unseen_, last_unseen_, hopeless_;  // per-frame scratch (see Update)
+  cv::Mat never_, hopeless_;  // per-frame scratch (see Update)
   cv::Matx33d odometry_from_current_ = cv::Matx33d::eye();
   int serial_ = 0;
   bool have_previous_ = false;
