@@ -127,14 +127,30 @@ PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown, con
     const Eigen::Vector2d p = bev_.PixelFromVehicle(r.centre_m);
     last_px_ = cv::Point2d(p.x(), p.y());
     // The top's ground projection lies on the observing camera's ray through
-    // it: move the centre back along that ray to the top's height.
+    // it: move it back along that ray to the top's height. Under the car the
+    // pad is a collage of strips, each seen from a different place (up to a
+    // frame's travel ahead of the camera), so the shift is averaged over the
+    // light field rather than taken at the centre.
     const double h = options_.design.top_height_m;
-    if (const auto c = h > 0 && observer ? observer(r.centre_m) : std::nullopt; c && c->z() > 2 * h) {
-      const Eigen::Vector2d nadir = c->head<2>();
-      const Eigen::Vector2d corrected = nadir + (r.centre_m - nadir) * ((c->z() - h) / c->z());
-      r.parallax_m = corrected - r.centre_m;
-      r.centre_m = corrected;
-      Offsets(r);
+    if (h > 0 && observer) {
+      const PadDesign& d = options_.design;
+      const Eigen::Rotation2Dd rot(r.yaw_rad);
+      Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+      int n = 0;
+      for (int i = -2; i <= 2; ++i) {
+        for (int j = -2; j <= 2; ++j) {
+          const Eigen::Vector2d q = r.centre_m + rot * Eigen::Vector2d(0.2 * i * d.light_length_m, 0.2 * j * d.light_width_m);
+          const auto c = observer(q);
+          if (!c || !(c->z() > 2 * h)) continue;
+          sum -= (q - c->head<2>()) * (h / c->z());
+          ++n;
+        }
+      }
+      if (n >= 13) {  // most of the field: the camera is known there
+        r.parallax_m = sum / n;
+        r.centre_m += r.parallax_m;
+        Offsets(r);
+      }
     }
   }
   r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
