@@ -1,6 +1,7 @@
 // The under-vehicle view on synthetic BEV frames with exact motion: fill,
 // fidelity (no rot over a long drive), unknown stays unknown, status.
 #include <cmath>
+#include <filesystem>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -141,6 +142,73 @@ TEST(Underbody, SaysWhereAHiddenPixelWasSeen) {
   EXPECT_GE(q[1], 135 - 2 * 7.3);  // the footprint starts at row 135; a frame moves 7.3 px (measured 125.9)
   EXPECT_LT(q[1], 135);
   EXPECT_FALSE(view.CurrentFromObservation(cv::Point(-1, 0)));
+}
+
+// Across an ignition cycle: saved on stop, reused at the next start when the car
+// has not moved, refused when it has.
+TEST(Underbody, SavedStateReusedOnlyWhereTheCarStood) {
+  const SyntheticDrive drive;
+  const std::string path = (std::filesystem::temp_directory_path() / "avm_underbody_state.yaml").string();
+  cv::Matx23d previous, current;
+  double travelled = 0;
+  {
+    UnderbodyView view(drive.bev, drive.body);
+    BevFrame f = drive.Frame(0, 0, &previous);
+    view.Update(0.0, f, EgoMotionResult{});
+    UnderbodyResult r;
+    for (int k = 1; k <= 40; ++k) {
+      travelled += 7.3;
+      f = drive.Frame(travelled, 0, &current);
+      r = view.Update(0.1 * k, f, MotionBetween(previous, current));
+      previous = current;
+    }
+    ASSERT_EQ(r.status, StageStatus::kOk);
+    view.Save(path, r, f);
+  }
+  auto truth_psnr = [&](const UnderbodyResult& r, const cv::Matx23d& pose) {
+    cv::Mat truth;
+    cv::warpAffine(drive.world, truth, cv::Mat(pose), drive.bev.size(), cv::WARP_INVERSE_MAP | cv::INTER_LINEAR);
+    return cv::PSNR(r.composite(r.region), truth(r.region));
+  };
+  {  // the next start, where the car stood
+    UnderbodyView view(drive.bev, drive.body);
+    view.Restore(path);
+    BevFrame f = drive.Frame(travelled, 0, &previous);
+    UnderbodyResult r = view.Update(0.0, f, EgoMotionResult{});
+    EXPECT_EQ(r.status, StageStatus::kOk) << r.reason;
+    EXPECT_EQ(r.reason, "history restored from the last drive");
+    EXPECT_GE(r.filled_fraction, 0.99);
+    EXPECT_GT(truth_psnr(r, previous), 40.0);
+    EXPECT_THROW(view.Restore(path), std::logic_error);
+    for (int k = 1; k <= 10; ++k) {  // and it drives on from there
+      f = drive.Frame(travelled + 7.3 * k, 0, &current);
+      r = view.Update(0.1 * k, f, MotionBetween(previous, current));
+      previous = current;
+    }
+    EXPECT_EQ(r.status, StageStatus::kOk) << r.reason;
+    EXPECT_GT(truth_psnr(r, current), 40.0);
+  }
+  {  // moved 5 cm in between: not reused
+    UnderbodyView view(drive.bev, drive.body);
+    view.Restore(path);
+    BevFrame f = drive.Frame(travelled + 2.5, 0, &previous);
+    const UnderbodyResult r = view.Update(0.0, f, EgoMotionResult{});
+    EXPECT_EQ(r.status, StageStatus::kUnavailable);
+    EXPECT_NE(r.reason.find("the car moved since it was saved"), std::string::npos) << r.reason;
+    EXPECT_EQ(cv::countNonZero(r.observed), 0);
+  }
+  // A missing file, or a state of another BEV, is an error naming the file.
+  cv::Mat other_body(400, 400, CV_8U, cv::Scalar(0));
+  other_body(cv::Rect(160, 110, 80, 180)).setTo(255);
+  UnderbodyView other(BevGeometry::Centred(0.0, 0.0, 10.0, 0.025), other_body);
+  try {
+    other.Restore(path);
+    ADD_FAILURE() << "a state of another BEV was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(path + ": key m_per_px"), std::string::npos) << e.what();
+  }
+  UnderbodyView view(drive.bev, drive.body);
+  EXPECT_THROW(view.Restore(path + ".missing"), std::runtime_error);
 }
 
 TEST(Underbody, LostMotionDropsHistoryAndSaysSo) {

@@ -69,6 +69,10 @@ class Pipeline {
   // frames); they must not go backwards.
   FrameResult Process(const FrameInput& input);
   const BevStitcher& stitcher() const { return stitcher_; }
+  // The under-vehicle view across an ignition cycle (UnderbodyView::Save,
+  // Restore): save after the last frame, restore before the first.
+  void SaveUnderbody(const std::string& path, const FrameResult& last) const { underbody_.Save(path, last.underbody, last.bev.frame); }
+  void RestoreUnderbody(const std::string& path) { underbody_.Restore(path); }
   const NearObstacleDetector& obstacle_detector() const { return obstacles_; }
 
  private:

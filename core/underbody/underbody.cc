@@ -4,6 +4,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <limits>
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
@@ -67,6 +69,129 @@ std::optional<cv::Matx33d> UnderbodyView::CurrentFromObservation(const cv::Point
   return current_from_source;
 }
 
+namespace {
+
+constexpr const char* kStateFormat = "avmbench-underbody-1";
+
+cv::Mat ReadMat(const cv::FileStorage& fs, const std::string& path, const char* key, cv::Size size, int type) {
+  cv::Mat m;
+  fs[key] >> m;
+  if (m.size() != size || m.type() != type) {
+    throw std::runtime_error(path + ": key " + key + ": missing, or not " + std::to_string(size.width) + "x" +
+                             std::to_string(size.height) + " of the expected type (a state of another BEV?)");
+  }
+  return m;
+}
+
+}  // namespace
+
+void UnderbodyView::Save(const std::string& path, const UnderbodyResult& last, const BevFrame& last_frame) const {
+  if (last.composite.size() != bev_.size() || last.observed.size() != region_.size() || last.age_s.size() != region_.size() ||
+      last_frame.bgr.size() != bev_.size() || last_frame.unknown.size() != bev_.size()) {
+    throw std::invalid_argument("UnderbodyView::Save: result or frame of the wrong size");
+  }
+  cv::FileStorage fs(path, cv::FileStorage::WRITE | cv::FileStorage::BASE64);
+  if (!fs.isOpened()) throw std::runtime_error(path + ": cannot write the under-vehicle state");
+  fs << "format" << kStateFormat;
+  fs << "m_per_px" << bev_.m_per_px << "x_min_m" << bev_.x_min_m << "x_max_m" << bev_.x_max_m << "y_min_m" << bev_.y_min_m
+     << "y_max_m" << bev_.y_max_m;
+  fs << "region" << region_ << "crop" << crop_;
+  fs << "composite" << last.composite(region_) << "observed" << last.observed << "age_s" << last.age_s;
+  fs << "ring_bgr" << last_frame.bgr(crop_) << "ring_unknown" << last_frame.unknown(crop_);
+}
+
+void UnderbodyView::Restore(const std::string& path) {
+  if (have_previous_) throw std::logic_error("UnderbodyView::Restore: only before the first frame");
+  if (!std::ifstream(path).good()) throw std::runtime_error(path + ": cannot read the under-vehicle state");
+  cv::FileStorage fs;
+  try {
+    fs.open(path, cv::FileStorage::READ);
+  } catch (const cv::Exception& e) {
+    throw std::runtime_error(path + ": not a readable under-vehicle state: " + e.what());
+  }
+  if (!fs.isOpened()) throw std::runtime_error(path + ": cannot read the under-vehicle state");
+  std::string format;
+  fs["format"] >> format;
+  if (format != kStateFormat) throw std::runtime_error(path + ": key format: '" + format + "', expected '" + kStateFormat + "'");
+  for (const auto& [key, want] : {std::pair<const char*, double>{"m_per_px", bev_.m_per_px}, {"x_min_m", bev_.x_min_m},
+                                  {"x_max_m", bev_.x_max_m}, {"y_min_m", bev_.y_min_m}, {"y_max_m", bev_.y_max_m}}) {
+    double v = std::numeric_limits<double>::quiet_NaN();
+    fs[key] >> v;
+    if (!(std::abs(v - want) < 1e-9)) {
+      throw std::runtime_error(path + ": key " + key + ": " + std::to_string(v) + ", this BEV has " + std::to_string(want));
+    }
+  }
+  cv::Rect region, crop;
+  fs["region"] >> region;
+  fs["crop"] >> crop;
+  if (region != region_ || crop != crop_) throw std::runtime_error(path + ": key region/crop: saved for another footprint or margin");
+  SavedState st;
+  st.composite = ReadMat(fs, path, "composite", region_.size(), CV_8UC3);
+  st.observed = ReadMat(fs, path, "observed", region_.size(), CV_8U);
+  st.age_s = ReadMat(fs, path, "age_s", region_.size(), CV_32F);
+  st.ring_bgr = ReadMat(fs, path, "ring_bgr", crop_.size(), CV_8UC3);
+  st.ring_unknown = ReadMat(fs, path, "ring_unknown", crop_.size(), CV_8U);
+  if (cv::checkRange(st.age_s, true, nullptr, -1.0, 1e9) == false) throw std::runtime_error(path + ": key age_s: not finite");
+  restored_ = std::move(st);
+}
+
+bool UnderbodyView::ReuseRestored(double t_s, const BevFrame& frame, UnderbodyResult& out, std::string* why_not) {
+  const SavedState st = std::move(*restored_);
+  restored_.reset();
+  if (cv::countNonZero(st.observed) == 0) {
+    *why_not = "the saved state shows nothing under the car";
+    return false;
+  }
+  // The ground around the car, known in both, off the footprint: at no shift
+  // the saved view must match the new one closely, and better than at any
+  // shift up to 2 px.
+  cv::Mat saved_grey, grey, body_crop = body_(crop_), known;
+  cv::cvtColor(st.ring_bgr, saved_grey, cv::COLOR_BGR2GRAY);
+  cv::Mat padded;
+  constexpr int kShift = 2;
+  cv::copyMakeBorder(frame.bgr(crop_), padded, kShift, kShift, kShift, kShift, cv::BORDER_REPLICATE);
+  cv::cvtColor(padded, grey, cv::COLOR_BGR2GRAY);
+  known = (st.ring_unknown == 0) & (frame.unknown(crop_) == 0) & (body_crop == 0);
+  if (cv::countNonZero(known) < crop_.area() / 4) {
+    *why_not = "too little ground around the car seen to tell whether it moved";
+    return false;
+  }
+  cv::Mat templ, image, score;
+  saved_grey.convertTo(templ, CV_32F);
+  grey.convertTo(image, CV_32F);
+  cv::matchTemplate(image, templ, score, cv::TM_CCOEFF_NORMED, known);
+  cv::patchNaNs(score, -1);
+  double best = 0;
+  cv::Point at;
+  cv::minMaxLoc(score, nullptr, &best, nullptr, &at);
+  const double still = score.at<float>(kShift, kShift);
+  // Strict: the ego car's own shadow and body edges around the footprint move
+  // with the car and correlate wherever it stands (0.92 after moving 0.3 m on
+  // a brick test floor; 0.999 in place, with sensor noise). A changed light
+  // refuses too, which is the safe side.
+  if (at != cv::Point(kShift, kShift) || still < 0.97) {
+    char text[128];
+    std::snprintf(text, sizeof(text), "the car moved since it was saved (ground around it matches %.2f in place, %.2f %d,%d px away)",
+                  still, best, at.x - kShift, at.y - kShift);
+    *why_not = text;
+    return false;
+  }
+  // The first frame's kept crop takes the saved view under the car, with its ages.
+  Source& src = sources_.back();
+  const cv::Rect in_crop(region_.x - src.offset.x, region_.y - src.offset.y, region_.width, region_.height);
+  st.composite.copyTo(src.bgr(in_crop), st.observed);
+  src.unknown(in_crop).setTo(0, st.observed);
+  src.t_obs = cv::Mat(src.bgr.size(), CV_32F, cv::Scalar(static_cast<float>(t_s)));
+  cv::Mat seen_at = static_cast<float>(t_s) - st.age_s;
+  seen_at.copyTo(src.t_obs(in_crop), st.observed);
+  record_.setTo(src.serial, st.observed);
+  st.composite.copyTo(out.composite(region_), st.observed);
+  st.observed.copyTo(out.observed);
+  st.age_s.copyTo(out.age_s, st.observed);
+  out.filled_fraction = static_cast<double>(cv::countNonZero(st.observed)) / region_.area();
+  return true;
+}
+
 void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame) {
   Source s;
   s.serial = serial_++;
@@ -101,7 +226,16 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     const bool dropped = have_previous_ && !sources_.empty();
     Reset();
     KeepCrop(t_s, frame.bgr, frame.unknown, odometry_from_current_);
+    const bool first = !have_previous_;
     have_previous_ = true;
+    if (first && restored_) {
+      std::string why_not;
+      if (ReuseRestored(t_s, frame, out, &why_not)) {
+        return finish(out.filled_fraction >= options_.ok_fill ? StageStatus::kOk : StageStatus::kDegraded,
+                      "history restored from the last drive");
+      }
+      return finish(StageStatus::kUnavailable, "first frame: no history yet (saved state not used: " + why_not + ")");
+    }
     return finish(StageStatus::kUnavailable,
                   dropped ? "ego-motion unavailable: history dropped" : "first frame: no history yet");
   }

@@ -58,6 +58,16 @@ class UnderbodyView {
   // shows nothing, or shows a baked composite (the observing frame is lost).
   std::optional<cv::Matx33d> CurrentFromObservation(const cv::Point& px) const;
 
+  // Across an ignition cycle (save on stop, reuse at start only if the car has
+  // not moved). `Save` writes what the last result showed under the car and
+  // the ground around the car that its frame saw. `Restore`, before the first
+  // frame, arms such a state: the first frame reuses it only where its own view
+  // of that ground matches the saved one at no shift (the car has not moved);
+  // the first result's reason says which. Both throw std::runtime_error
+  // naming the file and key on I/O errors or a state from another geometry.
+  void Save(const std::string& path, const UnderbodyResult& last, const BevFrame& last_frame) const;
+  void Restore(const std::string& path);
+
  private:
   struct Source {
     int serial = 0;
@@ -69,6 +79,15 @@ class UnderbodyView {
   };
   void KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame);
   void Reset();
+  // The first frame with a restored state: reuses it when the ground around
+  // the car matches; fills `out` and returns true, else says why not.
+  bool ReuseRestored(double t_s, const BevFrame& frame, UnderbodyResult& out, std::string* why_not);
+
+  struct SavedState {
+    cv::Mat composite, observed, age_s;  // over region_
+    cv::Mat ring_bgr, ring_unknown;      // the last frame's BEV over crop_
+  };
+  std::optional<SavedState> restored_;
 
   BevGeometry bev_;
   UnderbodyOptions options_;

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <optional>
 #include <set>
 
 #include <opencv2/imgcodecs.hpp>
@@ -36,6 +37,7 @@ struct RunArgs {
   std::string motion_filter = "motion-field";
   bool motion_end_rois = false;
   bool save_bev = false;
+  std::string underbody_state;  // restore before the first frame (if the file exists), save after the last
 };
 
 struct Verdict {
@@ -220,6 +222,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                         bev.size());
   if (!video.isOpened()) throw std::runtime_error((dir / "bev.mp4").string() + ": cannot open video writer");
 
+  if (!args.underbody_state.empty() && fs::exists(args.underbody_state)) pipeline.RestoreUnderbody(args.underbody_state);
+  std::optional<FrameResult> last_result;
   const int count = args.frames >= 0 ? std::min(args.frames, scenario.FrameCount()) : scenario.FrameCount();
   ScenarioMetrics metrics;
   ReportInput report;
@@ -353,6 +357,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
               << "\n";
     report.t_s.push_back(t);
     results_file << ResultJson(f, t, result).dump() << "\n";
+    if (!args.underbody_state.empty()) last_result = result;
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
     tum_file << TumLine(t, world_from_vehicle) << "\n";
     video.write(result.underbody.composite);
@@ -404,6 +409,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     bar.Update(f + 1);
   }
   video.release();
+  if (last_result) pipeline.SaveUnderbody(args.underbody_state, *last_result);
   metrics.SetDrift((estimate.translation() - previous_truth.translation()).head<2>().norm(), travelled_m);
   verdict.values = metrics.Values();
   report.frames = metrics.frames();
@@ -546,6 +552,9 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_flag("--motion-end-rois", args->motion_end_rois,
                "Ego-motion: also track boxes ahead of and behind the car while a side box is covered");
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
+  cmd->add_option("--underbody-state", args->underbody_state,
+                  "Under-vehicle view across runs (an ignition cycle): restore it from this file before the first frame "
+                  "if the file exists and the car has not moved, save it there after the last frame");
   cmd->callback([args] {
     const int rc = RunAll(*args);
     if (rc != 0) throw CLI::RuntimeError(rc);
