@@ -131,6 +131,32 @@ TEST(NearObstacles, ChargingPadStaysAbsent) {
   EXPECT_FALSE(detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kRearLeft)].present);
 }
 
+// A pad's footprint the pad aligner found: its top's edges, which the low
+// layers take for something standing, no longer count there (nod_charging_pad,
+// first frame at CI size), and a cone standing in such a footprint still does.
+std::vector<Eigen::Vector2d> Footprint(double x, double y, double hx, double hy) {
+  return {{x - hx, y - hy}, {x + hx, y - hy}, {x + hx, y + hy}, {x - hx, y + hy}};
+}
+
+TEST(NearObstacles, KnownPadIsNotAnObstacleButAConeOnItIs) {
+  const Views pad = Render("pad_front", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                                          {"pose", {{"x_m", 4.0}, {"y_m", 1.5}}}}});
+  NearObstacleDetector detector(pad.rig, pad.bev);
+  const CornerResult plain = detector.Process(pad.images, pad.gains).corners[static_cast<int>(Corner::kFrontLeft)];
+  NearObstacleDetector told(pad.rig, pad.bev);
+  const CornerResult known =
+      told.Process(pad.images, pad.gains, {Footprint(4.0, 1.5, 0.36, 0.31)}).corners[static_cast<int>(Corner::kFrontLeft)];
+  EXPECT_FALSE(known.present) << known.pixels << " cells stand (" << plain.pixels << " without the footprint)";
+  EXPECT_LT(known.pixels, plain.pixels);
+  const double front = 3.65, half_w = 0.925;
+  const Views cone = Render("cone", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
+                                      {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}});
+  NearObstacleDetector on_pad(cone.rig, cone.bev);
+  const CornerResult r =
+      on_pad.Process(cone.images, cone.gains, {Footprint(front + 0.45, half_w + 0.45, 0.36, 0.31)}).corners[static_cast<int>(Corner::kFrontLeft)];
+  EXPECT_TRUE(r.present) << r.pixels << " px";
+}
+
 // KNOWN MISS (issue 8): the pad's counterpart. The issue's 6 cm speed bump is
 // taller than the 5 cm bar and must be found; 0.5 m ahead of the front corners
 // 6 and 10 cells of it stand (12 needed): its crest is a smooth hump a

@@ -104,6 +104,34 @@ TEST(Pad, ParallaxOfTheTopUndoneInTheLiveView) {
   EXPECT_LT(std::abs(std::remainder(r.pad.yaw_rad - yaw_deg * kDeg, 2 * M_PI)), 0.3 * kDeg) << r.pad.yaw_rad / kDeg;
 }
 
+// Every pad in a window, for the near-obstacle detector (which must not take
+// their tops' edges for obstacles).
+TEST(Pad, FindAllFindsEveryPad) {
+  const nlohmann::json j = {
+      {"ego_body", {{"visible", false}}},
+      {"ground", {{"material", "asphalt"}}},
+      {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                    {"pose", {{"x_m", 4.2}, {"y_m", 1.6}, {"yaw_deg", 20}}}},
+                   {{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                    {"pose", {{"x_m", -1.8}, {"y_m", -1.4}, {"yaw_deg", 90}}}}}}};
+  const fs::path path = fs::temp_directory_path() / "avm_pad_two.json";
+  std::ofstream(path) << j.dump();
+  const sim::Scenario s = sim::LoadScenario(path.string());
+  const sim::World world = sim::BuildWorld(s);
+  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  const BevGeometry bev = DefaultBev(s.rig);
+  const sim::TopView top = renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), 0.0, true);
+  const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
+  const std::vector<PadResult> pads = aligner.FindAll(top.bgr, cv::Mat(), cv::Rect(cv::Point(0, 0), bev.size()));
+  ASSERT_EQ(pads.size(), 2u);
+  for (const Eigen::Vector2d& truth : {Eigen::Vector2d(4.2, 1.6), Eigen::Vector2d(-1.8, -1.4)}) {
+    double nearest = 1e9;
+    for (const PadResult& p : pads) nearest = std::min(nearest, (p.centre_m - truth).norm());
+    EXPECT_LT(nearest, 0.002) << truth.transpose();
+  }
+  EXPECT_TRUE(aligner.FindAll(top.bgr, cv::Mat(), cv::Rect(400, 400, 100, 100)).empty());  // none there
+}
+
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
   const fs::path path = fs::temp_directory_path() / "avm_pad_none.json";
   std::ofstream(path) << R"({"ego_body": {"visible": false}, "ground": {"material": "parking_lot"}})";

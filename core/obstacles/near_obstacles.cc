@@ -111,6 +111,7 @@ void NearObstacleOptions::Check() const {
   if (layer_agree < 0 || layer_contrast < 0 || layer_structure < 0) {
     throw std::invalid_argument("obstacles: layer_agree, layer_contrast and layer_structure must be >= 0");
   }
+  if (!(flat_layer_max_m >= 0)) throw std::invalid_argument("obstacles.flat_layer_max_m must be >= 0");
   if (!(standing_off_m2 > 0 && standing_off_m2 <= standing_on_m2)) {
     throw std::invalid_argument("obstacles: need 0 < standing_off_m2 <= standing_on_m2");
   }
@@ -258,6 +259,7 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
       py[k] = ax[k].clone();
     }
     CornerTable::Layer layer;
+    layer.height_m = h;
     layer.valid = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     for (int y = box.y; y < box.y + box.height; ++y) {
       for (int x = box.x; x < box.x + box.width; ++x) {
@@ -292,7 +294,8 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
 }
 
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
-                                        const std::array<CameraId, 2>& cams, const cv::Rect& zone, CornerTable& t) const {
+                                        const std::array<CameraId, 2>& cams, const cv::Rect& zone, const cv::Mat& flat,
+                                        CornerTable& t) const {
   t.standing.setTo(0);
   if (t.layers.empty() || zone.empty()) return;
   cv::Mat standing = t.standing(zone);
@@ -307,6 +310,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   cv::Mat grey_a(zone.size(), CV_8U), grey_b(zone.size(), CV_8U);
   cv::Mat lo_a, hi_a, lo_b, hi_b;
   for (const CornerTable::Layer& layer : t.layers) {
+    const bool low = layer.height_m <= options_.flat_layer_max_m;
     sample(image_a, layer.at_a[0], layer.at_b[0], a);
     sample(image_b, layer.at_a[1], layer.at_b[1], b);
     sample(image_a, layer.past_a[0], layer.past_b[0], a_past);
@@ -360,11 +364,12 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t *l_a = lo_a.ptr<uint8_t>(y), *h_a = hi_a.ptr<uint8_t>(y);
       const uint8_t *l_b = lo_b.ptr<uint8_t>(y), *h_b = hi_b.ptr<uint8_t>(y);
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
+      const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
       uint8_t* out = standing.ptr<uint8_t>(y);
       for (int x = 0; x < zone.width; ++x) {
         const int contrast = std::min(d_a[x], d_b[x]) - d_ab[x];
         const int texture = std::min(h_a[x] - l_a[x], h_b[x] - l_b[x]);
-        if (valid[x] && d_ab[x] <= options_.layer_agree && contrast >= options_.layer_contrast &&
+        if (valid[x] && !(on_flat && on_flat[x]) && d_ab[x] <= options_.layer_agree && contrast >= options_.layer_contrast &&
             texture >= options_.layer_structure) {
           out[x] = 255;
         }
@@ -374,7 +379,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
 }
 
 NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& images,
-                                                 const std::array<cv::Vec3d, 4>& gains) {
+                                                 const std::array<cv::Vec3d, 4>& gains,
+                                                 const std::vector<std::vector<Eigen::Vector2d>>& flat) {
   const auto start = std::chrono::steady_clock::now();
   NearObstacleResult out;
   const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, {3, 3});
@@ -525,7 +531,18 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
                                             : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
                                                        off_box.height + 2 * reach) &
                                                   (t.rect - t.search.tl());
-      FindStanding(images, gains, cams, zone, t);
+      cv::Mat flat_mask;  // known flat objects over the search box
+      for (const auto& footprint : flat) {
+        std::vector<cv::Point> poly;
+        for (const Eigen::Vector2d& g : footprint) {
+          const Eigen::Vector2d p = bev_.PixelFromVehicle(g) - Eigen::Vector2d(t.search.x, t.search.y);
+          poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
+        }
+        if (poly.size() < 3) continue;
+        if (flat_mask.empty()) flat_mask = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+        cv::fillConvexPoly(flat_mask, poly, cv::Scalar(255));
+      }
+      FindStanding(images, gains, cams, zone, flat_mask, t);
       r.pixels = cv::countNonZero(t.standing);
       const double area_m2 = r.pixels * px_area;
       t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;

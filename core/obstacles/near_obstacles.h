@@ -4,6 +4,7 @@
 // differenced; what is not on the ground disagrees between the two views.
 
 #include <array>
+#include <cstdlib>
 #include <string>
 #include <vector>
 
@@ -58,6 +59,13 @@ struct NearObstacleOptions {
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
   int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
   double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground [m]
+  // Inside the footprint of a known flat object (a charging pad the pad aligner
+  // found, 4.5 cm high) layers up to this height do not count: they answer for
+  // its top's edges (at CI size the 13 cm layer too: 32 -> 14 wrong frames of
+  // the pad scene with the 9 cm layer alone left out, -> 12 up to 18 cm). Taller
+  // layers still do (a cone standing on the pad); something under 14 cm lying
+  // on a pad goes unseen [m].
+  double flat_layer_max_m = 0.14;
   double standing_on_m2 = 0.0048;  // present from this much standing area in the region (12 cells of 2 cm) ...
   double standing_off_m2 = 0.0024; // ... until less than this (hysteresis)
   void Check() const;
@@ -97,7 +105,11 @@ class NearObstacleDetector {
   // The four camera images (empty = missing) and the BEV's photometric gains
   // per camera (B, G, R; the stitcher's, solved from all four overlaps), which
   // normalise the two views' intensities.
-  NearObstacleResult Process(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
+  // `flat`: footprints (vehicle frame [m], convex) of objects known to lie low
+  // on the ground, such as a charging pad found by the pad aligner; see
+  // NearObstacleOptions::flat_layer_max_m.
+  NearObstacleResult Process(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
+                             const std::vector<std::vector<Eigen::Vector2d>>& flat = {});
 
   // The grid the regions and masks below live on (the BEV's extent, see
   // NearObstacleOptions::grid_m_per_px).
@@ -143,6 +155,7 @@ class NearObstacleDetector {
     // the other camera's ray through that point lands; and the region's cells
     // where all four exist (CV_8U).
     struct Layer {
+      double height_m = 0;
       std::array<cv::Mat, 2> at_a, at_b, past_a, past_b;
       cv::Mat valid;
     };
@@ -153,8 +166,9 @@ class NearObstacleDetector {
   void BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const;
   // Marks t.standing over the zone (a rectangle of search inside the region's
   // box) where some layer finds a point standing above the ground, in the region.
+  // `flat`: CV_8U over search, 255 inside known flat objects (may be empty).
   void FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
-                    const std::array<CameraId, 2>& cams, const cv::Rect& zone, CornerTable& t) const;
+                    const std::array<CameraId, 2>& cams, const cv::Rect& zone, const cv::Mat& flat, CornerTable& t) const;
   BevRig rig_;
   BevGeometry bev_;
   NearObstacleOptions options_;

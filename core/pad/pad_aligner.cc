@@ -99,6 +99,33 @@ void PadAligner::Offsets(PadResult& r) const {
   r.guidance = Guidance(r.longitudinal_m, r.lateral_m, r.aligned);
 }
 
+void PadAligner::UndoParallax(PadResult& r, const ObserverLookup& observer) const {
+  // The top's ground projection lies on the observing camera's ray through
+  // it: move it back along that ray to the top's height. Under the car the
+  // pad is a collage of strips, each seen from a different place (up to a
+  // frame's travel ahead of the camera), so the shift is averaged over the
+  // light field rather than taken at the centre.
+  const double h = options_.design.top_height_m;
+  if (!(h > 0) || !observer || r.status == StageStatus::kUnavailable) return;
+  const PadDesign& d = options_.design;
+  const Eigen::Rotation2Dd rot(r.yaw_rad);
+  Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+  int n = 0;
+  for (int i = -2; i <= 2; ++i) {
+    for (int j = -2; j <= 2; ++j) {
+      const Eigen::Vector2d q = r.centre_m + rot * Eigen::Vector2d(0.2 * i * d.light_length_m, 0.2 * j * d.light_width_m);
+      const auto c = observer(q);
+      if (!c || !(c->z() > 2 * h)) continue;
+      sum -= (q - c->head<2>()) * (h / c->z());
+      ++n;
+    }
+  }
+  if (n < 13) return;  // most of the field: the camera is known there
+  r.parallax_m = sum / n;
+  r.centre_m += r.parallax_m;
+  Offsets(r);
+}
+
 PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown, const ObserverLookup& observer) {
   const auto start = std::chrono::steady_clock::now();
   if (composite.size() != bev_.size() || composite.type() != CV_8UC3) {
@@ -126,46 +153,15 @@ PadResult PadAligner::Find(const cv::Mat& composite, const cv::Mat& unknown, con
     idle_frames_ = 0;
     const Eigen::Vector2d p = bev_.PixelFromVehicle(r.centre_m);
     last_px_ = cv::Point2d(p.x(), p.y());
-    // The top's ground projection lies on the observing camera's ray through
-    // it: move it back along that ray to the top's height. Under the car the
-    // pad is a collage of strips, each seen from a different place (up to a
-    // frame's travel ahead of the camera), so the shift is averaged over the
-    // light field rather than taken at the centre.
-    const double h = options_.design.top_height_m;
-    if (h > 0 && observer) {
-      const PadDesign& d = options_.design;
-      const Eigen::Rotation2Dd rot(r.yaw_rad);
-      Eigen::Vector2d sum = Eigen::Vector2d::Zero();
-      int n = 0;
-      for (int i = -2; i <= 2; ++i) {
-        for (int j = -2; j <= 2; ++j) {
-          const Eigen::Vector2d q = r.centre_m + rot * Eigen::Vector2d(0.2 * i * d.light_length_m, 0.2 * j * d.light_width_m);
-          const auto c = observer(q);
-          if (!c || !(c->z() > 2 * h)) continue;
-          sum -= (q - c->head<2>()) * (h / c->z());
-          ++n;
-        }
-      }
-      if (n >= 13) {  // most of the field: the camera is known there
-        r.parallax_m = sum / n;
-        r.centre_m += r.parallax_m;
-        Offsets(r);
-      }
-    }
+    UndoParallax(r, observer);
   }
   r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return r;
 }
 
-PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const {
-  PadResult r;
-  auto done = [&](StageStatus s, std::string why) {
-    r.status = s;
-    r.reason = std::move(why);
-    return r;
-  };
+std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const {
   cv::Mat grey;
-  if (window.width < 8 || window.height < 8) return done(StageStatus::kUnavailable, "no pad in view");
+  if (window.width < 8 || window.height < 8) return {};
   cv::cvtColor(composite(window), grey, cv::COLOR_BGR2GRAY);
   const double m = bev_.m_per_px;
   // Light patches brighter than their surroundings, about the pad's size.
@@ -181,8 +177,8 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
   const cv::Point2d& tc = template_centre_;
   cv::Mat grey_f;
   grey.convertTo(grey_f, CV_32F, 1.0 / 255);
-  double best_cc = -1;
-  cv::Matx23f best_warp;
+  // Per verified candidate: its best correlation and the template -> window px warp.
+  std::vector<std::pair<double, cv::Matx23f>> found;
   for (const auto& c : contours) {
     const cv::RotatedRect rect = cv::minAreaRect(c);
     const double l = std::max(rect.size.width, rect.size.height), w = std::min(rect.size.width, rect.size.height);
@@ -203,6 +199,7 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
     // and the ring then disagree); the best fit over all candidates wins, and
     // the arrow test below picks the end.
     double candidate_cc = -1;
+    cv::Matx23f candidate_warp;
     for (double theta : {base, base + M_PI}) {
       if (candidate_cc >= kMinCorrelation) break;
       const double ct = std::cos(theta), st = std::sin(theta);
@@ -218,16 +215,25 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
       } catch (const cv::Exception&) {
         continue;  // did not converge
       }
-      candidate_cc = std::max(candidate_cc, cc);
-      if (cc > best_cc) {
-        best_cc = cc;
-        best_warp = cv::Matx23f(wm);
-        best_warp(0, 2) += static_cast<float>(patch.x);
-        best_warp(1, 2) += static_cast<float>(patch.y);
+      if (cc > candidate_cc) {
+        candidate_cc = cc;
+        candidate_warp = cv::Matx23f(wm);
+        candidate_warp(0, 2) += static_cast<float>(patch.x);
+        candidate_warp(1, 2) += static_cast<float>(patch.y);
       }
     }
+    if (candidate_cc >= kMinCorrelation) found.emplace_back(candidate_cc, candidate_warp);
   }
-  if (best_cc < kMinCorrelation) return done(StageStatus::kUnavailable, "no pad in view");
+  std::vector<std::pair<double, PadResult>> pads;
+  for (const auto& [cc, warp] : found) pads.emplace_back(cc, Pose(grey_f, window, warp));
+  return pads;
+}
+
+PadResult PadAligner::Pose(const cv::Mat& grey_f, const cv::Rect& window, cv::Matx23f best_warp) const {
+  const PadDesign& d = options_.design;
+  const double m = bev_.m_per_px;
+  const cv::Point2d& tc = template_centre_;
+  PadResult r;
   // The arrow decides which end is +x: the darker of the arrow's patch and its
   // mirror image through the centre (more robust than the correlation when the
   // arrow is only a few pixels across).
@@ -264,7 +270,25 @@ PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, c
   const Eigen::Vector2d ahead = bev_.VehicleFromPixel(x_px) - r.centre_m;
   r.yaw_rad = std::atan2(ahead.y(), ahead.x());
   Offsets(r);
-  return done(StageStatus::kOk, "");
+  r.status = StageStatus::kOk;
+  return r;
+}
+
+PadResult PadAligner::Search(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const {
+  const auto pads = SearchAll(composite, unknown, window);
+  if (pads.empty()) {
+    PadResult r;
+    r.reason = "no pad in view";
+    return r;
+  }
+  return std::max_element(pads.begin(), pads.end(), [](const auto& a, const auto& b) { return a.first < b.first; })->second;
+}
+
+std::vector<PadResult> PadAligner::FindAll(const cv::Mat& bev_bgr, const cv::Mat& unknown, const cv::Rect& window) const {
+  if (bev_bgr.size() != bev_.size() || bev_bgr.type() != CV_8UC3) throw std::invalid_argument("PadAligner::FindAll: BEV of the wrong size or type");
+  std::vector<PadResult> out;
+  for (auto& [cc, pad] : SearchAll(bev_bgr, unknown, window & cv::Rect(cv::Point(0, 0), bev_.size()))) out.push_back(std::move(pad));
+  return out;
 }
 
 }  // namespace avm

@@ -10,6 +10,8 @@
 #include <functional>
 #include <optional>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -75,6 +77,16 @@ class PadAligner {
   // given, says which camera saw the pad's centre, for the parallax of its top.
   PadResult Find(const cv::Mat& composite, const cv::Mat& unknown, const ObserverLookup& observer = {});
 
+  // Every pad in `window` (BEV px) of a BEV image, without tracking or the
+  // parallax correction (poses as the BEV shows them): what the near-obstacle
+  // detector is told lies flat on the ground.
+  std::vector<PadResult> FindAll(const cv::Mat& bev_bgr, const cv::Mat& unknown, const cv::Rect& window) const;
+
+  // Moves a found pad's centre back along the viewing rays to the height of
+  // its top (PadDesign::top_height_m), where `observer` knows the camera;
+  // sets parallax_m. Find applies it to its own result.
+  void UndoParallax(PadResult& r, const ObserverLookup& observer) const;
+
   // "0.42 m forward, 0.06 m left" (or "back", "right"; "aligned" inside the box).
   static std::string Guidance(double longitudinal_m, double lateral_m, bool aligned);
   // The coil -> pad offsets and verdict for a pad pose (also what the evaluator
@@ -86,6 +98,10 @@ class PadAligner {
   Eigen::Vector2d coil_, car_centre_;
   PadOptions options_;
   PadResult Search(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const;
+  // Every pad ECC verifies in `window` (BEV px), with its correlation.
+  std::vector<std::pair<double, PadResult>> SearchAll(const cv::Mat& composite, const cv::Mat& unknown, const cv::Rect& window) const;
+  // A verified fit (template px -> window px) as a pose, the arrow picking the +x end.
+  PadResult Pose(const cv::Mat& grey_f, const cv::Rect& window, cv::Matx23f warp) const;
 
   cv::Rect search_;  // BEV px
   cv::Mat template_;         // the design at the BEV's scale (CV_32F)

@@ -1,6 +1,8 @@
 #include "core/pipeline/pipeline.h"
 
 #include <chrono>
+#include <cstdio>
+#include <cstdlib>
 #include <cmath>
 
 namespace avm {
@@ -22,6 +24,10 @@ std::array<cv::Mat, 4> ImageCellsUsed(const BevStitcher& stitcher, cv::Size grid
   return out;
 }
 
+// A flat object's footprint is grown by this much: the BEV shows a pad's top
+// pushed away from the camera by up to a few centimetres (its height) [m].
+constexpr double kFlatMarginM = 0.06;
+
 }  // namespace
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
@@ -35,9 +41,23 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
   for (CameraId id : kAllCameras) {
     if (rig.cameras[Index(id)]) camera_centres_[Index(id)] = rig.cameras[Index(id)]->Centre();
   }
-  if (rig.receiver_coil_m) {
-    const Eigen::Vector2d centre(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m));
-    pad_.emplace(bev, *rig.receiver_coil_m, centre, options.pad);
+  const Eigen::Vector2d centre(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m));
+  if (rig.receiver_coil_m) pad_.emplace(bev, *rig.receiver_coil_m, centre, options.pad);
+  // Pads as flat objects for the near-obstacle detector: searched in each
+  // corner's search box (the detector's grid) grown so that a pad reaching
+  // into it is found whole.
+  flat_finder_.emplace(bev, Eigen::Vector2d::Zero(), centre, options.pad);
+  const BevGeometry& grid = obstacles_.geometry();
+  const double grow = std::max(options.pad.design.light_length_m, options.pad.design.light_width_m) / 2 + options.pad.design.border_m;
+  for (Corner c : kAllCorners) {
+    const cv::Rect r = obstacles_.search_region(c);
+    if (r.empty()) continue;
+    const Eigen::Vector2d a = bev.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.x, r.y)));
+    const Eigen::Vector2d b = bev.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.br().x, r.br().y)));
+    const int g = static_cast<int>(std::ceil(grow / bev.m_per_px));
+    const cv::Point lo(static_cast<int>(std::floor(std::min(a.x(), b.x()))) - g, static_cast<int>(std::floor(std::min(a.y(), b.y()))) - g);
+    const cv::Point hi(static_cast<int>(std::ceil(std::max(a.x(), b.x()))) + g, static_cast<int>(std::ceil(std::max(a.y(), b.y()))) + g);
+    flat_windows_.push_back(cv::Rect(lo, hi) & cv::Rect(cv::Point(0, 0), bev.size()));
   }
 }
 
@@ -72,7 +92,54 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   if (result.bev.status == StageStatus::kOk && !result.bev.reason.empty()) result.bev.status = StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-  result.obstacles = obstacles_.Process(images, result.bev.frame.gains);
+  result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
+  result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
+  // The camera that saw a ground point: the current frame's beside the car,
+  // under it the frame's from which the under-vehicle view shows it.
+  const BevGeometry& bev = stitcher_.geometry();
+  auto observer = [&](const Eigen::Vector2d& ground_m) -> std::optional<Eigen::Vector3d> {
+    const Eigen::Vector2d px = bev.PixelFromVehicle(ground_m);
+    const auto current_from_seen = underbody_.CurrentFromObservation(cv::Point(cvRound(px.x()), cvRound(px.y())));
+    if (!current_from_seen) return std::nullopt;
+    const cv::Vec3d q = current_from_seen->inv() * cv::Vec3d(px.x(), px.y(), 1);
+    const cv::Point qi(cvRound(q[0]), cvRound(q[1]));
+    const cv::Mat& dominant = stitcher_.dominant_camera();
+    if (!cv::Rect(cv::Point(0, 0), dominant.size()).contains(qi) || dominant.at<uint8_t>(qi) >= 4) return std::nullopt;
+    const std::optional<Eigen::Vector3d>& centre = camera_centres_[dominant.at<uint8_t>(qi)];
+    if (!centre) return std::nullopt;
+    const Eigen::Vector2d c_px = bev.PixelFromVehicle(centre->head<2>());
+    const cv::Vec3d c_now = *current_from_seen * cv::Vec3d(c_px.x(), c_px.y(), 1);
+    const Eigen::Vector2d c_m = bev.VehicleFromPixel(Eigen::Vector2d(c_now[0], c_now[1]));
+    return Eigen::Vector3d(c_m.x(), c_m.y(), centre->z());
+  };
+  if (pad_) {
+    cv::Mat unknown = result.bev.frame.unknown.clone();
+    unknown(result.underbody.region).setTo(0, result.underbody.observed);
+    result.pad = pad_->Find(result.underbody.composite, unknown, observer);
+  } else {
+    result.pad.reason = "the rig names no receiver coil";
+  }
+  // Near obstacles, told where pads lie flat on the ground (found in the
+  // corners' search boxes of this frame's BEV; their top's edges would stand
+  // on the lowest layer).
+  const auto obstacles_start = std::chrono::steady_clock::now();
+  std::vector<std::vector<Eigen::Vector2d>> flat;
+  for (const cv::Rect& window : flat_windows_) {
+    for (PadResult& p : flat_finder_->FindAll(result.underbody.composite, result.bev.frame.unknown, window)) {
+      flat_finder_->UndoParallax(p, observer);  // seen from the side a pad's top lies up to 15 cm out
+      bool known = false;
+      for (const auto& f : flat) known = known || (f[0] + f[2] - 2 * p.centre_m).norm() < 0.2;  // f[0] + f[2] = 2 x centre
+      if (known) continue;
+      const Eigen::Rotation2Dd rot(p.yaw_rad);
+      const PadDesign& d = options_.pad.design;
+      const double hx = d.light_length_m / 2 + d.border_m + kFlatMarginM, hy = d.light_width_m / 2 + d.border_m + kFlatMarginM;
+      flat.push_back({p.centre_m + rot * Eigen::Vector2d(-hx, -hy), p.centre_m + rot * Eigen::Vector2d(hx, -hy),
+                      p.centre_m + rot * Eigen::Vector2d(hx, hy), p.centre_m + rot * Eigen::Vector2d(-hx, hy)});
+    }
+  }
+  const double flat_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - obstacles_start).count();
+  result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat);
+  result.obstacles.ms += flat_ms;
   result.calibration = calibration_.Update(result.obstacles);
   for (CameraId id : kAllCameras) {
     if (result.calibration[Index(id)].empty()) continue;
@@ -89,33 +156,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
       }
     }
   }
-  result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
-  result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
-  if (pad_) {
-    cv::Mat unknown = result.bev.frame.unknown.clone();
-    unknown(result.underbody.region).setTo(0, result.underbody.observed);
-    // The camera that saw a ground point: the current frame's beside the car,
-    // under it the frame's from which the under-vehicle view shows it.
-    const BevGeometry& bev = stitcher_.geometry();
-    auto observer = [&](const Eigen::Vector2d& ground_m) -> std::optional<Eigen::Vector3d> {
-      const Eigen::Vector2d px = bev.PixelFromVehicle(ground_m);
-      const auto current_from_seen = underbody_.CurrentFromObservation(cv::Point(cvRound(px.x()), cvRound(px.y())));
-      if (!current_from_seen) return std::nullopt;
-      const cv::Vec3d q = current_from_seen->inv() * cv::Vec3d(px.x(), px.y(), 1);
-      const cv::Point qi(cvRound(q[0]), cvRound(q[1]));
-      const cv::Mat& dominant = stitcher_.dominant_camera();
-      if (!cv::Rect(cv::Point(0, 0), dominant.size()).contains(qi) || dominant.at<uint8_t>(qi) >= 4) return std::nullopt;
-      const std::optional<Eigen::Vector3d>& centre = camera_centres_[dominant.at<uint8_t>(qi)];
-      if (!centre) return std::nullopt;
-      const Eigen::Vector2d c_px = bev.PixelFromVehicle(centre->head<2>());
-      const cv::Vec3d c_now = *current_from_seen * cv::Vec3d(c_px.x(), c_px.y(), 1);
-      const Eigen::Vector2d c_m = bev.VehicleFromPixel(Eigen::Vector2d(c_now[0], c_now[1]));
-      return Eigen::Vector3d(c_m.x(), c_m.y(), centre->z());
-    };
-    result.pad = pad_->Find(result.underbody.composite, unknown, observer);
-  } else {
-    result.pad.reason = "the rig names no receiver coil";
-  }
+
   // Integrate; where the stage has no answer, carry the last motion on at the
   // same velocity (scaled to this frame's time step) so the pose does not stop
   // dead; the status still says unavailable.

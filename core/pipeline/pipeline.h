@@ -5,6 +5,7 @@
 #include <array>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -81,6 +82,8 @@ class Pipeline {
   EgoMotionEstimator motion_;
   UnderbodyView underbody_;
   std::optional<PadAligner> pad_;
+  std::optional<PadAligner> flat_finder_;   // pads anywhere, for the near-obstacle detector
+  std::vector<cv::Rect> flat_windows_;      // where it looks: the corners' search boxes grown, BEV px
   std::array<std::optional<Eigen::Vector3d>, 4> camera_centres_;  // vehicle frame [m], where the rig knows them
   NearObstacleDetector obstacles_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
