@@ -25,6 +25,21 @@ sim::GlContext& Context() {
   return *context;
 }
 
+// A scene of the given scenario JSON, rendered in the shared context.
+sim::Scenario WriteAndLoad(const std::string& name, const nlohmann::json& j) {
+  const fs::path path = fs::temp_directory_path() / ("avm_pad_" + name + ".json");
+  std::ofstream(path) << j.dump();
+  return sim::LoadScenario(path.string());
+}
+struct Scene {
+  Scene(const std::string& name, const nlohmann::json& j)
+      : s(WriteAndLoad(name, j)), world(sim::BuildWorld(s)),
+        renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render)) {}
+  sim::Scenario s;
+  sim::World world;
+  sim::Renderer renderer;
+};
+
 struct PadCase {
   std::string name;
   double x_m, y_m, yaw_deg;
@@ -41,11 +56,9 @@ TEST_P(PadPose, FoundWhereItIs) {
       {"ground", {{"material", c.ground}}},
       {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                     {"pose", {{"x_m", c.x_m}, {"y_m", c.y_m}, {"yaw_deg", c.yaw_deg}}}}}}};
-  const fs::path path = fs::temp_directory_path() / ("avm_pad_" + c.name + ".json");
-  std::ofstream(path) << j.dump();
-  const sim::Scenario s = sim::LoadScenario(path.string());
-  const sim::World world = sim::BuildWorld(s);
-  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  Scene scene(c.name, j);
+  const sim::Scenario& s = scene.s;
+  sim::Renderer& renderer = scene.renderer;
   const BevGeometry bev = DefaultBev(s.rig);
   const sim::TopView top = renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), 0.0, true);
   const Eigen::Vector2d coil(1.4, 0.0), centre(1.35, 0.0);
@@ -80,11 +93,9 @@ TEST(Pad, ParallaxOfTheTopUndoneInTheLiveView) {
       {"ground", {{"material", "asphalt"}}},
       {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                     {"pose", {{"x_m", x}, {"y_m", y}, {"yaw_deg", yaw_deg}}}}}}};
-  const fs::path path = fs::temp_directory_path() / "avm_pad_parallax.json";
-  std::ofstream(path) << j.dump();
-  const sim::Scenario s = sim::LoadScenario(path.string());
-  const sim::World world = sim::BuildWorld(s);
-  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  Scene scene("parallax", j);
+  const sim::Scenario& s = scene.s;
+  sim::Renderer& renderer = scene.renderer;
   const auto cams = renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
   FrameInput input;
   for (CameraId id : kAllCameras) input.images[Index(id)] = cams[Index(id)].bgr;
@@ -114,11 +125,9 @@ TEST(Pad, FindAllFindsEveryPad) {
                     {"pose", {{"x_m", 4.2}, {"y_m", 1.6}, {"yaw_deg", 20}}}},
                    {{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                     {"pose", {{"x_m", -1.8}, {"y_m", -1.4}, {"yaw_deg", 90}}}}}}};
-  const fs::path path = fs::temp_directory_path() / "avm_pad_two.json";
-  std::ofstream(path) << j.dump();
-  const sim::Scenario s = sim::LoadScenario(path.string());
-  const sim::World world = sim::BuildWorld(s);
-  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  Scene scene("two", j);
+  const sim::Scenario& s = scene.s;
+  sim::Renderer& renderer = scene.renderer;
   const BevGeometry bev = DefaultBev(s.rig);
   const sim::TopView top = renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), 0.0, true);
   const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
@@ -133,11 +142,9 @@ TEST(Pad, FindAllFindsEveryPad) {
 }
 
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
-  const fs::path path = fs::temp_directory_path() / "avm_pad_none.json";
-  std::ofstream(path) << R"({"ego_body": {"visible": false}, "ground": {"material": "parking_lot"}})";
-  const sim::Scenario s = sim::LoadScenario(path.string());
-  const sim::World world = sim::BuildWorld(s);
-  sim::Renderer renderer(Context(), world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+  Scene scene("none", nlohmann::json::parse(R"({"ego_body": {"visible": false}, "ground": {"material": "parking_lot"}})"));
+  const sim::Scenario& s = scene.s;
+  sim::Renderer& renderer = scene.renderer;
   const BevGeometry bev = DefaultBev(s.rig);
   PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
   const PadResult r = aligner.Find(renderer.RenderTopView(bev, Eigen::Isometry3d::Identity(), 0.0, true).bgr, cv::Mat());

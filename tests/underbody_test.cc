@@ -59,6 +59,23 @@ EgoMotionResult MotionBetween(const cv::Matx23d& previous_world_from_bev, const 
   return m;
 }
 
+// A view fed the first frame and then `frames` frames at 7.3 px a frame
+// straight ahead; `pose` ends as the last frame's BEV -> world px map.
+UnderbodyResult DriveStraight(const SyntheticDrive& drive, UnderbodyView& view, int frames, cv::Matx23d* pose,
+                              BevFrame* last = nullptr) {
+  cv::Matx23d previous, current;
+  BevFrame f = drive.Frame(0, 0, &previous);
+  UnderbodyResult r = view.Update(0.0, f, EgoMotionResult{});
+  for (int k = 1; k <= frames; ++k) {
+    f = drive.Frame(7.3 * k, 0, &current);
+    r = view.Update(0.1 * k, f, MotionBetween(previous, current));
+    previous = current;
+  }
+  *pose = previous;
+  if (last) *last = f;
+  return r;
+}
+
 struct DriveOutcome {
   double psnr_after_car = -1, psnr_end = -1, fill_after_car = -1, fill_end = -1;
   StageStatus status_after_car = StageStatus::kUnavailable;
@@ -122,26 +139,23 @@ TEST(Underbody, KeepsUpWhileTurning) {
 TEST(Underbody, SaysWhereAHiddenPixelWasSeen) {
   const SyntheticDrive drive;
   UnderbodyView view(drive.bev, drive.body);
-  cv::Matx23d previous, current;
-  BevFrame first = drive.Frame(0, 0, &previous);
-  view.Update(0.0, first, EgoMotionResult{});
   const cv::Point hidden(250, 250), beside(100, 250);
+  cv::Matx23d pose;
+  DriveStraight(drive, view, 0, &pose);
   EXPECT_FALSE(view.CurrentFromObservation(hidden));  // never seen yet
-  for (int k = 1; k <= 40; ++k) {
-    BevFrame f = drive.Frame(7.3 * k, 0, &current);
-    view.Update(0.1 * k, f, MotionBetween(previous, current));
-    previous = current;
-  }
-  const auto off = view.CurrentFromObservation(beside);
+  UnderbodyView driven(drive.bev, drive.body);
+  DriveStraight(drive, driven, 40, &pose);
+  const UnderbodyView& v = driven;
+  const auto off = v.CurrentFromObservation(beside);
   ASSERT_TRUE(off);
   EXPECT_LT(cv::norm(*off - cv::Matx33d::eye()), 1e-12);
-  const auto seen = view.CurrentFromObservation(hidden);
+  const auto seen = v.CurrentFromObservation(hidden);
   ASSERT_TRUE(seen);
   const cv::Vec3d q = seen->inv() * cv::Vec3d(hidden.x, hidden.y, 1);
   EXPECT_NEAR(q[0], hidden.x, 1e-6);
   EXPECT_GE(q[1], 135 - 2 * 7.3);  // the footprint starts at row 135; a frame moves 7.3 px (measured 125.9)
   EXPECT_LT(q[1], 135);
-  EXPECT_FALSE(view.CurrentFromObservation(cv::Point(-1, 0)));
+  EXPECT_FALSE(v.CurrentFromObservation(cv::Point(-1, 0)));
 }
 
 // Across an ignition cycle: saved on stop, reused at the next start when the car
@@ -150,18 +164,11 @@ TEST(Underbody, SavedStateReusedOnlyWhereTheCarStood) {
   const SyntheticDrive drive;
   const std::string path = (std::filesystem::temp_directory_path() / "avm_underbody_state.yaml").string();
   cv::Matx23d previous, current;
-  double travelled = 0;
+  const double travelled = 7.3 * 40;
   {
     UnderbodyView view(drive.bev, drive.body);
-    BevFrame f = drive.Frame(0, 0, &previous);
-    view.Update(0.0, f, EgoMotionResult{});
-    UnderbodyResult r;
-    for (int k = 1; k <= 40; ++k) {
-      travelled += 7.3;
-      f = drive.Frame(travelled, 0, &current);
-      r = view.Update(0.1 * k, f, MotionBetween(previous, current));
-      previous = current;
-    }
+    BevFrame f;
+    const UnderbodyResult r = DriveStraight(drive, view, 40, &previous, &f);
     ASSERT_EQ(r.status, StageStatus::kOk);
     view.Save(path, r, f);
   }
@@ -214,15 +221,8 @@ TEST(Underbody, SavedStateReusedOnlyWhereTheCarStood) {
 TEST(Underbody, LostMotionDropsHistoryAndSaysSo) {
   const SyntheticDrive drive;
   UnderbodyView view(drive.bev, drive.body);
-  cv::Matx23d previous, current;
-  BevFrame first = drive.Frame(0, 0, &previous);
-  view.Update(0.0, first, EgoMotionResult{});
-  UnderbodyResult r;
-  for (int k = 1; k <= 40; ++k) {
-    BevFrame f = drive.Frame(7.3 * k, 0, &current);
-    r = view.Update(0.1 * k, f, MotionBetween(previous, current));
-    previous = current;
-  }
+  cv::Matx23d current;
+  UnderbodyResult r = DriveStraight(drive, view, 40, &current);
   ASSERT_EQ(r.status, StageStatus::kOk);
   BevFrame lost = drive.Frame(7.3 * 41, 0, &current);
   r = view.Update(4.1, lost, EgoMotionResult{});  // unavailable
