@@ -1,8 +1,6 @@
 #include "core/pipeline/pipeline.h"
 
 #include <chrono>
-#include <cstdio>
-#include <cstdlib>
 #include <cmath>
 
 namespace avm {
@@ -24,9 +22,30 @@ std::array<cv::Mat, 4> ImageCellsUsed(const BevStitcher& stitcher, cv::Size grid
   return out;
 }
 
-// A flat object's footprint is grown by this much: the BEV shows a pad's top
-// pushed away from the camera by up to a few centimetres (its height) [m].
+// A flat object's footprint is grown by this much: what the parallax
+// correction and the fit leave, and the layers' own few centimetres [m].
 constexpr double kFlatMarginM = 0.06;
+
+// The footprints of the pads `finder` sees in `windows` of a BEV, their
+// parallax undone, each once (a pad may reach into two windows).
+std::vector<std::vector<Eigen::Vector2d>> PadFootprints(const PadAligner& finder, const std::vector<cv::Rect>& windows,
+                                                        const cv::Mat& bev_bgr, const cv::Mat& unknown,
+                                                        const ObserverLookup& observer, const PadDesign& d) {
+  std::vector<std::vector<Eigen::Vector2d>> out;
+  const double hx = d.light_length_m / 2 + d.border_m + kFlatMarginM, hy = d.light_width_m / 2 + d.border_m + kFlatMarginM;
+  for (const cv::Rect& window : windows) {
+    for (PadResult& p : finder.FindAll(bev_bgr, unknown, window)) {
+      finder.UndoParallax(p, observer);  // seen from the side a pad's top lies up to 15 cm out
+      bool known = false;
+      for (const auto& f : out) known = known || (f[0] + f[2] - 2 * p.centre_m).norm() < 0.2;  // f[0] + f[2] = 2 x centre
+      if (known) continue;
+      const Eigen::Rotation2Dd rot(p.yaw_rad);
+      out.push_back({p.centre_m + rot * Eigen::Vector2d(-hx, -hy), p.centre_m + rot * Eigen::Vector2d(hx, -hy),
+                     p.centre_m + rot * Eigen::Vector2d(hx, hy), p.centre_m + rot * Eigen::Vector2d(-hx, hy)});
+    }
+  }
+  return out;
+}
 
 }  // namespace
 
@@ -59,6 +78,23 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
     const cv::Point hi(static_cast<int>(std::ceil(std::max(a.x(), b.x()))) + g, static_cast<int>(std::ceil(std::max(a.y(), b.y()))) + g);
     flat_windows_.push_back(cv::Rect(lo, hi) & cv::Rect(cv::Point(0, 0), bev.size()));
   }
+}
+
+std::optional<Eigen::Vector3d> Pipeline::ObserverOf(const Eigen::Vector2d& ground_m) const {
+  const BevGeometry& bev = stitcher_.geometry();
+  const Eigen::Vector2d px = bev.PixelFromVehicle(ground_m);
+  const auto current_from_seen = underbody_.CurrentFromObservation(cv::Point(cvRound(px.x()), cvRound(px.y())));
+  if (!current_from_seen) return std::nullopt;
+  const cv::Vec3d q = current_from_seen->inv() * cv::Vec3d(px.x(), px.y(), 1);
+  const cv::Point qi(cvRound(q[0]), cvRound(q[1]));
+  const cv::Mat& dominant = stitcher_.dominant_camera();
+  if (!cv::Rect(cv::Point(0, 0), dominant.size()).contains(qi) || dominant.at<uint8_t>(qi) >= 4) return std::nullopt;
+  const std::optional<Eigen::Vector3d>& centre = camera_centres_[dominant.at<uint8_t>(qi)];
+  if (!centre) return std::nullopt;
+  const Eigen::Vector2d c_px = bev.PixelFromVehicle(centre->head<2>());
+  const cv::Vec3d c_now = *current_from_seen * cv::Vec3d(c_px.x(), c_px.y(), 1);
+  const Eigen::Vector2d c_m = bev.VehicleFromPixel(Eigen::Vector2d(c_now[0], c_now[1]));
+  return Eigen::Vector3d(c_m.x(), c_m.y(), centre->z());
 }
 
 FrameResult Pipeline::Process(const FrameInput& input) {
@@ -94,24 +130,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
-  // The camera that saw a ground point: the current frame's beside the car,
-  // under it the frame's from which the under-vehicle view shows it.
-  const BevGeometry& bev = stitcher_.geometry();
-  auto observer = [&](const Eigen::Vector2d& ground_m) -> std::optional<Eigen::Vector3d> {
-    const Eigen::Vector2d px = bev.PixelFromVehicle(ground_m);
-    const auto current_from_seen = underbody_.CurrentFromObservation(cv::Point(cvRound(px.x()), cvRound(px.y())));
-    if (!current_from_seen) return std::nullopt;
-    const cv::Vec3d q = current_from_seen->inv() * cv::Vec3d(px.x(), px.y(), 1);
-    const cv::Point qi(cvRound(q[0]), cvRound(q[1]));
-    const cv::Mat& dominant = stitcher_.dominant_camera();
-    if (!cv::Rect(cv::Point(0, 0), dominant.size()).contains(qi) || dominant.at<uint8_t>(qi) >= 4) return std::nullopt;
-    const std::optional<Eigen::Vector3d>& centre = camera_centres_[dominant.at<uint8_t>(qi)];
-    if (!centre) return std::nullopt;
-    const Eigen::Vector2d c_px = bev.PixelFromVehicle(centre->head<2>());
-    const cv::Vec3d c_now = *current_from_seen * cv::Vec3d(c_px.x(), c_px.y(), 1);
-    const Eigen::Vector2d c_m = bev.VehicleFromPixel(Eigen::Vector2d(c_now[0], c_now[1]));
-    return Eigen::Vector3d(c_m.x(), c_m.y(), centre->z());
-  };
+  auto observer = [this](const Eigen::Vector2d& ground_m) { return ObserverOf(ground_m); };
   if (pad_) {
     cv::Mat unknown = result.bev.frame.unknown.clone();
     unknown(result.underbody.region).setTo(0, result.underbody.observed);
@@ -123,20 +142,8 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   // corners' search boxes of this frame's BEV; their top's edges would stand
   // on the lowest layer).
   const auto obstacles_start = std::chrono::steady_clock::now();
-  std::vector<std::vector<Eigen::Vector2d>> flat;
-  for (const cv::Rect& window : flat_windows_) {
-    for (PadResult& p : flat_finder_->FindAll(result.underbody.composite, result.bev.frame.unknown, window)) {
-      flat_finder_->UndoParallax(p, observer);  // seen from the side a pad's top lies up to 15 cm out
-      bool known = false;
-      for (const auto& f : flat) known = known || (f[0] + f[2] - 2 * p.centre_m).norm() < 0.2;  // f[0] + f[2] = 2 x centre
-      if (known) continue;
-      const Eigen::Rotation2Dd rot(p.yaw_rad);
-      const PadDesign& d = options_.pad.design;
-      const double hx = d.light_length_m / 2 + d.border_m + kFlatMarginM, hy = d.light_width_m / 2 + d.border_m + kFlatMarginM;
-      flat.push_back({p.centre_m + rot * Eigen::Vector2d(-hx, -hy), p.centre_m + rot * Eigen::Vector2d(hx, -hy),
-                      p.centre_m + rot * Eigen::Vector2d(hx, hy), p.centre_m + rot * Eigen::Vector2d(-hx, hy)});
-    }
-  }
+  const auto flat = PadFootprints(*flat_finder_, flat_windows_, result.underbody.composite, result.bev.frame.unknown, observer,
+                                  options_.pad.design);
   const double flat_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - obstacles_start).count();
   result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat);
   result.obstacles.ms += flat_ms;

@@ -77,6 +77,12 @@ class Pipeline {
   const NearObstacleDetector& obstacle_detector() const { return obstacles_; }
 
  private:
+  // Where the camera that saw a ground point (vehicle frame) was, in the
+  // current vehicle frame: the current frame's dominant camera there beside
+  // the car, under it the camera of the frame the under-vehicle view shows it
+  // from; nullopt where not known.
+  std::optional<Eigen::Vector3d> ObserverOf(const Eigen::Vector2d& ground_m) const;
+
   PipelineOptions options_;
   BevStitcher stitcher_;
   EgoMotionEstimator motion_;
