@@ -34,6 +34,15 @@ void BevGeometry::Check() const {
   }
 }
 
+Eigen::Matrix3d BevGeometry::VehicleFromPixelMatrix() const {
+  const Eigen::Vector2d o = VehicleFromPixel({0, 0});
+  Eigen::Matrix3d m = Eigen::Matrix3d::Identity();
+  m.block<2, 1>(0, 0) = VehicleFromPixel({1, 0}) - o;
+  m.block<2, 1>(0, 1) = VehicleFromPixel({0, 1}) - o;
+  m.block<2, 1>(0, 2) = o;
+  return m;
+}
+
 int BevGeometry::width_px() const { return Pixels(y_max_m - y_min_m, m_per_px); }
 int BevGeometry::height_px() const { return Pixels(x_max_m - x_min_m, m_per_px); }
 

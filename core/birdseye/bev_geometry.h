@@ -24,6 +24,8 @@ struct BevGeometry {
   Eigen::Vector2d VehicleFromPixel(const Eigen::Vector2d& pixel) const;
   // Ground point (x, y) [m] -> pixel (u, v).
   Eigen::Vector2d PixelFromVehicle(const Eigen::Vector2d& point_in_vehicle) const;
+  // VehicleFromPixel as a 3 x 3 homogeneous matrix (the map is affine).
+  Eigen::Matrix3d VehicleFromPixelMatrix() const;
 
   // A square of `extent_m` centred on (centre_x_m, centre_y_m).
   static BevGeometry Centred(double centre_x_m, double centre_y_m, double extent_m, double m_per_px);

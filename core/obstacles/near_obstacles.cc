@@ -531,10 +531,10 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
                                             : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
                                                        off_box.height + 2 * reach) &
                                                   (t.rect - t.search.tl());
-      cv::Mat flat_mask;  // known flat objects over the search box
-      for (const auto& footprint : flat) {
+      cv::Mat flat_mask;  // known flat objects over the search box (only where layers are looked at)
+      for (size_t i = 0; i < flat.size() && !zone.empty(); ++i) {
         std::vector<cv::Point> poly;
-        for (const Eigen::Vector2d& g : footprint) {
+        for (const Eigen::Vector2d& g : flat[i]) {
           const Eigen::Vector2d p = bev_.PixelFromVehicle(g) - Eigen::Vector2d(t.search.x, t.search.y);
           poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
         }

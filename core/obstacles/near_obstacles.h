@@ -4,7 +4,6 @@
 // differenced; what is not on the ground disagrees between the two views.
 
 #include <array>
-#include <cstdlib>
 #include <string>
 #include <vector>
 

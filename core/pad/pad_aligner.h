@@ -74,7 +74,7 @@ class PadAligner {
   // where nothing is known (may be empty). Once a pad is found, the next frames
   // search only around where it was (the car moves little between frames) and
   // fall back to the whole search window when it is lost. `observer`, when
-  // given, says which camera saw the pad's centre, for the parallax of its top.
+  // given, says which camera saw each point of the pad (UndoParallax).
   PadResult Find(const cv::Mat& composite, const cv::Mat& unknown, const ObserverLookup& observer = {});
 
   // Every pad in `window` (BEV px) of a BEV image, without tracking or the

@@ -131,7 +131,7 @@ void UnderbodyView::Restore(const std::string& path) {
   st.age_s = ReadMat(fs, path, "age_s", region_.size(), CV_32F);
   st.ring_bgr = ReadMat(fs, path, "ring_bgr", crop_.size(), CV_8UC3);
   st.ring_unknown = ReadMat(fs, path, "ring_unknown", crop_.size(), CV_8U);
-  if (cv::checkRange(st.age_s, true, nullptr, -1.0, 1e9) == false) throw std::runtime_error(path + ": key age_s: not finite");
+  if (!cv::checkRange(st.age_s, true, nullptr, -1.0, 1e9)) throw std::runtime_error(path + ": key age_s: not finite");
   restored_ = std::move(st);
 }
 
@@ -177,19 +177,22 @@ bool UnderbodyView::ReuseRestored(double t_s, const BevFrame& frame, UnderbodyRe
     return false;
   }
   // The first frame's kept crop takes the saved view under the car, with its ages.
-  Source& src = sources_.back();
-  const cv::Rect in_crop(region_.x - src.offset.x, region_.y - src.offset.y, region_.width, region_.height);
-  st.composite.copyTo(src.bgr(in_crop), st.observed);
-  src.unknown(in_crop).setTo(0, st.observed);
-  src.t_obs = cv::Mat(src.bgr.size(), CV_32F, cv::Scalar(static_cast<float>(t_s)));
-  cv::Mat seen_at = static_cast<float>(t_s) - st.age_s;
-  seen_at.copyTo(src.t_obs(in_crop), st.observed);
-  record_.setTo(src.serial, st.observed);
+  BakeInto(sources_.back(), t_s, st.composite, st.observed, st.age_s);
   st.composite.copyTo(out.composite(region_), st.observed);
   st.observed.copyTo(out.observed);
   st.age_s.copyTo(out.age_s, st.observed);
   out.filled_fraction = static_cast<double>(cv::countNonZero(st.observed)) / region_.area();
   return true;
+}
+
+void UnderbodyView::BakeInto(Source& src, double t_s, const cv::Mat& region_bgr, const cv::Mat& observed, const cv::Mat& age_s) {
+  const cv::Rect in_crop(region_.x - src.offset.x, region_.y - src.offset.y, region_.width, region_.height);
+  region_bgr.copyTo(src.bgr(in_crop), observed);
+  src.unknown(in_crop).setTo(0, observed);
+  src.t_obs = cv::Mat(src.bgr.size(), CV_32F, cv::Scalar(static_cast<float>(t_s)));
+  const cv::Mat seen_at = t_s - age_s;
+  seen_at.copyTo(src.t_obs(in_crop), observed);
+  record_.setTo(src.serial, observed);
 }
 
 void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame) {
@@ -480,14 +483,7 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   if (in_play + 1 > options_.max_sources) {
     // Too many frames in play (a long creep): bake the composite into the newest
     // source, one extra resample for the pixels it takes over, ages kept.
-    Source& newest = sources_.back();
-    const cv::Rect in_crop(region_.x - newest.offset.x, region_.y - newest.offset.y, region_.width, region_.height);
-    out.composite(region_).copyTo(newest.bgr(in_crop), out.observed);
-    newest.unknown(in_crop).setTo(0, out.observed);
-    newest.t_obs = cv::Mat(newest.bgr.size(), CV_32F, cv::Scalar(static_cast<float>(t_s)));
-    cv::Mat seen_at = t_s - out.age_s;
-    seen_at.copyTo(newest.t_obs(in_crop), out.observed);
-    record_.setTo(newest.serial, out.observed);
+    BakeInto(sources_.back(), t_s, out.composite(region_), out.observed, out.age_s);
     std::fill(referenced.begin(), referenced.end(), 0);
   }
   std::deque<Source> kept;

@@ -79,6 +79,10 @@ class UnderbodyView {
   };
   void KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unknown, const cv::Matx33d& odometry_from_frame);
   void Reset();
+  // Makes a kept source show `region_bgr` (over region_) where `observed`, seen
+  // at t_s - age_s, and points the record there: the long-creep bake and the
+  // restored state.
+  void BakeInto(Source& src, double t_s, const cv::Mat& region_bgr, const cv::Mat& observed, const cv::Mat& age_s);
   // The first frame with a restored state: reuses it when the ground around
   // the car matches; fills `out` and returns true, else says why not.
   bool ReuseRestored(double t_s, const BevFrame& frame, UnderbodyResult& out, std::string* why_not);

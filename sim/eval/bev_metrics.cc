@@ -1,11 +1,11 @@
 #include "sim/eval/bev_metrics.h"
 
-#include "core/geometry/pose.h"
-
 #include <cmath>
 #include <limits>
 
 #include <opencv2/imgproc.hpp>
+
+#include "core/geometry/pose.h"
 
 namespace avm::sim {
 
@@ -166,13 +166,7 @@ cv::Mat ObservedLighting::LitTruth(double t_s, const Eigen::Isometry3d& world_fr
                                    const cv::Mat& observed, const cv::Mat& age_s) {
   cv::Mat lit = unshadowed.clone();
   if (frames_.empty()) return lit;
-  // BEV px -> vehicle metres as a 3 x 3 (the geometry is affine).
-  const Eigen::Vector2d o = bev_.VehicleFromPixel({0, 0}), du = bev_.VehicleFromPixel({1, 0}) - o,
-                        dv = bev_.VehicleFromPixel({0, 1}) - o;
-  Eigen::Matrix3d metres_from_px = Eigen::Matrix3d::Identity();
-  metres_from_px.block<2, 1>(0, 0) = du;
-  metres_from_px.block<2, 1>(0, 1) = dv;
-  metres_from_px.block<2, 1>(0, 2) = o;
+  const Eigen::Matrix3d metres_from_px = bev_.VehicleFromPixelMatrix();
   auto planar = [](const Eigen::Isometry3d& p) {
     Eigen::Matrix3d m = Eigen::Matrix3d::Identity();
     m.block<2, 2>(0, 0) = p.linear().block<2, 2>(0, 0);

@@ -60,9 +60,9 @@ struct UnderbodyFrameMetrics {
   cv::Point2d shift = {0, 0};
 };
 
-// The under-vehicle view against the ground-only truth top view (without the
-// ego car's shadow: history shows the ground as it was before the car covered
-// it). `objects` masks out pixels where the truth shows an object (the pad):
+// The under-vehicle view against the ground-only truth top view `ground` (lit
+// as the view saw it, see ObservedLighting). `objects` masks out pixels where
+// the truth shows an object (the pad):
 // from the PSNR and from the position, which correlates only the ground the
 // composite shows with the truth's ground, searched up to `max_shift_px` away
 // (a shift at that bound means "that far or more").
