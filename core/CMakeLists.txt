@@ -4,6 +4,7 @@ add_library(avm_core
   camera/rig.cc
   geometry/pose.cc
   birdseye/bev_geometry.cc
+  birdseye/bilinear_taps.cc
   birdseye/ground_projector.cc
   birdseye/stitcher.cc
   io/image_input.cc

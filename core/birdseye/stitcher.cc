@@ -10,13 +10,6 @@
 #include <opencv2/imgproc.hpp>
 
 namespace avm {
-namespace {
-
-constexpr int kPackWidth = 1024;  // columns of the packed remap tables
-
-int PackedRows(size_t count) { return std::max<int>(1, static_cast<int>((count + kPackWidth - 1) / kPackWidth)); }
-
-}  // namespace
 
 void StitchOptions::Check() const {
   if (!(narrow_band_px > 0)) throw std::invalid_argument("stitch narrow_band_px must be > 0");
@@ -78,16 +71,14 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     coverage_[c] = valid[c] & (body_ == 0);
     full_map_x_[c] = map_x[c];
     full_map_y_[c] = map_y[c];
-    tables_[c].image_size = size;
+    taps_[c] = BilinearTaps(size);
   }
   unknown_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
   dominant_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
-  std::array<std::vector<float>, 4> pack_x, pack_y;
-  // Appends camera c's source pixel for BEV pixel i to its packed table.
+  // Appends camera c's source pixel for BEV pixel i to its taps.
   auto add_sample = [&](int c, int i) {
-    pack_x[c].push_back(reinterpret_cast<const float*>(map_x[c].data)[i]);
-    pack_y[c].push_back(reinterpret_cast<const float*>(map_y[c].data)[i]);
-    return static_cast<int32_t>(pack_x[c].size()) - 1;
+    taps_[c].Add(reinterpret_cast<const float*>(map_x[c].data)[i], reinterpret_cast<const float*>(map_y[c].data)[i]);
+    return static_cast<int32_t>(taps_[c].size()) - 1;
   };
   auto add_exclusive = [&](int c, int i, int32_t sample) {
     std::vector<Run>& runs = exclusive_[c];
@@ -159,28 +150,22 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
         pair = gain_pairs_.end() - 1;
         pair->cam_a = static_cast<uint8_t>(lo);
         pair->cam_b = static_cast<uint8_t>(hi);
+        pair->taps_a = BilinearTaps(taps_[lo].image_size());
+        pair->taps_b = BilinearTaps(taps_[hi].image_size());
       }
-      pair->sample_a.push_back(in_order ? sample_a : sample_b);
-      pair->sample_b.push_back(in_order ? sample_b : sample_a);
+      pair->taps_a.AddFrom(taps_[lo], static_cast<size_t>(in_order ? sample_a : sample_b));
+      pair->taps_b.AddFrom(taps_[hi], static_cast<size_t>(in_order ? sample_b : sample_a));
     }
   }
-  for (int c = 0; c < 4; ++c) {
-    const size_t count = pack_x[c].size();
-    const int rows = PackedRows(count);
-    cv::Mat fx(rows, kPackWidth, CV_32F, cv::Scalar(-1.f)), fy(rows, kPackWidth, CV_32F, cv::Scalar(-1.f));
-    std::copy(pack_x[c].begin(), pack_x[c].end(), reinterpret_cast<float*>(fx.data));
-    std::copy(pack_y[c].begin(), pack_y[c].end(), reinterpret_cast<float*>(fy.data));
-    cv::convertMaps(fx, fy, tables_[c].map_xy, tables_[c].map_frac, CV_16SC2);
-    tables_[c].samples.create(rows, kPackWidth, CV_8UC3);
-  }
+  overlap_weight_.resize(overlap_weight_.size() + BilinearTaps::kPad, 0);  // the vector path reads past a run
 }
 
 // Per-channel gains from the overlaps, OpenCV's GainCompensator objective
 // (cv::detail::GainCompensator::feed) solved on our packed overlap samples: the
 // library entry point wants full warped images and masks and recomputes the
 // overlaps every call, which costs more than the whole stitch.
-void BevStitcher::SolveGains(const std::array<bool, 4>& available, const std::array<cv::Vec3d, 4>* prior,
-                             std::array<cv::Vec3d, 4>* gains) const {
+void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const std::array<bool, 4>& available,
+                             const std::array<cv::Vec3d, 4>* prior, std::array<cv::Vec3d, 4>* gains) const {
   // Robust to what is not ground: an obstacle in an overlap projects differently
   // into the two cameras, and matching its two views would tint the whole BEV.
   // Re-solve on the overlap pixels whose two gain-corrected views agree.
@@ -192,21 +177,17 @@ void BevStitcher::SolveGains(const std::array<bool, 4>& available, const std::ar
   // This frame's samples of the solve, gathered once (3 passes read them).
   for (const GainPair& p : gain_pairs_) {
     if (!available[p.cam_a] || !available[p.cam_b]) continue;
-    const size_t n = p.sample_a.size();
+    const size_t n = p.taps_a.size();
     p.bgr_a.resize(3 * n);
     p.bgr_b.resize(3 * n);
-    const uint8_t* a = tables_[p.cam_a].samples.data;
-    const uint8_t* b = tables_[p.cam_b].samples.data;
-    for (size_t k = 0; k < n; ++k) {
-      std::memcpy(&p.bgr_a[3 * k], a + 3 * static_cast<size_t>(p.sample_a[k]), 3);
-      std::memcpy(&p.bgr_b[3 * k], b + 3 * static_cast<size_t>(p.sample_b[k]), 3);
-    }
+    p.taps_a.Sample(images[p.cam_a], 0, static_cast<int>(n), GainQ{}, p.bgr_a.data());
+    p.taps_b.Sample(images[p.cam_b], 0, static_cast<int>(n), GainQ{}, p.bgr_b.data());
   }
   for (int pass = prior ? 1 : 0; pass < 3; ++pass) {
     double sum[4][4][3] = {}, count[4][4] = {};
     for (const GainPair& p : gain_pairs_) {
       if (!available[p.cam_a] || !available[p.cam_b]) continue;
-      const size_t n = p.sample_a.size();
+      const size_t n = p.taps_a.size();
       const uint8_t* a = p.bgr_a.data();
       const uint8_t* b = p.bgr_b.data();
       int64_t sum_a[3] = {}, sum_b[3] = {}, used = 0;
@@ -263,30 +244,26 @@ void BevStitcher::SolveGains(const std::array<bool, 4>& available, const std::ar
 
 void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out,
                              const std::array<bool, 4>& available, const std::array<cv::Vec3d, 4>* prior_gains) const {
+  std::array<cv::Mat, 4> continuous;  // the taps address continuous images
+  std::array<const uint8_t*, 4> data = {};
   for (CameraId id : kAllCameras) {
-    if (!available[Index(id)]) continue;
-    const cv::Mat& image = images[Index(id)];
-    const cv::Size want = tables_[Index(id)].image_size;
+    const int c = Index(id);
+    if (!available[c]) continue;
+    const cv::Mat& image = images[c];
+    const cv::Size want = taps_[c].image_size();
     if (image.type() != CV_8UC3 || image.size() != want) {
       throw std::invalid_argument(std::string("stitch: ") + CameraName(id) + " image is " +
                                   std::to_string(image.cols) + "x" + std::to_string(image.rows) + " type " +
                                   std::to_string(image.type()) + ", expected " + std::to_string(want.width) + "x" +
                                   std::to_string(want.height) + " CV_8UC3");
     }
-  }
-  for (int c = 0; c < 4; ++c) {
-    if (!available[c]) continue;
-    cv::remap(images[c], tables_[c].samples, tables_[c].map_xy, tables_[c].map_frac, cv::INTER_LINEAR,
-              cv::BORDER_CONSTANT);
+    continuous[c] = image.isContinuous() ? image : image.clone();
+    data[c] = continuous[c].data;
   }
   for (auto& g : out->gains) g = cv::Vec3d(1, 1, 1);
-  if (options_.equalize) SolveGains(available, prior_gains, &out->gains);
-  uint8_t lut[4][3][256];
-  for (int c = 0; c < 4; ++c) {
-    for (int ch = 0; ch < 3; ++ch) {
-      for (int v = 0; v < 256; ++v) lut[c][ch][v] = cv::saturate_cast<uint8_t>(v * out->gains[c][ch]);
-    }
-  }
+  if (options_.equalize) SolveGains(data, available, prior_gains, &out->gains);
+  std::array<GainQ, 4> gain;
+  for (int c = 0; c < 4; ++c) gain[c] = QuantizeGain(out->gains[c]);
   out->bgr.create(bev_.height_px(), bev_.width_px(), CV_8UC3);
   unknown_.copyTo(out->unknown);
   uint8_t* dst = out->bgr.data;
@@ -303,20 +280,13 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     std::memset(out->unknown.data + bev, 255, static_cast<size_t>(length));
   };
   // One camera's gained samples into the BEV.
-  auto copy_gained = [&](int c, int32_t sample, int32_t bev, int32_t length) {
-    const uint8_t(&l)[3][256] = lut[c];
-    const uint8_t* s = tables_[c].samples.data + 3 * static_cast<size_t>(sample);
-    uint8_t* d = dst + 3 * static_cast<size_t>(bev);
-    for (int32_t k = 0; k < 3 * length; k += 3) {
-      d[k] = l[0][s[k]];
-      d[k + 1] = l[1][s[k + 1]];
-      d[k + 2] = l[2][s[k + 2]];
-    }
+  auto sample = [&](int c, int32_t first, int32_t bev, int32_t length) {
+    taps_[c].Sample(data[c], static_cast<size_t>(first), length, gain[c], dst + 3 * static_cast<size_t>(bev));
   };
   for (int c = 0; c < 4; ++c) {
     for (const Run& r : exclusive_[c]) {
       if (available[c]) {
-        copy_gained(c, r.sample, r.bev, r.length);
+        sample(c, r.sample, r.bev, r.length);
       } else {
         mark_unknown(r.bev, r.length);
       }
@@ -325,26 +295,17 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
   for (const OverlapRun& r : overlaps_) {
     if (!available[r.cam_a] || !available[r.cam_b]) {
       if (available[r.cam_a]) {
-        copy_gained(r.cam_a, r.sample_a, r.bev, r.length);
+        sample(r.cam_a, r.sample_a, r.bev, r.length);
       } else if (available[r.cam_b]) {
-        copy_gained(r.cam_b, r.sample_b, r.bev, r.length);
+        sample(r.cam_b, r.sample_b, r.bev, r.length);
       } else {
         mark_unknown(r.bev, r.length);
       }
       continue;
     }
-    const uint8_t(&la)[3][256] = lut[r.cam_a];
-    const uint8_t(&lb)[3][256] = lut[r.cam_b];
-    const uint8_t* a = tables_[r.cam_a].samples.data + 3 * static_cast<size_t>(r.sample_a);
-    const uint8_t* b = tables_[r.cam_b].samples.data + 3 * static_cast<size_t>(r.sample_b);
-    const uint16_t* weight = overlap_weight_.data() + r.weight;
-    uint8_t* d = dst + 3 * static_cast<size_t>(r.bev);
-    for (int32_t k = 0; k < r.length; ++k) {
-      const int wa = weight[k], wb = 256 - wa;
-      for (int ch = 0; ch < 3; ++ch) {
-        d[3 * k + ch] = static_cast<uint8_t>((la[ch][a[3 * k + ch]] * wa + lb[ch][b[3 * k + ch]] * wb + 128) >> 8);
-      }
-    }
+    taps_[r.cam_a].Blend(data[r.cam_a], static_cast<size_t>(r.sample_a), gain[r.cam_a], taps_[r.cam_b],
+                         data[r.cam_b], static_cast<size_t>(r.sample_b), gain[r.cam_b],
+                         overlap_weight_.data() + r.weight, r.length, dst + 3 * static_cast<size_t>(r.bev));
   }
 }
 
@@ -358,7 +319,7 @@ cv::Mat BevStitcher::ProjectCamera(CameraId camera, const cv::Mat& image, int in
 
 cv::Mat BevStitcher::ImageCellsUsed(CameraId camera, cv::Size grid) const {
   const int c = Index(camera);
-  const cv::Size image = tables_[c].image_size;
+  const cv::Size image = taps_[c].image_size();
   cv::Mat cells(grid, CV_8U, cv::Scalar(0));
   if (grid.width <= 0 || grid.height <= 0 || image.width <= 0 || image.height <= 0) return cells;
   for (int y = 0; y < coverage_[c].rows; ++y) {

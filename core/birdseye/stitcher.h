@@ -10,6 +10,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/bev_geometry.h"
+#include "core/birdseye/bilinear_taps.h"
 #include "core/birdseye/ground_projector.h"
 
 namespace avm {
@@ -31,7 +32,7 @@ struct StitchOptions {
   bool equalize = true;         // per-camera, per-channel gains solved from the overlaps
   double gain_sigma_n = 10.0;   // equalisation: intensity noise sigma [grey levels] (OpenCV's)
   double gain_sigma_g = 1.0;    // equalisation: prior sigma of a gain around 1 (OpenCV: 0.1, too stiff for +-20 % exposure)
-  int gain_stride = 3;          // use every k-th overlap pixel for the gain solve
+  int gain_stride = 12;         // use every k-th overlap pixel for the gain solve
   double gain_agreement_levels = 24;  // after the first solve, keep overlap pixels whose
                                       // corrected views differ less than this [grey levels]
   cv::Vec3b unknown_bgr = {255, 0, 255};  // colour of pixels no camera sees
@@ -81,12 +82,7 @@ class BevStitcher {
   cv::Mat ImageCellsUsed(CameraId camera, cv::Size grid) const;
 
  private:
-  struct CameraTable {
-    cv::Size image_size;
-    cv::Mat map_xy, map_frac;  // packed fixed-point remap tables (1024 columns)
-    mutable cv::Mat samples;   // per-frame remap output, same packing
-  };
-  // Runs of consecutive BEV pixels whose samples are consecutive too.
+  // Runs of consecutive BEV pixels whose samples (taps) are consecutive too.
   struct Run {
     int32_t bev, sample, length;
   };
@@ -98,19 +94,19 @@ class BevStitcher {
   // The overlap samples the gain solve uses (every gain_stride-th), per camera pair.
   struct GainPair {
     uint8_t cam_a = 0, cam_b = 0;  // cam_a < cam_b
-    std::vector<int32_t> sample_a, sample_b;
+    BilinearTaps taps_a, taps_b;
     mutable std::vector<uint8_t> bgr_a, bgr_b;  // this frame's samples, 3 bytes each
   };
 
-  void SolveGains(const std::array<bool, 4>& available, const std::array<cv::Vec3d, 4>* prior,
-                  std::array<cv::Vec3d, 4>* gains) const;
+  void SolveGains(const std::array<const uint8_t*, 4>& images, const std::array<bool, 4>& available,
+                  const std::array<cv::Vec3d, 4>* prior, std::array<cv::Vec3d, 4>* gains) const;
 
   BevGeometry bev_;
   StitchOptions options_;
-  std::array<CameraTable, 4> tables_;
+  std::array<BilinearTaps, 4> taps_;  // per camera, its samples in BEV order
   std::array<std::vector<Run>, 4> exclusive_;  // pixels one camera alone covers
   std::vector<OverlapRun> overlaps_;             // pixels two cameras blend
-  std::vector<uint16_t> overlap_weight_;         // per overlap pixel, cam_a's weight of 256
+  std::vector<uint16_t> overlap_weight_;         // per overlap pixel, cam_a's weight of 256 (padded)
   std::vector<GainPair> gain_pairs_;
   std::vector<Run> unknown_runs_;                // pixels no camera covers (sample unused)
   cv::Mat unknown_;

@@ -1,0 +1,324 @@
+#include "core/birdseye/bilinear_taps.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#define AVM_HAVE_X86 1
+#endif
+
+namespace avm {
+namespace {
+
+constexpr int kFracBits = BilinearTaps::kFracBits;
+constexpr int kOne = 1 << kFracBits;
+// A bilinear sample carries 2 * kFracBits fraction bits, a gain 8.
+constexpr int kSampleShift = 2 * kFracBits + 8;
+constexpr int kBlendShift = 2 * kFracBits;  // gained sample -> 1/256 grey level
+constexpr int32_t kWhite = 255 << 8;        // each camera saturates before the blend
+
+std::atomic<bool> force_scalar{false};
+
+// The bilinear sum of one channel, in units of 2^-(2 kFracBits) grey level.
+inline int32_t Bilinear(const uint8_t* p, size_t step, uint32_t w, int ch) {
+  const int32_t wx0 = w & 0xff, wx1 = (w >> 8) & 0xff, wy0 = (w >> 16) & 0xff, wy1 = w >> 24;
+  const int32_t top = p[ch] * wx0 + p[ch + 3] * wx1;
+  const int32_t bottom = p[step + ch] * wx0 + p[step + ch + 3] * wx1;
+  return top * wy0 + bottom * wy1;
+}
+
+void SampleScalar(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
+                  const GainQ& gain, uint8_t* dst) {
+  for (int k = 0; k < n; ++k) {
+    const uint8_t* p = image + offset[k];
+    for (int ch = 0; ch < 3; ++ch) {
+      const uint32_t v = (static_cast<uint32_t>(Bilinear(p, step, weight[k], ch) * gain.bgr[ch]) +
+                          (1u << (kSampleShift - 1))) >> kSampleShift;
+      dst[3 * k + ch] = static_cast<uint8_t>(std::min<uint32_t>(v, 255));
+    }
+  }
+}
+
+void BlendScalar(const uint8_t* image_a, size_t step_a, const int32_t* offset_a, const uint32_t* weight_a,
+                 const GainQ& gain_a, const uint8_t* image_b, size_t step_b, const int32_t* offset_b,
+                 const uint32_t* weight_b, const GainQ& gain_b, const uint16_t* blend, int n, uint8_t* dst) {
+  for (int k = 0; k < n; ++k) {
+    const uint8_t* pa = image_a + offset_a[k];
+    const uint8_t* pb = image_b + offset_b[k];
+    const int32_t wa = blend[k], wb = 256 - wa;
+    for (int ch = 0; ch < 3; ++ch) {
+      const int32_t a = std::min(
+          (Bilinear(pa, step_a, weight_a[k], ch) * gain_a.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
+      const int32_t b = std::min(
+          (Bilinear(pb, step_b, weight_b[k], ch) * gain_b.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
+      const int32_t v = (a * wa + b * wb + (1 << 15)) >> 16;
+      dst[3 * k + ch] = static_cast<uint8_t>(std::min(v, 255));
+    }
+  }
+}
+
+#ifdef AVM_HAVE_X86
+bool HaveAvx2() {
+  static const bool have = __builtin_cpu_supports("avx2");
+  return have;
+}
+
+// Eight taps: four dword lanes per pixel (B, G, R, junk), Bilinear's units, as r0 = pixels 0|4, r1 = 1|5, r2 = 2|6, r3 = 3|7 (128-bit halves).
+__attribute__((target("avx2"))) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
+                                                      const uint32_t* weight, __m256i r[4]) {
+  const int* base = reinterpret_cast<const int*>(image);
+  const __m256i off = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(offset));
+  const __m256i two = _mm256_set1_epi32(2);
+  const __m256i down = _mm256_set1_epi32(static_cast<int>(step));
+  // Left neighbour in bytes 0-2; right neighbour via a load 2 bytes on, shifted
+  // down a byte (a load at +3 could read past the image's last byte).
+  const __m256i tl = _mm256_i32gather_epi32(base, off, 1);
+  const __m256i tr = _mm256_srli_epi32(_mm256_i32gather_epi32(base, _mm256_add_epi32(off, two), 1), 8);
+  const __m256i off_b = _mm256_add_epi32(off, down);
+  const __m256i bl = _mm256_i32gather_epi32(base, off_b, 1);
+  const __m256i br = _mm256_srli_epi32(_mm256_i32gather_epi32(base, _mm256_add_epi32(off_b, two), 1), 8);
+  const __m256i w = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(weight));
+  const __m256i wx_lo = _mm256_shuffle_epi8(w, _mm256_setr_epi8(0, 1, 0, 1, 0, 1, 0, 1, 4, 5, 4, 5, 4, 5, 4, 5, 0, 1,
+                                                                0, 1, 0, 1, 0, 1, 4, 5, 4, 5, 4, 5, 4, 5));
+  const __m256i wx_hi = _mm256_shuffle_epi8(w, _mm256_setr_epi8(8, 9, 8, 9, 8, 9, 8, 9, 12, 13, 12, 13, 12, 13, 12, 13,
+                                                                8, 9, 8, 9, 8, 9, 8, 9, 12, 13, 12, 13, 12, 13, 12, 13));
+  // Horizontal: words per channel, pixels 0,1|4,5 (lo) and 2,3|6,7 (hi).
+  const __m256i top_lo = _mm256_maddubs_epi16(_mm256_unpacklo_epi8(tl, tr), wx_lo);
+  const __m256i top_hi = _mm256_maddubs_epi16(_mm256_unpackhi_epi8(tl, tr), wx_hi);
+  const __m256i bot_lo = _mm256_maddubs_epi16(_mm256_unpacklo_epi8(bl, br), wx_lo);
+  const __m256i bot_hi = _mm256_maddubs_epi16(_mm256_unpackhi_epi8(bl, br), wx_hi);
+  // Vertical: the pixel's (wy0, wy1) as words, by byte index of its dword.
+  const __m256i wy_index = _mm256_setr_epi8(2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2,
+                                            -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128);
+  const __m256i four = _mm256_set1_epi16(4);  // the next pixel's dword (0x80 stays >= 0x80)
+  const __m256i wy0 = _mm256_shuffle_epi8(w, wy_index);
+  const __m256i wy1 = _mm256_shuffle_epi8(w, _mm256_add_epi16(wy_index, four));
+  const __m256i wy2 = _mm256_shuffle_epi8(w, _mm256_add_epi16(wy_index, _mm256_add_epi16(four, four)));
+  const __m256i wy3 = _mm256_shuffle_epi8(w, _mm256_add_epi16(wy_index, _mm256_set1_epi16(12)));
+  r[0] = _mm256_madd_epi16(_mm256_unpacklo_epi16(top_lo, bot_lo), wy0);
+  r[1] = _mm256_madd_epi16(_mm256_unpackhi_epi16(top_lo, bot_lo), wy1);
+  r[2] = _mm256_madd_epi16(_mm256_unpacklo_epi16(top_hi, bot_hi), wy2);
+  r[3] = _mm256_madd_epi16(_mm256_unpackhi_epi16(top_hi, bot_hi), wy3);
+}
+
+// 8 bytes at each of four offsets: i0, i1 in the low lane, i2, i3 in the high one.
+__attribute__((target("avx2"))) inline __m256i Row4(const uint8_t* image, const int32_t* offset, int i0, int i1, int i2,
+                                                    int i3) {
+  const auto* p0 = reinterpret_cast<const __m128i*>(image + offset[i0]);
+  const auto* p1 = reinterpret_cast<const __m128i*>(image + offset[i1]);
+  const auto* p2 = reinterpret_cast<const __m128i*>(image + offset[i2]);
+  const auto* p3 = reinterpret_cast<const __m128i*>(image + offset[i3]);
+  return _mm256_inserti128_si256(_mm256_castsi128_si256(_mm_unpacklo_epi64(_mm_loadl_epi64(p0), _mm_loadl_epi64(p1))),
+                                 _mm_unpacklo_epi64(_mm_loadl_epi64(p2), _mm_loadl_epi64(p3)), 1);
+}
+
+// Bilinear8 where every tap may read 8 bytes from its top-left neighbour in both
+// rows (BilinearTaps::wide()): one 8-byte load per row holds both neighbours.
+// Plain loads beat a 64-bit gather here (1.29 against 1.46 ns a sample).
+__attribute__((target("avx2"))) inline void Bilinear8Wide(const uint8_t* image, size_t step, const int32_t* offset,
+                                                          const uint32_t* weight, __m256i r[4]) {
+  // Pixels 0,1,4,5 in one register, 2,3,6,7 in the other: their 128-bit lanes
+  // then hold r's pixel pairs.
+  const __m256i w = _mm256_permute4x64_epi64(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(weight)), 0xD8);
+  // (left, right) byte pairs per channel; bytes 6 and 7 are junk.
+  const __m256i pairs = _mm256_setr_epi8(0, 3, 1, 4, 2, 5, 6, 7, 8, 11, 9, 12, 10, 13, 14, 15, 0, 3, 1, 4, 2, 5, 6, 7,
+                                         8, 11, 9, 12, 10, 13, 14, 15);
+  const __m256i wx_index = _mm256_setr_epi8(0, 1, 0, 1, 0, 1, 0, 1, 8, 9, 8, 9, 8, 9, 8, 9, 0, 1, 0, 1, 0, 1, 0, 1, 8, 9,
+                                            8, 9, 8, 9, 8, 9);
+  const __m256i wy_first = _mm256_setr_epi8(2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2,
+                                            -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128);
+  const __m256i wy_second = _mm256_add_epi16(wy_first, _mm256_set1_epi16(8));
+  for (int half = 0; half < 2; ++half) {
+    const int i0 = 2 * half, i1 = i0 + 1, i2 = i0 + 4, i3 = i0 + 5;
+    const __m256i wq = _mm256_cvtepu32_epi64(half == 0 ? _mm256_castsi256_si128(w) : _mm256_extracti128_si256(w, 1));
+    const __m256i top = _mm256_shuffle_epi8(Row4(image, offset, i0, i1, i2, i3), pairs);
+    const __m256i bottom = _mm256_shuffle_epi8(Row4(image + step, offset, i0, i1, i2, i3), pairs);
+    const __m256i wx = _mm256_shuffle_epi8(wq, wx_index);
+    const __m256i h_top = _mm256_maddubs_epi16(top, wx);
+    const __m256i h_bottom = _mm256_maddubs_epi16(bottom, wx);
+    r[2 * half] = _mm256_madd_epi16(_mm256_unpacklo_epi16(h_top, h_bottom), _mm256_shuffle_epi8(wq, wy_first));
+    r[2 * half + 1] = _mm256_madd_epi16(_mm256_unpackhi_epi16(h_top, h_bottom), _mm256_shuffle_epi8(wq, wy_second));
+  }
+}
+
+__attribute__((target("avx2"))) inline __m256i GainVector(const GainQ& g) {
+  return _mm256_setr_epi32(g.bgr[0], g.bgr[1], g.bgr[2], 0, g.bgr[0], g.bgr[1], g.bgr[2], 0);
+}
+
+// Packs r0..r3 (values 0..255 or more, saturated) to 8 BGR pixels: 24 bytes at
+// dst, and the 4 bytes past them overwritten with junk, so a chunk is stored in
+// place only where the run has room for 28 bytes (10 pixels) from its start.
+constexpr int kChunkRoom = 10;
+__attribute__((target("avx2"))) inline void Store8(const __m256i r[4], uint8_t* dst) {
+  const __m256i bytes = _mm256_packus_epi16(_mm256_packus_epi32(r[0], r[1]), _mm256_packus_epi32(r[2], r[3]));
+  const char z = static_cast<char>(0x80);
+  const __m256i bgr = _mm256_shuffle_epi8(
+      bytes, _mm256_setr_epi8(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, z, z, z, z, 0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14,
+                              z, z, z, z));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(dst), _mm256_castsi256_si128(bgr));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 12), _mm256_extracti128_si256(bgr, 1));
+}
+
+// One side of a sampling pass: an image and the taps into it.
+struct Side {
+  const uint8_t* image;
+  size_t step;
+  const int32_t* offset;
+  const uint32_t* weight;
+  bool wide;
+};
+
+// Taps ahead of the one being sampled whose image rows are prefetched: the side
+// cameras walk their images across rows, which the hardware does not foresee.
+constexpr int kPrefetchAhead = 16;
+static_assert(kPrefetchAhead + 8 <= static_cast<int>(BilinearTaps::kPad));
+
+__attribute__((target("avx2"))) inline void Gather8(const Side& s, int k, __m256i r[4]) {
+  for (int j = 0; j < 8; j += 2) {  // every other tap: neighbours share cache lines
+    const uint8_t* ahead = s.image + s.offset[k + kPrefetchAhead + j];
+    _mm_prefetch(reinterpret_cast<const char*>(ahead), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(ahead + s.step), _MM_HINT_T0);
+  }
+  if (s.wide) {
+    Bilinear8Wide(s.image, s.step, s.offset + k, s.weight + k, r);
+  } else {
+    Bilinear8(s.image, s.step, s.offset + k, s.weight + k, r);
+  }
+}
+
+__attribute__((target("avx2"))) inline void SampleChunk(const Side& side, int k, __m256i gain, uint8_t* dst) {
+  const __m256i round = _mm256_set1_epi32(1 << (kSampleShift - 1));
+  __m256i r[4];
+  Gather8(side, k, r);
+  for (__m256i& v : r) v = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(v, gain), round), kSampleShift);
+  Store8(r, dst);
+}
+
+__attribute__((target("avx2"))) void SampleAvx2(const Side& side, int n, const GainQ& gain, uint8_t* dst) {
+  const __m256i g = GainVector(gain);
+  int k = 0;
+  for (; k + kChunkRoom <= n; k += 8) SampleChunk(side, k, g, dst + 3 * k);
+  for (; k < n; k += 8) {  // the last pixels through a buffer: nothing past the run is written
+    uint8_t buffer[32];
+    SampleChunk(side, k, g, buffer);
+    std::memcpy(dst + 3 * k, buffer, 3 * static_cast<size_t>(std::min(8, n - k)));
+  }
+}
+
+__attribute__((target("avx2"))) inline void BlendChunk(const Side& sa, const Side& sb, int k, __m256i ga,
+                                                        __m256i gb, const uint16_t* blend, uint8_t* dst) {
+  const __m256i round = _mm256_set1_epi32(1 << (kBlendShift - 1));
+  const __m256i round_blend = _mm256_set1_epi32(1 << 15);
+  const __m256i full = _mm256_set1_epi32(256);
+  const __m256i white = _mm256_set1_epi32(kWhite);
+  __m256i a[4], b[4];
+  Gather8(sa, k, a);
+  Gather8(sb, k, b);
+  const __m256i wa = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(blend + k)));
+  const __m256i was[4] = {_mm256_shuffle_epi32(wa, 0x00), _mm256_shuffle_epi32(wa, 0x55),
+                          _mm256_shuffle_epi32(wa, 0xAA), _mm256_shuffle_epi32(wa, 0xFF)};
+  for (int i = 0; i < 4; ++i) {
+    const __m256i va =
+        _mm256_min_epi32(_mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(a[i], ga), round), kBlendShift), white);
+    const __m256i vb =
+        _mm256_min_epi32(_mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[i], gb), round), kBlendShift), white);
+    const __m256i sum =
+        _mm256_add_epi32(_mm256_mullo_epi32(va, was[i]), _mm256_mullo_epi32(vb, _mm256_sub_epi32(full, was[i])));
+    a[i] = _mm256_srli_epi32(_mm256_add_epi32(sum, round_blend), 16);
+  }
+  Store8(a, dst);
+}
+
+__attribute__((target("avx2"))) void BlendAvx2(const Side& sa, const GainQ& gain_a, const Side& sb,
+                                               const GainQ& gain_b, const uint16_t* blend, int n, uint8_t* dst) {
+  const __m256i ga = GainVector(gain_a), gb = GainVector(gain_b);
+  int k = 0;
+  for (; k + kChunkRoom <= n; k += 8) BlendChunk(sa, sb, k, ga, gb, blend, dst + 3 * k);
+  for (; k < n; k += 8) {
+    uint8_t buffer[32];
+    BlendChunk(sa, sb, k, ga, gb, blend, buffer);
+    std::memcpy(dst + 3 * k, buffer, 3 * static_cast<size_t>(std::min(8, n - k)));
+  }
+}
+#endif
+
+bool UseVector() {
+#ifdef AVM_HAVE_X86
+  return HaveAvx2() && !force_scalar.load(std::memory_order_relaxed);
+#else
+  return false;
+#endif
+}
+
+}  // namespace
+
+GainQ QuantizeGain(const cv::Vec3d& gain) {
+  GainQ q;
+  for (int ch = 0; ch < 3; ++ch) {
+    const double g = std::isfinite(gain[ch]) ? gain[ch] : 1.0;
+    q.bgr[ch] = static_cast<int32_t>(std::clamp<long>(std::lround(g * 256), 0, kMaxGainQ));
+  }
+  return q;
+}
+
+BilinearTaps::BilinearTaps(cv::Size size) : size_(size) {
+  if (size.width < 2 || size.height < 2) throw std::invalid_argument("bilinear taps: image must be at least 2x2");
+}
+
+void BilinearTaps::Add(float x, float y) {
+  // Top-left neighbour at most (w-2, h-2), so both neighbours lie in the image.
+  auto split = [](float v, int last, int32_t* base, uint32_t* frac) {
+    const double c = std::clamp(static_cast<double>(std::isfinite(v) ? v : 0.f), 0.0, static_cast<double>(last));
+    int32_t i = std::min(static_cast<int32_t>(std::floor(c)), last - 1);
+    int32_t f = static_cast<int32_t>(std::lround((c - i) * kOne));
+    if (f == kOne && i < last - 1) ++i, f = 0;
+    *base = i;
+    *frac = static_cast<uint32_t>(f);
+  };
+  int32_t x0, y0;
+  uint32_t fx, fy;
+  split(x, size_.width - 1, &x0, &fx);
+  split(y, size_.height - 1, &y0, &fy);
+  Push(static_cast<int32_t>(static_cast<size_t>(y0) * image_step() + 3 * static_cast<size_t>(x0)),
+       (kOne - fx) | (fx << 8) | ((kOne - fy) << 16) | (fy << 24));
+}
+
+void BilinearTaps::AddFrom(const BilinearTaps& other, size_t k) { Push(other.offset_[k], other.weight_[k]); }
+
+void BilinearTaps::Push(int32_t offset, uint32_t weight) {
+  const auto at = static_cast<std::ptrdiff_t>(offset_.size() - kPad);
+  offset_.insert(offset_.begin() + at, offset);
+  weight_.insert(weight_.begin() + at, weight);
+  // 8 bytes from the top-left neighbour in its row and the next stay in the image.
+  const size_t end = static_cast<size_t>(offset) + image_step() + 8;
+  if (end > image_step() * static_cast<size_t>(size_.height)) wide_ = false;
+}
+
+void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst) const {
+#ifdef AVM_HAVE_X86
+  if (UseVector()) return SampleAvx2({image, image_step(), &offset_[first], &weight_[first], wide_}, n, gain, dst);
+#endif
+  SampleScalar(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
+}
+
+void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& gain_a, const BilinearTaps& b_taps,
+                         const uint8_t* image_b, size_t first_b, const GainQ& gain_b, const uint16_t* weight_a, int n,
+                         uint8_t* dst) const {
+#ifdef AVM_HAVE_X86
+  if (UseVector()) {
+    return BlendAvx2({image_a, image_step(), &offset_[first_a], &weight_[first_a], wide_}, gain_a,
+                     {image_b, b_taps.image_step(), &b_taps.offset_[first_b], &b_taps.weight_[first_b], b_taps.wide_},
+                     gain_b, weight_a, n, dst);
+  }
+#endif
+  BlendScalar(image_a, image_step(), &offset_[first_a], &weight_[first_a], gain_a, image_b, b_taps.image_step(),
+              &b_taps.offset_[first_b], &b_taps.weight_[first_b], gain_b, weight_a, n, dst);
+}
+
+void BilinearTaps::ForceScalar(bool scalar) { force_scalar.store(scalar, std::memory_order_relaxed); }
+
+}  // namespace avm

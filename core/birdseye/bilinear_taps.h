@@ -1,0 +1,76 @@
+#pragma once
+// Bilinear sampling of 8-bit BGR images at points fixed in advance, the per-frame
+// work of the stitcher: each point is a tap (the byte offset of its top-left
+// neighbour and 5-bit fractions, the precision of cv::remap's fixed-point
+// tables), and a run of taps is sampled, scaled by per-channel gains and
+// optionally blended with a second run in one pass.
+//
+// cv::remap does the sampling alone; it needs an output image per camera that a
+// second pass then gains and blends, and its gather costs about 4 ns a sample
+// here. The AVX2 path gathers eight taps at a time (about 1 ns); a scalar path
+// with the same integer arithmetic gives bit-identical results on other CPUs.
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace avm {
+
+// Per-channel (B, G, R) gains in units of 1/256, 0 to kMaxGainQ.
+struct GainQ {
+  int32_t bgr[3] = {256, 256, 256};
+};
+constexpr int32_t kMaxGainQ = 2047;  // gain 8.0: keeps the products inside 31 bits
+GainQ QuantizeGain(const cv::Vec3d& gain);
+
+class BilinearTaps {
+ public:
+  BilinearTaps() = default;
+  // Taps into continuous CV_8UC3 images of `size` (at least 2x2).
+  explicit BilinearTaps(cv::Size size);
+
+  // Appends the point (x, y), clamped into the image.
+  void Add(float x, float y);
+  // Appends tap k of `other` (same image size).
+  void AddFrom(const BilinearTaps& other, size_t k);
+  size_t size() const { return offset_.size() - kPad; }
+  cv::Size image_size() const { return size_; }
+  size_t image_step() const { return static_cast<size_t>(size_.width) * 3; }
+
+  // dst[3k .. 3k+2] = gain * bilinear sample of `image` at tap first + k, k < n.
+  // `image` is CV_8UC3, continuous, of image_size() (not checked here).
+  void Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst) const;
+  // dst = (wa * a + (256 - wa) * b) / 256 per pixel, a and b gained samples of
+  // this and `b_taps`, wa = weight_a[k] in 0..256.
+  void Blend(const uint8_t* image_a, size_t first_a, const GainQ& gain_a, const BilinearTaps& b_taps,
+             const uint8_t* image_b, size_t first_b, const GainQ& gain_b, const uint16_t* weight_a, int n,
+             uint8_t* dst) const;
+
+  // Whether every tap can be read as two 8-byte rows (all but taps at the image's
+  // bottom-right corner): the vector path then needs half the loads.
+  bool wide() const { return wide_; }
+
+  // The scalar path alone (tests compare it with the vector path).
+  static void ForceScalar(bool scalar);
+
+  // The vector path reads up to this many taps (and blend weights) past a run
+  // (8 a chunk, and 16 more to prefetch their image rows).
+  static constexpr size_t kPad = 24;
+  // Sub-pixel precision: 1/32 px, as cv::remap's INTER_TAB_SIZE. (A 1/64 px
+  // variant changed no PSNR in the BEV tests and moved the phase correlation
+  // of single tiles by a few hundredths of a pixel either way.)
+  static constexpr int kFracBits = 5;
+
+ private:
+  void Push(int32_t offset, uint32_t weight);
+
+  cv::Size size_;
+  bool wide_ = true;
+  // kPad harmless taps always sit at the end (offset 0).
+  std::vector<int32_t> offset_ = std::vector<int32_t>(kPad, 0);
+  // Per tap wx0 | wx1 << 8 | wy0 << 16 | wy1 << 24, each pair summing to 2^kFracBits.
+  std::vector<uint32_t> weight_ = std::vector<uint32_t>(kPad, (1u << kFracBits) | (1u << (kFracBits + 16)));
+};
+
+}  // namespace avm

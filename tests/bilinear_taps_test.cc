@@ -1,0 +1,159 @@
+// The stitcher's sampling kernel: against a double-precision bilinear sample, the
+// vector path against the scalar one bit for bit, and the edges of the image.
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "core/birdseye/bilinear_taps.h"
+
+namespace avm {
+namespace {
+
+cv::Mat RandomImage(cv::Size size, int seed) {
+  cv::Mat image(size, CV_8UC3);
+  cv::RNG rng(seed);
+  rng.fill(image, cv::RNG::UNIFORM, 0, 256);
+  return image;
+}
+
+double Reference(const cv::Mat& image, double x, double y, int ch) {
+  const int x0 = std::min(static_cast<int>(std::floor(x)), image.cols - 2);
+  const int y0 = std::min(static_cast<int>(std::floor(y)), image.rows - 2);
+  const double fx = x - x0, fy = y - y0;
+  auto at = [&](int u, int v) { return static_cast<double>(image.at<cv::Vec3b>(v, u)[ch]); };
+  return (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x0 + 1, y0)) + fy * ((1 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1));
+}
+
+struct Points {
+  std::vector<cv::Point2f> xy;
+  BilinearTaps taps;
+};
+
+// Random points; with `corners`, the image's four corners and edges too (a tap at
+// the bottom-right corner cannot be read 8 bytes a row: the narrow vector path).
+Points MakePoints(cv::Size size, int n, int seed, bool corners = true) {
+  Points p{{}, BilinearTaps(size)};
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> ux(0.f, static_cast<float>(size.width - 1)),
+      uy(0.f, static_cast<float>(size.height - 1));
+  const float w = static_cast<float>(size.width - 1), h = static_cast<float>(size.height - 1);
+  for (const cv::Point2f& c : {cv::Point2f(0, 0), cv::Point2f(w, 0), cv::Point2f(0, h), cv::Point2f(w, h),
+                               cv::Point2f(w - 0.3f, h - 0.7f), cv::Point2f(w, 0.5f * h), cv::Point2f(0.5f * w, h)}) {
+    if (corners) p.xy.push_back(c);
+  }
+  while (static_cast<int>(p.xy.size()) < n) p.xy.emplace_back(ux(rng), uy(rng));
+  for (const cv::Point2f& q : p.xy) p.taps.Add(q.x, q.y);
+  return p;
+}
+
+TEST(BilinearTaps, SamplesMatchDoublePrecision) {
+  const cv::Mat image = RandomImage(cv::Size(97, 61), 1);
+  const Points p = MakePoints(image.size(), 1003, 2);
+  const cv::Vec3d gain(0.8, 1.0, 1.23);
+  std::vector<uint8_t> out(3 * p.xy.size());
+  p.taps.Sample(image.data, 0, static_cast<int>(p.xy.size()), QuantizeGain(gain), out.data());
+  double worst = 0;
+  for (size_t k = 0; k < p.xy.size(); ++k) {
+    for (int ch = 0; ch < 3; ++ch) {
+      const double want = std::min(255.0, gain[ch] * Reference(image, p.xy[k].x, p.xy[k].y, ch));
+      worst = std::max(worst, std::abs(out[3 * k + ch] - want));
+    }
+  }
+  // Fractions rounded to 1/64 px per axis on a random image (neighbours up to 255
+  // apart), gains to 1/256, the result to a grey level: at most 2 * 255 / 64 * 1.23
+  // + 0.5 + 0.5 = 10.8; a wrong neighbour or weight costs up to 255.
+  EXPECT_LE(worst, 10.8) << "worst difference from the double-precision sample";
+  // A smooth image: within a grey level.
+  cv::Mat smooth;
+  cv::GaussianBlur(image, smooth, cv::Size(0, 0), 3.0);
+  p.taps.Sample(smooth.data, 0, static_cast<int>(p.xy.size()), GainQ{}, out.data());
+  double worst_smooth = 0;
+  for (size_t k = 0; k < p.xy.size(); ++k) {
+    for (int ch = 0; ch < 3; ++ch) {
+      worst_smooth = std::max(worst_smooth, std::abs(out[3 * k + ch] - Reference(smooth, p.xy[k].x, p.xy[k].y, ch)));
+    }
+  }
+  EXPECT_LE(worst_smooth, 1.0);
+}
+
+class VectorPath : public testing::TestWithParam<bool> {};
+
+TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
+  const bool corners = GetParam();
+  const cv::Mat a = RandomImage(cv::Size(131, 77), 3), b = RandomImage(cv::Size(64, 40), 4);
+  const Points pa = MakePoints(a.size(), 517, 5, corners), pb = MakePoints(b.size(), 517, 6, corners);
+  EXPECT_EQ(pa.taps.wide(), !corners);
+  EXPECT_EQ(pb.taps.wide(), !corners);
+  std::vector<uint16_t> weight(pa.xy.size() + BilinearTaps::kPad, 0);
+  std::mt19937 rng(7);
+  for (size_t k = 0; k < pa.xy.size(); ++k) weight[k] = static_cast<uint16_t>(rng() % 257);
+  const GainQ ga = QuantizeGain({0.7, 1.1, 8.5}), gb = QuantizeGain({1.2, 0.9, 1.0});
+  // Runs of every length from 1 to 40 at every start, so each tail case is covered.
+  auto run = [&](bool scalar, std::vector<uint8_t>* sample, std::vector<uint8_t>* blend) {
+    BilinearTaps::ForceScalar(scalar);
+    sample->assign(3 * pa.xy.size() + 3, 77);
+    blend->assign(3 * pa.xy.size() + 3, 77);
+    std::vector<std::pair<size_t, int>> runs;
+    for (size_t first = 0; first < pa.xy.size();) {
+      const int n = std::min<int>(1 + static_cast<int>(runs.size() % 40), static_cast<int>(pa.xy.size() - first));
+      runs.emplace_back(first, n);
+      first += static_cast<size_t>(n);
+    }
+    // Last run first: a run that wrote past its end would spoil one written before.
+    for (auto r = runs.rbegin(); r != runs.rend(); ++r) {
+      const auto [first, n] = *r;
+      pa.taps.Sample(a.data, first, n, ga, sample->data() + 3 * first);
+      pa.taps.Blend(a.data, first, ga, pb.taps, b.data, first, gb, weight.data() + first, n, blend->data() + 3 * first);
+    }
+    BilinearTaps::ForceScalar(false);
+  };
+  std::vector<uint8_t> sample_s, blend_s, sample_v, blend_v;
+  run(true, &sample_s, &blend_s);
+  run(false, &sample_v, &blend_v);
+  EXPECT_EQ(sample_s, sample_v);
+  EXPECT_EQ(blend_s, blend_v);
+  // Nothing written past the last run.
+  EXPECT_EQ(sample_v.back(), 77);
+  EXPECT_EQ(blend_v.back(), 77);
+  // Each run alone, into a buffer of its own size: the same pixels.
+  std::vector<uint8_t> alone(3 * 40 + 3);
+  for (size_t first = 0, n = 1; first + n <= pa.xy.size(); first += n, n = n % 40 + 1) {
+    alone.assign(alone.size(), 77);
+    pa.taps.Sample(a.data, first, static_cast<int>(n), ga, alone.data());
+    ASSERT_TRUE(std::equal(alone.begin(), alone.begin() + 3 * static_cast<long>(n), sample_v.begin() + 3 * static_cast<long>(first)));
+    ASSERT_EQ(alone[3 * n], 77) << "a run of " << n << " wrote past its end";
+  }
+  // The blend is the weighted mean of the two gained samples.
+  std::vector<uint8_t> only_a(3 * pa.xy.size()), only_b(3 * pb.xy.size());
+  pa.taps.Sample(a.data, 0, static_cast<int>(pa.xy.size()), ga, only_a.data());
+  pb.taps.Sample(b.data, 0, static_cast<int>(pb.xy.size()), gb, only_b.data());
+  for (size_t k = 0; k < pa.xy.size(); ++k) {
+    for (int ch = 0; ch < 3; ++ch) {
+      const double want = (weight[k] * only_a[3 * k + ch] + (256 - weight[k]) * only_b[3 * k + ch]) / 256.0;
+      ASSERT_NEAR(blend_v[3 * k + ch], want, 1.01) << "pixel " << k << " channel " << ch;
+    }
+  }
+}
+
+// With the image corners: the 4-byte path; without: the 8-byte path.
+INSTANTIATE_TEST_SUITE_P(BilinearTaps, VectorPath, testing::Values(true, false),
+                         [](const testing::TestParamInfo<bool>& info) { return info.param ? "Narrow" : "Wide"; });
+
+TEST(BilinearTaps, GainsSaturateAndStayInRange) {
+  EXPECT_EQ(QuantizeGain({1.0, 0.0, -3.0}).bgr[2], 0);
+  EXPECT_EQ(QuantizeGain({100.0, 1.0, 1.0}).bgr[0], kMaxGainQ);
+  EXPECT_EQ(QuantizeGain({NAN, 1.0, 1.0}).bgr[0], 256);
+  const cv::Mat white(8, 8, CV_8UC3, cv::Scalar::all(255));
+  BilinearTaps taps(white.size());
+  taps.Add(3.5f, 3.5f);
+  uint8_t out[3];
+  taps.Sample(white.data, 0, 1, QuantizeGain({8.0, 8.0, 8.0}), out);
+  EXPECT_EQ(out[0], 255);
+  EXPECT_THROW(BilinearTaps(cv::Size(1, 5)), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace avm
