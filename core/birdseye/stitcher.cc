@@ -74,6 +74,8 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     taps_[c] = BilinearTaps(size);
   }
   unknown_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
+  unknown_row_.resize(3 * static_cast<size_t>(w));
+  for (int u = 0; u < w; ++u) std::memcpy(&unknown_row_[3 * static_cast<size_t>(u)], &options_.unknown_bgr[0], 3);
   dominant_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
   // Appends camera c's source pixel for BEV pixel i to its taps.
   auto add_sample = [&](int c, int i) {
@@ -267,10 +269,11 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
   out->bgr.create(bev_.height_px(), bev_.width_px(), CV_8UC3);
   unknown_.copyTo(out->unknown);
   uint8_t* dst = out->bgr.data;
-  const cv::Vec3b unknown_bgr = options_.unknown_bgr;
+  // From a row of the unknown colour: runs are at most a BEV row long.
   auto fill_unknown = [&](int32_t bev, int32_t length) {
-    for (uint8_t *d = dst + 3 * static_cast<size_t>(bev), *end = d + 3 * static_cast<size_t>(length); d < end; d += 3) {
-      std::memcpy(d, &unknown_bgr[0], 3);
+    for (int32_t done = 0; done < length; done += bev_.width_px()) {
+      const size_t n = static_cast<size_t>(std::min(length - done, bev_.width_px()));
+      std::memcpy(dst + 3 * static_cast<size_t>(bev + done), unknown_row_.data(), 3 * n);
     }
   };
   for (const Run& r : unknown_runs_) fill_unknown(r.bev, r.length);

@@ -110,6 +110,7 @@ class BevStitcher {
   std::vector<GainPair> gain_pairs_;
   std::vector<Run> unknown_runs_;                // pixels no camera covers (sample unused)
   cv::Mat unknown_;
+  std::vector<uint8_t> unknown_row_;             // a BEV row of options_.unknown_bgr
   cv::Mat dominant_;
   cv::Mat body_;
   std::array<cv::Mat, 4> coverage_;
