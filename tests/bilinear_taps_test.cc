@@ -140,7 +140,7 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
 
 // With the image corners: the 4-byte path; without: the 8-byte path.
 INSTANTIATE_TEST_SUITE_P(BilinearTaps, VectorPath, testing::Values(true, false),
-                         [](const testing::TestParamInfo<bool>& info) { return info.param ? "Narrow" : "Wide"; });
+                         [](const testing::TestParamInfo<bool>& param) { return param.param ? "Narrow" : "Wide"; });
 
 TEST(BilinearTaps, GainsSaturateAndStayInRange) {
   EXPECT_EQ(QuantizeGain({1.0, 0.0, -3.0}).bgr[2], 0);
@@ -153,6 +153,7 @@ TEST(BilinearTaps, GainsSaturateAndStayInRange) {
   taps.Sample(white.data, 0, 1, QuantizeGain({8.0, 8.0, 8.0}), out);
   EXPECT_EQ(out[0], 255);
   EXPECT_THROW(BilinearTaps(cv::Size(1, 5)), std::invalid_argument);
+  EXPECT_THROW(BilinearTaps(cv::Size(40000, 20000)), std::invalid_argument);
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
+#include <string>
 
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
@@ -67,7 +68,8 @@ bool HaveAvx2() {
   return have;
 }
 
-// Eight taps: four dword lanes per pixel (B, G, R, junk), Bilinear's units, as r0 = pixels 0|4, r1 = 1|5, r2 = 2|6, r3 = 3|7 (128-bit halves).
+// Eight taps: four dword lanes per pixel (B, G, R, junk) in Bilinear's units,
+// as r0 = pixels 0|4, r1 = 1|5, r2 = 2|6, r3 = 3|7 (the two 128-bit halves).
 __attribute__((target("avx2"))) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
                                                       const uint32_t* weight, __m256i r[4]) {
   const int* base = reinterpret_cast<const int*>(image);
@@ -267,6 +269,11 @@ GainQ QuantizeGain(const cv::Vec3d& gain) {
 
 BilinearTaps::BilinearTaps(cv::Size size) : size_(size) {
   if (size.width < 2 || size.height < 2) throw std::invalid_argument("bilinear taps: image must be at least 2x2");
+  // Byte offsets are 32-bit.
+  if (3.0 * size.width * size.height + 64 > 2147483647.0) {
+    throw std::invalid_argument("bilinear taps: image of " + std::to_string(size.width) + "x" +
+                                std::to_string(size.height) + " is too large (2 GB at most)");
+  }
 }
 
 void BilinearTaps::Add(float x, float y) {

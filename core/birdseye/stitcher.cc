@@ -163,7 +163,7 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
 }
 
 // Per-channel gains from the overlaps, OpenCV's GainCompensator objective
-// (cv::detail::GainCompensator::feed) solved on our packed overlap samples: the
+// (cv::detail::GainCompensator::feed) solved on samples of the overlaps: the
 // library entry point wants full warped images and masks and recomputes the
 // overlaps every call, which costs more than the whole stitch.
 void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const std::array<bool, 4>& available,
@@ -269,7 +269,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
   out->bgr.create(bev_.height_px(), bev_.width_px(), CV_8UC3);
   unknown_.copyTo(out->unknown);
   uint8_t* dst = out->bgr.data;
-  // From a row of the unknown colour: runs are at most a BEV row long.
+  // From a row of the unknown colour, a BEV row at a time (a run may span rows).
   auto fill_unknown = [&](int32_t bev, int32_t length) {
     for (int32_t done = 0; done < length; done += bev_.width_px()) {
       const size_t n = static_cast<size_t>(std::min(length - done, bev_.width_px()));

@@ -1,7 +1,8 @@
 #pragma once
 // The bird's-eye view: four camera images stitched onto the ground plane.
 // Everything geometric is computed once from the rig (a lookup table per camera);
-// per frame stitching is fixed-point remapping, photometric gains and blending.
+// per frame stitching is one pass of fixed-point bilinear sampling with the
+// photometric gains and blending (BilinearTaps).
 
 #include <array>
 #include <vector>
@@ -44,6 +45,7 @@ struct BevFrame {
   cv::Mat bgr;      // CV_8UC3 at the BEV geometry
   cv::Mat unknown;  // CV_8U, 255 where no camera sees the ground (under the car, out of view)
   std::array<cv::Vec3d, 4> gains;  // per camera, per channel (B, G, R); 1 without equalisation
+                                   // (applied to 1/256, at most 8: QuantizeGain)
 };
 
 class BevStitcher {
