@@ -1,5 +1,5 @@
-// Stitching four 1280x800 frames into a 1000x1000 BEV on one thread: our packed
-// fixed-point tables against the textbook way (per camera undistort remap +
+// Stitching four 1280x800 frames into a 1000x1000 BEV on one thread: our one-pass
+// sampler (AVX2, and its scalar path) against the textbook way (per camera undistort remap +
 // warpPerspective + float blending, as the open surround-view project does).
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
@@ -34,6 +34,14 @@ void BM_StitchPacked(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_StitchPacked)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// The same with the sampler's scalar path (what a CPU without AVX2 runs).
+void BM_StitchPackedScalar(benchmark::State& state) {
+  BilinearTaps::ForceScalar(true);
+  BM_StitchPacked(state);
+  BilinearTaps::ForceScalar(false);
+}
+BENCHMARK(BM_StitchPackedScalar)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // The textbook pipeline. Per camera, computed once: an undistortion map to a
 // 1280x800 pinhole view (120 degrees across) and the ground homography from that
