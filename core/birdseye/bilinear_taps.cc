@@ -24,21 +24,29 @@ constexpr int32_t kWhite = 255 << 8;        // each camera saturates before the 
 
 std::atomic<bool> force_scalar{false};
 
-// The bilinear sum of one channel, in units of 2^-(2 kFracBits) grey level.
-inline int32_t Bilinear(const uint8_t* p, size_t step, uint32_t w, int ch) {
-  const int32_t wx0 = w & 0xff, wx1 = (w >> 8) & 0xff, wy0 = (w >> 16) & 0xff, wy1 = w >> 24;
-  const int32_t top = p[ch] * wx0 + p[ch + 3] * wx1;
-  const int32_t bottom = p[step + ch] * wx0 + p[step + ch + 3] * wx1;
-  return top * wy0 + bottom * wy1;
-}
+// A tap's four neighbour weights (top-left, top-right, bottom-left,
+// bottom-right), products of its fractions: the bilinear sum is exactly the
+// vector path's (top * wy0 + bottom * wy1).
+struct Weights4 {
+  int32_t w00, w01, w10, w11;
+  explicit Weights4(uint32_t w) {
+    const int32_t wx0 = w & 0xff, wx1 = (w >> 8) & 0xff, wy0 = (w >> 16) & 0xff, wy1 = w >> 24;
+    w00 = wx0 * wy0, w01 = wx1 * wy0, w10 = wx0 * wy1, w11 = wx1 * wy1;
+  }
+  // One channel in units of 2^-(2 kFracBits) grey level.
+  int32_t operator()(const uint8_t* p, size_t step, int ch) const {
+    return p[ch] * w00 + p[ch + 3] * w01 + p[step + ch] * w10 + p[step + ch + 3] * w11;
+  }
+};
 
 void SampleScalar(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
                   const GainQ& gain, uint8_t* dst) {
   for (int k = 0; k < n; ++k) {
     const uint8_t* p = image + offset[k];
+    const Weights4 w(weight[k]);
     for (int ch = 0; ch < 3; ++ch) {
-      const uint32_t v = (static_cast<uint32_t>(Bilinear(p, step, weight[k], ch) * gain.bgr[ch]) +
-                          (1u << (kSampleShift - 1))) >> kSampleShift;
+      const uint32_t v = (static_cast<uint32_t>(w(p, step, ch) * gain.bgr[ch]) + (1u << (kSampleShift - 1))) >>
+                         kSampleShift;
       dst[3 * k + ch] = static_cast<uint8_t>(std::min<uint32_t>(v, 255));
     }
   }
@@ -50,12 +58,11 @@ void BlendScalar(const uint8_t* image_a, size_t step_a, const int32_t* offset_a,
   for (int k = 0; k < n; ++k) {
     const uint8_t* pa = image_a + offset_a[k];
     const uint8_t* pb = image_b + offset_b[k];
+    const Weights4 ua(weight_a[k]), ub(weight_b[k]);
     const int32_t wa = blend[k], wb = 256 - wa;
     for (int ch = 0; ch < 3; ++ch) {
-      const int32_t a = std::min(
-          (Bilinear(pa, step_a, weight_a[k], ch) * gain_a.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
-      const int32_t b = std::min(
-          (Bilinear(pb, step_b, weight_b[k], ch) * gain_b.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
+      const int32_t a = std::min((ua(pa, step_a, ch) * gain_a.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
+      const int32_t b = std::min((ub(pb, step_b, ch) * gain_b.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
       const int32_t v = (a * wa + b * wb + (1 << 15)) >> 16;
       dst[3 * k + ch] = static_cast<uint8_t>(std::min(v, 255));
     }
@@ -68,7 +75,7 @@ bool HaveAvx2() {
   return have;
 }
 
-// Eight taps: four dword lanes per pixel (B, G, R, junk) in Bilinear's units,
+// Eight taps: four dword lanes per pixel (B, G, R, junk) in Weights4's units,
 // as r0 = pixels 0|4, r1 = 1|5, r2 = 2|6, r3 = 3|7 (the two 128-bit halves).
 __attribute__((target("avx2"))) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
                                                       const uint32_t* weight, __m256i r[4]) {
