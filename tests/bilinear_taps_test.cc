@@ -33,7 +33,7 @@ struct Points {
 };
 
 // Random points; with `corners`, the image's four corners and edges too (a tap at
-// the bottom-right corner cannot be read 8 bytes a row: the narrow vector path).
+// the bottom-right corner cannot be read 8 bytes a row: the scalar path then).
 Points MakePoints(cv::Size size, int n, int seed, bool corners = true) {
   Points p{{}, BilinearTaps(size)};
   std::mt19937 rng(seed);
@@ -138,7 +138,8 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
   }
 }
 
-// With the image corners: the 4-byte path; without: the 8-byte path.
+// With the image corners a table cannot be read 8 bytes a row (the scalar path
+// samples it); without, the vector path does.
 INSTANTIATE_TEST_SUITE_P(BilinearTaps, VectorPath, testing::Values(true, false),
                          [](const testing::TestParamInfo<bool>& param) { return param.param ? "Narrow" : "Wide"; });
 

@@ -145,17 +145,16 @@ TEST(Underbody, SaysWhereAHiddenPixelWasSeen) {
   EXPECT_FALSE(view.CurrentFromObservation(hidden));  // never seen yet
   UnderbodyView driven(drive.bev, drive.body);
   DriveStraight(drive, driven, 40, &pose);
-  const UnderbodyView& v = driven;
-  const auto off = v.CurrentFromObservation(beside);
+  const auto off = driven.CurrentFromObservation(beside);
   ASSERT_TRUE(off);
   EXPECT_LT(cv::norm(*off - cv::Matx33d::eye()), 1e-12);
-  const auto seen = v.CurrentFromObservation(hidden);
+  const auto seen = driven.CurrentFromObservation(hidden);
   ASSERT_TRUE(seen);
   const cv::Vec3d q = seen->inv() * cv::Vec3d(hidden.x, hidden.y, 1);
   EXPECT_NEAR(q[0], hidden.x, 1e-6);
   EXPECT_GE(q[1], 135 - 2 * 7.3);  // the footprint starts at row 135; a frame moves 7.3 px (measured 125.9)
   EXPECT_LT(q[1], 135);
-  EXPECT_FALSE(v.CurrentFromObservation(cv::Point(-1, 0)));
+  EXPECT_FALSE(driven.CurrentFromObservation(cv::Point(-1, 0)));
 }
 
 // Across an ignition cycle: saved on stop, reused at the next start when the car

@@ -75,45 +75,6 @@ bool HaveAvx2() {
   return have;
 }
 
-// Eight taps: four dword lanes per pixel (B, G, R, junk) in Weights4's units,
-// as r0 = pixels 0|4, r1 = 1|5, r2 = 2|6, r3 = 3|7 (the two 128-bit halves).
-__attribute__((target("avx2"))) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
-                                                      const uint32_t* weight, __m256i r[4]) {
-  const int* base = reinterpret_cast<const int*>(image);
-  const __m256i off = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(offset));
-  const __m256i two = _mm256_set1_epi32(2);
-  const __m256i down = _mm256_set1_epi32(static_cast<int>(step));
-  // Left neighbour in bytes 0-2; right neighbour via a load 2 bytes on, shifted
-  // down a byte (a load at +3 could read past the image's last byte).
-  const __m256i tl = _mm256_i32gather_epi32(base, off, 1);
-  const __m256i tr = _mm256_srli_epi32(_mm256_i32gather_epi32(base, _mm256_add_epi32(off, two), 1), 8);
-  const __m256i off_b = _mm256_add_epi32(off, down);
-  const __m256i bl = _mm256_i32gather_epi32(base, off_b, 1);
-  const __m256i br = _mm256_srli_epi32(_mm256_i32gather_epi32(base, _mm256_add_epi32(off_b, two), 1), 8);
-  const __m256i w = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(weight));
-  const __m256i wx_lo = _mm256_shuffle_epi8(w, _mm256_setr_epi8(0, 1, 0, 1, 0, 1, 0, 1, 4, 5, 4, 5, 4, 5, 4, 5, 0, 1,
-                                                                0, 1, 0, 1, 0, 1, 4, 5, 4, 5, 4, 5, 4, 5));
-  const __m256i wx_hi = _mm256_shuffle_epi8(w, _mm256_setr_epi8(8, 9, 8, 9, 8, 9, 8, 9, 12, 13, 12, 13, 12, 13, 12, 13,
-                                                                8, 9, 8, 9, 8, 9, 8, 9, 12, 13, 12, 13, 12, 13, 12, 13));
-  // Horizontal: words per channel, pixels 0,1|4,5 (lo) and 2,3|6,7 (hi).
-  const __m256i top_lo = _mm256_maddubs_epi16(_mm256_unpacklo_epi8(tl, tr), wx_lo);
-  const __m256i top_hi = _mm256_maddubs_epi16(_mm256_unpackhi_epi8(tl, tr), wx_hi);
-  const __m256i bot_lo = _mm256_maddubs_epi16(_mm256_unpacklo_epi8(bl, br), wx_lo);
-  const __m256i bot_hi = _mm256_maddubs_epi16(_mm256_unpackhi_epi8(bl, br), wx_hi);
-  // Vertical: the pixel's (wy0, wy1) as words, by byte index of its dword.
-  const __m256i wy_index = _mm256_setr_epi8(2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2,
-                                            -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128);
-  const __m256i four = _mm256_set1_epi16(4);  // the next pixel's dword (0x80 stays >= 0x80)
-  const __m256i wy0 = _mm256_shuffle_epi8(w, wy_index);
-  const __m256i wy1 = _mm256_shuffle_epi8(w, _mm256_add_epi16(wy_index, four));
-  const __m256i wy2 = _mm256_shuffle_epi8(w, _mm256_add_epi16(wy_index, _mm256_add_epi16(four, four)));
-  const __m256i wy3 = _mm256_shuffle_epi8(w, _mm256_add_epi16(wy_index, _mm256_set1_epi16(12)));
-  r[0] = _mm256_madd_epi16(_mm256_unpacklo_epi16(top_lo, bot_lo), wy0);
-  r[1] = _mm256_madd_epi16(_mm256_unpackhi_epi16(top_lo, bot_lo), wy1);
-  r[2] = _mm256_madd_epi16(_mm256_unpacklo_epi16(top_hi, bot_hi), wy2);
-  r[3] = _mm256_madd_epi16(_mm256_unpackhi_epi16(top_hi, bot_hi), wy3);
-}
-
 // 8 bytes at each of four offsets: i0, i1 in the low lane, i2, i3 in the high one.
 __attribute__((target("avx2"))) inline __m256i Row4(const uint8_t* image, const int32_t* offset, int i0, int i1, int i2,
                                                     int i3) {
@@ -125,10 +86,12 @@ __attribute__((target("avx2"))) inline __m256i Row4(const uint8_t* image, const 
                                  _mm_unpacklo_epi64(_mm_loadl_epi64(p2), _mm_loadl_epi64(p3)), 1);
 }
 
-// Bilinear8 where every tap may read 8 bytes from its top-left neighbour in both
-// rows (BilinearTaps::wide()): one 8-byte load per row holds both neighbours.
-// Plain loads beat a 64-bit gather here (1.29 against 1.46 ns a sample).
-__attribute__((target("avx2"))) inline void Bilinear8Wide(const uint8_t* image, size_t step, const int32_t* offset,
+// Eight taps: four dword lanes per pixel (B, G, R, junk) in Weights4's units,
+// as r0 = pixels 0|4, r1 = 1|5, r2 = 2|6, r3 = 3|7 (the two 128-bit halves).
+// Every tap must read 8 bytes from its top-left neighbour in both rows
+// (BilinearTaps::wide()): one 8-byte load per row holds both neighbours. Plain
+// loads beat a 64-bit gather here (1.29 against 1.46 ns a sample).
+__attribute__((target("avx2"))) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
                                                           const uint32_t* weight, __m256i r[4]) {
   // Pixels 0,1,4,5 in one register, 2,3,6,7 in the other: their 128-bit lanes
   // then hold r's pixel pairs.
@@ -178,7 +141,6 @@ struct Side {
   size_t step;
   const int32_t* offset;
   const uint32_t* weight;
-  bool wide;
 };
 
 // Taps ahead of the one being sampled whose image rows are prefetched: the side
@@ -192,11 +154,7 @@ __attribute__((target("avx2"))) inline void Gather8(const Side& s, int k, __m256
     _mm_prefetch(reinterpret_cast<const char*>(ahead), _MM_HINT_T0);
     _mm_prefetch(reinterpret_cast<const char*>(ahead + s.step), _MM_HINT_T0);
   }
-  if (s.wide) {
-    Bilinear8Wide(s.image, s.step, s.offset + k, s.weight + k, r);
-  } else {
-    Bilinear8(s.image, s.step, s.offset + k, s.weight + k, r);
-  }
+  Bilinear8(s.image, s.step, s.offset + k, s.weight + k, r);
 }
 
 __attribute__((target("avx2"))) inline void SampleChunk(const Side& side, int k, __m256i gain, uint8_t* dst) {
@@ -314,7 +272,7 @@ void BilinearTaps::Push(int32_t offset, uint32_t weight) {
 
 void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst) const {
 #ifdef AVM_HAVE_X86
-  if (UseVector()) return SampleAvx2({image, image_step(), &offset_[first], &weight_[first], wide_}, n, gain, dst);
+  if (UseVector() && wide_) return SampleAvx2({image, image_step(), &offset_[first], &weight_[first]}, n, gain, dst);
 #endif
   SampleScalar(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
 }
@@ -323,10 +281,10 @@ void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& ga
                          const uint8_t* image_b, size_t first_b, const GainQ& gain_b, const uint16_t* weight_a, int n,
                          uint8_t* dst) const {
 #ifdef AVM_HAVE_X86
-  if (UseVector()) {
-    return BlendAvx2({image_a, image_step(), &offset_[first_a], &weight_[first_a], wide_}, gain_a,
-                     {image_b, b_taps.image_step(), &b_taps.offset_[first_b], &b_taps.weight_[first_b], b_taps.wide_},
-                     gain_b, weight_a, n, dst);
+  if (UseVector() && wide_ && b_taps.wide_) {
+    return BlendAvx2({image_a, image_step(), &offset_[first_a], &weight_[first_a]}, gain_a,
+                     {image_b, b_taps.image_step(), &b_taps.offset_[first_b], &b_taps.weight_[first_b]}, gain_b,
+                     weight_a, n, dst);
   }
 #endif
   BlendScalar(image_a, image_step(), &offset_[first_a], &weight_[first_a], gain_a, image_b, b_taps.image_step(),

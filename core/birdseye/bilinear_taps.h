@@ -7,8 +7,9 @@
 //
 // cv::remap does the sampling alone; it needs an output image per camera that a
 // second pass then gains and blends, and its gather costs about 4 ns a sample
-// here. The AVX2 path gathers eight taps at a time (about 1 ns); a scalar path
-// with the same integer arithmetic gives bit-identical results on other CPUs.
+// here. The AVX2 path samples eight taps at a time (about 1 ns); a scalar path
+// with the same integer arithmetic gives bit-identical results on other CPUs
+// and for tables the vector path cannot read (wide()).
 
 #include <cstdint>
 #include <vector>
@@ -48,7 +49,8 @@ class BilinearTaps {
              uint8_t* dst) const;
 
   // Whether every tap can be read as two 8-byte rows (all but taps at the image's
-  // bottom-right corner): the vector path then needs half the loads.
+  // bottom-right corner, which a border margin of a pixel or more keeps out):
+  // the vector path needs it, and tables without it take the scalar path.
   bool wide() const { return wide_; }
 
   // The scalar path alone (tests compare it with the vector path).

@@ -47,6 +47,10 @@ std::vector<std::vector<Eigen::Vector2d>> PadFootprints(const PadAligner& finder
   return out;
 }
 
+Eigen::Vector2d BodyCentre(const BevRig& rig) {
+  return {0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m)};
+}
+
 }  // namespace
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
@@ -54,18 +58,17 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
       stitcher_(rig, bev, options.stitch),
       motion_(bev, options.motion),
       underbody_(bev, stitcher_.body_mask(), options.underbody),
+      flat_finder_(bev, Eigen::Vector2d::Zero(), BodyCentre(rig), options.pad),
       obstacles_(rig, bev, options.obstacles),
       monitor_(ImageCellsUsed(stitcher_, options.lens.grid), options.lens) {
   options_.Check();
   for (CameraId id : kAllCameras) {
     if (rig.cameras[Index(id)]) camera_centres_[Index(id)] = rig.cameras[Index(id)]->Centre();
   }
-  const Eigen::Vector2d centre(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m));
-  if (rig.receiver_coil_m) pad_.emplace(bev, *rig.receiver_coil_m, centre, options.pad);
-  // Pads as flat objects for the near-obstacle detector: searched in each
-  // corner's search box (the detector's grid) grown so that a pad reaching
-  // into it is found whole.
-  flat_finder_.emplace(bev, Eigen::Vector2d::Zero(), centre, options.pad);
+  if (rig.receiver_coil_m) pad_.emplace(bev, *rig.receiver_coil_m, BodyCentre(rig), options.pad);
+  // Pads as flat objects for the near-obstacle detector (flat_finder_):
+  // searched in each corner's search box (the detector's grid) grown so that a
+  // pad reaching into it is found whole.
   const BevGeometry& grid = obstacles_.geometry();
   const double grow = std::max(options.pad.design.light_length_m, options.pad.design.light_width_m) / 2 + options.pad.design.border_m;
   for (Corner c : kAllCorners) {
@@ -142,7 +145,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   // corners' search boxes of this frame's BEV; their top's edges would stand
   // on the lowest layer).
   const auto obstacles_start = std::chrono::steady_clock::now();
-  const auto flat = PadFootprints(*flat_finder_, flat_windows_, result.underbody.composite, result.bev.frame.unknown, observer,
+  const auto flat = PadFootprints(flat_finder_, flat_windows_, result.underbody.composite, result.bev.frame.unknown, observer,
                                   options_.pad.design);
   const double flat_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - obstacles_start).count();
   result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat);

@@ -88,7 +88,7 @@ class Pipeline {
   EgoMotionEstimator motion_;
   UnderbodyView underbody_;
   std::optional<PadAligner> pad_;
-  std::optional<PadAligner> flat_finder_;   // pads anywhere, for the near-obstacle detector
+  PadAligner flat_finder_;                  // pads anywhere, for the near-obstacle detector
   std::vector<cv::Rect> flat_windows_;      // where it looks: the corners' search boxes grown, BEV px
   std::array<std::optional<Eigen::Vector3d>, 4> camera_centres_;  // vehicle frame [m], where the rig knows them
   NearObstacleDetector obstacles_;
