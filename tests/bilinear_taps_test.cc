@@ -138,6 +138,38 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
   }
 }
 
+// Taps made on the fly (the under-vehicle view's): raw arrays into an image
+// whose rows are longer than its width (a crop), vector and scalar paths alike.
+TEST(BilinearTaps, ArraysSampleAnyRowStep) {
+  const cv::Mat big = RandomImage(cv::Size(120, 70), 8);
+  const cv::Mat crop = big(cv::Rect(10, 5, 90, 60));  // every neighbour's 8 bytes stay inside `big`
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> ux(0.0, crop.cols - 1.001), uy(0.0, crop.rows - 1.001);
+  constexpr int kOne = 1 << BilinearTaps::kFracBits;
+  const int n = 301;
+  std::vector<int32_t> offset(n + BilinearTaps::kPad, 0);
+  std::vector<uint32_t> weight(n + BilinearTaps::kPad, BilinearTaps::Weight(0, 0));
+  std::vector<cv::Point2d> xy;
+  for (int k = 0; k < n; ++k) {
+    // Points on the 1/32 px grid, so the reference needs no rounding.
+    const int x = static_cast<int>(ux(rng) * kOne), y = static_cast<int>(uy(rng) * kOne);
+    xy.emplace_back(static_cast<double>(x) / kOne, static_cast<double>(y) / kOne);
+    offset[k] = static_cast<int32_t>((y / kOne) * crop.step[0] + 3 * (x / kOne));
+    weight[k] = BilinearTaps::Weight(static_cast<uint32_t>(x % kOne), static_cast<uint32_t>(y % kOne));
+  }
+  std::vector<uint8_t> vec(3 * n), scalar(3 * n);
+  BilinearTaps::SampleArrays(crop.data, crop.step[0], offset.data(), weight.data(), n, GainQ{}, vec.data());
+  BilinearTaps::ForceScalar(true);
+  BilinearTaps::SampleArrays(crop.data, crop.step[0], offset.data(), weight.data(), n, GainQ{}, scalar.data());
+  BilinearTaps::ForceScalar(false);
+  EXPECT_EQ(vec, scalar);
+  for (int k = 0; k < n; ++k) {
+    for (int ch = 0; ch < 3; ++ch) {
+      ASSERT_NEAR(vec[3 * k + ch], Reference(crop, xy[k].x, xy[k].y, ch), 0.5 + 1e-9) << "tap " << k;
+    }
+  }
+}
+
 // With the image corners a table cannot be read 8 bytes a row (the scalar path
 // samples it); without, the vector path does.
 INSTANTIATE_TEST_SUITE_P(BilinearTaps, VectorPath, testing::Values(true, false),

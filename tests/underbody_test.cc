@@ -128,6 +128,37 @@ TEST(Underbody, FillsFromHistoryAndDoesNotRot) {
   EXPECT_LE(d.sources, 64);
 }
 
+// More frames in play than max_sources: the composite is baked into the
+// newest frame (whose record of what it saw changes; the frames' records are
+// shared while equal). With a cap of 8 that happens every frame once the car
+// drives, so each pixel is resampled every frame: 36.4 and 36.9 dB measured,
+// against 43.2 dB unbaked (FillsFromHistoryAndDoesNotRot), and nothing lost.
+TEST(Underbody, LongCreepBakesWithoutCorruptingOtherFrames) {
+  const SyntheticDrive drive;
+  UnderbodyOptions options;
+  options.max_sources = 8;
+  UnderbodyView view(drive.bev, drive.body, options);
+  cv::Matx23d previous, current;
+  BevFrame f = drive.Frame(0, 0, &previous);
+  view.Update(0.0, f, EgoMotionResult{});
+  double travelled = 0;
+  int most_sources = 0;
+  for (int k = 1; k <= 160; ++k) {
+    travelled += k <= 60 ? 0.2 : (k <= 100 ? 7.3 : 0.2);
+    f = drive.Frame(travelled, 0, &current);
+    const UnderbodyResult r = view.Update(0.1 * k, f, MotionBetween(previous, current));
+    previous = current;
+    most_sources = std::max(most_sources, r.sources);
+    if (k == 100 || k == 160) {
+      cv::Mat truth;
+      cv::warpAffine(drive.world, truth, cv::Mat(current), drive.bev.size(), cv::WARP_INVERSE_MAP | cv::INTER_LINEAR);
+      EXPECT_GE(r.filled_fraction, 0.99) << "frame " << k;
+      EXPECT_GT(cv::PSNR(r.composite(r.region), truth(r.region)), 35.0) << "frame " << k;
+    }
+  }
+  EXPECT_LE(most_sources, options.max_sources + 1);
+}
+
 TEST(Underbody, KeepsUpWhileTurning) {
   const DriveOutcome d = Drive(0.0015);  // 0.086 deg a frame, 0.86 deg/s at 10 Hz
   EXPECT_GE(d.fill_end, 0.99);

@@ -255,8 +255,7 @@ void BilinearTaps::Add(float x, float y) {
   uint32_t fx, fy;
   split(x, size_.width - 1, &x0, &fx);
   split(y, size_.height - 1, &y0, &fy);
-  Push(static_cast<int32_t>(static_cast<size_t>(y0) * image_step() + 3 * static_cast<size_t>(x0)),
-       (kOne - fx) | (fx << 8) | ((kOne - fy) << 16) | (fy << 24));
+  Push(static_cast<int32_t>(static_cast<size_t>(y0) * image_step() + 3 * static_cast<size_t>(x0)), Weight(fx, fy));
 }
 
 void BilinearTaps::AddFrom(const BilinearTaps& other, size_t k) { Push(other.offset_[k], other.weight_[k]); }
@@ -271,10 +270,16 @@ void BilinearTaps::Push(int32_t offset, uint32_t weight) {
 }
 
 void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst) const {
-#ifdef AVM_HAVE_X86
-  if (UseVector() && wide_) return SampleAvx2({image, image_step(), &offset_[first], &weight_[first]}, n, gain, dst);
-#endif
+  if (wide_) return SampleArrays(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
   SampleScalar(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
+}
+
+void BilinearTaps::SampleArrays(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
+                                const GainQ& gain, uint8_t* dst) {
+#ifdef AVM_HAVE_X86
+  if (UseVector()) return SampleAvx2({image, step, offset, weight}, n, gain, dst);
+#endif
+  SampleScalar(image, step, offset, weight, n, gain, dst);
 }
 
 void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& gain_a, const BilinearTaps& b_taps,

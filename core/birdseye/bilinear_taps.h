@@ -53,6 +53,21 @@ class BilinearTaps {
   // the vector path needs it, and tables without it take the scalar path.
   bool wide() const { return wide_; }
 
+  // Taps made on the fly, for images and points that change every frame (the
+  // under-vehicle view's): dst[3k .. 3k+2] = gain * bilinear sample of the
+  // CV_8UC3 image at `image` (row step `step`) at tap k, k < n, with offset[k]
+  // (bytes) and weight[k] (Weight()) in this class's form. The arrays must be
+  // readable for kPad entries past n, the first 8 of them valid taps, and every
+  // tap must read 8 bytes from its top-left neighbour in its row and the next
+  // inside the allocation.
+  static void SampleArrays(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
+                           const GainQ& gain, uint8_t* dst);
+  // The packed weight of fractions fx, fy in 0 .. 2^kFracBits - 1.
+  static uint32_t Weight(uint32_t fx, uint32_t fy) {
+    constexpr uint32_t one = 1u << kFracBits;
+    return (one - fx) | (fx << 8) | ((one - fy) << 16) | (fy << 24);
+  }
+
   // The scalar path alone (tests compare it with the vector path).
   static void ForceScalar(bool scalar);
 

@@ -26,7 +26,11 @@ void EgoMotionOptions::Check() const {
   if (fb_frames < 1) throw std::invalid_argument("motion fb_frames must be >= 1");
   if (!(fb_max_error_px > 0) || !(ransac_threshold_px > 0)) throw std::invalid_argument("motion thresholds must be > 0");
   if (ransac_iterations < 1) throw std::invalid_argument("motion ransac_iterations must be >= 1");
-  if (klt_window_px < 5 || klt_levels < 0) throw std::invalid_argument("motion klt window must be >= 5, levels >= 0");
+  if (klt_window_px < 5 || klt_levels < 0 || klt_levels_predicted < 0 || fb_levels < 0) {
+    throw std::invalid_argument("motion klt window must be >= 5, levels >= 0");
+  }
+  if (klt_iterations < 1 || !(klt_epsilon_px > 0)) throw std::invalid_argument("motion klt iterations must be >= 1, epsilon > 0");
+  if (work_margin_px < 0) throw std::invalid_argument("motion work_margin_px must be >= 0");
   if (min_inliers < 3) throw std::invalid_argument("motion min_inliers must be >= 3");
   if (!(track_residual_px >= 0)) throw std::invalid_argument("motion track_residual_px must be >= 0");
   if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
@@ -77,13 +81,20 @@ EgoMotionEstimator::EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOp
     roi_masks_.push_back(mask);
     work_ = i == 0 ? rois[i] : (work_ | rois[i]);
   }
-  // Track inside the ROIs' bounding box plus room for the KLT window at the top
-  // pyramid level: no need to build pyramids of the whole BEV.
-  const int margin = options_.klt_window_px << options_.klt_levels;
+  // Track inside the ROIs' bounding box plus a margin: no need to build
+  // pyramids of the whole BEV.
+  const int margin = options_.work_margin_px;
   work_ = cv::Rect(work_.x - margin, work_.y - margin, work_.width + 2 * margin, work_.height + 2 * margin) &
           cv::Rect(0, 0, bev_.width_px(), bev_.height_px());
   for (auto& m : roi_masks_) m = m(work_).clone();
   for (const cv::Rect& r : rois) roi_rects_.push_back(r - work_.tl());
+  // Each ROI's tracking area: the ROI and the margin (at least the 3 px its
+  // corner strengths need), inside the crop.
+  const int area_margin = std::max(margin, 3);
+  for (const cv::Rect& r : roi_rects_) {
+    areas_.push_back(cv::Rect(r.x - area_margin, r.y - area_margin, r.width + 2 * area_margin, r.height + 2 * area_margin) &
+                     cv::Rect(0, 0, work_.width, work_.height));
+  }
 }
 
 void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
@@ -134,11 +145,46 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   // reported in BEV pixels.
   const cv::Mat bgr = bgr_full(work_), unknown = unknown_full(work_);
   const cv::Point2f offset(static_cast<float>(work_.x), static_cast<float>(work_.y));
-  cv::Mat grey;
-  cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
-  std::vector<cv::Mat> pyramid;
+  const cv::TermCriteria term(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, options_.klt_iterations,
+                              options_.klt_epsilon_px);
+  // Grey and a pyramid per ROI's tracking area only (the crop's middle is the
+  // car); the rest of the grey crop stays black.
+  cv::Mat grey(bgr.size(), CV_8U, cv::Scalar(0));
+  Pyramids pyramid(areas_.size());
   const cv::Size window(options_.klt_window_px, options_.klt_window_px);
-  cv::buildOpticalFlowPyramid(grey, pyramid, window, options_.klt_levels);
+  for (size_t a = 0; a < areas_.size(); ++a) {
+    cv::Mat area_grey = grey(areas_[a]);
+    cv::cvtColor(bgr(areas_[a]), area_grey, cv::COLOR_BGR2GRAY);
+    cv::buildOpticalFlowPyramid(area_grey, pyramid[a], window, options_.klt_levels, true, cv::BORDER_REFLECT_101,
+                                cv::BORDER_CONSTANT, false);  // not the grey crop's rows: its other pixels are black
+  }
+  // Tracks by ROI: their positions are crop pixels, LK works in the ROI's area.
+  auto track_in_areas = [&](const Pyramids& from_pyr, const Pyramids& to_pyr, const std::vector<int>& roi,
+                            const std::vector<cv::Point2f>& from, std::vector<cv::Point2f>& to, int levels,
+                            std::vector<uint8_t>& ok) {
+    ok.assign(from.size(), 0);
+    for (size_t a = 0; a < areas_.size(); ++a) {
+      const cv::Point2f tl(static_cast<float>(areas_[a].x), static_cast<float>(areas_[a].y));
+      std::vector<size_t> mine;
+      std::vector<cv::Point2f> f, t;
+      for (size_t i = 0; i < from.size(); ++i) {
+        if (roi[i] != static_cast<int>(a)) continue;
+        mine.push_back(i);
+        f.push_back(from[i] - tl);
+        t.push_back(to[i] - tl);
+      }
+      if (mine.empty()) continue;
+      std::vector<uint8_t> status;
+      // No error output: the library then skips a pass over each window.
+      cv::calcOpticalFlowPyrLK(from_pyr[a], to_pyr[a], f, t, status, cv::noArray(), window, levels, term,
+                               cv::OPTFLOW_USE_INITIAL_FLOW);
+      for (size_t k = 0; k < mine.size(); ++k) {
+        to[mine[k]] = t[k] + tl;
+        // Lost once it leaves its area.
+        ok[mine[k]] = status[k] && t[k].x >= 0 && t[k].y >= 0 && t[k].x < areas_[a].width - 1 && t[k].y < areas_[a].height - 1;
+      }
+    }
+  };
   bool side_covered = true;  // unless an answer shows both side boxes hold
   auto finish = [&](EgoMotionResult& out) {
     if (out.status == StageStatus::kUnavailable) have_prediction_ = false;
@@ -155,10 +201,9 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   }
   // Forward: previous -> current.
   std::vector<cv::Point2f> prev_pts, cur_pts;
-  for (const Track& t : tracks_) prev_pts.push_back(t.history.back());
+  std::vector<int> rois;
+  for (const Track& t : tracks_) prev_pts.push_back(t.history.back()), rois.push_back(t.roi);
   std::vector<uint8_t> ok;
-  std::vector<float> err;
-  const cv::TermCriteria term(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01);
   // Start every feature where the last motion puts it (constant velocity): fewer
   // iterations, and fast motion stays inside the search range.
   for (const cv::Point2f& p : prev_pts) {
@@ -168,16 +213,13 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
                          static_cast<float>(a(1, 0) * full.x + a(1, 1) * full.y + a(1, 2)) - offset.y);
   }
   if (!prev_pts.empty()) {
-    // With a prediction the residual motion is a few pixels: two pyramid levels do.
-    const int levels = have_prediction_ ? std::min(1, options_.klt_levels) : options_.klt_levels;
-    cv::calcOpticalFlowPyrLK(pyramids_.back(), pyramid, prev_pts, cur_pts, ok, err, window, levels, term,
-                             cv::OPTFLOW_USE_INITIAL_FLOW);
+    const int levels = have_prediction_ ? std::min(options_.klt_levels_predicted, options_.klt_levels) : options_.klt_levels;
+    track_in_areas(pyramids_.back(), pyramid, rois, prev_pts, cur_pts, levels, ok);
   }
   std::vector<Track> alive;
   for (size_t i = 0; i < prev_pts.size(); ++i) {
     if (!ok[i]) continue;
     const cv::Point2f& p = cur_pts[i];
-    if (p.x < 0 || p.y < 0 || p.x >= grey.cols - 1 || p.y >= grey.rows - 1) continue;
     if (unknown.at<uint8_t>(cvRound(p.y), cvRound(p.x))) continue;
     Track t = tracks_[i];
     t.history.push_back(p);
@@ -196,17 +238,18 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   for (int depth = frames_back; depth >= 1; --depth) {
     std::vector<size_t> group;
     std::vector<cv::Point2f> from, to;
+    std::vector<int> group_rois;
     for (size_t i = 0; i < alive.size(); ++i) {
       const auto& h = alive[i].history;
       if (std::min<int>(static_cast<int>(h.size()) - 1, frames_back) != depth) continue;
       group.push_back(i);
+      group_rois.push_back(alive[i].roi);
       from.push_back(h.back());
       to.push_back(h[h.size() - 1 - static_cast<size_t>(depth)]);
     }
     if (group.empty()) continue;
-    const std::vector<cv::Mat>& to_pyr = pyramids_[pyramids_.size() - static_cast<size_t>(depth)];
-    cv::calcOpticalFlowPyrLK(pyramid, to_pyr, from, to, ok, err, window, std::min(1, options_.klt_levels), term,
-                             cv::OPTFLOW_USE_INITIAL_FLOW);
+    track_in_areas(pyramid, pyramids_[pyramids_.size() - static_cast<size_t>(depth)], group_rois, from, to,
+                   std::min(options_.fb_levels, options_.klt_levels), ok);
     for (size_t g = 0; g < group.size(); ++g) {
       const auto& h = alive[group[g]].history;
       const cv::Point2f& was = h[h.size() - 1 - static_cast<size_t>(depth)];

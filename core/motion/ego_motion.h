@@ -49,8 +49,21 @@ struct EgoMotionOptions {
   // but features detected together leave the ROI together: at 3 m/s both ROIs
   // emptied in one frame, so we top up at half of max_corners.
   int redetect_at = 50;
-  int klt_window_px = 21;
-  int klt_levels = 3;
+  // Pyramidal KLT (OpenCV's). A 15 px window, not OpenCV's default 21: tracking
+  // costs the window's area, and at 1 cm/px the ground's texture fills it (full
+  // suite: the same motion errors, README ego-motion).
+  int klt_window_px = 15;
+  int klt_levels = 3;            // pyramid levels above the image, without a prediction
+  int klt_levels_predicted = 1;  // with the last motion's prediction, which leaves a few px to find
+  // The forward-backward check starts where the track was k frames ago, so a
+  // right track converges at once: the image level alone does.
+  int fb_levels = 0;
+  int klt_iterations = 30;       // per level, at most
+  double klt_epsilon_px = 0.01;  // stop when a step moves less
+  // The tracker works on the ROIs' bounding box grown by this: room for the
+  // window at the predicted levels and for a track to leave its ROI for a frame
+  // or two before it is dropped.
+  int work_margin_px = 42;
   int fb_frames = 3;              // forward-backward check over k frames (paper: 3)
   double fb_max_error_px = 2.0;   // drop at this error or more (paper: 2)
   ObstacleFilter filter = ObstacleFilter::kMotionField;
@@ -119,7 +132,9 @@ class EgoMotionEstimator {
   // Left, right, then (when on) ahead and behind.
   std::vector<cv::Mat> roi_masks_;   // in work_ coordinates
   std::vector<cv::Rect> roi_rects_;  // the same boxes, in work_ coordinates
-  std::deque<std::vector<cv::Mat>> pyramids_;  // newest last, at most fb_frames + 1
+  std::vector<cv::Rect> areas_;        // per ROI, where its tracks live: the ROI and the margin, in work_ coordinates
+  using Pyramids = std::vector<std::vector<cv::Mat>>;  // a KLT pyramid per area
+  std::deque<Pyramids> pyramids_;      // newest last, at most fb_frames + 1
   std::vector<Track> tracks_;
   cv::Matx23d last_current_from_previous_ = cv::Matx23d(1, 0, 0, 0, 1, 0);  // prediction for the next frame
   bool have_prediction_ = false;

@@ -4,11 +4,14 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <limits>
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
+
+#include "core/birdseye/bilinear_taps.h"
 
 namespace avm {
 namespace {
@@ -17,6 +20,23 @@ namespace {
 inline int FloorInt(double x) {
   const int i = static_cast<int>(x);
   return i - (i > x);
+}
+
+// Sum of the unknown mask over columns x0..x1, rows y0..y1 (inclusive), from
+// its integral image.
+inline int64_t UnknownIn(const cv::Mat& sum, int x0, int y0, int x1, int y1) {
+  const int32_t* top = sum.ptr<int32_t>(y0);
+  const int32_t* bottom = sum.ptr<int32_t>(y1 + 1);
+  return int64_t{bottom[x1 + 1]} - bottom[x0] - top[x1 + 1] + top[x0];
+}
+
+bool SameBytes(const cv::Mat& a, const cv::Mat& b) {
+  if (a.size() != b.size() || a.type() != b.type()) return false;
+  const size_t row = a.elemSize() * static_cast<size_t>(a.cols);
+  for (int y = 0; y < a.rows; ++y) {
+    if (std::memcmp(a.ptr(y), b.ptr(y), row) != 0) return false;
+  }
+  return true;
 }
 
 cv::Matx33d To33(const cv::Matx23d& m) {
@@ -47,6 +67,8 @@ UnderbodyView::UnderbodyView(const BevGeometry& bev, const cv::Mat& body_mask, c
   body_region_ = body_(region_).clone();
   outside_body_region_ = body_region_ == 0;
   body_fills_region_ = cv::countNonZero(outside_body_region_) == 0;
+  tap_offset_.assign(static_cast<size_t>(region_.width) + BilinearTaps::kPad, 0);
+  tap_weight_.assign(tap_offset_.size(), BilinearTaps::Weight(0, 0));
 }
 
 void UnderbodyView::Reset() {
@@ -188,7 +210,9 @@ bool UnderbodyView::ReuseRestored(double t_s, const BevFrame& frame, UnderbodyRe
 void UnderbodyView::BakeInto(Source& src, double t_s, const cv::Mat& region_bgr, const cv::Mat& observed, const cv::Mat& age_s) {
   const cv::Rect in_crop(region_.x - src.offset.x, region_.y - src.offset.y, region_.width, region_.height);
   region_bgr.copyTo(src.bgr(in_crop), observed);
+  src.unknown = src.unknown.clone();  // it may be shared with other sources
   src.unknown(in_crop).setTo(0, observed);
+  cv::integral(src.unknown, src.unknown_sum, CV_32S);
   src.t_obs = cv::Mat(src.bgr.size(), CV_32F, cv::Scalar(static_cast<float>(t_s)));
   const cv::Mat seen_at = t_s - age_s;
   seen_at.copyTo(src.t_obs(in_crop), observed);
@@ -200,8 +224,21 @@ void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unkn
   s.serial = serial_++;
   s.t_s = t_s;
   s.odometry_from_frame = odometry_from_frame;
-  s.bgr = bgr(crop_).clone();
-  s.unknown = unknown(crop_).clone();
+  // One spare row under the crop: the taps read 8 bytes of a pixel's row and
+  // the next, up to 2 bytes past the crop's last.
+  cv::Mat padded(crop_.height + 1, crop_.width, CV_8UC3, cv::Scalar::all(0));
+  s.bgr = padded.rowRange(0, crop_.height);
+  bgr(crop_).copyTo(s.bgr);
+  // The unknown mask is the same in nearly every frame (the footprint and the
+  // lenses' reach): shared with the last source when it is.
+  const cv::Mat crop_unknown = unknown(crop_);
+  if (!sources_.empty() && SameBytes(sources_.back().unknown, crop_unknown)) {
+    s.unknown = sources_.back().unknown;
+    s.unknown_sum = sources_.back().unknown_sum;
+  } else {
+    s.unknown = crop_unknown.clone();
+    cv::integral(s.unknown, s.unknown_sum, CV_32S);
+  }
   s.offset = crop_.tl();
   sources_.push_back(std::move(s));
 }
@@ -393,9 +430,8 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
       int c1 = c0 + 1;
       while (c1 < region_.width && first[c1] == serial) ++c1;
       // The run's pixels its source saw all four neighbours of, in fixed point
-      // (16 fractional bits, stepped along the row); the others take the
-      // general path after the run. Everything the loop reads is local, so the
-      // byte stores do not force reloads.
+      // (16 fractional bits, stepped along the row, rounded to the sampler's
+      // 1/32 px); the others take the general path after the run.
       failed.clear();
       if (const Link* l = serial >= 0 ? link(serial) : nullptr) {
         const Source& src = *l->source;
@@ -411,8 +447,37 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         int64_t fx = std::llround((m(0, 0) * u0 + m(0, 1) * v + m(0, 2)) * 65536.0);
         int64_t fy = std::llround((m(1, 0) * u0 + m(1, 1) * v + m(1, 2)) * 65536.0);
         const int64_t dfx = std::llround(m(0, 0) * 65536.0), dfy = std::llround(m(1, 0) * 65536.0);
-        for (int c = c0; c < c1; ++c, fx += dfx, fy += dfy) {
-          const int64_t x0 = fx >> 16, y0 = fy >> 16;
+        // Taps (BilinearTaps' 1/32 px form) for the run, sampled in one call; a
+        // failed pixel gets a harmless tap, and its garbage is overwritten below.
+        int32_t* const tap_offset = tap_offset_.data();
+        uint32_t* const tap_weight = tap_weight_.data();
+        constexpr int kFrac = BilinearTaps::kFracBits;
+        constexpr int64_t kHalf = int64_t{1} << (15 - kFrac);
+        constexpr uint32_t kFracMask = (1u << kFrac) - 1;
+        // Nearest 1/32 px of a 16.16 coordinate; its integer part is the top-left neighbour.
+        auto to_tap = [](int64_t f) { return (f + kHalf) >> (16 - kFrac); };
+        // A run whose neighbours all lie inside the crop and were all seen (the
+        // top-left neighbours span the box between its ends: the coordinates are
+        // linear along it) needs no per-pixel checks.
+        const int64_t last = c1 - c0 - 1;
+        const int64_t xa = to_tap(fx) >> kFrac, xb = to_tap(fx + last * dfx) >> kFrac;
+        const int64_t ya = to_tap(fy) >> kFrac, yb = to_tap(fy + last * dfy) >> kFrac;
+        const int64_t x_lo = std::min(xa, xb), x_hi = std::max(xa, xb), y_lo = std::min(ya, yb), y_hi = std::max(ya, yb);
+        const bool clean = x_lo >= 0 && y_lo >= 0 && x_hi < cols && y_hi < rows &&
+                           UnknownIn(src.unknown_sum, static_cast<int>(x_lo), static_cast<int>(y_lo),
+                                     static_cast<int>(x_hi) + 1, static_cast<int>(y_hi) + 1) == 0;
+        auto put = [&](int k, int64_t x, int64_t y) {  // tap k at (x, y) in 1/32 px
+          const int64_t x0 = x >> kFrac, y0 = y >> kFrac;
+          tap_offset[k] = static_cast<int32_t>(y0 * static_cast<int64_t>(bgr_step) + 3 * x0);
+          tap_weight[k] = BilinearTaps::Weight(static_cast<uint32_t>(x) & kFracMask, static_cast<uint32_t>(y) & kFracMask);
+          if (t_obs) age_row[c0 + k] = static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]);
+        };
+        for (int k = 0; clean && k < c1 - c0; ++k, fx += dfx, fy += dfy) put(k, to_tap(fx), to_tap(fy));
+        for (int c = c0; !clean && c < c1; ++c, fx += dfx, fy += dfy) {
+          const int k = c - c0;
+          const int64_t x = to_tap(fx), y = to_tap(fy), x0 = x >> kFrac, y0 = y >> kFrac;
+          tap_offset[k] = 0;
+          tap_weight[k] = BilinearTaps::Weight(0, 0);
           if (x0 < 0 || y0 < 0 || x0 >= cols || y0 >= rows) {
             failed.push_back(c);
             continue;
@@ -422,17 +487,10 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
             failed.push_back(c);
             continue;
           }
-          const int wx = static_cast<int>(fx >> 8) & 255, wy = static_cast<int>(fy >> 8) & 255;
-          const uint8_t* p0 = bgr + y0 * bgr_step + 3 * x0;
-          const uint8_t* p1 = p0 + bgr_step;
-          uint8_t* dst = dst_row + 3 * c;
-          for (int ch = 0; ch < 3; ++ch) {
-            const int top = p0[ch] * (256 - wx) + p0[3 + ch] * wx;
-            const int bottom = p1[ch] * (256 - wx) + p1[3 + ch] * wx;
-            dst[ch] = static_cast<uint8_t>((top * (256 - wy) + bottom * wy + 32768) >> 16);
-          }
-          if (t_obs) age_row[c] = static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]);
+          put(k, x, y);
         }
+        std::fill_n(tap_offset + (c1 - c0), 8, 0);  // the vector path reads up to a chunk past the run
+        BilinearTaps::SampleArrays(bgr, bgr_step, tap_offset, tap_weight, c1 - c0, GainQ{}, dst_row + 3 * c0);
         // The run's records, marks and ages at once; the failed pixels are
         // unset again (the general path below fills them if it can).
         const int done = c1 - c0 - static_cast<int>(failed.size());
@@ -464,7 +522,10 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
       for (const int c : failed) {
         double seen = 0;
         const int chosen = general_pixel(u_begin + c, v, serial, dst_row + 3 * c, &seen);
-        if (chosen < 0) continue;
+        if (chosen < 0) {
+          std::fill_n(dst_row + 3 * c, 3, uint8_t{0});  // unknown (a run's sampling may have written there)
+          continue;
+        }
         mark_referenced(link(chosen));
         record_row[c] = chosen;
         observed_row[c] = 255;

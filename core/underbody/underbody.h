@@ -73,7 +73,8 @@ class UnderbodyView {
     int serial = 0;
     double t_s = 0;
     cv::Matx33d odometry_from_frame;  // BEV px of that frame -> BEV px of the first frame
-    cv::Mat bgr, unknown;             // the kept crop
+    cv::Mat bgr, unknown;             // the kept crop (unknown may be shared with other sources: read only)
+    cv::Mat unknown_sum;              // CV_32S integral image of unknown
     cv::Mat t_obs;                    // CV_32F observation time per crop pixel; empty: all at t_s
     cv::Point offset;                 // crop origin in BEV px
   };
@@ -106,6 +107,8 @@ class UnderbodyView {
   cv::Mat next_record_;  // the record being written this frame (swapped with record_)
   cv::Mat first_;        // CV_32S over region_: each pixel's first-choice source this frame
   cv::Mat never_, hopeless_;  // per-frame scratch (see Update)
+  std::vector<int32_t> tap_offset_;  // a run's taps (region width + BilinearTaps::kPad)
+  std::vector<uint32_t> tap_weight_;
   cv::Matx33d odometry_from_current_ = cv::Matx33d::eye();
   int serial_ = 0;
   bool have_previous_ = false;

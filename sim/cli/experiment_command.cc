@@ -171,7 +171,10 @@ void RegisterExperimentCommand(CLI::App& app) {
   cmd->callback([args] {
     std::vector<BevClip> clips;
     for (const std::string& file : args->scenarios) clips.push_back(RenderClip(file, *args));
-    const EgoMotionOptions options;
+    // Plain KLT with OpenCV's default 21 px window: the paper's design questions
+    // asked of a textbook tracker (the pipeline narrows its window to 15 px for speed).
+    EgoMotionOptions options;
+    options.klt_window_px = 21;
     nlohmann::json result = nlohmann::json::object();
     const bool all = args->name == "all";
     if (all || args->name == "table1") result["table1"] = Table1(clips, options);
