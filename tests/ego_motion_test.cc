@@ -76,6 +76,22 @@ INSTANTIATE_TEST_SUITE_P(Cases, EgoMotionKnown,
                                          MotionCase{"turning", 0.08, 1.5 * M_PI / 180}),
                          [](const testing::TestParamInfo<MotionCase>& param_info) { return std::string(param_info.param.name); });
 
+// Two frames dropped (10 Hz, then a 0.3 s gap): with the frames' times every
+// track starts where the motion carries it over the gap, 30 px here.
+TEST(EgoMotion, DroppedFramesAreSpannedWithTheirTimes) {
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const auto frames = Sequence(bev, 0.10, 0.0, 7);
+  const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  EgoMotionEstimator estimator(bev, EgoMotionOptions{});
+  for (int k : {0, 1, 2, 3}) estimator.Process(frames[static_cast<size_t>(k)], unknown, 0.1 * k);
+  const EgoMotionResult r = estimator.Process(frames[6], unknown, 0.6);
+  ASSERT_EQ(r.status, StageStatus::kOk) << r.reason;
+  EXPECT_NEAR(r.motion.dx_m, 0.30, 0.002);
+  EXPECT_NEAR(r.motion.dy_m, 0.0, 0.002);
+  EXPECT_NEAR(r.motion.dyaw_rad, 0.0, 0.0005);
+  EXPECT_GE(r.inliers, 20);
+}
+
 TEST(EgoMotion, FeaturelessGroundHasNoAnswer) {
   const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
   const cv::Mat flat(bev.size(), CV_8UC3, cv::Scalar(120, 120, 118));

@@ -135,7 +135,28 @@ Motion2 EgoMotionEstimator::MotionFromPixels(const cv::Matx23d& a) const {
   return m;
 }
 
-EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::Mat& unknown_full) {
+namespace {
+
+// The rigid motion `a` (BEV px) carried on for `r` times its interval: the same
+// rotation centre, r times the angle (r times the translation without rotation).
+cv::Matx23d ScaleMotion(const cv::Matx23d& a, double r) {
+  if (r == 1.0) return a;
+  const double angle = std::atan2(a(1, 0), a(0, 0));
+  const cv::Vec2d t(a(0, 2), a(1, 2));
+  const double c = std::cos(r * angle), s = std::sin(r * angle);
+  cv::Vec2d tr = r * t;
+  if (std::abs(angle) > 1e-9) {
+    // The centre p: (I - R) p = t.
+    const double det = (1 - a(0, 0)) * (1 - a(1, 1)) - a(0, 1) * a(1, 0);
+    const cv::Vec2d p(((1 - a(1, 1)) * t[0] + a(0, 1) * t[1]) / det, (a(1, 0) * t[0] + (1 - a(0, 0)) * t[1]) / det);
+    tr = cv::Vec2d(p[0] - (c * p[0] - s * p[1]), p[1] - (s * p[0] + c * p[1]));
+  }
+  return cv::Matx23d(c, -s, tr[0], s, c, tr[1]);
+}
+
+}  // namespace
+
+EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::Mat& unknown_full, double t_s) {
   const auto start = std::chrono::steady_clock::now();
   EgoMotionResult r;
   if (bgr_full.size() != bev_.size() || unknown_full.size() != bev_.size()) {
@@ -186,8 +207,15 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     }
   };
   bool side_covered = true;  // unless an answer shows both side boxes hold
+  // Frames since the last, in units of the interval the last motion spans.
+  const double dt_s = t_s - last_t_s_;
+  // Exactly one within rounding of the times (a steady frame rate: the
+  // prediction is the last motion itself).
+  double frames_since = std::isfinite(dt_s) && dt_s > 0 && last_dt_s_ > 0 ? std::min(dt_s / last_dt_s_, 20.0) : 1.0;
+  if (std::abs(frames_since - 1.0) < 1e-6) frames_since = 1.0;
   auto finish = [&](EgoMotionResult& out) {
     if (out.status == StageStatus::kUnavailable) have_prediction_ = false;
+    last_t_s_ = t_s;
     want_end_rois_ = side_covered && !pyramids_.empty();
     pyramids_.push_back(pyramid);
     while (static_cast<int>(pyramids_.size()) > options_.fb_frames + 1) pyramids_.pop_front();
@@ -206,9 +234,10 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   std::vector<uint8_t> ok;
   // Start every feature where the last motion puts it (constant velocity): fewer
   // iterations, and fast motion stays inside the search range.
+  const cv::Matx23d predicted = ScaleMotion(last_current_from_previous_, frames_since);
   for (const cv::Point2f& p : prev_pts) {
     const cv::Point2f full = p + offset;
-    const cv::Matx23d& a = last_current_from_previous_;
+    const cv::Matx23d& a = predicted;
     cur_pts.emplace_back(static_cast<float>(a(0, 0) * full.x + a(0, 1) * full.y + a(0, 2)) - offset.x,
                          static_cast<float>(a(1, 0) * full.x + a(1, 1) * full.y + a(1, 2)) - offset.y);
   }
@@ -348,6 +377,7 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     cv::invertAffineTransform(cv::Mat(r.previous_from_current), inverse);
     last_current_from_previous_ = cv::Matx23d(inverse);
     have_prediction_ = true;
+    last_dt_s_ = std::isfinite(dt_s) && dt_s > 0 ? dt_s : std::numeric_limits<double>::quiet_NaN();
     const double inlier_ratio = static_cast<double>(r.inliers) / static_cast<double>(cur.size());
     r.status = inlier_ratio >= 0.5 ? StageStatus::kOk : StageStatus::kDegraded;
     if (r.status == StageStatus::kDegraded) r.reason = "inlier ratio " + std::to_string(inlier_ratio);

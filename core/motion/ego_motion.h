@@ -6,6 +6,7 @@
 
 #include <array>
 #include <deque>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -113,8 +114,12 @@ struct EgoMotionResult {
 class EgoMotionEstimator {
  public:
   EgoMotionEstimator(const BevGeometry& bev, const EgoMotionOptions& options);
-  // Feeds one BEV frame (CV_8UC3) with its unknown mask; the first frame has no motion.
-  EgoMotionResult Process(const cv::Mat& bev_bgr, const cv::Mat& unknown);
+  // Feeds one BEV frame (CV_8UC3) with its unknown mask; the first frame has no
+  // motion. With the frame's time `t_s`, each track starts where the last
+  // motion carries it over the time since the last frame (constant velocity in
+  // time: dropped frames, jittered timestamps); without, over one frame.
+  EgoMotionResult Process(const cv::Mat& bev_bgr, const cv::Mat& unknown,
+                          double t_s = std::numeric_limits<double>::quiet_NaN());
 
  private:
   struct Track {
@@ -138,6 +143,8 @@ class EgoMotionEstimator {
   std::vector<Track> tracks_;
   cv::Matx23d last_current_from_previous_ = cv::Matx23d(1, 0, 0, 0, 1, 0);  // prediction for the next frame
   bool have_prediction_ = false;
+  double last_t_s_ = std::numeric_limits<double>::quiet_NaN();  // time of the last frame
+  double last_dt_s_ = std::numeric_limits<double>::quiet_NaN();  // the interval the last motion spans
   bool want_end_rois_ = false;  // a side box was covered in the last frame
 };
 

@@ -131,7 +131,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   if (result.bev.status == StageStatus::kOk && !result.bev.reason.empty()) result.bev.status = StageStatus::kDegraded;
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-  result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown);
+  result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown, input.t_s);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
   auto observer = [this](const Eigen::Vector2d& ground_m) { return ObserverOf(ground_m); };
   if (pad_) {
