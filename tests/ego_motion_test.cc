@@ -78,6 +78,7 @@ INSTANTIATE_TEST_SUITE_P(Cases, EgoMotionKnown,
 
 // Two frames dropped (10 Hz, then a 0.3 s gap): with the frames' times every
 // track starts where the motion carries it over the gap, 30 px here.
+// (Bars as RecoversThePlanarMotion's, 1.5x for the turn's three steps.)
 TEST(EgoMotion, DroppedFramesAreSpannedWithTheirTimes) {
   const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
   const auto frames = Sequence(bev, 0.10, 0.0, 7);
@@ -90,6 +91,19 @@ TEST(EgoMotion, DroppedFramesAreSpannedWithTheirTimes) {
   EXPECT_NEAR(r.motion.dy_m, 0.0, 0.002);
   EXPECT_NEAR(r.motion.dyaw_rad, 0.0, 0.0005);
   EXPECT_GE(r.inliers, 20);
+  // Turning (8 cm and 1.5 degrees a frame, then the same gap): the prediction
+  // turns about the same centre. Truth: three steps composed in frame 3's
+  // vehicle frame (each step moves along the heading, then turns).
+  const double dx = 0.08, dyaw = 1.5 * M_PI / 180;
+  const auto turning = Sequence(bev, dx, dyaw, 7);
+  EgoMotionEstimator turner(bev, EgoMotionOptions{});
+  for (int k : {0, 1, 2, 3}) turner.Process(turning[static_cast<size_t>(k)], unknown, 0.1 * k);
+  const EgoMotionResult t = turner.Process(turning[6], unknown, 0.6);
+  ASSERT_EQ(t.status, StageStatus::kOk) << t.reason;
+  const double want_x = dx * (1 + std::cos(dyaw) + std::cos(2 * dyaw)), want_y = dx * (std::sin(dyaw) + std::sin(2 * dyaw));
+  EXPECT_NEAR(t.motion.dx_m, want_x, 0.003);
+  EXPECT_NEAR(t.motion.dy_m, want_y, 0.003);
+  EXPECT_NEAR(t.motion.dyaw_rad, 3 * dyaw, 0.0008);
 }
 
 TEST(EgoMotion, FeaturelessGroundHasNoAnswer) {
