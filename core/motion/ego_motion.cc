@@ -237,9 +237,8 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   const cv::Matx23d predicted = ScaleMotion(last_current_from_previous_, frames_since);
   for (const cv::Point2f& p : prev_pts) {
     const cv::Point2f full = p + offset;
-    const cv::Matx23d& a = predicted;
-    cur_pts.emplace_back(static_cast<float>(a(0, 0) * full.x + a(0, 1) * full.y + a(0, 2)) - offset.x,
-                         static_cast<float>(a(1, 0) * full.x + a(1, 1) * full.y + a(1, 2)) - offset.y);
+    cur_pts.emplace_back(static_cast<float>(predicted(0, 0) * full.x + predicted(0, 1) * full.y + predicted(0, 2)) - offset.x,
+                         static_cast<float>(predicted(1, 0) * full.x + predicted(1, 1) * full.y + predicted(1, 2)) - offset.y);
   }
   if (!prev_pts.empty()) {
     const int levels = have_prediction_ ? std::min(options_.klt_levels_predicted, options_.klt_levels) : options_.klt_levels;

@@ -4,7 +4,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cstring>
 #include <fstream>
 #include <limits>
 #include <stdexcept>
@@ -28,15 +27,6 @@ inline int64_t UnknownIn(const cv::Mat& sum, int x0, int y0, int x1, int y1) {
   const int32_t* top = sum.ptr<int32_t>(y0);
   const int32_t* bottom = sum.ptr<int32_t>(y1 + 1);
   return int64_t{bottom[x1 + 1]} - bottom[x0] - top[x1 + 1] + top[x0];
-}
-
-bool SameBytes(const cv::Mat& a, const cv::Mat& b) {
-  if (a.size() != b.size() || a.type() != b.type()) return false;
-  const size_t row = a.elemSize() * static_cast<size_t>(a.cols);
-  for (int y = 0; y < a.rows; ++y) {
-    if (std::memcmp(a.ptr(y), b.ptr(y), row) != 0) return false;
-  }
-  return true;
 }
 
 cv::Matx33d To33(const cv::Matx23d& m) {
@@ -225,14 +215,17 @@ void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unkn
   s.t_s = t_s;
   s.odometry_from_frame = odometry_from_frame;
   // One spare row under the crop: the taps read 8 bytes of a pixel's row and
-  // the next, up to 2 bytes past the crop's last.
-  cv::Mat padded(crop_.height + 1, crop_.width, CV_8UC3, cv::Scalar::all(0));
+  // the next, up to 2 bytes past the crop's last (bytes the sum never uses;
+  // zeroed so that nothing reads uninitialised memory).
+  cv::Mat padded(crop_.height + 1, crop_.width, CV_8UC3);
+  padded.row(crop_.height).setTo(cv::Scalar::all(0));
   s.bgr = padded.rowRange(0, crop_.height);
   bgr(crop_).copyTo(s.bgr);
   // The unknown mask is the same in nearly every frame (the footprint and the
   // lenses' reach): shared with the last source when it is.
   const cv::Mat crop_unknown = unknown(crop_);
-  if (!sources_.empty() && SameBytes(sources_.back().unknown, crop_unknown)) {
+  const cv::Mat& last = sources_.empty() ? cv::Mat() : sources_.back().unknown;
+  if (last.size() == crop_unknown.size() && cv::norm(last, crop_unknown, cv::NORM_INF) == 0) {
     s.unknown = sources_.back().unknown;
     s.unknown_sum = sources_.back().unknown_sum;
   } else {
@@ -466,28 +459,23 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         const bool clean = x_lo >= 0 && y_lo >= 0 && x_hi < cols && y_hi < rows &&
                            UnknownIn(src.unknown_sum, static_cast<int>(x_lo), static_cast<int>(y_lo),
                                      static_cast<int>(x_hi) + 1, static_cast<int>(y_hi) + 1) == 0;
-        auto put = [&](int k, int64_t x, int64_t y) {  // tap k at (x, y) in 1/32 px
-          const int64_t x0 = x >> kFrac, y0 = y >> kFrac;
+        // Whether the source saw all four neighbours of top-left neighbour (x0, y0).
+        auto seen_around = [&](int64_t x0, int64_t y0) {
+          if (x0 < 0 || y0 < 0 || x0 >= cols || y0 >= rows) return false;
+          const uint8_t* k0 = unknown + y0 * unknown_step + x0;
+          return !(k0[0] | k0[1] | k0[unknown_step] | k0[unknown_step + 1]);
+        };
+        for (int k = 0; k < c1 - c0; ++k, fx += dfx, fy += dfy) {
+          const int64_t x = to_tap(fx), y = to_tap(fy), x0 = x >> kFrac, y0 = y >> kFrac;  // tap k in 1/32 px
+          if (!clean && !seen_around(x0, y0)) {
+            tap_offset[k] = 0;
+            tap_weight[k] = BilinearTaps::Weight(0, 0);
+            failed.push_back(c0 + k);
+            continue;
+          }
           tap_offset[k] = static_cast<int32_t>(y0 * static_cast<int64_t>(bgr_step) + 3 * x0);
           tap_weight[k] = BilinearTaps::Weight(static_cast<uint32_t>(x) & kFracMask, static_cast<uint32_t>(y) & kFracMask);
           if (t_obs) age_row[c0 + k] = static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]);
-        };
-        for (int k = 0; clean && k < c1 - c0; ++k, fx += dfx, fy += dfy) put(k, to_tap(fx), to_tap(fy));
-        for (int c = c0; !clean && c < c1; ++c, fx += dfx, fy += dfy) {
-          const int k = c - c0;
-          const int64_t x = to_tap(fx), y = to_tap(fy), x0 = x >> kFrac, y0 = y >> kFrac;
-          tap_offset[k] = 0;
-          tap_weight[k] = BilinearTaps::Weight(0, 0);
-          if (x0 < 0 || y0 < 0 || x0 >= cols || y0 >= rows) {
-            failed.push_back(c);
-            continue;
-          }
-          const uint8_t* k0 = unknown + y0 * unknown_step + x0;
-          if (k0[0] | k0[1] | k0[unknown_step] | k0[unknown_step + 1]) {
-            failed.push_back(c);
-            continue;
-          }
-          put(k, x, y);
         }
         std::fill_n(tap_offset + (c1 - c0), 8, 0);  // the vector path reads up to a chunk past the run
         BilinearTaps::SampleArrays(bgr, bgr_step, tap_offset, tap_weight, c1 - c0, GainQ{}, dst_row + 3 * c0);
