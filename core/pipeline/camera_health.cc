@@ -7,6 +7,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/pipeline/same_bytes.h"
+
 namespace avm {
 
 namespace {
@@ -183,7 +185,7 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
     const cv::Mat& last = last_[Index(id)];
     if (spread < 1.5) {
       h.reason = "shows no image";
-    } else if (moving && last.size() == rows.size() && last.type() == rows.type() && cv::norm(rows, last, cv::NORM_INF) == 0) {
+    } else if (moving && SameBytes(rows, last)) {
       h.reason = "frozen";
     } else {
       h.usable = true;

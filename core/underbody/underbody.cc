@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/bilinear_taps.h"
+#include "core/pipeline/same_bytes.h"
 
 namespace avm {
 namespace {
@@ -225,7 +226,7 @@ void UnderbodyView::KeepCrop(double t_s, const cv::Mat& bgr, const cv::Mat& unkn
   // lenses' reach): shared with the last source when it is.
   const cv::Mat crop_unknown = unknown(crop_);
   const cv::Mat& last = sources_.empty() ? cv::Mat() : sources_.back().unknown;
-  if (last.size() == crop_unknown.size() && cv::norm(last, crop_unknown, cv::NORM_INF) == 0) {
+  if (SameBytes(last, crop_unknown)) {
     s.unknown = sources_.back().unknown;
     s.unknown_sum = sources_.back().unknown_sum;
   } else {
