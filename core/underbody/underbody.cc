@@ -246,9 +246,9 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   UnderbodyResult out;
   out.region = region_;
   out.composite = frame.bgr;
-  out.composite(region_).setTo(cv::Scalar::all(0));
-  out.observed = cv::Mat(region_.size(), CV_8U, cv::Scalar(0));
-  out.age_s = cv::Mat(region_.size(), CV_32F, cv::Scalar(-1));
+  // Written pixel by pixel below: nothing to clear first.
+  out.observed.create(region_.size(), CV_8U);
+  out.age_s.create(region_.size(), CV_32F);
   auto finish = [&](StageStatus status, std::string reason) {
     out.status = status;
     out.reason = std::move(reason);
@@ -257,6 +257,9 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     return out;
   };
   if (!have_previous_ || motion.status == StageStatus::kUnavailable) {
+    out.composite(region_).setTo(cv::Scalar::all(0));
+    out.observed.setTo(0);
+    out.age_s.setTo(-1);
     const bool dropped = have_previous_ && !sources_.empty();
     Reset();
     KeepCrop(t_s, frame.bgr, frame.unknown, odometry_from_current_);
@@ -386,24 +389,23 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
                                       pc(1, 0), pc(1, 1), pc(1, 0) * region_.x + pc(1, 1) * region_.y + pc(1, 2) - region_.y);
   cv::warpAffine(record_, first_, first_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
                  cv::BORDER_CONSTANT, cv::Scalar(previous_serial));
-  // Pixels nothing can fill, as a whole image: their four previous neighbours
-  // are under the car and never observed. (The last frame cannot have seen
-  // them either: every frame's BEV is unknown on the footprint.) Made when
-  // first needed (not while driving on observed ground).
-  bool have_hopeless = false;
-  auto hopeless_map = [&]() -> const cv::Mat& {
-    if (have_hopeless) return hopeless_;
-    have_hopeless = true;
-    const cv::Mat square = cv::Mat::ones(2, 2, CV_8U);  // a pixel and its right, lower neighbours
-    cv::compare(record_, -1, never_, cv::CMP_EQ);       // only under the car: the rest holds the last frame
-    cv::erode(never_, never_, square, cv::Point(0, 0), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
-    // Floor of the previous position (nearest of the position half a pixel back).
-    cv::Matx23d floor_from_region = first_from_region;
-    floor_from_region(0, 2) -= 0.5;
-    floor_from_region(1, 2) -= 0.5;
-    cv::warpAffine(never_, hopeless_, floor_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
-                   cv::BORDER_CONSTANT, cv::Scalar(0));
-    return hopeless_;
+  // Pixels nothing can fill: their four previous neighbours are under the car
+  // and never observed. (The last frame cannot have seen them either: every
+  // frame's BEV is unknown on the footprint.) `never_` marks the pixels of the
+  // record whose 2 x 2 block from there is all never observed (the rest of the
+  // region holds the last frame); it is made when first needed (not while
+  // driving on observed ground) and looked up at each such pixel's previous
+  // position, as the general path would find it.
+  bool have_never = false;
+  auto hopeless = [&](int u, int v) {
+    if (!have_never) {
+      have_never = true;
+      cv::compare(record_, -1, never_, cv::CMP_EQ);
+      cv::erode(never_, never_, cv::Mat::ones(2, 2, CV_8U), cv::Point(0, 0), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+    }
+    const int x = FloorInt(pc(0, 0) * u + pc(0, 1) * v + pc(0, 2)) - region_.x;
+    const int y = FloorInt(pc(1, 0) * u + pc(1, 1) * v + pc(1, 2)) - region_.y;
+    return x >= 0 && y >= 0 && x < never_.cols && y < never_.rows && never_.at<uint8_t>(y, x) != 0;
   };
   // Row by row, runs of one first-choice source, sampled with incremental
   // fixed-point coordinates; a pixel whose four neighbours that source did not
@@ -418,7 +420,6 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     int32_t* record_row = next_record_.ptr<int32_t>(r);
     uint8_t* observed_row = out.observed.ptr<uint8_t>(r);
     float* age_row = out.age_s.ptr<float>(r);
-    std::fill(record_row, record_row + region_.width, -1);
     for (int c0 = 0; c0 < region_.width;) {
       const int serial = first[c0];
       int c1 = c0 + 1;
@@ -487,11 +488,6 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
           std::fill(record_row + c0, record_row + c1, serial);
           std::fill(observed_row + c0, observed_row + c1, uint8_t{255});
           if (!t_obs) std::fill(age_row + c0, age_row + c1, run_age);
-          for (const int c : failed) {
-            record_row[c] = -1;
-            observed_row[c] = 0;
-            age_row[c] = -1.0f;
-          }
           mark_referenced(l);
           filled += done;
         }
@@ -501,9 +497,15 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         // its four previous neighbours are all under the car and never observed
         // and the last frame saw none of them either; the rest take the general
         // path.
-        const uint8_t* hopeless = hopeless_map().ptr<uint8_t>(r);
         for (int c = c0; c < c1; ++c) {
-          if (!hopeless[c]) failed.push_back(c);
+          if (!hopeless(u_begin + c, v)) {
+            failed.push_back(c);
+            continue;
+          }
+          std::fill_n(dst_row + 3 * c, 3, uint8_t{0});
+          record_row[c] = -1;
+          observed_row[c] = 0;
+          age_row[c] = -1.0f;
         }
       } else {
         for (int c = c0; c < c1; ++c) failed.push_back(c);
@@ -513,6 +515,9 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         const int chosen = general_pixel(u_begin + c, v, serial, dst_row + 3 * c, &seen);
         if (chosen < 0) {
           std::fill_n(dst_row + 3 * c, 3, uint8_t{0});  // unknown (a run's sampling may have written there)
+          record_row[c] = -1;
+          observed_row[c] = 0;
+          age_row[c] = -1.0f;
           continue;
         }
         mark_referenced(link(chosen));
