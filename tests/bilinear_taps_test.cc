@@ -170,6 +170,35 @@ TEST(BilinearTaps, ArraysSampleAnyRowStep) {
   }
 }
 
+// Taps along a line (the under-vehicle view's runs): the vector and scalar
+// paths agree bit for bit with each point rounded to its nearest 1/32 px, for
+// lines in every direction and of any length.
+TEST(BilinearTaps, LineTapsRoundEachPointToTheNearestTap) {
+  constexpr int kOne = 1 << BilinearTaps::kFracBits;
+  const size_t step = 3 * 700 + 16;
+  std::mt19937 rng(4);
+  // Lines from 60 px in, at most 0.14 px a step over at most 344 steps: all inside the image.
+  std::uniform_int_distribution<int64_t> start(int64_t{60} << 16, int64_t{600} << 16), slope(-70000, 70000);
+  for (int line = 0; line < 50; ++line) {
+    const int n = 1 + line * 7;
+    const int64_t x = start(rng), y = start(rng), dx = slope(rng) / 8, dy = slope(rng) / 8;
+    std::vector<int32_t> vec_offset(n + 7), scalar_offset(n + 7);
+    std::vector<uint32_t> vec_weight(n + 7), scalar_weight(n + 7);
+    BilinearTaps::LineTaps(x, y, dx, dy, n, step, vec_offset.data(), vec_weight.data());
+    BilinearTaps::ForceScalar(true);
+    BilinearTaps::LineTaps(x, y, dx, dy, n, step, scalar_offset.data(), scalar_weight.data());
+    BilinearTaps::ForceScalar(false);
+    for (int k = 0; k < n; ++k) {
+      const double px = static_cast<double>(x + k * dx) / 65536, py = static_cast<double>(y + k * dy) / 65536;
+      const long tx = std::lround(std::floor(px * kOne + 0.5)), ty = std::lround(std::floor(py * kOne + 0.5));  // ties up
+      ASSERT_EQ(vec_offset[k], scalar_offset[k]) << "line " << line << " point " << k;
+      ASSERT_EQ(vec_weight[k], scalar_weight[k]) << "line " << line << " point " << k;
+      ASSERT_EQ(scalar_offset[k], static_cast<int32_t>((ty / kOne) * static_cast<long>(step) + 3 * (tx / kOne)));
+      ASSERT_EQ(scalar_weight[k], BilinearTaps::Weight(static_cast<uint32_t>(tx % kOne), static_cast<uint32_t>(ty % kOne)));
+    }
+  }
+}
+
 // With the image corners a table cannot be read 8 bytes a row (the scalar path
 // samples it); without, the vector path does.
 INSTANTIATE_TEST_SUITE_P(BilinearTaps, VectorPath, testing::Values(true, false),

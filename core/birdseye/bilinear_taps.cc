@@ -211,6 +211,29 @@ __attribute__((target("avx2"))) void BlendAvx2(const Side& sa, const GainQ& gain
     std::memcpy(dst + 3 * k, buffer, 3 * static_cast<size_t>(std::min(8, n - k)));
   }
 }
+
+__attribute__((target("avx2"))) void LineTapsAvx2(int32_t x, int32_t y, int32_t dx, int32_t dy, int n, int32_t step,
+                                                  int32_t* offset, uint32_t* weight) {
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  __m256i vx = _mm256_add_epi32(_mm256_set1_epi32(x), _mm256_mullo_epi32(lane, _mm256_set1_epi32(dx)));
+  __m256i vy = _mm256_add_epi32(_mm256_set1_epi32(y), _mm256_mullo_epi32(lane, _mm256_set1_epi32(dy)));
+  const __m256i dx8 = _mm256_set1_epi32(8 * dx), dy8 = _mm256_set1_epi32(8 * dy);
+  const __m256i half = _mm256_set1_epi32(1 << (15 - kFracBits)), frac = _mm256_set1_epi32(kOne - 1);
+  const __m256i one = _mm256_set1_epi32(kOne), vstep = _mm256_set1_epi32(step);
+  for (int k = 0; k < n; k += 8) {
+    const __m256i tx = _mm256_srai_epi32(_mm256_add_epi32(vx, half), 16 - kFracBits);
+    const __m256i ty = _mm256_srai_epi32(_mm256_add_epi32(vy, half), 16 - kFracBits);
+    const __m256i fx = _mm256_and_si256(tx, frac), fy = _mm256_and_si256(ty, frac);
+    const __m256i x0 = _mm256_srai_epi32(tx, kFracBits), y0 = _mm256_srai_epi32(ty, kFracBits);
+    const __m256i off = _mm256_add_epi32(_mm256_mullo_epi32(y0, vstep), _mm256_add_epi32(x0, _mm256_add_epi32(x0, x0)));
+    const __m256i w = _mm256_or_si256(_mm256_or_si256(_mm256_sub_epi32(one, fx), _mm256_slli_epi32(fx, 8)),
+                                      _mm256_or_si256(_mm256_slli_epi32(_mm256_sub_epi32(one, fy), 16), _mm256_slli_epi32(fy, 24)));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(offset + k), off);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(weight + k), w);
+    vx = _mm256_add_epi32(vx, dx8);
+    vy = _mm256_add_epi32(vy, dy8);
+  }
+}
 #endif
 
 bool UseVector() {
@@ -280,6 +303,23 @@ void BilinearTaps::SampleArrays(const uint8_t* image, size_t step, const int32_t
   if (UseVector()) return SampleAvx2({image, step, offset, weight}, n, gain, dst);
 #endif
   SampleScalar(image, step, offset, weight, n, gain, dst);
+}
+
+void BilinearTaps::LineTaps(int64_t x, int64_t y, int64_t dx, int64_t dy, int n, size_t step, int32_t* offset,
+                            uint32_t* weight) {
+  // Inside 2^14 px the coordinates, 8 steps on and their rounding fit 32 bits.
+#ifdef AVM_HAVE_X86
+  if (UseVector()) {
+    return LineTapsAvx2(static_cast<int32_t>(x), static_cast<int32_t>(y), static_cast<int32_t>(dx),
+                        static_cast<int32_t>(dy), n, static_cast<int32_t>(step), offset, weight);
+  }
+#endif
+  constexpr int64_t half = int64_t{1} << (15 - kFracBits);
+  for (int k = 0; k < n; ++k, x += dx, y += dy) {
+    const int64_t tx = (x + half) >> (16 - kFracBits), ty = (y + half) >> (16 - kFracBits);
+    offset[k] = static_cast<int32_t>((ty >> kFracBits) * static_cast<int64_t>(step) + 3 * (tx >> kFracBits));
+    weight[k] = Weight(static_cast<uint32_t>(tx) & (kOne - 1), static_cast<uint32_t>(ty) & (kOne - 1));
+  }
 }
 
 void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& gain_a, const BilinearTaps& b_taps,

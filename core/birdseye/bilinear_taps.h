@@ -62,6 +62,13 @@ class BilinearTaps {
   // inside the allocation.
   static void SampleArrays(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
                            const GainQ& gain, uint8_t* dst);
+  // The taps of n points along a line, for SampleArrays: point k lies at
+  // ((x + k dx) / 2^16, (y + k dy) / 2^16) px (16.16 fixed point), rounded to
+  // the nearest 1/2^kFracBits px, in an image of row step `step`. Every point
+  // must lie in 0 .. 2^14 px on both axes (not checked here). Writes n entries
+  // of `offset` and `weight`, and may write junk into the 7 after them.
+  static void LineTaps(int64_t x, int64_t y, int64_t dx, int64_t dy, int n, size_t step, int32_t* offset,
+                       uint32_t* weight);
   // The packed weight of fractions fx, fy in 0 .. 2^kFracBits - 1.
   static uint32_t Weight(uint32_t fx, uint32_t fy) {
     constexpr uint32_t one = 1u << kFracBits;

@@ -467,17 +467,21 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
           const uint8_t* k0 = unknown + y0 * unknown_step + x0;
           return !(k0[0] | k0[1] | k0[unknown_step] | k0[unknown_step + 1]);
         };
-        for (int k = 0; k < c1 - c0; ++k, fx += dfx, fy += dfy) {
-          const int64_t x = to_tap(fx), y = to_tap(fy), x0 = x >> kFrac, y0 = y >> kFrac;  // tap k in 1/32 px
-          if (!clean && !seen_around(x0, y0)) {
-            tap_offset[k] = 0;
-            tap_weight[k] = BilinearTaps::Weight(0, 0);
-            failed.push_back(c0 + k);
-            continue;
+        if (clean && !t_obs) {
+          BilinearTaps::LineTaps(fx, fy, dfx, dfy, c1 - c0, bgr_step, tap_offset, tap_weight);
+        } else {
+          for (int k = 0; k < c1 - c0; ++k, fx += dfx, fy += dfy) {
+            const int64_t x = to_tap(fx), y = to_tap(fy), x0 = x >> kFrac, y0 = y >> kFrac;  // tap k in 1/32 px
+            if (!clean && !seen_around(x0, y0)) {
+              tap_offset[k] = 0;
+              tap_weight[k] = BilinearTaps::Weight(0, 0);
+              failed.push_back(c0 + k);
+              continue;
+            }
+            tap_offset[k] = static_cast<int32_t>(y0 * static_cast<int64_t>(bgr_step) + 3 * x0);
+            tap_weight[k] = BilinearTaps::Weight(static_cast<uint32_t>(x) & kFracMask, static_cast<uint32_t>(y) & kFracMask);
+            if (t_obs) age_row[c0 + k] = static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]);
           }
-          tap_offset[k] = static_cast<int32_t>(y0 * static_cast<int64_t>(bgr_step) + 3 * x0);
-          tap_weight[k] = BilinearTaps::Weight(static_cast<uint32_t>(x) & kFracMask, static_cast<uint32_t>(y) & kFracMask);
-          if (t_obs) age_row[c0 + k] = static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]);
         }
         std::fill_n(tap_offset + (c1 - c0), 8, 0);  // the vector path reads up to a chunk past the run
         BilinearTaps::SampleArrays(bgr, bgr_step, tap_offset, tap_weight, c1 - c0, GainQ{}, dst_row + 3 * c0);
