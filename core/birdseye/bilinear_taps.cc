@@ -338,4 +338,6 @@ void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& ga
 
 void BilinearTaps::ForceScalar(bool scalar) { force_scalar.store(scalar, std::memory_order_relaxed); }
 
+bool BilinearTaps::UsesVectorPath() { return UseVector(); }
+
 }  // namespace avm

@@ -77,6 +77,9 @@ class BilinearTaps {
 
   // The scalar path alone (tests compare it with the vector path).
   static void ForceScalar(bool scalar);
+  // Whether the vector path runs: the CPU has AVX2 and ForceScalar is off.
+  // (Other per-frame loops that have one follow it.)
+  static bool UsesVectorPath();
 
   // The vector path reads up to this many taps (and blend weights) past a run
   // (8 a chunk, and 16 more to prefetch their image rows).

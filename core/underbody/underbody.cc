@@ -10,6 +10,10 @@
 
 #include <opencv2/imgproc.hpp>
 
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#endif
+
 #include "core/birdseye/bilinear_taps.h"
 #include "core/pipeline/same_bytes.h"
 
@@ -20,6 +24,52 @@ namespace {
 inline int FloorInt(double x) {
   const int i = static_cast<int>(x);
   return i - (i > x);
+}
+
+// out[k] = the CV_32S `image` at the nearest pixel to ((x + k dx) / 2^16,
+// (y + k dy) / 2^16), ties up; `outside` where that pixel is off the image;
+// k < n. `out` has room for 7 more entries (junk). Coordinates within 2^14 px.
+void NearestAlongLineScalar(const cv::Mat& image, int64_t x, int64_t y, int64_t dx, int64_t dy, int n, int32_t outside,
+                            int32_t* out) {
+  for (int k = 0; k < n; ++k, x += dx, y += dy) {
+    const int64_t u = (x + 32768) >> 16, v = (y + 32768) >> 16;
+    out[k] = u >= 0 && v >= 0 && u < image.cols && v < image.rows ? image.ptr<int32_t>(static_cast<int>(v))[u] : outside;
+  }
+}
+
+#if defined(__x86_64__) || defined(__i386__)
+__attribute__((target("avx2"))) void NearestAlongLineAvx2(const cv::Mat& image, int32_t x, int32_t y, int32_t dx,
+                                                          int32_t dy, int n, int32_t outside, int32_t* out) {
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  __m256i vx = _mm256_add_epi32(_mm256_set1_epi32(x), _mm256_mullo_epi32(lane, _mm256_set1_epi32(dx)));
+  __m256i vy = _mm256_add_epi32(_mm256_set1_epi32(y), _mm256_mullo_epi32(lane, _mm256_set1_epi32(dy)));
+  const __m256i dx8 = _mm256_set1_epi32(8 * dx), dy8 = _mm256_set1_epi32(8 * dy), half = _mm256_set1_epi32(32768);
+  const __m256i cols = _mm256_set1_epi32(image.cols), rows = _mm256_set1_epi32(image.rows);
+  const __m256i stride = _mm256_set1_epi32(static_cast<int32_t>(image.step1())), none = _mm256_set1_epi32(-1);
+  const __m256i fallback = _mm256_set1_epi32(outside);
+  const auto* base = reinterpret_cast<const int*>(image.data);
+  for (int k = 0; k < n; k += 8) {
+    const __m256i u = _mm256_srai_epi32(_mm256_add_epi32(vx, half), 16);
+    const __m256i v = _mm256_srai_epi32(_mm256_add_epi32(vy, half), 16);
+    const __m256i inside = _mm256_and_si256(_mm256_and_si256(_mm256_cmpgt_epi32(u, none), _mm256_cmpgt_epi32(cols, u)),
+                                            _mm256_and_si256(_mm256_cmpgt_epi32(v, none), _mm256_cmpgt_epi32(rows, v)));
+    const __m256i index = _mm256_add_epi32(_mm256_mullo_epi32(v, stride), u);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + k), _mm256_mask_i32gather_epi32(fallback, base, index, inside, 4));
+    vx = _mm256_add_epi32(vx, dx8);
+    vy = _mm256_add_epi32(vy, dy8);
+  }
+}
+#endif
+
+void NearestAlongLine(const cv::Mat& image, int64_t x, int64_t y, int64_t dx, int64_t dy, int n, int32_t outside,
+                      int32_t* out) {
+#if defined(__x86_64__) || defined(__i386__)
+  if (BilinearTaps::UsesVectorPath()) {
+    return NearestAlongLineAvx2(image, static_cast<int32_t>(x), static_cast<int32_t>(y), static_cast<int32_t>(dx),
+                                static_cast<int32_t>(dy), n, outside, out);
+  }
+#endif
+  NearestAlongLineScalar(image, x, y, dx, dy, n, outside, out);
 }
 
 // Sum of the unknown mask over columns x0..x1, rows y0..y1 (inclusive), from
@@ -387,8 +437,10 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   if (!body_fills_region_) record_.setTo(previous_serial, outside_body_region_);
   const cv::Matx23d first_from_region(pc(0, 0), pc(0, 1), pc(0, 0) * region_.x + pc(0, 1) * region_.y + pc(0, 2) - region_.x,
                                       pc(1, 0), pc(1, 1), pc(1, 0) * region_.x + pc(1, 1) * region_.y + pc(1, 2) - region_.y);
-  cv::warpAffine(record_, first_, first_from_region, region_.size(), cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
-                 cv::BORDER_CONSTANT, cv::Scalar(previous_serial));
+  // Along each row, nearest neighbours in 16.16 fixed point (row starts exact).
+  const int64_t first_dx = std::llround(first_from_region(0, 0) * 65536.0);
+  const int64_t first_dy = std::llround(first_from_region(1, 0) * 65536.0);
+  first_row_.resize(static_cast<size_t>(region_.width) + 8);
   // Pixels nothing can fill: their four previous neighbours are under the car
   // and never observed. (The last frame cannot have seen them either: every
   // frame's BEV is unknown on the footprint.) `never_` marks the pixels of the
@@ -415,7 +467,10 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   for (int r = 0; r < region_.height; ++r) {
     const int v = region_.y + r;
     const int u_begin = region_.x;
-    const int32_t* first = first_.ptr<int32_t>(r);
+    int32_t* const first = first_row_.data();
+    NearestAlongLine(record_, std::llround((first_from_region(0, 1) * r + first_from_region(0, 2)) * 65536.0),
+                     std::llround((first_from_region(1, 1) * r + first_from_region(1, 2)) * 65536.0), first_dx, first_dy,
+                     region_.width, previous_serial, first);
     uint8_t* dst_row = out.composite.ptr<uint8_t>(v) + 3 * u_begin;
     int32_t* record_row = next_record_.ptr<int32_t>(r);
     uint8_t* observed_row = out.observed.ptr<uint8_t>(r);
@@ -501,15 +556,12 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         // its four previous neighbours are all under the car and never observed
         // and the last frame saw none of them either; the rest take the general
         // path.
+        std::fill(dst_row + 3 * c0, dst_row + 3 * c1, uint8_t{0});
+        std::fill(record_row + c0, record_row + c1, -1);
+        std::fill(observed_row + c0, observed_row + c1, uint8_t{0});
+        std::fill(age_row + c0, age_row + c1, -1.0f);
         for (int c = c0; c < c1; ++c) {
-          if (!hopeless(u_begin + c, v)) {
-            failed.push_back(c);
-            continue;
-          }
-          std::fill_n(dst_row + 3 * c, 3, uint8_t{0});
-          record_row[c] = -1;
-          observed_row[c] = 0;
-          age_row[c] = -1.0f;
+          if (!hopeless(u_begin + c, v)) failed.push_back(c);
         }
       } else {
         for (int c = c0; c < c1; ++c) failed.push_back(c);

@@ -105,7 +105,7 @@ class UnderbodyView {
   std::deque<Source> sources_;
   cv::Mat record_;    // CV_32S over region_: serial of the source frame, -1 never observed
   cv::Mat next_record_;  // the record being written this frame (swapped with record_)
-  cv::Mat first_;        // CV_32S over region_: each pixel's first-choice source this frame
+  std::vector<int32_t> first_row_;  // a row's first-choice sources this frame (and room for 8 more)
   cv::Mat never_;  // per-frame scratch (see Update)
   std::vector<int32_t> tap_offset_;  // a run's taps (region width + BilinearTaps::kPad)
   std::vector<uint32_t> tap_weight_;
