@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
+#include "core/birdseye/bilinear_taps.h"
 #include "core/underbody/underbody.h"
 #include "sim/eval/bev_metrics.h"
 
@@ -157,6 +158,39 @@ TEST(Underbody, LongCreepBakesWithoutCorruptingOtherFrames) {
     }
   }
   EXPECT_LE(most_sources, options.max_sources + 1);
+}
+
+// The per-frame loops' vector paths (taps along a run, nearest sources along a
+// row, the sampler) against their scalar paths: a creep start, then driving
+// while turning, every frame bit for bit.
+TEST(Underbody, ScalarPathsGiveTheSameView) {
+  const SyntheticDrive drive;
+  auto run = [&](bool scalar) {
+    BilinearTaps::ForceScalar(scalar);
+    UnderbodyView view(drive.bev, drive.body);
+    cv::Matx23d previous, current;
+    BevFrame f = drive.Frame(0, 0, &previous);
+    view.Update(0.0, f, EgoMotionResult{});
+    std::vector<UnderbodyResult> out;
+    double travelled = 0;
+    for (int k = 1; k <= 70; ++k) {
+      travelled += k < 20 ? 0.3 : 7.3;
+      f = drive.Frame(travelled, 0.004 * std::max(0, k - 30), &current);
+      out.push_back(view.Update(0.1 * k, f, MotionBetween(previous, current)));
+      out.back().composite = out.back().composite.clone();
+      previous = current;
+    }
+    BilinearTaps::ForceScalar(false);
+    return out;
+  };
+  const std::vector<UnderbodyResult> vec = run(false), scalar = run(true);
+  ASSERT_EQ(vec.size(), scalar.size());
+  for (size_t k = 0; k < vec.size(); ++k) {
+    EXPECT_EQ(cv::norm(vec[k].composite, scalar[k].composite, cv::NORM_INF), 0) << "frame " << k + 1;
+    EXPECT_EQ(cv::norm(vec[k].observed, scalar[k].observed, cv::NORM_INF), 0) << "frame " << k + 1;
+    EXPECT_EQ(cv::norm(vec[k].age_s, scalar[k].age_s, cv::NORM_INF), 0) << "frame " << k + 1;
+  }
+  EXPECT_GE(vec.back().filled_fraction, 0.99);
 }
 
 TEST(Underbody, KeepsUpWhileTurning) {
