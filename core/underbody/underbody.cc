@@ -415,10 +415,8 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   auto source_of = [&](int cu, int cv_) {
     return body_.at<uint8_t>(cv_, cu) ? record_.at<int32_t>(cv_ - region_.y, cu - region_.x) : previous_serial;
   };
-  auto general_pixel = [&](int u, int v, int first_choice, uint8_t* dst, double* seen) {
-    const double qx = pc(0, 0) * u + pc(0, 1) * v + pc(0, 2);
-    const double qy = pc(1, 0) * u + pc(1, 1) * v + pc(1, 2);
-    const int qx0 = FloorInt(qx), qy0 = FloorInt(qy);
+  // (qx0, qy0): the top-left neighbour of the pixel's previous position.
+  auto general_pixel = [&](int u, int v, int qx0, int qy0, int first_choice, uint8_t* dst, double* seen) {
     if (qx0 < 0 || qy0 < 0 || qx0 + 1 >= body_.cols || qy0 + 1 >= body_.rows) return -1;  // off the BEV
     if (first_choice >= 0 && sample(first_choice, u, v, dst, seen)) return first_choice;
     const int others[5] = {source_of(qx0, qy0), source_of(qx0 + 1, qy0), source_of(qx0, qy0 + 1),
@@ -437,7 +435,9 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   if (!body_fills_region_) record_.setTo(previous_serial, outside_body_region_);
   const cv::Matx23d first_from_region(pc(0, 0), pc(0, 1), pc(0, 0) * region_.x + pc(0, 1) * region_.y + pc(0, 2) - region_.x,
                                       pc(1, 0), pc(1, 1), pc(1, 0) * region_.x + pc(1, 1) * region_.y + pc(1, 2) - region_.y);
-  // Along each row, nearest neighbours in 16.16 fixed point (row starts exact).
+  // Each pixel's previous position in region px, in 16.16 fixed point along
+  // each row (row starts exact): its nearest pixel gives the first choice, its
+  // top-left neighbour the general path's neighbours and the never-observed test.
   const int64_t first_dx = std::llround(first_from_region(0, 0) * 65536.0);
   const int64_t first_dy = std::llround(first_from_region(1, 0) * 65536.0);
   first_row_.resize(static_cast<size_t>(region_.width) + 8);
@@ -446,18 +446,13 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
   // frame's BEV is unknown on the footprint.) `never_` marks the pixels of the
   // record whose 2 x 2 block from there is all never observed (the rest of the
   // region holds the last frame); it is made when first needed (not while
-  // driving on observed ground) and looked up at each such pixel's previous
-  // position, as the general path would find it.
+  // driving on observed ground).
   bool have_never = false;
-  auto hopeless = [&](int u, int v) {
-    if (!have_never) {
-      have_never = true;
-      cv::compare(record_, -1, never_, cv::CMP_EQ);
-      cv::erode(never_, never_, cv::Mat::ones(2, 2, CV_8U), cv::Point(0, 0), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
-    }
-    const int x = FloorInt(pc(0, 0) * u + pc(0, 1) * v + pc(0, 2)) - region_.x;
-    const int y = FloorInt(pc(1, 0) * u + pc(1, 1) * v + pc(1, 2)) - region_.y;
-    return x >= 0 && y >= 0 && x < never_.cols && y < never_.rows && never_.at<uint8_t>(y, x) != 0;
+  auto make_never = [&]() {
+    if (have_never) return;
+    have_never = true;
+    cv::compare(record_, -1, never_, cv::CMP_EQ);
+    cv::erode(never_, never_, cv::Mat::ones(2, 2, CV_8U), cv::Point(0, 0), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
   };
   // Row by row, runs of one first-choice source, sampled with incremental
   // fixed-point coordinates; a pixel whose four neighbours that source did not
@@ -468,9 +463,12 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     const int v = region_.y + r;
     const int u_begin = region_.x;
     int32_t* const first = first_row_.data();
-    NearestAlongLine(record_, std::llround((first_from_region(0, 1) * r + first_from_region(0, 2)) * 65536.0),
-                     std::llround((first_from_region(1, 1) * r + first_from_region(1, 2)) * 65536.0), first_dx, first_dy,
-                     region_.width, previous_serial, first);
+    const int64_t row_x = std::llround((first_from_region(0, 1) * r + first_from_region(0, 2)) * 65536.0);
+    const int64_t row_y = std::llround((first_from_region(1, 1) * r + first_from_region(1, 2)) * 65536.0);
+    NearestAlongLine(record_, row_x, row_y, first_dx, first_dy, region_.width, previous_serial, first);
+    auto previous_floor = [&](int c) {  // in region px
+      return cv::Point(static_cast<int>((row_x + c * first_dx) >> 16), static_cast<int>((row_y + c * first_dy) >> 16));
+    };
     uint8_t* dst_row = out.composite.ptr<uint8_t>(v) + 3 * u_begin;
     int32_t* record_row = next_record_.ptr<int32_t>(r);
     uint8_t* observed_row = out.observed.ptr<uint8_t>(r);
@@ -560,15 +558,19 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
         std::fill(record_row + c0, record_row + c1, -1);
         std::fill(observed_row + c0, observed_row + c1, uint8_t{0});
         std::fill(age_row + c0, age_row + c1, -1.0f);
+        make_never();
         for (int c = c0; c < c1; ++c) {
-          if (!hopeless(u_begin + c, v)) failed.push_back(c);
+          const cv::Point q = previous_floor(c);
+          const bool hopeless = q.x >= 0 && q.y >= 0 && q.x < never_.cols && q.y < never_.rows && never_.at<uint8_t>(q) != 0;
+          if (!hopeless) failed.push_back(c);
         }
       } else {
         for (int c = c0; c < c1; ++c) failed.push_back(c);
       }
       for (const int c : failed) {
         double seen = 0;
-        const int chosen = general_pixel(u_begin + c, v, serial, dst_row + 3 * c, &seen);
+        const cv::Point q = previous_floor(c) + region_.tl();
+        const int chosen = general_pixel(u_begin + c, v, q.x, q.y, serial, dst_row + 3 * c, &seen);
         if (chosen < 0) {
           std::fill_n(dst_row + 3 * c, 3, uint8_t{0});  // unknown (a run's sampling may have written there)
           record_row[c] = -1;
