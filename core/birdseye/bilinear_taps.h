@@ -69,7 +69,8 @@ class BilinearTaps {
   // of `offset` and `weight`, and may write junk into the 7 after them.
   static void LineTaps(int64_t x, int64_t y, int64_t dx, int64_t dy, int n, size_t step, int32_t* offset,
                        uint32_t* weight);
-  // The packed weight of fractions fx, fy in 0 .. 2^kFracBits - 1.
+  // The packed weight of fractions fx, fy in 0 .. 2^kFracBits (2^kFracBits: all
+  // of it on the right or lower neighbour).
   static uint32_t Weight(uint32_t fx, uint32_t fy) {
     constexpr uint32_t one = 1u << kFracBits;
     return (one - fx) | (fx << 8) | ((one - fy) << 16) | (fy << 24);

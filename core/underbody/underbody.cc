@@ -520,19 +520,44 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
           const uint8_t* k0 = unknown + y0 * unknown_step + x0;
           return !(k0[0] | k0[1] | k0[unknown_step] | k0[unknown_step + 1]);
         };
+        // Of the four neighbours of (x0, y0) inside the crop, the closest to the
+        // point (fractions ax, ay) that the source saw (k = dx + 2 dy); -1 for none.
+        auto nearest_seen = [&](int64_t x0, int64_t y0, uint32_t ax, uint32_t ay) {
+          if (x0 < 0 || y0 < 0 || x0 >= cols || y0 >= rows) return -1;
+          const uint8_t* k0 = unknown + y0 * unknown_step + x0;
+          int best = -1;
+          int32_t best_d = 0;
+          for (int k = 0; k < 4; ++k) {
+            const int dx = k & 1, dy = k >> 1;
+            if (k0[dy * unknown_step + dx]) continue;
+            const int32_t ex = static_cast<int32_t>(ax) - dx * (1 << kFrac), ey = static_cast<int32_t>(ay) - dy * (1 << kFrac);
+            const int32_t d = ex * ex + ey * ey;
+            if (best < 0 || d < best_d) best_d = d, best = k;
+          }
+          return best;
+        };
         if (clean && !t_obs) {
           BilinearTaps::LineTaps(fx, fy, dfx, dfy, c1 - c0, bgr_step, tap_offset, tap_weight);
         } else {
           for (int k = 0; k < c1 - c0; ++k, fx += dfx, fy += dfy) {
             const int64_t x = to_tap(fx), y = to_tap(fy), x0 = x >> kFrac, y0 = y >> kFrac;  // tap k in 1/32 px
-            if (!clean && !seen_around(x0, y0)) {
-              tap_offset[k] = 0;
-              tap_weight[k] = BilinearTaps::Weight(0, 0);
-              failed.push_back(c0 + k);
-              continue;
-            }
+            const uint32_t ax = static_cast<uint32_t>(x) & kFracMask, ay = static_cast<uint32_t>(y) & kFracMask;
             tap_offset[k] = static_cast<int32_t>(y0 * static_cast<int64_t>(bgr_step) + 3 * x0);
-            tap_weight[k] = BilinearTaps::Weight(static_cast<uint32_t>(x) & kFracMask, static_cast<uint32_t>(y) & kFracMask);
+            tap_weight[k] = BilinearTaps::Weight(ax, ay);
+            if (!clean && !seen_around(x0, y0)) {
+              // At the edge of what the source saw (the footprint's border):
+              // the closest of the four neighbours that it saw, as it is (the
+              // general path's choice, made here); none seen: the general path.
+              const int near = nearest_seen(x0, y0, ax, ay);
+              if (near < 0) {
+                tap_offset[k] = 0;
+                tap_weight[k] = BilinearTaps::Weight(0, 0);
+                failed.push_back(c0 + k);
+                continue;
+              }
+              // All weight on that neighbour (the tap's reads stay those of (x0, y0)).
+              tap_weight[k] = BilinearTaps::Weight((near & 1) << kFrac, (near >> 1) << kFrac);
+            }
             if (t_obs) age_row[c0 + k] = static_cast<float>(t_s - t_obs[y0 * t_obs_step + x0]);
           }
         }
