@@ -321,6 +321,35 @@ TEST(UnderbodyEvaluation, ReadsTheShiftOfTheGroundNotOfObjects) {
   EXPECT_LT(sim::EvaluateUnderbody(composite, region, cv::Mat(region.size(), CV_8U, cv::Scalar(0)), ground, objects, 10).shift_px, 0);
 }
 
+// The most the view can show: driving straight, the ground a car's footprint
+// covers was seen where the car has since moved off it; turning on the spot,
+// none of it was.
+TEST(UnderbodyEvaluation, SeenGroundIsWhatTheCarHasUncovered) {
+  const BevGeometry bev = BevGeometry::Centred(0.0, 0.0, 10.0, 0.02);
+  const cv::Rect region(204, 135, 93, 230);  // 1.86 m x 4.6 m
+  cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  unknown(region).setTo(255);
+  auto at = [](double x_m, double yaw_rad) {
+    Eigen::Isometry3d p = Eigen::Isometry3d::Identity();
+    p.translation().x() = x_m;
+    p.linear() = Eigen::AngleAxisd(yaw_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    return p;
+  };
+  std::vector<Eigen::Isometry3d> straight;
+  for (int k = 0; k < 4; ++k) straight.push_back(at(0.5 * k, 0));
+  sim::SeenGround seen(bev, region, 0.6, straight);
+  EXPECT_EQ(seen.SeenFraction(straight[0]), 0);
+  for (int k = 0; k < 3; ++k) seen.Add(straight[k], unknown);
+  EXPECT_NEAR(seen.SeenFraction(straight[3]), 1.5 / 4.6, 1.0 / 230) << "1.5 m of 4.6 m uncovered";
+  std::vector<Eigen::Isometry3d> spin;
+  for (int k = 0; k < 4; ++k) spin.push_back(at(0, 0.02 * k));
+  sim::SeenGround turning(bev, region, 0.6, spin);
+  for (int k = 0; k < 3; ++k) turning.Add(spin[k], unknown);
+  const double f = turning.SeenFraction(spin[3]);
+  EXPECT_GT(f, 0.0);   // the ends swing out over seen ground
+  EXPECT_LT(f, 0.15);  // the middle stays covered
+}
+
 // Ground the view saw in the ego car's shadow is compared with truth darkened
 // as it was then: the car moved 0.5 m forward since a frame whose shadow
 // halved the ground's brightness.

@@ -233,6 +233,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   // The under-car truth lit as the view saw its ground (the ego car's shadow then).
   const bool ego_shadow = scenario.lighting.shadows && world.ego_body;
   ObservedLighting lighting(bev, cv::boundingRect(pipeline.stitcher().body_mask()), pipeline_options.underbody.margin_m + 0.1);
+  // The ground some camera had seen: the most the under-vehicle view can show.
+  std::vector<Eigen::Isometry3d> poses;
+  for (int f = 0; f < count; ++f) poses.push_back(scenario.WorldFromVehicleAt(scenario.FrameTime(f)));
+  SeenGround seen_ground(bev, cv::boundingRect(pipeline.stitcher().body_mask()), pipeline_options.underbody.margin_m, poses);
   ProgressBar bar("run " + scenario.name, count);
   for (int f = 0; f < count; ++f) {
     const double t = scenario.FrameTime(f);
@@ -279,9 +283,11 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       lighting.Add(t, world_from_vehicle, ground.bgr, unshadowed.bgr);
       under_truth.bgr = lighting.LitTruth(t, world_from_vehicle, unshadowed.bgr, result.underbody.observed, result.underbody.age_s);
     }
-    const UnderbodyFrameMetrics um =
+    UnderbodyFrameMetrics um =
         EvaluateUnderbody(result.underbody.composite, result.underbody.region, result.underbody.observed, under_truth, objects,
                           static_cast<int>(std::lround(0.1 / bev.m_per_px)));
+    um.seen_fraction = seen_ground.SeenFraction(world_from_vehicle);
+    seen_ground.Add(world_from_vehicle, result.bev.frame.unknown);
     metrics.AddUnderbody(um, travelled_m, scenario.rig.vehicle.length_m, bev.m_per_px, result.underbody.ms);
     // The pad against its truth pose, while it is within the search.
     nlohmann::json pad_eval = nullptr;
@@ -347,7 +353,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     estimate_file << TumLine(t, estimate) << "\n";
     eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
                                 {"bev_tiles", m.tiles}, {"bev_seen_fraction", m.seen_fraction}, {"motion", motion_eval},
-                                {"underbody", {{"filled_fraction", um.filled_fraction}, {"psnr_db", um.psnr_db}, {"shift_px", um.shift_px},
+                                {"underbody", {{"filled_fraction", um.filled_fraction}, {"seen_fraction", um.seen_fraction}, {"psnr_db", um.psnr_db}, {"shift_px", um.shift_px},
                                                {"shift_forward_mm", -1000 * bev.m_per_px * um.shift.y},
                                                {"shift_left_mm", -1000 * bev.m_per_px * um.shift.x},
                                                {"travelled_m", travelled_m}}},

@@ -100,6 +100,89 @@ cv::Mat SurfaceHeightTruth::Heights(const std::array<cv::Mat, 4>& distance_m) co
   return out;
 }
 
+namespace {
+
+Eigen::Matrix3d Planar3(const Eigen::Isometry3d& pose) {
+  const Eigen::Isometry3d p = PlanarPart(pose);
+  Eigen::Matrix3d m = Eigen::Matrix3d::Identity();
+  m.block<2, 2>(0, 0) = p.linear().block<2, 2>(0, 0);
+  m.block<2, 1>(0, 2) = p.translation().head<2>();
+  return m;
+}
+
+cv::Matx23d ToAffine(const Eigen::Matrix3d& m) {
+  return cv::Matx23d(m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2));
+}
+
+}  // namespace
+
+SeenGround::SeenGround(const BevGeometry& bev, const cv::Rect& region, double margin_m,
+                       const std::vector<Eigen::Isometry3d>& poses)
+    : bev_(bev), region_(region) {
+  const int m = static_cast<int>(std::ceil(margin_m / bev.m_per_px));
+  crop_ = cv::Rect(region.x - m, region.y - m, region.width + 2 * m, region.height + 2 * m) & cv::Rect(cv::Point(0, 0), bev.size());
+  if (poses.empty() || crop_.empty()) return;
+  const Eigen::Matrix3d metres_from_px = bev_.VehicleFromPixelMatrix();
+  Eigen::Vector2d lo(1e18, 1e18), hi(-1e18, -1e18);
+  for (const Eigen::Isometry3d& pose : poses) {
+    const Eigen::Matrix3d world_from_px = Planar3(pose) * metres_from_px;
+    for (const cv::Point& c : {crop_.tl(), crop_.br(), cv::Point(crop_.x, crop_.br().y), cv::Point(crop_.br().x, crop_.y)}) {
+      const Eigen::Vector2d w = (world_from_px * Eigen::Vector3d(c.x, c.y, 1)).head<2>();
+      lo = lo.cwiseMin(w);
+      hi = hi.cwiseMax(w);
+    }
+  }
+  const double cols = std::ceil((hi.x() - lo.x()) / bev.m_per_px) + 3, rows = std::ceil((hi.y() - lo.y()) / bev.m_per_px) + 3;
+  if (cols * rows > 64e6) return;
+  origin_m_ = lo - Eigen::Vector2d::Constant(bev.m_per_px);
+  grid_ = cv::Mat(static_cast<int>(rows), static_cast<int>(cols), CV_8U, cv::Scalar(0));
+}
+
+Eigen::Matrix3d SeenGround::GridFromPixel(const Eigen::Isometry3d& world_from_vehicle) const {
+  Eigen::Matrix3d grid_from_world = Eigen::Matrix3d::Identity() / bev_.m_per_px;
+  grid_from_world(2, 2) = 1;
+  grid_from_world(0, 2) = -origin_m_.x() / bev_.m_per_px;
+  grid_from_world(1, 2) = -origin_m_.y() / bev_.m_per_px;
+  return grid_from_world * Planar3(world_from_vehicle) * bev_.VehicleFromPixelMatrix();
+}
+
+double SeenGround::SeenFraction(const Eigen::Isometry3d& world_from_vehicle) const {
+  if (grid_.empty()) return -1;
+  Eigen::Matrix3d shift = Eigen::Matrix3d::Identity();
+  shift(0, 2) = region_.x;
+  shift(1, 2) = region_.y;
+  cv::Mat seen;
+  cv::warpAffine(grid_, seen, cv::Mat(ToAffine(GridFromPixel(world_from_vehicle) * shift)), region_.size(),
+                 cv::INTER_NEAREST | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, cv::Scalar(0));
+  return static_cast<double>(cv::countNonZero(seen)) / region_.area();
+}
+
+void SeenGround::Add(const Eigen::Isometry3d& world_from_vehicle, const cv::Mat& unknown) {
+  if (grid_.empty()) return;
+  const Eigen::Matrix3d grid_from_px = GridFromPixel(world_from_vehicle);
+  // The crop's box in the grid.
+  cv::Rect box;
+  for (const cv::Point& c : {crop_.tl(), crop_.br(), cv::Point(crop_.x, crop_.br().y), cv::Point(crop_.br().x, crop_.y)}) {
+    const Eigen::Vector3d g = grid_from_px * Eigen::Vector3d(c.x, c.y, 1);
+    const cv::Rect p(static_cast<int>(std::floor(g.x())), static_cast<int>(std::floor(g.y())), 2, 2);
+    box = box.empty() ? p : (box | p);
+  }
+  box &= cv::Rect(cv::Point(0, 0), grid_.size());
+  if (box.empty()) return;
+  // Grid cell of the box -> crop pixel.
+  Eigen::Matrix3d from_box = Eigen::Matrix3d::Identity(), to_crop = Eigen::Matrix3d::Identity();
+  from_box(0, 2) = box.x;
+  from_box(1, 2) = box.y;
+  to_crop(0, 2) = -crop_.x;
+  to_crop(1, 2) = -crop_.y;
+  const cv::Mat seen = unknown(crop_) == 0;
+  cv::Mat warped;
+  cv::warpAffine(seen, warped, cv::Mat(ToAffine(to_crop * grid_from_px.inverse() * from_box)), box.size(),
+                 cv::INTER_NEAREST | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::Mat target = grid_(box);
+  cv::max(target, warped, target);
+}
+
 UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect& region, const cv::Mat& observed,
                                         const TopView& ground, const TopView& objects, int max_shift_px) {
   UnderbodyFrameMetrics m;

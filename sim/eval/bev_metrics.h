@@ -58,6 +58,7 @@ struct UnderbodyFrameMetrics {
   // BEV px (+x right, +y down); -1 magnitude when not fully filled.
   double shift_px = -1;
   cv::Point2d shift = {0, 0};
+  double seen_fraction = -1;  // of the region, ground some camera had seen (SeenGround); -1 not known
 };
 
 // The under-vehicle view against the ground-only truth top view `ground` (lit
@@ -97,6 +98,30 @@ class ObservedLighting {
   BevGeometry bev_;
   cv::Rect region_, crop_;
   std::vector<Frame> frames_;
+};
+
+// Which ground under the car some camera had seen before (truth poses): all
+// the under-vehicle view can show. Each frame's seen pixels near the car (the
+// region grown by `margin_m`) are kept in a world grid at the BEV's
+// resolution, over the extent of the scenario's poses; the ground a turning
+// car still covers when its origin has driven a car length was never seen, and
+// this says how much that is.
+class SeenGround {
+ public:
+  // `poses`: every frame's world_from_vehicle (the grid's extent). Grids over
+  // 64 M cells are not kept (SeenFraction then says -1).
+  SeenGround(const BevGeometry& bev, const cv::Rect& region, double margin_m, const std::vector<Eigen::Isometry3d>& poses);
+  // Fraction of the region whose ground an earlier Add saw; -1 without a grid.
+  double SeenFraction(const Eigen::Isometry3d& world_from_vehicle) const;
+  // A delivered frame's BEV unknown mask (CV_8U, BEV size, 255 where no camera sees).
+  void Add(const Eigen::Isometry3d& world_from_vehicle, const cv::Mat& unknown);
+
+ private:
+  Eigen::Matrix3d GridFromPixel(const Eigen::Isometry3d& world_from_vehicle) const;
+  BevGeometry bev_;
+  cv::Rect region_, crop_;
+  Eigen::Vector2d origin_m_ = Eigen::Vector2d::Zero();  // world point of grid px (0, 0)
+  cv::Mat grid_;  // CV_8U: 255 where seen
 };
 
 // Near-obstacle truth of one corner: an object taller than 5 cm whose footprint

@@ -32,6 +32,8 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"motion_obstacle_features", "", "tracked features that sat on an obstacle (truth), all frames"},
       {"motion_removed_features", "", "tracked features the filter removed, all frames"},
       {"underbody_fill_fraction", "", "worst frame after one car length: fraction of the ground under the car observed"},
+      {"underbody_seen_fraction", "", "worst frame after one car length: fraction of the ground under the car that some camera had seen (truth poses: the most the view can fill)"},
+      {"underbody_missed_fraction", "", "worst frame after one car length: seen fraction minus filled fraction (ground seen but not shown; about 0, or a little under from the grid's rounding)"},
       {"underbody_psnr_db", "dB", "median frame after one car length: under-car view against the ground-only truth, filled ground pixels"},
       {"underbody_psnr_min_db", "dB", "worst frame after one car length of the same"},
       {"underbody_psnr_5m_db", "dB", "the same at the first frame after 5 m of driving"},
@@ -132,6 +134,10 @@ void ScenarioMetrics::AddUnderbody(const UnderbodyFrameMetrics& m, double travel
   under_m_per_px_ = m_per_px;
   if (travelled_m < car_length_m) return;
   under_fill_.push_back(m.filled_fraction);
+  if (m.seen_fraction >= 0) {
+    under_seen_.push_back(m.seen_fraction);
+    under_missed_.push_back(m.seen_fraction - m.filled_fraction);
+  }
   if (m.psnr_db >= 0) under_psnr_.push_back(m.psnr_db);
   if (m.shift_px >= 0) under_shift_.push_back(m.shift_px);
   if (m.psnr_db >= 0 && travelled_m >= 5.0 && !under_psnr_5m_) under_psnr_5m_ = m.psnr_db;
@@ -208,6 +214,10 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
   filter_figures(filter_[1], "_rotating");
   if (!under_ms_.empty()) v["underbody_ms"] = Median(under_ms_);
   if (!under_fill_.empty()) v["underbody_fill_fraction"] = *std::min_element(under_fill_.begin(), under_fill_.end());
+  if (!under_seen_.empty()) {
+    v["underbody_seen_fraction"] = *std::min_element(under_seen_.begin(), under_seen_.end());
+    v["underbody_missed_fraction"] = *std::max_element(under_missed_.begin(), under_missed_.end());
+  }
   if (!under_psnr_.empty()) {
     v["underbody_psnr_db"] = Median(under_psnr_);
     v["underbody_psnr_min_db"] = *std::min_element(under_psnr_.begin(), under_psnr_.end());

@@ -69,7 +69,7 @@ class ScenarioMetrics {
   std::vector<double> trans_err_, yaw_err_, motion_ms_;
   int motion_frames_ = 0, motion_ok_ = 0, motion_wrong_ok_ = 0;
   double drift_error_m_ = -1, drift_distance_m_ = 0;
-  std::vector<double> under_fill_, under_psnr_, under_shift_, under_ms_;
+  std::vector<double> under_fill_, under_seen_, under_missed_, under_psnr_, under_shift_, under_ms_;
   std::optional<double> under_psnr_5m_, under_psnr_20m_;
   double under_m_per_px_ = 0.01;
   long nod_evaluated_ = 0, nod_correct_ = 0, nod_negatives_ = 0, nod_false_positives_ = 0, nod_positives_ = 0,
