@@ -188,7 +188,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     for (int k = 0; k < 2; ++k) {
       map_x[k] = mx[k](t.search).clone();
       map_y[k] = my[k](t.search).clone();
-      cv::convertMaps(map_x[k], map_y[k], t.map_a[k], t.map_b[k], CV_16SC2);
+      t.ground[k] = CellTaps::From(map_x[k], map_y[k], rig_.cameras[Index(cams[k])]->image_size());
     }
     t.distance = dist(t.search).clone();
     t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
@@ -236,6 +236,35 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     cv::distanceTransform(~t.cut, t.from_cut, cv::DIST_L2, cv::DIST_MASK_PRECISE);
     t.from_cut *= bev_.m_per_px;
   }
+}
+
+NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Mat& map_x, const cv::Mat& map_y,
+                                                                   cv::Size image_size) {
+  CellTaps c;
+  c.taps = BilinearTaps(image_size);
+  c.grid = map_x.size();
+  c.unseen = cv::Mat(c.grid, CV_8U, cv::Scalar(0));
+  for (int y = 0; y < c.grid.height; ++y) {
+    for (int x = 0; x < c.grid.width; ++x) {
+      const float u = map_x.at<float>(y, x), v = map_y.at<float>(y, x);
+      const bool seen = u >= 0 && v >= 0;
+      // Rounded to the taps' grid as cv::convertMaps does (ties to even), so
+      // the samples are cv::remap's.
+      constexpr float one = 1 << BilinearTaps::kFracBits;
+      c.taps.Add(seen ? static_cast<float>(cvRound(u * one)) / one : 0.f, seen ? static_cast<float>(cvRound(v * one)) / one : 0.f);
+      if (!seen) c.unseen.at<uint8_t>(y, x) = 255;
+    }
+  }
+  return c;
+}
+
+void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out) const {
+  const cv::Mat src = image.isContinuous() ? image : image.clone();
+  out.create(zone.size(), CV_8UC3);
+  for (int y = 0; y < zone.height; ++y) {
+    taps.Sample(src.data, static_cast<size_t>(zone.y + y) * grid.width + zone.x, zone.width, GainQ{}, out.ptr<uint8_t>(y));
+  }
+  out.setTo(cv::Scalar::all(0), unseen(zone));
 }
 
 void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const {
@@ -286,8 +315,8 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
       }
     }
     for (int k = 0; k < 2; ++k) {
-      cv::convertMaps(ax[k], ay[k], layer.at_a[k], layer.at_b[k], CV_16SC2);
-      cv::convertMaps(px[k], py[k], layer.past_a[k], layer.past_b[k], CV_16SC2);
+      layer.at[k] = CellTaps::From(ax[k], ay[k], proj[k]->image_size());
+      layer.past[k] = CellTaps::From(px[k], py[k], proj[k]->image_size());
     }
     t.layers.push_back(std::move(layer));
   }
@@ -302,19 +331,16 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   const cv::Vec3f gain_a = gains[Index(cams[0])], gain_b = gains[Index(cams[1])];
   const cv::Mat& image_a = images[Index(cams[0])];
   const cv::Mat& image_b = images[Index(cams[1])];
-  auto sample = [&](const cv::Mat& image, const cv::Mat& map_a, const cv::Mat& map_b, cv::Mat& out) {
-    cv::remap(image, out, map_a(zone), map_b(zone), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-  };
   cv::Mat a, b, a_past, b_past;
   cv::Mat agree(zone.size(), CV_8U), unlike_a(zone.size(), CV_8U), unlike_b(zone.size(), CV_8U);
   cv::Mat grey_a(zone.size(), CV_8U), grey_b(zone.size(), CV_8U);
   cv::Mat lo_a, hi_a, lo_b, hi_b;
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
-    sample(image_a, layer.at_a[0], layer.at_b[0], a);
-    sample(image_b, layer.at_a[1], layer.at_b[1], b);
-    sample(image_a, layer.past_a[0], layer.past_b[0], a_past);
-    sample(image_b, layer.past_a[1], layer.past_b[1], b_past);
+    layer.at[0].Sample(image_a, zone, a);
+    layer.at[1].Sample(image_b, zone, b);
+    layer.past[0].Sample(image_a, zone, a_past);
+    layer.past[1].Sample(image_b, zone, b_past);
     // Per cell, with the BEV's gains: how unlike the two views are (mean absolute
     // colour difference of the three channels), how unlike each view is to its
     // own view of the ground past the point, and each view's grey.
@@ -409,7 +435,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       }
       // Gain-corrected grey in one pass (the BEV's gains per channel, then BT.601 luma).
       cv::Mat colour, grey;
-      cv::remap(image, colour, t.map_a[k], t.map_b[k], cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+      t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour);
       const cv::Vec3d& g = gains[Index(cams[k])];
       cv::transform(colour, grey, cv::Matx13f(static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
                                               static_cast<float>(0.299 * g[2])));

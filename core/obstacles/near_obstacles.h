@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/birdseye/bev_geometry.h"
+#include "core/birdseye/bilinear_taps.h"
 #include "core/birdseye/ground_projector.h"
 #include "core/pipeline/stage_status.h"
 
@@ -126,6 +127,18 @@ class NearObstacleDetector {
   const cv::Mat& standing(Corner c) const { return corners_[static_cast<int>(c)].standing; }
 
  private:
+  // Where each cell of a grid is seen in a camera image, as bilinear taps
+  // (the stitcher's sampler: cv::remap's 1/32 px and rounding, bit for bit,
+  // without its cost per sample); cells the camera does not see read black.
+  struct CellTaps {
+    BilinearTaps taps;      // row-major over the grid
+    cv::Size grid;
+    cv::Mat unseen;         // CV_8U over the grid: 255 where no camera pixel (the maps' -1)
+    // From per-cell image coordinates (CV_32F, -1: not seen).
+    static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size);
+    // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size).
+    void Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out) const;
+  };
   struct CornerTable {
     cv::Rect rect;                     // the detection region's bounding box
     cv::Mat mask;                      // CV_8U over rect
@@ -135,7 +148,7 @@ class NearObstacleDetector {
     cv::Mat in_region;                 // CV_8U over search: the detection region
     cv::Mat cut;                       // CV_8U over search: where the search ends because a camera stops seeing
     cv::Mat from_cut;                  // CV_32F over search: distance to the nearest cut pixel [m]
-    std::array<cv::Mat, 2> map_a, map_b;  // per camera, the lookup over search in cv::remap's fixed point
+    std::array<CellTaps, 2> ground;    // per camera, its view of the ground over search
     // Per camera, which extra smoothing (an index into kSmoothSigmas) makes its
     // view as soft as the other camera's there: a camera that sees the ground at
     // a grazing angle spreads one pixel over several BEV pixels (CV_8U over search).
@@ -155,7 +168,7 @@ class NearObstacleDetector {
     // where all four exist (CV_8U).
     struct Layer {
       double height_m = 0;
-      std::array<cv::Mat, 2> at_a, at_b, past_a, past_b;
+      std::array<CellTaps, 2> at, past;
       cv::Mat valid;
     };
     std::vector<Layer> layers;
