@@ -72,6 +72,21 @@ void NearestAlongLine(const cv::Mat& image, int64_t x, int64_t y, int64_t dx, in
   NearestAlongLineScalar(image, x, y, dx, dy, n, outside, out);
 }
 
+// Of the four neighbours of a point whose top-left neighbour's unknown flag is
+// at k0 (row step `step`), at fractions (ax, ay) from it, the closest that was
+// seen (k = dx + 2 dy; ties to the first); -1 when none was.
+int ClosestSeenNeighbour(const uint8_t* k0, size_t step, double ax, double ay) {
+  int best = -1;
+  double best_d = 1e9;
+  for (int k = 0; k < 4; ++k) {
+    const int dx = k & 1, dy = k >> 1;
+    if (k0[dy * step + dx]) continue;
+    const double d = (ax - dx) * (ax - dx) + (ay - dy) * (ay - dy);
+    if (d < best_d) best_d = d, best = k;
+  }
+  return best;
+}
+
 // Sum of the unknown mask over columns x0..x1, rows y0..y1 (inclusive), from
 // its integral image.
 inline int64_t UnknownIn(const cv::Mat& sum, int x0, int y0, int x1, int y1) {
@@ -376,14 +391,7 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
     } else {
       // At the edge of what that frame saw (the footprint's border): the
       // closest of the four neighbours that was seen.
-      int best = -1;
-      double best_d = 1e9;
-      for (int k = 0; k < 4; ++k) {
-        const int dx = k & 1, dy = k >> 1;
-        if ((dy ? k1 : k0)[dx]) continue;
-        const double d = (ax - dx) * (ax - dx) + (ay - dy) * (ay - dy);
-        if (d < best_d) best_d = d, best = k;
-      }
+      const int best = ClosestSeenNeighbour(k0, src.unknown.step[0], ax, ay);
       if (best < 0) return false;
       const uint8_t* p = src.bgr.ptr<uint8_t>(y0 + (best >> 1)) + 3 * (x0 + (best & 1));
       dst[0] = p[0];
@@ -521,20 +529,11 @@ UnderbodyResult UnderbodyView::Update(double t_s, BevFrame& frame, const EgoMoti
           return !(k0[0] | k0[1] | k0[unknown_step] | k0[unknown_step + 1]);
         };
         // Of the four neighbours of (x0, y0) inside the crop, the closest to the
-        // point (fractions ax, ay) that the source saw (k = dx + 2 dy); -1 for none.
+        // point (fractions ax, ay in 1/32 px) that the source saw; -1 for none.
         auto nearest_seen = [&](int64_t x0, int64_t y0, uint32_t ax, uint32_t ay) {
           if (x0 < 0 || y0 < 0 || x0 >= cols || y0 >= rows) return -1;
-          const uint8_t* k0 = unknown + y0 * unknown_step + x0;
-          int best = -1;
-          int32_t best_d = 0;
-          for (int k = 0; k < 4; ++k) {
-            const int dx = k & 1, dy = k >> 1;
-            if (k0[dy * unknown_step + dx]) continue;
-            const int32_t ex = static_cast<int32_t>(ax) - dx * (1 << kFrac), ey = static_cast<int32_t>(ay) - dy * (1 << kFrac);
-            const int32_t d = ex * ex + ey * ey;
-            if (best < 0 || d < best_d) best_d = d, best = k;
-          }
-          return best;
+          constexpr double kTap = 1 << kFrac;
+          return ClosestSeenNeighbour(unknown + y0 * unknown_step + x0, unknown_step, ax / kTap, ay / kTap);
         };
         if (clean && !t_obs) {
           BilinearTaps::LineTaps(fx, fy, dfx, dfy, c1 - c0, bgr_step, tap_offset, tap_weight);

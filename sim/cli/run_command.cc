@@ -232,11 +232,12 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   const std::set<int> snapshot_frames = {0, count / 2, count - 1};
   // The under-car truth lit as the view saw its ground (the ego car's shadow then).
   const bool ego_shadow = scenario.lighting.shadows && world.ego_body;
-  ObservedLighting lighting(bev, cv::boundingRect(pipeline.stitcher().body_mask()), pipeline_options.underbody.margin_m + 0.1);
+  const cv::Rect under_car = cv::boundingRect(pipeline.stitcher().body_mask());
+  ObservedLighting lighting(bev, under_car, pipeline_options.underbody.margin_m + 0.1);
   // The ground some camera had seen: the most the under-vehicle view can show.
   std::vector<Eigen::Isometry3d> poses;
   for (int f = 0; f < count; ++f) poses.push_back(scenario.WorldFromVehicleAt(scenario.FrameTime(f)));
-  SeenGround seen_ground(bev, cv::boundingRect(pipeline.stitcher().body_mask()), pipeline_options.underbody.margin_m, poses);
+  SeenGround seen_ground(bev, under_car, pipeline_options.underbody.margin_m, poses);
   ProgressBar bar("run " + scenario.name, count);
   for (int f = 0; f < count; ++f) {
     const double t = scenario.FrameTime(f);

@@ -1,5 +1,6 @@
 #include "sim/eval/bev_metrics.h"
 
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -114,19 +115,27 @@ cv::Matx23d ToAffine(const Eigen::Matrix3d& m) {
   return cv::Matx23d(m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2));
 }
 
+// `region` grown by margin_m, inside the BEV: what the under-vehicle view keeps of a frame.
+cv::Rect GrownRegion(const BevGeometry& bev, const cv::Rect& region, double margin_m) {
+  const int m = static_cast<int>(std::ceil(margin_m / bev.m_per_px));
+  return cv::Rect(region.x - m, region.y - m, region.width + 2 * m, region.height + 2 * m) & cv::Rect(cv::Point(0, 0), bev.size());
+}
+
+std::array<cv::Point, 4> Corners(const cv::Rect& r) {
+  return {r.tl(), r.br(), cv::Point(r.x, r.br().y), cv::Point(r.br().x, r.y)};
+}
+
 }  // namespace
 
 SeenGround::SeenGround(const BevGeometry& bev, const cv::Rect& region, double margin_m,
                        const std::vector<Eigen::Isometry3d>& poses)
-    : bev_(bev), region_(region) {
-  const int m = static_cast<int>(std::ceil(margin_m / bev.m_per_px));
-  crop_ = cv::Rect(region.x - m, region.y - m, region.width + 2 * m, region.height + 2 * m) & cv::Rect(cv::Point(0, 0), bev.size());
+    : bev_(bev), region_(region), crop_(GrownRegion(bev, region, margin_m)) {
   if (poses.empty() || crop_.empty()) return;
   const Eigen::Matrix3d metres_from_px = bev_.VehicleFromPixelMatrix();
   Eigen::Vector2d lo(1e18, 1e18), hi(-1e18, -1e18);
   for (const Eigen::Isometry3d& pose : poses) {
     const Eigen::Matrix3d world_from_px = Planar3(pose) * metres_from_px;
-    for (const cv::Point& c : {crop_.tl(), crop_.br(), cv::Point(crop_.x, crop_.br().y), cv::Point(crop_.br().x, crop_.y)}) {
+    for (const cv::Point& c : Corners(crop_)) {
       const Eigen::Vector2d w = (world_from_px * Eigen::Vector3d(c.x, c.y, 1)).head<2>();
       lo = lo.cwiseMin(w);
       hi = hi.cwiseMax(w);
@@ -162,7 +171,7 @@ void SeenGround::Add(const Eigen::Isometry3d& world_from_vehicle, const cv::Mat&
   const Eigen::Matrix3d grid_from_px = GridFromPixel(world_from_vehicle);
   // The crop's box in the grid.
   cv::Rect box;
-  for (const cv::Point& c : {crop_.tl(), crop_.br(), cv::Point(crop_.x, crop_.br().y), cv::Point(crop_.br().x, crop_.y)}) {
+  for (const cv::Point& c : Corners(crop_)) {
     const Eigen::Vector3d g = grid_from_px * Eigen::Vector3d(c.x, c.y, 1);
     const cv::Rect p(static_cast<int>(std::floor(g.x())), static_cast<int>(std::floor(g.y())), 2, 2);
     box = box.empty() ? p : (box | p);
@@ -229,10 +238,8 @@ UnderbodyFrameMetrics EvaluateUnderbody(const cv::Mat& composite, const cv::Rect
   return m;
 }
 
-ObservedLighting::ObservedLighting(const BevGeometry& bev, const cv::Rect& region, double margin_m) : bev_(bev), region_(region) {
-  const int m = static_cast<int>(std::ceil(margin_m / bev.m_per_px));
-  crop_ = cv::Rect(region.x - m, region.y - m, region.width + 2 * m, region.height + 2 * m) & cv::Rect(cv::Point(0, 0), bev.size());
-}
+ObservedLighting::ObservedLighting(const BevGeometry& bev, const cv::Rect& region, double margin_m)
+    : bev_(bev), region_(region), crop_(GrownRegion(bev, region, margin_m)) {}
 
 void ObservedLighting::Add(double t_s, const Eigen::Isometry3d& world_from_vehicle, const cv::Mat& shadowed,
                            const cv::Mat& unshadowed) {
@@ -250,20 +257,14 @@ cv::Mat ObservedLighting::LitTruth(double t_s, const Eigen::Isometry3d& world_fr
   cv::Mat lit = unshadowed.clone();
   if (frames_.empty()) return lit;
   const Eigen::Matrix3d metres_from_px = bev_.VehicleFromPixelMatrix();
-  auto planar = [](const Eigen::Isometry3d& p) {
-    Eigen::Matrix3d m = Eigen::Matrix3d::Identity();
-    m.block<2, 2>(0, 0) = p.linear().block<2, 2>(0, 0);
-    m.block<2, 1>(0, 2) = p.translation().head<2>();
-    return m;
-  };
-  const Eigen::Matrix3d world_from_px = planar(PlanarPart(world_from_vehicle)) * metres_from_px;
+  const Eigen::Matrix3d world_from_px = Planar3(world_from_vehicle) * metres_from_px;
   std::vector<char> used(frames_.size(), 0);
   std::vector<Eigen::Matrix3d> crop_from_px(frames_.size());
   for (size_t k = 0; k < frames_.size(); ++k) {
     Eigen::Matrix3d shift = Eigen::Matrix3d::Identity();
     shift(0, 2) = -crop_.x;
     shift(1, 2) = -crop_.y;
-    crop_from_px[k] = shift * metres_from_px.inverse() * planar(frames_[k].world_from_vehicle).inverse() * world_from_px;
+    crop_from_px[k] = shift * metres_from_px.inverse() * Planar3(frames_[k].world_from_vehicle).inverse() * world_from_px;
   }
   size_t hint = 0;
   for (int r = 0; r < region_.height; ++r) {
