@@ -11,6 +11,7 @@ add_library(avm_core
   pipeline/camera_health.cc
   pipeline/pipeline.cc
   motion/ego_motion.cc
+  motion/klt.cc
   underbody/underbody.cc
   pad/pad_aligner.cc
   obstacles/near_obstacles.cc

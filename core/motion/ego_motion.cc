@@ -11,6 +11,8 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
+#include "core/motion/klt.h"
+
 namespace avm {
 
 void EgoMotionOptions::Check() const {
@@ -172,11 +174,12 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   // car); the rest of the grey crop stays black.
   cv::Mat grey(bgr.size(), CV_8U, cv::Scalar(0));
   Pyramids pyramid(areas_.size());
-  const cv::Size window(options_.klt_window_px, options_.klt_window_px);
   for (size_t a = 0; a < areas_.size(); ++a) {
     cv::Mat area_grey = grey(areas_[a]);
     cv::cvtColor(bgr(areas_[a]), area_grey, cv::COLOR_BGR2GRAY);
-    cv::buildOpticalFlowPyramid(area_grey, pyramid[a], window, options_.klt_levels, true, cv::BORDER_REFLECT_101,
+    // Padded for TrackKlt's vector path (the window argument only sets the padding).
+    const int pad = KltPyramidPadding(options_.klt_window_px);
+    cv::buildOpticalFlowPyramid(area_grey, pyramid[a], cv::Size(pad, pad), options_.klt_levels, true, cv::BORDER_REFLECT_101,
                                 cv::BORDER_CONSTANT, false);  // not the grey crop's rows: its other pixels are black
   }
   // Tracks by ROI: their positions are crop pixels, LK works in the ROI's area.
@@ -196,9 +199,7 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
       }
       if (mine.empty()) continue;
       std::vector<uint8_t> status;
-      // No error output: the library then skips a pass over each window.
-      cv::calcOpticalFlowPyrLK(from_pyr[a], to_pyr[a], f, t, status, cv::noArray(), window, levels, term,
-                               cv::OPTFLOW_USE_INITIAL_FLOW);
+      TrackKlt(from_pyr[a], to_pyr[a], f, t, status, options_.klt_window_px, levels, term);
       for (size_t k = 0; k < mine.size(); ++k) {
         to[mine[k]] = t[k] + tl;
         // Lost once it leaves its area.

@@ -50,9 +50,11 @@ struct EgoMotionOptions {
   // but features detected together leave the ROI together: at 3 m/s both ROIs
   // emptied in one frame, so we top up at half of max_corners.
   int redetect_at = 50;
-  // Pyramidal KLT (OpenCV's). A 15 px window, not OpenCV's default 21: tracking
-  // costs the window's area, and at 1 cm/px the ground's texture fills it (full
-  // suite: the same motion errors, README ego-motion).
+  // Pyramidal KLT (OpenCV's algorithm; windows up to 15 px run TrackKlt's AVX2
+  // kernel, core/motion/klt.h, which gives the library's tracks at a third of
+  // its cost). A 15 px window, not OpenCV's default 21: tracking costs the
+  // window's area, and at 1 cm/px the ground's texture fills it (full suite:
+  // the same motion errors, README ego-motion).
   int klt_window_px = 15;
   int klt_levels = 3;            // pyramid levels above the image, without a prediction
   int klt_levels_predicted = 1;  // with the last motion's prediction, which leaves a few px to find
