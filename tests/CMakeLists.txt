@@ -24,12 +24,14 @@ set_tests_properties(closedloop_says_no PROPERTIES LABELS closedloop)
 # The scenario suite at CI size: 10 frames, cameras at half resolution; the pad
 # scenarios and default.json whole (the pad must end up under the car), and
 # drive_20m whole (the under-vehicle view after 5 m and 20 m), passing_both_sides
-# whole (the cars are beside the ego car only after 1.5 s).
+# whole (the cars are beside the ego car only after 1.5 s), turn_past_cars whole
+# (the turn, with the parked cars covering the right ROI, starts at frame 17).
 file(GLOB AVM_SUITE ${AVM_SOURCE_DIR}/scenes/suite/*.json)
 foreach(scenario ${AVM_SUITE} ${AVM_SOURCE_DIR}/scenes/default.json)
   get_filename_component(stem ${scenario} NAME_WE)
   set(frames --frames 10)
-  if(stem MATCHES "^pad_" OR stem STREQUAL "default" OR stem STREQUAL "drive_20m" OR stem STREQUAL "passing_both_sides")
+  if(stem MATCHES "^pad_" OR stem STREQUAL "default" OR stem STREQUAL "drive_20m" OR stem STREQUAL "passing_both_sides" OR
+     stem STREQUAL "turn_past_cars")
     set(frames "")
   endif()
   add_test(NAME closedloop_${stem}

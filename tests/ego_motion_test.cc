@@ -1,5 +1,6 @@
 // Ego-motion on synthetic BEV sequences with known planar motion.
 #include <cmath>
+#include <cstdio>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -10,9 +11,10 @@
 namespace avm {
 namespace {
 
-// A textured ground seen by a car moving (dx, dy, dyaw) per frame: frame k is the
-// ground warped into the vehicle frame at pose k.
-std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, int frames) {
+// A textured ground seen by a car moving (dx, dy, dyaw) per frame (in the last
+// frame's vehicle frame): frame k is the ground warped into the vehicle frame
+// at pose k.
+std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, int frames, double dy = 0) {
   const cv::Mat texture = sim::MakeAsphaltTexture(5, 2048, 0.005);  // 10 m tile at 5 mm
   cv::Mat bgr;
   cv::cvtColor(texture, bgr, cv::COLOR_RGBA2BGR);
@@ -33,8 +35,8 @@ std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, in
     cv::Mat frame;
     cv::remap(bgr, frame, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_WRAP);
     out.push_back(frame);
-    x += std::cos(yaw) * dx;
-    y += std::sin(yaw) * dx;
+    x += std::cos(yaw) * dx - std::sin(yaw) * dy;
+    y += std::sin(yaw) * dx + std::cos(yaw) * dy;
     yaw += dyaw;
   }
   return out;
@@ -104,6 +106,41 @@ TEST(EgoMotion, DroppedFramesAreSpannedWithTheirTimes) {
   EXPECT_NEAR(t.motion.dx_m, want_x, 0.003);
   EXPECT_NEAR(t.motion.dy_m, want_y, 0.003);
   EXPECT_NEAR(t.motion.dyaw_rad, 3 * dyaw, 0.0008);
+}
+
+// A car's rear axle moves along an arc tangent to its heading: 10 cm a frame on
+// a 5 m radius, dy = dx tan(dyaw / 2). With one side of the car unseen, the
+// no-slip prior keeps the translation at the car within 1 mm; the similarity
+// alone (the paper's model) is up to 1.9 mm off here.
+TEST(EgoMotion, AnArcKeepsToTheRearAxle) {
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const double radius = 5.0, dyaw = 0.1 / radius;
+  const double dx = radius * std::sin(dyaw), dy = radius * (1 - std::cos(dyaw));
+  const auto frames = Sequence(bev, dx, dyaw, 7, dy);
+  cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  unknown(cv::Rect(0, 0, bev.width_px() / 2 - 60, bev.height_px())).setTo(255);  // left of the body
+  double worst[2] = {0, 0};  // translation error [m] with the prior, without
+  for (int with_prior = 1; with_prior >= 0; --with_prior) {
+    EgoMotionOptions options;
+    options.slip_sigma_mm = with_prior ? 1.0 : 0.0;
+    EgoMotionEstimator estimator(bev, options);
+    estimator.Process(frames[0], unknown);
+    for (size_t k = 1; k < frames.size(); ++k) {
+      const EgoMotionResult r = estimator.Process(frames[k], unknown);
+      SCOPED_TRACE(testing::Message() << (with_prior ? "with" : "without") << " the prior, frame " << k);
+      ASSERT_NE(r.status, StageStatus::kUnavailable) << r.reason;
+      worst[1 - with_prior] = std::max(worst[1 - with_prior], std::hypot(r.motion.dx_m - dx, r.motion.dy_m - dy));
+      EXPECT_NEAR(r.motion.dyaw_rad, dyaw, 0.0003);
+      // The transform the under-vehicle view uses is the motion's, rigid.
+      const cv::Matx23d& a = r.previous_from_current;
+      EXPECT_NEAR(std::hypot(a(0, 0), a(1, 0)), 1.0, 1e-9);
+      EXPECT_NEAR(a(0, 0) * a(1, 1) - a(0, 1) * a(1, 0), 1.0, 1e-9);
+    }
+  }
+  std::printf("worst translation error on the arc: %.2f mm with the no-slip prior, %.2f mm without\n", 1000 * worst[0],
+              1000 * worst[1]);
+  EXPECT_LT(worst[0], 0.001);
+  EXPECT_LT(worst[1], 0.003);
 }
 
 TEST(EgoMotion, FeaturelessGroundHasNoAnswer) {

@@ -36,6 +36,7 @@ void EgoMotionOptions::Check() const {
   if (min_inliers < 3) throw std::invalid_argument("motion min_inliers must be >= 3");
   if (!(track_residual_px >= 0)) throw std::invalid_argument("motion track_residual_px must be >= 0");
   if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
+  if (!(slip_sigma_mm >= 0)) throw std::invalid_argument("motion slip_sigma_mm must be >= 0");
 }
 
 namespace {
@@ -134,6 +135,64 @@ Motion2 EgoMotionEstimator::MotionFromPixels(const cv::Matx23d& a) const {
   m.dx_m = o_prev.x();
   m.dy_m = o_prev.y();
   m.dyaw_rad = std::atan2(f_prev.y() - o_prev.y(), f_prev.x() - o_prev.x());
+  return m;
+}
+
+cv::Matx23d EgoMotionEstimator::PixelsFromMotion(const Motion2& m) const {
+  // BEV px -> vehicle (current) -> previous vehicle frame -> BEV px, affine:
+  // three points fix it.
+  const double c = std::cos(m.dyaw_rad), s = std::sin(m.dyaw_rad);
+  const Eigen::Vector2d from[3] = {{0, 0}, {100, 0}, {0, 100}};
+  Eigen::Matrix3d src, dst;
+  for (int i = 0; i < 3; ++i) {
+    const Eigen::Vector2d v = bev_.VehicleFromPixel(from[i]);
+    const Eigen::Vector2d q = bev_.PixelFromVehicle({c * v.x() - s * v.y() + m.dx_m, s * v.x() + c * v.y() + m.dy_m});
+    src.col(i) << from[i], 1;
+    dst.col(i) << q, 1;
+  }
+  const Eigen::Matrix3d a = dst * src.inverse();
+  return cv::Matx23d(a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2));
+}
+
+Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
+                                              const std::vector<uint8_t>& inlier, const Motion2& start,
+                                              double sigma_px) const {
+  // In vehicle metres: prev = R(yaw) cur + (dx, dy); the prior's residual
+  // dy - dx tan(yaw / 2). Gauss-Newton on (yaw, dx, dy) from the RANSAC answer.
+  std::vector<Eigen::Vector2d> c, p;
+  for (size_t k = 0; k < inlier.size(); ++k) {
+    if (!inlier[k]) continue;
+    c.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(cur[k].x, cur[k].y)));
+    p.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(prev[k].x, prev[k].y)));
+  }
+  const double w_point = 1.0 / std::pow(sigma_px * bev_.m_per_px, 2);
+  const double w_prior = 1.0 / std::pow(options_.slip_sigma_mm * 1e-3, 2);
+  Eigen::Vector3d x(start.dyaw_rad, start.dx_m, start.dy_m);
+  for (int iteration = 0; iteration < 5; ++iteration) {
+    const double cs = std::cos(x[0]), sn = std::sin(x[0]);
+    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d g = Eigen::Vector3d::Zero();
+    for (size_t i = 0; i < c.size(); ++i) {
+      const Eigen::Vector2d e(cs * c[i].x() - sn * c[i].y() + x[1] - p[i].x(), sn * c[i].x() + cs * c[i].y() + x[2] - p[i].y());
+      Eigen::Matrix<double, 2, 3> j;
+      j << -sn * c[i].x() - cs * c[i].y(), 1, 0, cs * c[i].x() - sn * c[i].y(), 0, 1;
+      h += w_point * j.transpose() * j;
+      g += w_point * j.transpose() * e;
+    }
+    const double half = 0.5 * x[0], t = std::tan(half);
+    const double prior = x[2] - x[1] * t;
+    const Eigen::Vector3d jp(-x[1] * 0.5 / (std::cos(half) * std::cos(half)), -t, 1);
+    h += w_prior * jp * jp.transpose();
+    g += w_prior * jp * prior;
+    const Eigen::Vector3d step = h.ldlt().solve(-g);
+    if (!step.allFinite()) break;
+    x += step;
+    if (step.norm() < 1e-12) break;
+  }
+  Motion2 m;
+  m.dyaw_rad = x[0];
+  m.dx_m = x[1];
+  m.dy_m = x[2];
   return m;
 }
 
@@ -363,6 +422,22 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     r.previous_from_current = cv::Matx23d(std::cos(angle), -std::sin(angle), a.at<double>(0, 2), std::sin(angle),
                                           std::cos(angle), a.at<double>(1, 2));
     r.motion = MotionFromPixels(r.previous_from_current);
+    if (options_.slip_sigma_mm > 0) {
+      // The inliers' scatter under the RANSAC model sets their weight against the prior.
+      const cv::Matx23d& s0 = r.previous_from_current;
+      double sum = 0;
+      int n = 0;
+      for (size_t k = 0; k < inlier.size(); ++k) {
+        if (!inlier[k]) continue;
+        const double ex = s0(0, 0) * cur[k].x + s0(0, 1) * cur[k].y + s0(0, 2) - prev[k].x;
+        const double ey = s0(1, 0) * cur[k].x + s0(1, 1) * cur[k].y + s0(1, 2) - prev[k].y;
+        sum += ex * ex + ey * ey;
+        ++n;
+      }
+      const double sigma_px = std::max(0.05, std::sqrt(sum / std::max(1, 2 * n)));
+      r.motion = RefineWithoutSlip(cur, prev, inlier, r.motion, sigma_px);
+      r.previous_from_current = PixelsFromMotion(r.motion);
+    }
     // Each track's residual under the accepted motion, for the next frames.
     const cv::Matx23d& m = r.previous_from_current;
     for (Track& t : tracks_) {

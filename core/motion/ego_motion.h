@@ -77,6 +77,17 @@ struct EgoMotionOptions {
   // a fraction of a pixel every frame, systematically, which one frame's 1 px
   // gate lets through; ground tracks scatter around zero. 0: off.
   double track_residual_px = 0.5;
+  // Past the paper: a car's rear axle does not slide sideways. Its centre (the
+  // vehicle origin) moves along an arc tangent to the heading, so between two
+  // frames dy = dx tan(dyaw / 2). The motion is refitted on the RANSAC
+  // inliers (rigid, by least squares) with that as a prior of this standard
+  // deviation [mm]: where the inliers pin the motion it changes nothing; where
+  // they bunch on one side (parked cars cover the other) the yaw and the
+  // translation at the car trade against each other, and the prior holds the
+  // pair. The scripted drives and a car at parking speed keep it to well under
+  // a millimetre a frame, except where the curvature changes within the
+  // frame. 0: off (the similarity's rotation and translation, as the paper).
+  double slip_sigma_mm = 1.0;
   int ransac_iterations = 10;     // paper: 10
   double ransac_threshold_px = 1.0;
   double max_scale_error = 0.02;  // |s - 1| above this: no answer
@@ -132,6 +143,11 @@ class EgoMotionEstimator {
   };
   void Detect(const cv::Mat& grey, const cv::Mat& unknown);
   Motion2 MotionFromPixels(const cv::Matx23d& previous_from_current) const;
+  cv::Matx23d PixelsFromMotion(const Motion2& motion) const;  // the inverse
+  // The rigid motion of the inlier pairs (BEV px) by weighted least squares
+  // with the no-slip prior, starting from `start`.
+  Motion2 RefineWithoutSlip(const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
+                            const std::vector<uint8_t>& inlier, const Motion2& start, double sigma_px) const;
 
   BevGeometry bev_;
   EgoMotionOptions options_;
