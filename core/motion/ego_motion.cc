@@ -198,6 +198,22 @@ Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cu
 
 namespace {
 
+// The inliers' residual scatter per axis under the motion `m` (BEV px), at
+// least 0.05 px.
+double InlierSigmaPx(const cv::Matx23d& m, const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
+                     const std::vector<uint8_t>& inlier) {
+  double sum = 0;
+  int n = 0;
+  for (size_t k = 0; k < inlier.size(); ++k) {
+    if (!inlier[k]) continue;
+    const double ex = m(0, 0) * cur[k].x + m(0, 1) * cur[k].y + m(0, 2) - prev[k].x;
+    const double ey = m(1, 0) * cur[k].x + m(1, 1) * cur[k].y + m(1, 2) - prev[k].y;
+    sum += ex * ex + ey * ey;
+    ++n;
+  }
+  return std::max(0.05, std::sqrt(sum / std::max(1, 2 * n)));
+}
+
 // The rigid motion `a` (BEV px) carried on for `r` times its interval: the same
 // rotation centre, r times the angle (r times the translation without rotation).
 cv::Matx23d ScaleMotion(const cv::Matx23d& a, double r) {
@@ -424,17 +440,7 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     r.motion = MotionFromPixels(r.previous_from_current);
     if (options_.slip_sigma_mm > 0) {
       // The inliers' scatter under the RANSAC model sets their weight against the prior.
-      const cv::Matx23d& s0 = r.previous_from_current;
-      double sum = 0;
-      int n = 0;
-      for (size_t k = 0; k < inlier.size(); ++k) {
-        if (!inlier[k]) continue;
-        const double ex = s0(0, 0) * cur[k].x + s0(0, 1) * cur[k].y + s0(0, 2) - prev[k].x;
-        const double ey = s0(1, 0) * cur[k].x + s0(1, 1) * cur[k].y + s0(1, 2) - prev[k].y;
-        sum += ex * ex + ey * ey;
-        ++n;
-      }
-      const double sigma_px = std::max(0.05, std::sqrt(sum / std::max(1, 2 * n)));
+      const double sigma_px = InlierSigmaPx(r.previous_from_current, cur, prev, inlier);
       r.motion = RefineWithoutSlip(cur, prev, inlier, r.motion, sigma_px);
       r.previous_from_current = PixelsFromMotion(r.motion);
     }
@@ -468,15 +474,11 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
         ++n;
       }
       const cv::Point2d c(sx / n, sy / n);
-      double spread = 0, residual = 0;
+      double spread = 0;
       for (size_t k = 0; k < inlier.size(); ++k) {
-        if (!inlier[k]) continue;
-        spread += (cur[k].x - c.x) * (cur[k].x - c.x) + (cur[k].y - c.y) * (cur[k].y - c.y);
-        const double ex = m(0, 0) * cur[k].x + m(0, 1) * cur[k].y + m(0, 2) - prev[k].x;
-        const double ey = m(1, 0) * cur[k].x + m(1, 1) * cur[k].y + m(1, 2) - prev[k].y;
-        residual += ex * ex + ey * ey;
+        if (inlier[k]) spread += (cur[k].x - c.x) * (cur[k].x - c.x) + (cur[k].y - c.y) * (cur[k].y - c.y);
       }
-      const double sigma = std::max(0.05, std::sqrt(residual / (2 * n)));  // per axis [px]
+      const double sigma = InlierSigmaPx(m, cur, prev, inlier);  // per axis [px]
       const double d2 = (origin.x() - c.x) * (origin.x() - c.x) + (origin.y() - c.y) * (origin.y() - c.y);
       const double s2 = std::max(spread / n, 1.0);
       r.predicted_error_mm = 1000 * bev_.m_per_px * sigma * std::sqrt((1 + d2 / s2) / n);
