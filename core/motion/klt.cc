@@ -52,43 +52,37 @@ bool HaveAvx2() {
   return have;
 }
 
+// Bilinear values of 16-bit lanes: each lane of `t` with the same lane of
+// `t1` (its right neighbour) by the weight pair w0, plus the bottom row's by
+// w1, descaled by `shift` with rounding. The lanes come out in order: the
+// unpacks take lanes 0-3 | 8-11 and 4-7 | 12-15 of each half, the pack puts
+// them back.
+__attribute__((target("avx2"))) inline __m256i Bilinear16(__m256i t, __m256i t1, __m256i b, __m256i b1, __m256i w0,
+                                                          __m256i w1, __m256i round, int shift) {
+  __m256i lo = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpacklo_epi16(t, t1), w0),
+                                _mm256_madd_epi16(_mm256_unpacklo_epi16(b, b1), w1));
+  __m256i hi = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpackhi_epi16(t, t1), w0),
+                                _mm256_madd_epi16(_mm256_unpackhi_epi16(b, b1), w1));
+  lo = _mm256_srai_epi32(_mm256_add_epi32(lo, round), shift);
+  hi = _mm256_srai_epi32(_mm256_add_epi32(hi, round), shift);
+  return _mm256_packs_epi32(lo, hi);
+}
+
 // Per pixel p of the 16 starting at `row0` (and the same in `row1`, the row
-// below): the bilinear value of bytes p, p + 1 with weight pairs w0 (top) and
-// w1 (bottom), descaled by `shift` with rounding; the 16th value is junk (its
-// right neighbour is not loaded).
+// below): the bilinear value of bytes p, p + 1, descaled by `shift`; the 16th
+// value is junk (its right neighbour is not loaded).
 __attribute__((target("avx2"))) inline __m256i BilinearBytes(const uint8_t* row0, const uint8_t* row1, __m256i w0,
                                                              __m256i w1, __m256i round, int shift) {
   const __m128i t = _mm_loadu_si128(reinterpret_cast<const __m128i*>(row0));
   const __m128i b = _mm_loadu_si128(reinterpret_cast<const __m128i*>(row1));
-  const __m256i t0 = _mm256_cvtepu8_epi16(t), t1 = _mm256_cvtepu8_epi16(_mm_srli_si128(t, 1));
-  const __m256i b0 = _mm256_cvtepu8_epi16(b), b1 = _mm256_cvtepu8_epi16(_mm_srli_si128(b, 1));
-  // Pixels 0-3 | 8-11 and 4-7 | 12-15; packing puts them back in order.
-  __m256i lo = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpacklo_epi16(t0, t1), w0),
-                                _mm256_madd_epi16(_mm256_unpacklo_epi16(b0, b1), w1));
-  __m256i hi = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpackhi_epi16(t0, t1), w0),
-                                _mm256_madd_epi16(_mm256_unpackhi_epi16(b0, b1), w1));
-  lo = _mm256_srai_epi32(_mm256_add_epi32(lo, round), shift);
-  hi = _mm256_srai_epi32(_mm256_add_epi32(hi, round), shift);
-  return _mm256_packs_epi32(lo, hi);
+  return Bilinear16(_mm256_cvtepu8_epi16(t), _mm256_cvtepu8_epi16(_mm_srli_si128(t, 1)), _mm256_cvtepu8_epi16(b),
+                    _mm256_cvtepu8_epi16(_mm_srli_si128(b, 1)), w0, w1, round, shift);
 }
 
 // The 8 (dx, dy) pairs after those in `v` (pixels 0-7): pixels 1-8, the 9th
 // from `next` (pixels 8-15; zero when `next` is zero).
 __attribute__((target("avx2"))) inline __m256i NextPixel(__m256i v, __m256i next) {
   return _mm256_alignr_epi8(_mm256_permute2x128_si256(v, next, 0x21), v, 4);
-}
-
-// Bilinear (dx, dy) of 8 pixels from their pairs in the top row (`t`, with
-// `t1` the pairs one pixel on) and the bottom row; the library's descaling.
-__attribute__((target("avx2"))) inline __m256i BilinearDeriv(__m256i t, __m256i t1, __m256i b, __m256i b1, __m256i w0,
-                                                             __m256i w1, __m256i round) {
-  __m256i lo = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpacklo_epi16(t, t1), w0),
-                                _mm256_madd_epi16(_mm256_unpacklo_epi16(b, b1), w1));
-  __m256i hi = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpackhi_epi16(t, t1), w0),
-                                _mm256_madd_epi16(_mm256_unpackhi_epi16(b, b1), w1));
-  lo = _mm256_srai_epi32(_mm256_add_epi32(lo, round), kWeightBits);
-  hi = _mm256_srai_epi32(_mm256_add_epi32(hi, round), kWeightBits);
-  return _mm256_packs_epi32(lo, hi);  // (dx, dy) of pixels 0-7 in order
 }
 
 __attribute__((target("avx2"))) inline int64_t Sum(__m256i v) {
@@ -139,8 +133,9 @@ __attribute__((target("avx2"))) bool TrackLevel(const cv::Mat& I, const cv::Mat&
     const __m256i b_lo = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(e));
     const __m256i b_hi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(e + kLanes));
     const __m256i zero = _mm256_setzero_si256();
-    __m256i p0 = BilinearDeriv(t_lo, NextPixel(t_lo, t_hi), b_lo, NextPixel(b_lo, b_hi), w0, w1, round_deriv);
-    __m256i p1 = BilinearDeriv(t_hi, NextPixel(t_hi, zero), b_hi, NextPixel(b_hi, zero), w0, w1, round_deriv);
+    // (dx, dy) of pixels 0-7 and 8-15, in order.
+    __m256i p0 = Bilinear16(t_lo, NextPixel(t_lo, t_hi), b_lo, NextPixel(b_lo, b_hi), w0, w1, round_deriv, kWeightBits);
+    __m256i p1 = Bilinear16(t_hi, NextPixel(t_hi, zero), b_hi, NextPixel(b_hi, zero), w0, w1, round_deriv, kWeightBits);
     p0 = _mm256_and_si256(p0, mask_lo);
     p1 = _mm256_and_si256(p1, mask_hi);
     // Exact sums of dx^2, dx dy, dy^2 (the library sums them in floats).
