@@ -143,6 +143,31 @@ TEST(EgoMotion, AnArcKeepsToTheRearAxle) {
   EXPECT_LT(worst[1], 0.003);
 }
 
+// A rig whose origin is not on the rear axle (here 1.3 m ahead of it): the
+// prior is put where the axle is, and the same arc is tracked as well. At the
+// origin the car slides sideways by 26 mm a frame; the prior at the origin
+// would pull against that.
+TEST(EgoMotion, ThePriorHoldsAtTheRearAxle) {
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const double radius = 5.0, dyaw = 0.1 / radius, axle = -1.3;
+  // The axle moves along the arc; the origin's motion follows from it.
+  const double ax = radius * std::sin(dyaw), ay = radius * (1 - std::cos(dyaw));
+  const double dx = ax + axle - axle * std::cos(dyaw), dy = ay - axle * std::sin(dyaw);
+  const auto frames = Sequence(bev, dx, dyaw, 6, dy);
+  cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  unknown(cv::Rect(0, 0, bev.width_px() / 2 - 60, bev.height_px())).setTo(255);  // left of the body
+  EgoMotionOptions options;
+  options.slip_axle_x_m = axle;
+  EgoMotionEstimator estimator(bev, options);
+  estimator.Process(frames[0], unknown);
+  for (size_t k = 1; k < frames.size(); ++k) {
+    const EgoMotionResult r = estimator.Process(frames[k], unknown);
+    ASSERT_NE(r.status, StageStatus::kUnavailable) << r.reason;
+    EXPECT_LT(std::hypot(r.motion.dx_m - dx, r.motion.dy_m - dy), 0.001) << "frame " << k;
+    EXPECT_NEAR(r.motion.dyaw_rad, dyaw, 0.0003) << "frame " << k;
+  }
+}
+
 TEST(EgoMotion, FeaturelessGroundHasNoAnswer) {
   const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
   const cv::Mat flat(bev.size(), CV_8UC3, cv::Scalar(120, 120, 118));

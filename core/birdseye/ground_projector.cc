@@ -209,6 +209,7 @@ BevRig MakeBevRig(const Rig& rig) {
   out.body_y_max_m = rig.vehicle.width_m / 2;
   out.default_bev = DefaultBev(rig);
   out.receiver_coil_m = rig.vehicle.receiver_coil_in_vehicle.head<2>();
+  out.rear_axle_x_m = 0.0;  // the vehicle frame's origin
   return out;
 }
 

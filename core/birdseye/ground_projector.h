@@ -71,6 +71,9 @@ struct BevRig {
   BevGeometry default_bev;
   // The receiver coil's ground position [m], vehicle frame, when the rig names one.
   std::optional<Eigen::Vector2d> receiver_coil_m;
+  // Where the rear-axle centre is on the vehicle x axis [m], when the rig
+  // says (our rigs: 0, the origin; the surround-view project's files do not).
+  std::optional<double> rear_axle_x_m;
 
   bool InBody(const Eigen::Vector2d& ground_in_vehicle) const;
   // Distance from the footprint rectangle [m], 0 inside it.

@@ -37,6 +37,7 @@ void EgoMotionOptions::Check() const {
   if (!(track_residual_px >= 0)) throw std::invalid_argument("motion track_residual_px must be >= 0");
   if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
   if (!(slip_sigma_mm >= 0)) throw std::invalid_argument("motion slip_sigma_mm must be >= 0");
+  if (!std::isfinite(slip_axle_x_m)) throw std::invalid_argument("motion slip_axle_x_m must be finite");
 }
 
 namespace {
@@ -157,8 +158,10 @@ cv::Matx23d EgoMotionEstimator::PixelsFromMotion(const Motion2& m) const {
 Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
                                               const std::vector<uint8_t>& inlier, const Motion2& start,
                                               double sigma_px) const {
-  // In vehicle metres: prev = R(yaw) cur + (dx, dy); the prior's residual
-  // dy - dx tan(yaw / 2). Gauss-Newton on (yaw, dx, dy) from the RANSAC answer.
+  // In vehicle metres: prev = R(yaw) cur + (dx, dy). The rear axle (a, 0)
+  // moves by (a cos(yaw) - a + dx, a sin(yaw) + dy), and the prior's residual
+  // is its sideways part: that move's y minus its x times tan(yaw / 2).
+  // Gauss-Newton on (yaw, dx, dy) from the RANSAC answer.
   std::vector<Eigen::Vector2d> c, p;
   for (size_t k = 0; k < inlier.size(); ++k) {
     if (!inlier[k]) continue;
@@ -179,9 +182,10 @@ Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cu
       h += w_point * j.transpose() * j;
       g += w_point * j.transpose() * e;
     }
-    const double half = 0.5 * x[0], t = std::tan(half);
-    const double prior = x[2] - x[1] * t;
-    const Eigen::Vector3d jp(-x[1] * 0.5 / (std::cos(half) * std::cos(half)), -t, 1);
+    const double half = 0.5 * x[0], t = std::tan(half), a = options_.slip_axle_x_m;
+    const double move_x = a * cs - a + x[1], move_y = a * sn + x[2];
+    const double prior = move_y - move_x * t;
+    const Eigen::Vector3d jp(a * cs + a * sn * t - move_x * 0.5 / (std::cos(half) * std::cos(half)), -t, 1);
     h += w_prior * jp * jp.transpose();
     g += w_prior * jp * prior;
     const Eigen::Vector3d step = h.ldlt().solve(-g);

@@ -87,7 +87,11 @@ struct EgoMotionOptions {
   // pair. The scripted drives and a car at parking speed keep it to well under
   // a millimetre a frame, except where the curvature changes within the
   // frame. 0: off (the similarity's rotation and translation, as the paper).
+  // The prior holds at the rear-axle centre, slip_axle_x_m along the vehicle x
+  // axis (0: the origin, as in our rigs); the pipeline turns the prior off for
+  // a rig that does not say where its rear axle is.
   double slip_sigma_mm = 1.0;
+  double slip_axle_x_m = 0.0;
   int ransac_iterations = 10;     // paper: 10
   double ransac_threshold_px = 1.0;
   double max_scale_error = 0.02;  // |s - 1| above this: no answer

@@ -51,12 +51,23 @@ Eigen::Vector2d BodyCentre(const BevRig& rig) {
   return {0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.5 * (rig.body_y_min_m + rig.body_y_max_m)};
 }
 
+// The motion's no-slip prior holds at the rig's rear axle; a rig that does not
+// say where that is (the surround-view project's files) goes without it.
+EgoMotionOptions MotionOptionsFor(const BevRig& rig, EgoMotionOptions options) {
+  if (rig.rear_axle_x_m) {
+    options.slip_axle_x_m = *rig.rear_axle_x_m;
+  } else {
+    options.slip_sigma_mm = 0;
+  }
+  return options;
+}
+
 }  // namespace
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
     : options_(options),
       stitcher_(rig, bev, options.stitch),
-      motion_(bev, options.motion),
+      motion_(bev, MotionOptionsFor(rig, options.motion)),
       underbody_(bev, stitcher_.body_mask(), options.underbody),
       flat_finder_(bev, Eigen::Vector2d::Zero(), BodyCentre(rig), options.pad),
       obstacles_(rig, bev, options.obstacles),
