@@ -36,6 +36,7 @@ struct RunArgs {
   double resolution_scale = 0;  // > 0: overrides the scenario's render.resolution_scale
   std::string motion_filter = "motion-field";
   bool motion_end_rois = false;
+  bool motion_no_slip_prior = false;
   bool save_bev = false;
   std::string underbody_state;  // restore before the first frame (if the file exists), save after the last
 };
@@ -189,6 +190,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   if (args.motion_filter == "histogram") pipeline_options.motion.filter = ObstacleFilter::kHistogram;
   else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
   if (args.motion_end_rois) pipeline_options.motion.end_max_corners = 50;
+  if (args.motion_no_slip_prior) pipeline_options.motion.slip_sigma_mm = 0;
   Pipeline pipeline(bev_rig, bev, pipeline_options);
   // In kMotionField mode, what the filter removes is what RANSAC rejects.
   const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
@@ -558,6 +560,8 @@ void RegisterRunCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("--motion-end-rois", args->motion_end_rois,
                "Ego-motion: also track boxes ahead of and behind the car while a side box is covered");
+  cmd->add_flag("--motion-no-slip-prior", args->motion_no_slip_prior,
+               "Ego-motion: without the prior that the rear axle does not slide sideways (the paper's similarity alone)");
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
   cmd->add_option("--underbody-state", args->underbody_state,
                   "Under-vehicle view across runs (an ignition cycle): restore it from this file before the first frame "
