@@ -140,18 +140,12 @@ Motion2 EgoMotionEstimator::MotionFromPixels(const cv::Matx23d& a) const {
 }
 
 cv::Matx23d EgoMotionEstimator::PixelsFromMotion(const Motion2& m) const {
-  // BEV px -> vehicle (current) -> previous vehicle frame -> BEV px, affine:
-  // three points fix it.
+  // BEV px -> vehicle (current) -> previous vehicle frame -> BEV px.
   const double c = std::cos(m.dyaw_rad), s = std::sin(m.dyaw_rad);
-  const Eigen::Vector2d from[3] = {{0, 0}, {100, 0}, {0, 100}};
-  Eigen::Matrix3d src, dst;
-  for (int i = 0; i < 3; ++i) {
-    const Eigen::Vector2d v = bev_.VehicleFromPixel(from[i]);
-    const Eigen::Vector2d q = bev_.PixelFromVehicle({c * v.x() - s * v.y() + m.dx_m, s * v.x() + c * v.y() + m.dy_m});
-    src.col(i) << from[i], 1;
-    dst.col(i) << q, 1;
-  }
-  const Eigen::Matrix3d a = dst * src.inverse();
+  Eigen::Matrix3d previous_from_current;
+  previous_from_current << c, -s, m.dx_m, s, c, m.dy_m, 0, 0, 1;
+  const Eigen::Matrix3d metres_from_px = bev_.VehicleFromPixelMatrix();
+  const Eigen::Matrix3d a = metres_from_px.inverse() * previous_from_current * metres_from_px;
   return cv::Matx23d(a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2));
 }
 

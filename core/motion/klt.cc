@@ -6,6 +6,8 @@
 
 #include <opencv2/video/tracking.hpp>
 
+#include "core/birdseye/bilinear_taps.h"
+
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
 #define AVM_HAVE_X86 1
@@ -47,11 +49,6 @@ bool HasPadding(const cv::Mat& level, int pad) {
 }
 
 #ifdef AVM_HAVE_X86
-bool HaveAvx2() {
-  static const bool have = __builtin_cpu_supports("avx2");
-  return have;
-}
-
 // Bilinear values of 16-bit lanes: each lane of `t` with the same lane of
 // `t1` (its right neighbour) by the weight pair w0, plus the bottom row's by
 // w1, descaled by `shift` with rounding. The lanes come out in order: the
@@ -113,10 +110,9 @@ __attribute__((target("avx2"))) bool TrackLevel(const cv::Mat& I, const cv::Mat&
   const __m256i round_deriv = _mm256_set1_epi32(1 << (kWeightBits - 1));
   // Pixels of the window: lanes 0..w-1 (as (dx, dy) pairs: 16-bit lanes
   // 0..2w-1 over the two halves).
-  alignas(32) int16_t lane_mask[2 * kLanes];
-  for (int k = 0; k < 2 * kLanes; ++k) lane_mask[k] = k < 2 * w ? -1 : 0;
-  const __m256i mask_lo = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_mask));
-  const __m256i mask_hi = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_mask + kLanes));
+  const __m256i lane = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m256i mask_lo = _mm256_cmpgt_epi16(_mm256_set1_epi16(static_cast<int16_t>(2 * w)), lane);
+  const __m256i mask_hi = _mm256_cmpgt_epi16(_mm256_set1_epi16(static_cast<int16_t>(2 * w - kLanes)), lane);
   const __m256i even = _mm256_set1_epi32(0xffff);  // the dx of each pair
   const __m256i split = _mm256_setr_epi8(0, 1, 4, 5, 8, 9, 12, 13, 2, 3, 6, 7, 10, 11, 14, 15, 0, 1, 4, 5, 8, 9, 12, 13, 2,
                                          3, 6, 7, 10, 11, 14, 15);
@@ -195,7 +191,7 @@ int KltPyramidPadding(int window_px) { return std::max(window_px, kLanes); }
 
 bool KltUsesVectorPath(int window_px) {
 #ifdef AVM_HAVE_X86
-  return window_px >= 3 && window_px <= kMaxVectorWindow && HaveAvx2();
+  return window_px >= 3 && window_px <= kMaxVectorWindow && BilinearTaps::UsesVectorPath();
 #else
   (void)window_px;
   return false;

@@ -34,7 +34,8 @@ void TrackKlt(const std::vector<cv::Mat>& from_pyramid, const std::vector<cv::Ma
               int window_px, int levels, const cv::TermCriteria& term);
 
 // Whether TrackKlt runs its own kernel for this window on this CPU (else the
-// library's).
+// library's). It follows BilinearTaps::UsesVectorPath (AVX2, and ForceScalar
+// off), as the project's other vector loops do.
 bool KltUsesVectorPath(int window_px);
 
 }  // namespace avm
