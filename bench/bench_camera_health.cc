@@ -4,11 +4,9 @@
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
 
+#include "bench/rendered_frames.h"
 #include "core/birdseye/stitcher.h"
 #include "core/pipeline/camera_health.h"
-#include "sim/render/camera_effects.h"
-#include "sim/render/renderer.h"
-#include "sim/scene/world.h"
 
 namespace {
 
@@ -22,17 +20,10 @@ struct Clip {
 const Clip& Frames() {
   static const Clip clip = [] {
     Clip c;
-    const sim::Scenario s = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/suite/parked_both_sides.json");
-    const sim::World world = sim::BuildWorld(s);
-    auto context = sim::CreateOsMesaContext();
-    sim::Renderer renderer(*context, world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
-    const sim::CameraEffects effects(s.rig, s.camera_effects, s.seed);
+    const sim::Scenario s = bench::LoadScene("suite/parked_both_sides.json");
     const BevStitcher stitcher(MakeBevRig(s.rig), DefaultBev(s.rig));
     for (CameraId id : kAllCameras) c.used[Index(id)] = stitcher.ImageCellsUsed(id, LensMonitor::Options{}.grid);
-    for (int i = 0; i < 16; ++i) {
-      const auto cams = sim::RenderSensorFrame(renderer, effects, s, i);
-      c.images.push_back({cams[0].bgr, cams[1].bgr, cams[2].bgr, cams[3].bgr});
-    }
+    bench::RenderFrames(s, 16, 1, true, [&](int, const std::array<cv::Mat, 4>& images) { c.images.push_back(images); });
     return c;
   }();
   return clip;

@@ -3,10 +3,9 @@
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
 
+#include "bench/rendered_frames.h"
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
-#include "sim/render/renderer.h"
-#include "sim/scene/world.h"
 #include "sim/truth/frame_truth.h"
 
 namespace {
@@ -21,17 +20,10 @@ struct Frames {
 const Frames& Drive() {
   static const Frames frames = [] {
     Frames f;
-    const sim::Scenario s = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/suite/drive_20m.json");
-    const sim::World world = sim::BuildWorld(s);
-    auto context = sim::CreateOsMesaContext();
-    sim::Renderer renderer(*context, world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
+    const sim::Scenario s = bench::LoadScene("suite/drive_20m.json");
     f.geometry = DefaultBev(s.rig);
     const BevStitcher stitcher(MakeBevRig(s.rig), f.geometry);
-    for (int i = 0; i < 24; ++i) {
-      const double t = s.FrameTime(i);
-      const auto cams = renderer.RenderRig(s.WorldFromVehicleAt(t), t);
-      f.bev.push_back(stitcher.Stitch({cams[0].bgr, cams[1].bgr, cams[2].bgr, cams[3].bgr}));
-    }
+    bench::RenderFrames(s, 24, 1, false, [&](int, const std::array<cv::Mat, 4>& images) { f.bev.push_back(stitcher.Stitch(images)); });
     return f;
   }();
   return frames;

@@ -4,11 +4,9 @@
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
 
+#include "bench/rendered_frames.h"
 #include "core/birdseye/stitcher.h"
 #include "core/obstacles/near_obstacles.h"
-#include "sim/render/camera_effects.h"
-#include "sim/render/renderer.h"
-#include "sim/scene/world.h"
 
 namespace {
 
@@ -24,19 +22,15 @@ struct Clip {
 const Clip& Frames() {
   static const Clip clip = [] {
     Clip c;
-    const sim::Scenario s = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/nod_cones.json");
-    const sim::World world = sim::BuildWorld(s);
-    auto context = sim::CreateOsMesaContext();
-    sim::Renderer renderer(*context, world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
-    const sim::CameraEffects effects(s.rig, s.camera_effects, s.seed);
+    const sim::Scenario s = bench::LoadScene("nod/nod_cones.json");
     c.rig = MakeBevRig(s.rig);
     c.geometry = DefaultBev(s.rig);
     const BevStitcher stitcher(c.rig, c.geometry);
-    for (int i = 0; i < s.FrameCount(); i += 4) {  // every 4th frame: the cones at different corners
-      const auto cams = sim::RenderSensorFrame(renderer, effects, s, i);
-      c.images.push_back({cams[0].bgr, cams[1].bgr, cams[2].bgr, cams[3].bgr});
-      c.gains.push_back(stitcher.Stitch(c.images.back()).gains);
-    }
+    // Every 4th frame: the cones at different corners.
+    bench::RenderFrames(s, s.FrameCount(), 4, true, [&](int, const std::array<cv::Mat, 4>& images) {
+      c.images.push_back(images);
+      c.gains.push_back(stitcher.Stitch(images).gains);
+    });
     return c;
   }();
   return clip;

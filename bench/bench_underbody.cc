@@ -4,13 +4,11 @@
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
 
+#include "bench/rendered_frames.h"
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
 #include "core/pad/pad_aligner.h"
 #include "core/underbody/underbody.h"
-#include "sim/render/camera_effects.h"
-#include "sim/render/renderer.h"
-#include "sim/scene/world.h"
 
 namespace {
 
@@ -28,11 +26,7 @@ struct Drive {
 const Drive& Frames() {
   static const Drive drive = [] {
     Drive d;
-    const sim::Scenario s = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/default.json");
-    const sim::World world = sim::BuildWorld(s);
-    auto context = sim::CreateOsMesaContext();
-    sim::Renderer renderer(*context, world, s.rig, s.lighting, sim::RendererOptions::From(s.render));
-    const sim::CameraEffects effects(s.rig, s.camera_effects, s.seed);
+    const sim::Scenario s = bench::LoadScene("default.json");
     d.geometry = DefaultBev(s.rig);
     const BevRig rig = MakeBevRig(s.rig);
     const BevStitcher stitcher(rig, d.geometry);
@@ -41,13 +35,12 @@ const Drive& Frames() {
     d.centre = Eigen::Vector2d(0.5 * (rig.body_x_min_m + rig.body_x_max_m), 0.0);
     EgoMotionEstimator motion(d.geometry, EgoMotionOptions{});
     UnderbodyView view(d.geometry, d.body);
-    for (int i = 0; i < s.FrameCount(); ++i) {
-      const auto cams = sim::RenderSensorFrame(renderer, effects, s, i);
-      d.bev.push_back(stitcher.Stitch({cams[0].bgr, cams[1].bgr, cams[2].bgr, cams[3].bgr}));
+    bench::RenderFrames(s, s.FrameCount(), 1, true, [&](int i, const std::array<cv::Mat, 4>& images) {
+      d.bev.push_back(stitcher.Stitch(images));
       d.motion.push_back(motion.Process(d.bev.back().bgr, d.bev.back().unknown));
       BevFrame copy{d.bev.back().bgr.clone(), d.bev.back().unknown, {}};
       d.composite.push_back(view.Update(s.FrameTime(i), copy, d.motion.back()).composite);
-    }
+    });
     return d;
   }();
   return drive;
