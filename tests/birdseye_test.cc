@@ -240,10 +240,14 @@ std::vector<double> SeamSteps(const BevStitcher& stitcher, const std::array<cv::
   return steps;
 }
 
-TEST(BevSeams, EqualisationRemovesExposureSteps) {
+// On dark asphalt and on bright cement (where a 20 % step is 40 grey levels).
+class EqualisationOn : public testing::TestWithParam<std::string> {};
+
+TEST_P(EqualisationOn, RemovesExposureSteps) {
   const Rig rig = DefaultRig();
   const BevGeometry bev = DefaultBev(rig);
-  const Rendered r = RenderFlat(MakeAsphaltTexture(9, 2000, 0.002), 4.0, bev);
+  const cv::Mat texture = GetParam() == "asphalt" ? MakeAsphaltTexture(9, 2000, 0.002) : MakeCementTexture(9, 2000, 0.002);
+  const Rendered r = RenderFlat(texture, 4.0, bev);
   // Exposure gains 0.8 .. 1.2 and a white-balance shift on the left camera.
   const cv::Scalar gains[4] = {cv::Scalar(1.2, 1.2, 1.2), cv::Scalar(0.8, 0.8, 0.8), cv::Scalar(1.15, 0.95, 0.8),
                                cv::Scalar(0.9, 0.9, 0.9)};
@@ -266,6 +270,43 @@ TEST(BevSeams, EqualisationRemovesExposureSteps) {
   for (int c = 0; c < 4; ++c) {
     std::printf("camera %d gains %.3f %.3f %.3f\n", c, after_frame.gains[c][0], after_frame.gains[c][1],
                 after_frame.gains[c][2]);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Grounds, EqualisationOn, testing::Values("asphalt", "cement"));
+
+// The first frame, with no earlier gains to judge by: objects that only the
+// front and the rear camera see fill most of the four overlaps (saturated red,
+// as parked cars beside the corners), the exposures are all equal. The gains
+// must stay at 1: solved over every overlap sample, the red pulled the blue and
+// green gains down (nod_parked_cars: 0.2-0.3, for 14 frames).
+TEST(BevSeams, ObjectsInTheOverlapsLeaveTheGainsAlone) {
+  const Rig rig = DefaultRig();
+  const BevGeometry bev = DefaultBev(rig);
+  const BevRig bev_rig = MakeBevRig(rig);
+  const Rendered r = RenderFlat(MakeAsphaltTexture(9, 2000, 0.002), 4.0, bev);
+  std::array<cv::Mat, 4> images = r.images;
+  const double y0 = 0.5 * rig.vehicle.width_m + 0.1;
+  for (const CameraId id : {CameraId::kFront, CameraId::kRear}) {
+    cv::Mat& image = images[Index(id)];
+    image = image.clone();
+    // Ahead of the front bumper or behind the rear one, on both sides.
+    const double x0 = id == CameraId::kFront ? rig.vehicle.FrontX() + 0.2 : rig.vehicle.RearX() - 2.7;
+    for (const double side : {1.0, -1.0}) {
+      std::vector<cv::Point> hull;
+      for (const auto& [dx, dy] : {std::pair{0.0, 0.0}, {2.5, 0.0}, {2.5, 2.5}, {0.0, 2.5}}) {
+        const auto p = bev_rig.cameras[Index(id)]->PixelOfGround(Eigen::Vector2d(x0 + dx, side * (y0 + dy)));
+        ASSERT_TRUE(p.has_value());
+        hull.emplace_back(cvRound(p->x()), cvRound(p->y()));
+      }
+      cv::fillConvexPoly(image, hull, cv::Scalar(20, 20, 220));
+    }
+  }
+  const BevStitcher stitcher(bev_rig, bev);
+  const BevFrame frame = stitcher.Stitch(images);
+  for (int c = 0; c < 4; ++c) {
+    std::printf("camera %d gains %.3f %.3f %.3f\n", c, frame.gains[c][0], frame.gains[c][1], frame.gains[c][2]);
+    for (int ch = 0; ch < 3; ++ch) EXPECT_NEAR(frame.gains[c][ch], 1.0, 0.03) << "camera " << c << " channel " << ch;
   }
 }
 

@@ -185,7 +185,18 @@ void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const 
     p.taps_a.Sample(images[p.cam_a], 0, static_cast<int>(n), GainQ{}, p.bgr_a.data());
     p.taps_b.Sample(images[p.cam_b], 0, static_cast<int>(n), GainQ{}, p.bgr_b.data());
   }
-  for (int pass = prior ? 1 : 0; pass < 3; ++pass) {
+  // Every pass judges the samples, the first one too: an obstacle filling the
+  // overlaps in the first frame (parked cars beside the corners) must not take
+  // part even once. Solved over all samples, the objective shrinks every gain
+  // of the channels the obstacles colour (nod_parked_cars' first frame: blue
+  // and green 0.2-0.3), and the next frames, judged against those, kept them
+  // for 14 frames. Without a prior the first pass keeps the samples whose two
+  // views are within a factor of 2 in every channel (what no exposure or white
+  // balance explains is not ground: red paint against grey asphalt); the
+  // others, those whose gain-corrected views agree within
+  // gain_agreement_levels.
+  const int passes = prior ? 2 : 3;
+  for (int pass = 0; pass < passes; ++pass) {
     double sum[4][4][3] = {}, count[4][4] = {};
     for (const GainPair& p : gain_pairs_) {
       if (!available[p.cam_a] || !available[p.cam_b]) continue;
@@ -193,26 +204,23 @@ void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const 
       const uint8_t* a = p.bgr_a.data();
       const uint8_t* b = p.bgr_b.data();
       int64_t sum_a[3] = {}, sum_b[3] = {}, used = 0;
-      if (pass == 0) {
-        for (size_t k = 0; k < 3 * n; k += 3) {
-          for (int ch = 0; ch < 3; ++ch) sum_a[ch] += a[k + ch], sum_b[ch] += b[k + ch];
+      float ga[3], gb[3];
+      for (int ch = 0; ch < 3; ++ch) {
+        ga[ch] = static_cast<float>((*gains)[p.cam_a][ch]);
+        gb[ch] = static_cast<float>((*gains)[p.cam_b][ch]);
+      }
+      const float agree_f = static_cast<float>(agree);
+      const bool by_ratio = pass == 0 && !prior;
+      for (size_t k = 0; k < 3 * n; k += 3) {  // branch-free: disagreement is not rare
+        int ok = 1;
+        if (by_ratio) {
+          for (int ch = 0; ch < 3; ++ch) ok &= (a[k + ch] <= 2 * b[k + ch] + 8) & (b[k + ch] <= 2 * a[k + ch] + 8);
+        } else {
+          for (int ch = 0; ch < 3; ++ch) ok &= std::abs(ga[ch] * a[k + ch] - gb[ch] * b[k + ch]) < agree_f;
         }
-        used = static_cast<int64_t>(n);
-      } else {
-        float ga[3], gb[3];
-        for (int ch = 0; ch < 3; ++ch) {
-          ga[ch] = static_cast<float>((*gains)[p.cam_a][ch]);
-          gb[ch] = static_cast<float>((*gains)[p.cam_b][ch]);
-        }
-        const float agree_f = static_cast<float>(agree);
-        for (size_t k = 0; k < 3 * n; k += 3) {  // branch-free: disagreement is not rare
-          const int ok = (std::abs(ga[0] * a[k] - gb[0] * b[k]) < agree_f) &
-                         (std::abs(ga[1] * a[k + 1] - gb[1] * b[k + 1]) < agree_f) &
-                         (std::abs(ga[2] * a[k + 2] - gb[2] * b[k + 2]) < agree_f);
-          const int mask = -ok;
-          for (int ch = 0; ch < 3; ++ch) sum_a[ch] += a[k + ch] & mask, sum_b[ch] += b[k + ch] & mask;
-          used += ok;
-        }
+        const int mask = -ok;
+        for (int ch = 0; ch < 3; ++ch) sum_a[ch] += a[k + ch] & mask, sum_b[ch] += b[k + ch] & mask;
+        used += ok;
       }
       for (int ch = 0; ch < 3; ++ch) {
         sum[p.cam_a][p.cam_b][ch] += static_cast<double>(sum_a[ch]);
