@@ -191,10 +191,10 @@ void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const 
   // of the channels the obstacles colour (nod_parked_cars' first frame: blue
   // and green 0.2-0.3), and the next frames, judged against those, kept them
   // for 14 frames. Without a prior the first pass keeps the samples whose two
-  // views are within a factor of 2 in every channel (what no exposure or white
-  // balance explains is not ground: red paint against grey asphalt); the
-  // others, those whose gain-corrected views agree within
-  // gain_agreement_levels.
+  // views are within a factor of 2 in every channel, give or take 8 grey
+  // levels for the noise of dark pixels (what no exposure or white balance
+  // explains is not ground: red paint against grey asphalt); the other passes,
+  // those whose gain-corrected views agree within gain_agreement_levels.
   const int passes = prior ? 2 : 3;
   for (int pass = 0; pass < passes; ++pass) {
     double sum[4][4][3] = {}, count[4][4] = {};
