@@ -23,7 +23,8 @@ const Frames& Drive() {
     const sim::Scenario s = bench::LoadScene("suite/drive_20m.json");
     f.geometry = DefaultBev(s.rig);
     const BevStitcher stitcher(MakeBevRig(s.rig), f.geometry);
-    bench::RenderFrames(s, 24, 1, false, [&](int, const std::array<cv::Mat, 4>& images) { f.bev.push_back(stitcher.Stitch(images)); });
+    bench::RenderFrames(s, 24, 1, false,
+                        [&](int, const std::array<cv::Mat, 4>& images) { f.bev.push_back(stitcher.Stitch(images)); });
     return f;
   }();
   return frames;

@@ -124,23 +124,22 @@ void EgoMotionEstimator::Detect(const cv::Mat& grey, const cv::Mat& unknown) {
   }
 }
 
+// Both directions conjugate by the BEV geometry's pixel -> metre map: a BEV
+// pixel of the current frame -> its vehicle frame -> the previous vehicle
+// frame -> a BEV pixel of the previous frame.
 Motion2 EgoMotionEstimator::MotionFromPixels(const cv::Matx23d& a) const {
-  // Pixels -> vehicle metres is affine: x = x_max - (v + 0.5) m, y = y_max - (u + 0.5) m.
-  auto apply = [&](const Eigen::Vector2d& p) {
-    return Eigen::Vector2d(a(0, 0) * p.x() + a(0, 1) * p.y() + a(0, 2), a(1, 0) * p.x() + a(1, 1) * p.y() + a(1, 2));
-  };
-  // Map the vehicle origin and a point 1 m ahead of the current frame into the previous frame.
-  const Eigen::Vector2d o_px = bev_.PixelFromVehicle({0, 0}), f_px = bev_.PixelFromVehicle({1, 0});
-  const Eigen::Vector2d o_prev = bev_.VehicleFromPixel(apply(o_px)), f_prev = bev_.VehicleFromPixel(apply(f_px));
-  Motion2 m;
-  m.dx_m = o_prev.x();
-  m.dy_m = o_prev.y();
-  m.dyaw_rad = std::atan2(f_prev.y() - o_prev.y(), f_prev.x() - o_prev.x());
-  return m;
+  Eigen::Matrix3d previous_from_current_px;
+  previous_from_current_px << a(0, 0), a(0, 1), a(0, 2), a(1, 0), a(1, 1), a(1, 2), 0, 0, 1;
+  const Eigen::Matrix3d metres_from_px = bev_.VehicleFromPixelMatrix();
+  const Eigen::Matrix3d m = metres_from_px * previous_from_current_px * metres_from_px.inverse();
+  Motion2 motion;
+  motion.dx_m = m(0, 2);
+  motion.dy_m = m(1, 2);
+  motion.dyaw_rad = std::atan2(m(1, 0), m(0, 0));
+  return motion;
 }
 
 cv::Matx23d EgoMotionEstimator::PixelsFromMotion(const Motion2& m) const {
-  // BEV px -> vehicle (current) -> previous vehicle frame -> BEV px.
   const double c = std::cos(m.dyaw_rad), s = std::sin(m.dyaw_rad);
   Eigen::Matrix3d previous_from_current;
   previous_from_current << c, -s, m.dx_m, s, c, m.dy_m, 0, 0, 1;
