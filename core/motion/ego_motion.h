@@ -51,8 +51,9 @@ struct EgoMotionOptions {
   // emptied in one frame, so we top up at half of max_corners.
   int redetect_at = 50;
   // Pyramidal KLT (OpenCV's algorithm; windows up to 15 px run TrackKlt's AVX2
-  // kernel, core/motion/klt.h: the library's tracks, to the last bits of its
-  // float sums, at a third of its cost). A 15 px window, not OpenCV's default 21: tracking costs the
+  // kernel, core/motion/klt.h: the library's tracks at a third of its cost,
+  // bit for bit on the benchmark's drive; elsewhere its float sums may round
+  // the last bits differently). A 15 px window, not OpenCV's default 21: tracking costs the
   // window's area, and at 1 cm/px the ground's texture fills it (full suite:
   // the same motion errors, README ego-motion).
   int klt_window_px = 15;
