@@ -58,7 +58,12 @@ struct EgoMotionOptions {
   // the same motion errors, README ego-motion).
   int klt_window_px = 15;
   int klt_levels = 3;            // pyramid levels above the image, without a prediction
-  int klt_levels_predicted = 1;  // with the last motion's prediction, which leaves a few px to find
+  // With the last motion's prediction, which leaves a few px to find. Not 1:
+  // where a turn begins the prediction is off by the step in yaw rate (CI-size
+  // turn_past_cars, frame 18: 0.033 rad, 2-5 px at the boxes), and one level
+  // converged short (0.21 degrees off, reported ok); two: 0.07 degrees, at the
+  // same cost (bench_motion 1.17-1.20 ms against 1.20-1.24).
+  int klt_levels_predicted = 2;
   // The forward-backward check starts where the track was k frames ago, so a
   // right track converges at once: the image level alone does.
   int fb_levels = 0;
