@@ -22,10 +22,10 @@ std::array<cv::Mat, 4> Frames(const Rig& rig) {
   return images;
 }
 
-void BM_StitchPacked(benchmark::State& state) {
+void StitchLoop(benchmark::State& state, const StitchOptions& options) {
   cv::setNumThreads(1);
   const Rig rig = DefaultRig();
-  const BevStitcher stitcher(MakeBevRig(rig), DefaultBev(rig));
+  const BevStitcher stitcher(MakeBevRig(rig), DefaultBev(rig), options);
   const auto images = Frames(rig);
   BevFrame out;
   for (auto _ : state) {
@@ -33,7 +33,18 @@ void BM_StitchPacked(benchmark::State& state) {
     benchmark::DoNotOptimize(out.bgr.data);
   }
 }
+
+void BM_StitchPacked(benchmark::State& state) { StitchLoop(state, StitchOptions{}); }
 BENCHMARK(BM_StitchPacked)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// Without the mip levels: every pixel one bilinear sample of the full images
+// (aliases the near ground; the stitcher's way before session 13).
+void BM_StitchPointSampling(benchmark::State& state) {
+  StitchOptions options;
+  options.mip_levels = 1;
+  StitchLoop(state, options);
+}
+BENCHMARK(BM_StitchPointSampling)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // The same with the sampler's scalar path (what a CPU without AVX2 runs).
 void BM_StitchPackedScalar(benchmark::State& state) {

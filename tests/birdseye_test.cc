@@ -64,7 +64,11 @@ struct TruthCase {
   double tile_m;
 };
 
-class BevAgainstTruth : public testing::TestWithParam<std::string> {};
+struct GroundCase {
+  std::string ground;
+  int mip_levels;
+};
+class BevAgainstTruth : public testing::TestWithParam<GroundCase> {};
 
 TEST_P(BevAgainstTruth, PositionAndPsnr) {
   const Rig rig = DefaultRig();
@@ -72,16 +76,18 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
   const BevGeometry bev = DefaultBev(rig);
   cv::Mat texture;
   double tile_m = 4.0;
-  if (GetParam() == "asphalt") {
+  if (GetParam().ground == "asphalt") {
     texture = MakeAsphaltTexture(3, 2000, 0.002);
-  } else if (GetParam() == "brick") {
+  } else if (GetParam().ground == "brick") {
     texture = MakeBrickTexture(3, 2000, 0.002);
   } else {
     texture = MakeParkingLotTexture(3, 2500, 0.004);
     tile_m = 10.0;
   }
   const Rendered r = RenderFlat(texture, tile_m, bev);
-  const BevStitcher stitcher(bev_rig, bev);
+  StitchOptions options;
+  options.mip_levels = GetParam().mip_levels;
+  const BevStitcher stitcher(bev_rig, bev, options);
   const BevFrame frame = stitcher.Stitch(r.images);
   const cv::Mat seen = frame.unknown == 0;
   ASSERT_GT(cv::countNonZero(seen), 800000);
@@ -129,7 +135,7 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
   }
   std::printf("%s: PSNR %.2f dB over %d seen pixels; worst tile shift %.3f px over the %d tiles within 2 m of the body, "
               "%.3f px over the %d tiles some camera resolves, %.3f px over all %d fully seen tiles\n",
-              GetParam().c_str(), psnr, cv::countNonZero(seen), worst_2m, tiles_2m, worst_near, near_tiles, worst, tiles);
+              GetParam().ground.c_str(), psnr, cv::countNonZero(seen), worst_2m, tiles_2m, worst_near, near_tiles, worst, tiles);
   // Over the whole BEV the 0.3 px worst-tile bar is missed at the far, blurred
   // tiles: printed, and stated in the README.
   EXPECT_GE(tiles_2m, 30);
@@ -142,15 +148,60 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
     }
   }
   const double psnr_near = MaskedPsnr(frame.bgr, r.truth.bgr, seen & near);
-  std::printf("%s: PSNR within 2 m of the body %.2f dB\n", GetParam().c_str(), psnr_near);
+  std::printf("%s: PSNR within 2 m of the body %.2f dB\n", GetParam().ground.c_str(), psnr_near);
   // The 30 dB bar holds on asphalt; on brick and the parking lot (27.0 and
   // 25.5 dB over the whole view, measured) it is missed: printed and in the README.
-  if (GetParam() == "asphalt") {
+  if (GetParam().ground == "asphalt") {
     EXPECT_GE(psnr, 30.0);
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Grounds, BevAgainstTruth, testing::Values("asphalt", "brick", "parking_lot"));
+INSTANTIATE_TEST_SUITE_P(Grounds, BevAgainstTruth,
+                         testing::Values(GroundCase{"asphalt", 3}, GroundCase{"brick", 3}, GroundCase{"parking_lot", 3},
+                                         GroundCase{"asphalt", 1}, GroundCase{"brick", 1}, GroundCase{"parking_lot", 1}),
+                         [](const testing::TestParamInfo<GroundCase>& info) {
+                           return info.param.ground + (info.param.mip_levels > 1 ? "" : "_point_sampled");
+                         });
+
+// The mip levels against one bilinear sample of the full image, with the
+// sensor noise of the closed-loop scenes (sigma 2 grey levels): near the car a
+// BEV pixel spans 2-4 camera pixels, and the level whose pixel is its size
+// averages them (the texture's fine detail and the noise) as the truth's own
+// mipmapping does, where one sample aliases both. Farther out the levels are
+// the full image, so the whole view changes little.
+TEST(BevMipLevels, NearGroundIsAveragedNotAliased) {
+  const Rig rig = DefaultRig();
+  const BevRig bev_rig = MakeBevRig(rig);
+  const BevGeometry bev = DefaultBev(rig);
+  Rendered r = RenderFlat(MakeParkingLotTexture(3, 2500, 0.004), 10.0, bev);
+  cv::RNG rng(5);
+  for (cv::Mat& image : r.images) {
+    cv::Mat noise(image.size(), CV_16SC3);
+    rng.fill(noise, cv::RNG::NORMAL, 0, 2.0);
+    cv::Mat sum;
+    cv::add(image, noise, sum, cv::noArray(), CV_16SC3);
+    sum.convertTo(image, CV_8UC3);
+  }
+  cv::Mat near(bev.size(), CV_8U, cv::Scalar(0));
+  for (int v = 0; v < near.rows; ++v) {
+    for (int u = 0; u < near.cols; ++u) {
+      near.at<uint8_t>(v, u) = bev_rig.DistanceToBody(bev.VehicleFromPixel(Eigen::Vector2d(u, v))) <= 1.0 ? 255 : 0;
+    }
+  }
+  double psnr_near[2], psnr_all[2];
+  for (int mip : {0, 1}) {
+    StitchOptions options;
+    options.mip_levels = mip ? 3 : 1;
+    const BevFrame frame = BevStitcher(bev_rig, bev, options).Stitch(r.images);
+    const cv::Mat seen = frame.unknown == 0;
+    psnr_near[mip] = MaskedPsnr(frame.bgr, r.truth.bgr, seen & near);
+    psnr_all[mip] = MaskedPsnr(frame.bgr, r.truth.bgr, seen);
+  }
+  std::printf("within 1 m of the body: %.2f dB with mip levels, %.2f dB one sample; whole view %.2f / %.2f dB\n",
+              psnr_near[1], psnr_near[0], psnr_all[1], psnr_all[0]);
+  EXPECT_GE(psnr_near[1], psnr_near[0] + 1.0);
+  EXPECT_GE(psnr_all[1], psnr_all[0]);
+}
 
 // Small white discs on black ground every metre across the BEV: their centroids
 // in the stitched view must sit where the BEV geometry puts them. Tolerance 1 px:

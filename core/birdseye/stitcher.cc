@@ -5,6 +5,7 @@
 #include <stdexcept>
 #include <string>
 #include <cstring>
+#include <optional>
 
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
@@ -17,6 +18,7 @@ void StitchOptions::Check() const {
   if (!(gain_sigma_n > 0) || !(gain_sigma_g > 0)) throw std::invalid_argument("stitch gain sigmas must be > 0");
   if (!(gain_agreement_levels > 0)) throw std::invalid_argument("stitch gain_agreement_levels must be > 0");
   if (gain_stride < 1) throw std::invalid_argument("stitch gain_stride must be >= 1");
+  if (mip_levels < 1 || mip_levels > 6) throw std::invalid_argument("stitch mip_levels must be in 1..6");
 }
 
 BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const StitchOptions& options)
@@ -44,7 +46,8 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     }
     return true;
   };
-  std::array<cv::Mat, 4> map_x, map_y, valid, distance;
+  std::array<cv::Mat, 4> map_x, map_y, valid, distance, level;
+  levels_ = options_.mip_levels;
   for (CameraId id : kAllCameras) {
     const int c = Index(id);
     if (!rig.cameras[c]) throw std::invalid_argument(std::string("bev rig: camera ") + CameraName(id) + " is missing");
@@ -71,37 +74,84 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     coverage_[c] = valid[c] & (body_ == 0);
     full_map_x_[c] = map_x[c];
     full_map_y_[c] = map_y[c];
-    taps_[c] = BilinearTaps(size);
+    image_size_[c] = size;
+    // The mip level of each BEV pixel: the finest level at which its
+    // footprint in the image (the map's Jacobian, central differences where
+    // both neighbours see the ground; its area's square root) is at least a
+    // pixel. The length of the longer axis, as GPUs take, blurs the far
+    // ground along its short axis: on the suite's parking lot (full size) it
+    // gave 0.2-0.3 dB less under the car and 0.03 dB less over the whole view.
+    level[c] = cv::Mat(h, w, CV_8U, cv::Scalar(0));
+    if (levels_ > 1) {
+      auto at = [&](int u, int v) -> const std::optional<Eigen::Vector2d>& {
+        return pixels[static_cast<size_t>(v) * w + u];
+      };
+      auto derivative = [&](int u, int v, int du, int dv) -> Eigen::Vector2d {
+        const bool ahead = u + du < w && v + dv < h && at(u + du, v + dv);
+        const bool behind = u - du >= 0 && v - dv >= 0 && at(u - du, v - dv);
+        if (ahead && behind) return 0.5 * (*at(u + du, v + dv) - *at(u - du, v - dv));
+        if (ahead) return *at(u + du, v + dv) - *at(u, v);
+        if (behind) return *at(u, v) - *at(u - du, v - dv);
+        return Eigen::Vector2d::Zero();
+      };
+      for (int v = 0; v < h; ++v) {
+        for (int u = 0; u < w; ++u) {
+          if (!valid[c].at<uint8_t>(v, u)) continue;
+          const Eigen::Vector2d ju = derivative(u, v, 1, 0), jv = derivative(u, v, 0, 1);
+          const double area = std::abs(ju.x() * jv.y() - ju.y() * jv.x());  // image px per BEV px
+          if (!(area >= 4)) continue;  // level 0 below a footprint of 2 x 2 px
+          level[c].at<uint8_t>(v, u) =
+              static_cast<uint8_t>(std::min(static_cast<int>(std::floor(0.5 * std::log2(area))), levels_ - 1));
+        }
+      }
+    }
+  }
+  taps_.clear();
+  exclusive_.assign(static_cast<size_t>(4 * levels_), {});
+  level_size_.clear();
+  for (int c = 0; c < 4; ++c) {
+    cv::Size size = image_size_[c];
+    for (int l = 0; l < levels_; ++l) {
+      taps_.emplace_back(size);
+      level_size_.push_back(size);
+      size = cv::Size(std::max(size.width / 2, 2), std::max(size.height / 2, 2));
+    }
   }
   unknown_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
   unknown_row_.resize(3 * static_cast<size_t>(w));
   for (int u = 0; u < w; ++u) std::memcpy(&unknown_row_[3 * static_cast<size_t>(u)], &options_.unknown_bgr[0], 3);
   dominant_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
-  // Appends camera c's source pixel for BEV pixel i to its taps.
+  // Appends camera c's source pixel for BEV pixel i to the taps of its level;
+  // returns the source and the sample. Level l pixel x covers level l - 1
+  // pixels 2x and 2x + 1: x_l = (x_0 + 0.5) / 2^l - 0.5.
   auto add_sample = [&](int c, int i) {
-    taps_[c].Add(reinterpret_cast<const float*>(map_x[c].data)[i], reinterpret_cast<const float*>(map_y[c].data)[i]);
-    return static_cast<int32_t>(taps_[c].size()) - 1;
+    const int l = level[c].data[i];
+    const int src = Source(c, l);
+    const float scale = 1.0f / static_cast<float>(1 << l), shift = 0.5f * scale - 0.5f;
+    taps_[src].Add(reinterpret_cast<const float*>(map_x[c].data)[i] * scale + shift,
+                   reinterpret_cast<const float*>(map_y[c].data)[i] * scale + shift);
+    return std::pair<int, int32_t>(src, static_cast<int32_t>(taps_[src].size()) - 1);
   };
-  auto add_exclusive = [&](int c, int i, int32_t sample) {
-    std::vector<Run>& runs = exclusive_[c];
+  auto add_exclusive = [&](int src, int i, int32_t sample) {
+    std::vector<Run>& runs = exclusive_[src];
     if (!runs.empty() && runs.back().bev + runs.back().length == i && runs.back().sample + runs.back().length == sample) {
       ++runs.back().length;
     } else {
       runs.push_back(Run{i, sample, 1});
     }
   };
-  auto add_overlap = [&](int cam_a, int cam_b, int i, int32_t sample_a, int32_t sample_b, uint16_t weight_a) {
+  auto add_overlap = [&](int src_a, int src_b, int i, int32_t sample_a, int32_t sample_b, uint16_t weight_a) {
     overlap_weight_.push_back(weight_a);
     if (!overlaps_.empty()) {
       OverlapRun& r = overlaps_.back();
-      if (r.cam_a == cam_a && r.cam_b == cam_b && r.bev + r.length == i && r.sample_a + r.length == sample_a &&
+      if (r.src_a == src_a && r.src_b == src_b && r.bev + r.length == i && r.sample_a + r.length == sample_a &&
           r.sample_b + r.length == sample_b) {
         ++r.length;
         return;
       }
     }
     overlaps_.push_back(OverlapRun{i, sample_a, sample_b, 1, static_cast<int32_t>(overlap_weight_.size()) - 1,
-                                   static_cast<uint8_t>(cam_a), static_cast<uint8_t>(cam_b)});
+                                   static_cast<uint8_t>(src_a), static_cast<uint8_t>(src_b)});
   };
   size_t overlap_count = 0;
   for (int i = 0; i < w * h; ++i) {
@@ -137,11 +187,13 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
       weight_a = 256;
     }
     if (weight_a == 256) {  // one camera: no second sample
-      add_exclusive(seen[0], i, add_sample(seen[0], i));
+      const auto [src, sample] = add_sample(seen[0], i);
+      add_exclusive(src, i, sample);
       continue;
     }
-    const int32_t sample_a = add_sample(seen[0], i), sample_b = add_sample(seen[1], i);
-    add_overlap(seen[0], seen[1], i, sample_a, sample_b, weight_a);
+    const auto [src_a, sample_a] = add_sample(seen[0], i);
+    const auto [src_b, sample_b] = add_sample(seen[1], i);
+    add_overlap(src_a, src_b, i, sample_a, sample_b, weight_a);
     if (overlap_count++ % options_.gain_stride == 0) {
       const bool in_order = seen[0] < seen[1];
       const int lo = in_order ? seen[0] : seen[1], hi = in_order ? seen[1] : seen[0];
@@ -152,11 +204,34 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
         pair = gain_pairs_.end() - 1;
         pair->cam_a = static_cast<uint8_t>(lo);
         pair->cam_b = static_cast<uint8_t>(hi);
-        pair->taps_a = BilinearTaps(taps_[lo].image_size());
-        pair->taps_b = BilinearTaps(taps_[hi].image_size());
+        pair->taps_a = BilinearTaps(image_size_[lo]);
+        pair->taps_b = BilinearTaps(image_size_[hi]);
       }
-      pair->taps_a.AddFrom(taps_[lo], static_cast<size_t>(in_order ? sample_a : sample_b));
-      pair->taps_b.AddFrom(taps_[hi], static_cast<size_t>(in_order ? sample_b : sample_a));
+      // The solve samples the full images.
+      pair->taps_a.Add(reinterpret_cast<const float*>(map_x[lo].data)[i], reinterpret_cast<const float*>(map_y[lo].data)[i]);
+      pair->taps_b.Add(reinterpret_cast<const float*>(map_x[hi].data)[i], reinterpret_cast<const float*>(map_y[hi].data)[i]);
+    }
+  }
+  // The part of each level above the full image that its taps, and the levels
+  // above it, read (level l - 1 rows 2y and 2y + 1 make level l row y).
+  level_rows_.assign(taps_.size(), cv::Rect());
+  for (int c = 0; c < 4; ++c) {
+    cv::Rect above;  // what level l + 1 needs, in its own pixels
+    for (int l = levels_ - 1; l >= 1; --l) {
+      const int src = Source(c, l);
+      const cv::Size size = level_size_[static_cast<size_t>(src)];
+      cv::Rect need;
+      for (int i = 0; i < w * h; ++i) {
+        if (level[c].data[i] != l || !coverage_[c].data[i]) continue;
+        const float scale = 1.0f / static_cast<float>(1 << l), shift = 0.5f * scale - 0.5f;
+        const int x = static_cast<int>(reinterpret_cast<const float*>(map_x[c].data)[i] * scale + shift);
+        const int y = static_cast<int>(reinterpret_cast<const float*>(map_y[c].data)[i] * scale + shift);
+        need |= cv::Rect(x - 1, y - 1, 4, 4);
+      }
+      if (!above.empty()) need |= cv::Rect(2 * above.x, 2 * above.y, 2 * above.width, 2 * above.height);
+      need &= cv::Rect(cv::Point(0, 0), size);
+      level_rows_[static_cast<size_t>(src)] = need;
+      above = need;
     }
   }
   overlap_weight_.resize(overlap_weight_.size() + BilinearTaps::kPad, 0);  // the vector path reads past a run
@@ -260,7 +335,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     const int c = Index(id);
     if (!available[c]) continue;
     const cv::Mat& image = images[c];
-    const cv::Size want = taps_[c].image_size();
+    const cv::Size want = image_size_[c];
     if (image.type() != CV_8UC3 || image.size() != want) {
       throw std::invalid_argument(std::string("stitch: ") + CameraName(id) + " image is " +
                                   std::to_string(image.cols) + "x" + std::to_string(image.rows) + " type " +
@@ -269,6 +344,24 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
     continuous[c] = image.isContinuous() ? image : image.clone();
     data[c] = continuous[c].data;
+  }
+  // Every source's image: the full ones, and the mip levels where their taps read.
+  std::vector<const uint8_t*> source_data(taps_.size(), nullptr);
+  levels_scratch_.resize(taps_.size());
+  for (int c = 0; c < 4; ++c) {
+    if (!available[c]) continue;
+    source_data[static_cast<size_t>(Source(c, 0))] = data[c];
+    for (int l = 1; l < levels_; ++l) {
+      const size_t src = static_cast<size_t>(Source(c, l));
+      cv::Mat& m = levels_scratch_[src];
+      m.create(level_size_[src], CV_8UC3);
+      const cv::Rect r = level_rows_[src];
+      if (!r.empty()) {
+        const cv::Mat below = l == 1 ? continuous[c] : levels_scratch_[src - 1];
+        cv::resize(below(cv::Rect(2 * r.x, 2 * r.y, 2 * r.width, 2 * r.height)), m(r), r.size(), 0, 0, cv::INTER_AREA);
+      }
+      source_data[src] = m.data;
+    }
   }
   for (auto& g : out->gains) g = cv::Vec3d(1, 1, 1);
   if (options_.equalize) SolveGains(data, available, prior_gains, &out->gains);
@@ -291,31 +384,33 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     std::memset(out->unknown.data + bev, 255, static_cast<size_t>(length));
   };
   // One camera's gained samples into the BEV.
-  auto sample = [&](int c, int32_t first, int32_t bev, int32_t length) {
-    taps_[c].Sample(data[c], static_cast<size_t>(first), length, gain[c], dst + 3 * static_cast<size_t>(bev));
+  auto sample = [&](int src, int32_t first, int32_t bev, int32_t length) {
+    taps_[static_cast<size_t>(src)].Sample(source_data[static_cast<size_t>(src)], static_cast<size_t>(first), length,
+                                           gain[CameraOf(src)], dst + 3 * static_cast<size_t>(bev));
   };
-  for (int c = 0; c < 4; ++c) {
-    for (const Run& r : exclusive_[c]) {
-      if (available[c]) {
-        sample(c, r.sample, r.bev, r.length);
+  for (int src = 0; src < static_cast<int>(taps_.size()); ++src) {
+    for (const Run& r : exclusive_[static_cast<size_t>(src)]) {
+      if (available[CameraOf(src)]) {
+        sample(src, r.sample, r.bev, r.length);
       } else {
         mark_unknown(r.bev, r.length);
       }
     }
   }
   for (const OverlapRun& r : overlaps_) {
-    if (!available[r.cam_a] || !available[r.cam_b]) {
-      if (available[r.cam_a]) {
-        sample(r.cam_a, r.sample_a, r.bev, r.length);
-      } else if (available[r.cam_b]) {
-        sample(r.cam_b, r.sample_b, r.bev, r.length);
+    const int cam_a = CameraOf(r.src_a), cam_b = CameraOf(r.src_b);
+    if (!available[cam_a] || !available[cam_b]) {
+      if (available[cam_a]) {
+        sample(r.src_a, r.sample_a, r.bev, r.length);
+      } else if (available[cam_b]) {
+        sample(r.src_b, r.sample_b, r.bev, r.length);
       } else {
         mark_unknown(r.bev, r.length);
       }
       continue;
     }
-    taps_[r.cam_a].Blend(data[r.cam_a], static_cast<size_t>(r.sample_a), gain[r.cam_a], taps_[r.cam_b],
-                         data[r.cam_b], static_cast<size_t>(r.sample_b), gain[r.cam_b],
+    taps_[r.src_a].Blend(source_data[r.src_a], static_cast<size_t>(r.sample_a), gain[cam_a], taps_[r.src_b],
+                         source_data[r.src_b], static_cast<size_t>(r.sample_b), gain[cam_b],
                          overlap_weight_.data() + r.weight, r.length, dst + 3 * static_cast<size_t>(r.bev));
   }
 }
@@ -330,7 +425,7 @@ cv::Mat BevStitcher::ProjectCamera(CameraId camera, const cv::Mat& image, int in
 
 cv::Mat BevStitcher::ImageCellsUsed(CameraId camera, cv::Size grid) const {
   const int c = Index(camera);
-  const cv::Size image = taps_[c].image_size();
+  const cv::Size image = image_size_[c];
   cv::Mat cells(grid, CV_8U, cv::Scalar(0));
   if (grid.width <= 0 || grid.height <= 0 || image.width <= 0 || image.height <= 0) return cells;
   for (int y = 0; y < coverage_[c].rows; ++y) {

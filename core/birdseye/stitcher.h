@@ -37,6 +37,13 @@ struct StitchOptions {
   double gain_agreement_levels = 24;  // after the first solve, keep overlap pixels whose
                                       // corrected views differ less than this [grey levels]
   cv::Vec3b unknown_bgr = {255, 0, 255};  // colour of pixels no camera sees
+  // Anti-aliasing: each camera image is kept at mip_levels resolutions (each a
+  // 2x2 area average of the one before, cv::resize INTER_AREA), and a BEV pixel
+  // samples the level at which its footprint in the image (the lookup table's
+  // Jacobian) is about a pixel, as a GPU's mipmapping does. Near the car a BEV
+  // pixel of 1 cm spans 2-4 camera pixels, and one bilinear sample of the full
+  // image aliases the ground's fine texture. 1: always the full image.
+  int mip_levels = 3;
   void Check() const;
 };
 
@@ -91,7 +98,7 @@ class BevStitcher {
   struct OverlapRun {
     int32_t bev, sample_a, sample_b, length;
     int32_t weight;  // first entry in overlap_weight_
-    uint8_t cam_a, cam_b;
+    uint8_t src_a, src_b;  // sources (camera and level)
   };
   // The overlap samples the gain solve uses (every gain_stride-th), per camera pair.
   struct GainPair {
@@ -105,8 +112,12 @@ class BevStitcher {
 
   BevGeometry bev_;
   StitchOptions options_;
-  std::array<BilinearTaps, 4> taps_;  // per camera, its samples in BEV order
-  std::array<std::vector<Run>, 4> exclusive_;  // pixels one camera alone covers
+  // Samples come from sources: camera c at mip level l is source c * levels_ + l.
+  int levels_ = 1;
+  int Source(int camera, int level) const { return camera * levels_ + level; }
+  int CameraOf(int source) const { return source / levels_; }
+  std::vector<BilinearTaps> taps_;  // per source, its samples in BEV order
+  std::vector<std::vector<Run>> exclusive_;  // per source, pixels one camera alone covers
   std::vector<OverlapRun> overlaps_;             // pixels two cameras blend
   std::vector<uint16_t> overlap_weight_;         // per overlap pixel, cam_a's weight of 256 (padded)
   std::vector<GainPair> gain_pairs_;
@@ -117,6 +128,10 @@ class BevStitcher {
   cv::Mat body_;
   std::array<cv::Mat, 4> coverage_;
   std::array<cv::Mat, 4> full_map_x_, full_map_y_;  // per camera over the whole BEV, -1 where unseen
+  std::array<cv::Size, 4> image_size_;
+  std::vector<cv::Size> level_size_;  // per source, its image size
+  mutable std::vector<cv::Mat> levels_scratch_;  // this frame's mip levels, per source (level 0 unused)
+  std::vector<cv::Rect> level_rows_;  // per source at level > 0, the part of the level the taps read
 };
 
 }  // namespace avm

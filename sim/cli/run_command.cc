@@ -38,6 +38,7 @@ struct RunArgs {
   bool motion_end_rois = false;
   bool motion_no_slip_prior = false;
   bool save_bev = false;
+  bool bev_point_sampling = false;
   std::string underbody_state;  // restore before the first frame (if the file exists), save after the last
 };
 
@@ -191,6 +192,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
   if (args.motion_end_rois) pipeline_options.motion.end_max_corners = 50;
   if (args.motion_no_slip_prior) pipeline_options.motion.slip_sigma_mm = 0;
+  if (args.bev_point_sampling) pipeline_options.stitch.mip_levels = 1;
   Pipeline pipeline(bev_rig, bev, pipeline_options);
   // In kMotionField mode, what the filter removes is what RANSAC rejects.
   const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
@@ -562,6 +564,8 @@ void RegisterRunCommand(CLI::App& app) {
                "Ego-motion: also track boxes ahead of and behind the car while a side box is covered");
   cmd->add_flag("--motion-no-slip-prior", args->motion_no_slip_prior,
                "Ego-motion: without the prior that the rear axle does not slide sideways (the paper's similarity alone)");
+  cmd->add_flag("--bev-point-sampling", args->bev_point_sampling,
+               "BEV: one bilinear sample of the full camera image per pixel (no mip levels; aliases the near ground)");
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
   cmd->add_option("--underbody-state", args->underbody_state,
                   "Under-vehicle view across runs (an ignition cycle): restore it from this file before the first frame "
