@@ -75,12 +75,13 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     full_map_x_[c] = map_x[c];
     full_map_y_[c] = map_y[c];
     image_size_[c] = size;
-    // The mip level of each BEV pixel: the finest level at which its
-    // footprint in the image (the map's Jacobian, central differences where
-    // both neighbours see the ground; its area's square root) is at least a
-    // pixel. The length of the longer axis, as GPUs take, blurs the far
-    // ground along its short axis: on the suite's parking lot (full size) it
-    // gave 0.2-0.3 dB less under the car and 0.03 dB less over the whole view.
+    // The mip level of each BEV pixel: the coarsest level at which neither
+    // axis of its footprint in the image (the map's Jacobian, central
+    // differences where both neighbours see the ground) is shorter than a
+    // pixel, so no axis is blurred past its footprint. Full size, under the
+    // car (median / worst frame): the footprint's area instead (its axes'
+    // geometric mean) gave parking_lot 31.85 / 31.61 dB against 31.95 / 31.78,
+    // pad_approach (motion blur) 28.41 / 28.35 against 28.55 / 28.50.
     level[c] = cv::Mat(h, w, CV_8U, cv::Scalar(0));
     if (levels_ > 1) {
       auto at = [&](int u, int v) -> const std::optional<Eigen::Vector2d>& {
@@ -98,10 +99,10 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
         for (int u = 0; u < w; ++u) {
           if (!valid[c].at<uint8_t>(v, u)) continue;
           const Eigen::Vector2d ju = derivative(u, v, 1, 0), jv = derivative(u, v, 0, 1);
-          const double area = std::abs(ju.x() * jv.y() - ju.y() * jv.x());  // image px per BEV px
-          if (!(area >= 4)) continue;  // level 0 below a footprint of 2 x 2 px
+          const double shorter = std::min(ju.norm(), jv.norm());  // image px per BEV px
+          if (!(shorter >= 2)) continue;  // level 0
           level[c].at<uint8_t>(v, u) =
-              static_cast<uint8_t>(std::min(static_cast<int>(std::floor(0.5 * std::log2(area))), levels_ - 1));
+              static_cast<uint8_t>(std::min(static_cast<int>(std::floor(std::log2(shorter))), levels_ - 1));
         }
       }
     }

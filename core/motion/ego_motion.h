@@ -61,8 +61,8 @@ struct EgoMotionOptions {
   // With the last motion's prediction, which leaves a few px to find. Not 1:
   // where a turn begins the prediction is off by the step in yaw rate (CI-size
   // turn_past_cars, frame 18: 0.033 rad, 2-5 px at the boxes), and one level
-  // converged short (0.21 degrees off, reported ok); two: 0.07 degrees, at the
-  // same cost (bench_motion 1.17-1.20 ms against 1.20-1.24).
+  // above the image converged short (0.21 degrees off, reported ok); two:
+  // 0.07 degrees, at the same cost (bench_motion 1.17-1.20 ms against 1.20-1.24).
   int klt_levels_predicted = 2;
   // The forward-backward check starts where the track was k frames ago, so a
   // right track converges at once: the image level alone does.
