@@ -159,8 +159,8 @@ TEST_P(BevAgainstTruth, PositionAndPsnr) {
 INSTANTIATE_TEST_SUITE_P(Grounds, BevAgainstTruth,
                          testing::Values(GroundCase{"asphalt", 3}, GroundCase{"brick", 3}, GroundCase{"parking_lot", 3},
                                          GroundCase{"asphalt", 1}, GroundCase{"brick", 1}, GroundCase{"parking_lot", 1}),
-                         [](const testing::TestParamInfo<GroundCase>& info) {
-                           return info.param.ground + (info.param.mip_levels > 1 ? "" : "_point_sampled");
+                         [](const testing::TestParamInfo<GroundCase>& param_info) {
+                           return param_info.param.ground + (param_info.param.mip_levels > 1 ? "" : "_point_sampled");
                          });
 
 // The mip levels against one bilinear sample of the full image, with the

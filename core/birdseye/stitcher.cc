@@ -47,7 +47,14 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     return true;
   };
   std::array<cv::Mat, 4> map_x, map_y, valid, distance, level;
+  // Every level at least 2 x 2 px, the smallest image the taps sample: fewer
+  // levels for tiny images.
   levels_ = options_.mip_levels;
+  for (const auto& camera : rig.cameras) {
+    if (!camera) continue;  // an error below
+    const cv::Size size = camera->image_size();
+    while (levels_ > 1 && (std::min(size.width, size.height) >> (levels_ - 1)) < 2) --levels_;
+  }
   for (CameraId id : kAllCameras) {
     const int c = Index(id);
     if (!rig.cameras[c]) throw std::invalid_argument(std::string("bev rig: camera ") + CameraName(id) + " is missing");
@@ -115,7 +122,7 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     for (int l = 0; l < levels_; ++l) {
       taps_.emplace_back(size);
       level_size_.push_back(size);
-      size = cv::Size(std::max(size.width / 2, 2), std::max(size.height / 2, 2));
+      size = cv::Size(size.width / 2, size.height / 2);
     }
   }
   unknown_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));

@@ -39,10 +39,12 @@ struct StitchOptions {
   cv::Vec3b unknown_bgr = {255, 0, 255};  // colour of pixels no camera sees
   // Anti-aliasing: each camera image is kept at mip_levels resolutions (each a
   // 2x2 area average of the one before, cv::resize INTER_AREA), and a BEV pixel
-  // samples the level at which its footprint in the image (the lookup table's
-  // Jacobian) is about a pixel, as a GPU's mipmapping does. Near the car a BEV
-  // pixel of 1 cm spans 2-4 camera pixels, and one bilinear sample of the full
-  // image aliases the ground's fine texture. 1: always the full image.
+  // samples the coarsest level at which neither axis of its footprint in the
+  // image (the lookup table's Jacobian) is shorter than a pixel, as a GPU's
+  // mipmapping picks a level. Near the car a BEV pixel of 1 cm spans 2-4
+  // camera pixels, and one bilinear sample of the full image aliases the
+  // ground's fine texture. 1: always the full image. Fewer for images too
+  // small to halve that often.
   int mip_levels = 3;
   void Check() const;
 };
