@@ -129,15 +129,18 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
   unknown_row_.resize(3 * static_cast<size_t>(w));
   for (int u = 0; u < w; ++u) std::memcpy(&unknown_row_[3 * static_cast<size_t>(u)], &options_.unknown_bgr[0], 3);
   dominant_ = cv::Mat(h, w, CV_8U, cv::Scalar(255));
-  // Appends camera c's source pixel for BEV pixel i to the taps of its level;
-  // returns the source and the sample. Level l pixel x covers level l - 1
-  // pixels 2x and 2x + 1: x_l = (x_0 + 0.5) / 2^l - 0.5.
+  // Camera c's source pixel for BEV pixel i in its level's image. Level l
+  // pixel x covers level l - 1 pixels 2x and 2x + 1: x_l = (x_0 + 0.5) / 2^l - 0.5.
+  auto level_point = [&](int c, int i) {
+    const float scale = 1.0f / static_cast<float>(1 << level[c].data[i]), shift = 0.5f * scale - 0.5f;
+    return cv::Point2f(reinterpret_cast<const float*>(map_x[c].data)[i] * scale + shift,
+                       reinterpret_cast<const float*>(map_y[c].data)[i] * scale + shift);
+  };
+  // Appends that pixel to the taps of its level; returns the source and the sample.
   auto add_sample = [&](int c, int i) {
-    const int l = level[c].data[i];
-    const int src = Source(c, l);
-    const float scale = 1.0f / static_cast<float>(1 << l), shift = 0.5f * scale - 0.5f;
-    taps_[src].Add(reinterpret_cast<const float*>(map_x[c].data)[i] * scale + shift,
-                   reinterpret_cast<const float*>(map_y[c].data)[i] * scale + shift);
+    const int src = Source(c, level[c].data[i]);
+    const cv::Point2f p = level_point(c, i);
+    taps_[src].Add(p.x, p.y);
     return std::pair<int, int32_t>(src, static_cast<int32_t>(taps_[src].size()) - 1);
   };
   auto add_exclusive = [&](int src, int i, int32_t sample) {
@@ -231,10 +234,8 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
       cv::Rect need;
       for (int i = 0; i < w * h; ++i) {
         if (level[c].data[i] != l || !coverage_[c].data[i]) continue;
-        const float scale = 1.0f / static_cast<float>(1 << l), shift = 0.5f * scale - 0.5f;
-        const int x = static_cast<int>(reinterpret_cast<const float*>(map_x[c].data)[i] * scale + shift);
-        const int y = static_cast<int>(reinterpret_cast<const float*>(map_y[c].data)[i] * scale + shift);
-        need |= cv::Rect(x - 1, y - 1, 4, 4);
+        const cv::Point2f p = level_point(c, i);
+        need |= cv::Rect(static_cast<int>(p.x) - 1, static_cast<int>(p.y) - 1, 4, 4);
       }
       if (!above.empty()) need |= cv::Rect(2 * above.x, 2 * above.y, 2 * above.width, 2 * above.height);
       need &= cv::Rect(cv::Point(0, 0), size);
