@@ -1,5 +1,6 @@
 // Near-obstacle detection in the overlap corners on rendered views.
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 
@@ -57,6 +58,9 @@ TEST(NearObstacles, ConeAtTheFrontLeftCornerIsPresentAndLocated) {
   EXPECT_TRUE(fl.present) << fl.pixels << " px";
   // Out there, not inside the car.
   EXPECT_GT(fl.distance_m, 0.2);
+  // A cone is not a long edge: no lateral distance.
+  EXPECT_TRUE(std::isnan(fl.lateral_m)) << fl.lateral_m;
+  EXPECT_TRUE(std::isnan(fl.longitudinal_m)) << fl.longitudinal_m;
   for (Corner c : {Corner::kFrontRight, Corner::kRearLeft, Corner::kRearRight}) {
     EXPECT_FALSE(r.corners[static_cast<int>(c)].present) << CornerName(c);
   }
@@ -77,6 +81,25 @@ TEST(NearObstacles, DISABLED_ConeLocatedWithinTheBar) {
   const CornerResult fl = detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
   const double truth = std::hypot(0.45 - 0.19, 0.45 - 0.19);
   EXPECT_NEAR(fl.distance_m, truth, std::max(0.01 * truth, 0.03));
+}
+
+// A curb along the flank has no single closest point (its whole near edge is
+// as close); the corner reports the edge's distance out from the body's side.
+TEST(NearObstacles, CurbAlongTheFlankGivesItsLateralDistance) {
+  const double front = 3.65, half_w = 0.925, gap = 0.40;
+  const std::string curb = std::string(AVM_SOURCE_DIR) + "/scenes/assets/curb.gltf";
+  const double y = -half_w - gap - 0.075;  // the curb is 0.15 m wide, centred
+  const Views v = Render("curb", {{{"asset", curb}, {"pose", {{"x_m", front - 0.5}, {"y_m", y}}}},
+                                  {{"asset", curb}, {"pose", {{"x_m", front + 1.5}, {"y_m", y}}}}});
+  ASSERT_NEAR(v.rig.body_y_min_m, -half_w, 1e-9);
+  NearObstacleDetector detector(v.rig, v.bev);
+  const CornerResult fr = detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontRight)];
+  ASSERT_EQ(fr.status, StageStatus::kOk) << fr.reason;
+  ASSERT_TRUE(fr.present) << fr.pixels << " cells";
+  EXPECT_NEAR(fr.lateral_m, gap, 0.03) << "closest point " << fr.closest_m.transpose();
+  std::printf("curb %.2f m out: lateral %.3f m, closest point (%.2f, %.2f) m\n", gap, fr.lateral_m, fr.closest_m.x(),
+              fr.closest_m.y());
+  EXPECT_TRUE(std::isnan(fr.longitudinal_m)) << fr.longitudinal_m;
 }
 
 TEST(NearObstacles, FlatThingsAndEmptyGroundAreAbsent) {

@@ -1,5 +1,6 @@
 #include "core/obstacles/near_obstacles.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -72,6 +73,32 @@ int OtsuThreshold(const cv::Mat& values, const cv::Mat& mask) {
   return threshold;
 }
 
+// A long edge from the nearest standing cell of each grid line (row or
+// column; +inf where none). It is one when those lines span at least
+// `min_lines` and fill at least half of that span; its distance is the
+// nearest that holds over `run` consecutive lines (the largest of their
+// values, minimised over all such runs), so that a stray cell nearer than the
+// object does not decide. NaN otherwise.
+double LongEdge(const std::vector<double>& nearest, int min_lines, int run) {
+  int first = -1, last = -1, filled = 0;
+  for (int i = 0; i < static_cast<int>(nearest.size()); ++i) {
+    if (!std::isfinite(nearest[i])) continue;
+    if (first < 0) first = i;
+    last = i;
+    ++filled;
+  }
+  const int span = last - first + 1;
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  if (first < 0 || span < min_lines || 2 * filled < span) return kNaN;
+  double best = std::numeric_limits<double>::infinity();
+  for (int i = first; i + run <= last + 1; ++i) {
+    double worst = -std::numeric_limits<double>::infinity();
+    for (int k = i; k < i + run; ++k) worst = std::max(worst, nearest[k]);  // +inf when a line is empty
+    best = std::min(best, worst);
+  }
+  return std::isfinite(best) ? best : kNaN;
+}
+
 }  // namespace
 
 const char* CornerName(Corner c) {
@@ -115,6 +142,8 @@ void NearObstacleOptions::Check() const {
   if (!(standing_off_m2 > 0 && standing_off_m2 <= standing_on_m2)) {
     throw std::invalid_argument("obstacles: need 0 < standing_off_m2 <= standing_on_m2");
   }
+  if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
+  if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
 }
 
 NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry& bev, const NearObstacleOptions& options)
@@ -585,6 +614,29 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         }
         r.distance_m = nearest;
         r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.search.x, at.y + t.search.y));
+        // A long object: the nearest standing cell of each grid row (rows run
+        // along x: offsets out from the side) and of each column (offsets out
+        // from the bumper).
+        const bool left = corner == Corner::kFrontLeft || corner == Corner::kRearLeft;
+        const bool front = corner == Corner::kFrontLeft || corner == Corner::kFrontRight;
+        constexpr double kNone = std::numeric_limits<double>::infinity();
+        std::vector<double> row_nearest(zone.height, kNone), col_nearest(zone.width, kNone);
+        for (int y = zone.y; y < zone.y + zone.height; ++y) {
+          const uint8_t* s = t.standing.ptr<uint8_t>(y);
+          const uint8_t* in = t.in_region.ptr<uint8_t>(y);
+          for (int x = zone.x; x < zone.x + zone.width; ++x) {
+            if (!s[x] || !in[x]) continue;
+            const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
+            const double side = left ? g.y() - rig_.body_y_max_m : rig_.body_y_min_m - g.y();
+            const double end = front ? g.x() - rig_.body_x_max_m : rig_.body_x_min_m - g.x();
+            row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], side);
+            col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], end);
+          }
+        }
+        const int lines = static_cast<int>(std::ceil(options_.long_min_m / bev_.m_per_px - 1e-9));
+        const int run = std::max(1, static_cast<int>(std::lround(options_.long_run_m / bev_.m_per_px)));
+        r.lateral_m = LongEdge(row_nearest, lines, run);
+        r.longitudinal_m = LongEdge(col_nearest, lines, run);
       }
       continue;
     }

@@ -4,6 +4,7 @@
 // differenced; what is not on the ground disagrees between the two views.
 
 #include <array>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -68,6 +69,16 @@ struct NearObstacleOptions {
   double flat_layer_max_m = 0.14;
   double standing_on_m2 = 0.0048;  // present from this much standing area in the region (12 cells of 2 cm) ...
   double standing_off_m2 = 0.0024; // ... until less than this (hysteresis)
+  // A long object beside the car (a curb, a fence, a parked car's side along
+  // the flank) or across its front or rear has no single closest point: every
+  // point of its near edge is about as close. When the standing cells nearest
+  // to the body, row by row of the grid (or column by column), span at least
+  // long_min_m along the side (or the bumper) and fill half of that, the corner
+  // also reports the edge's distance out from the body's side (or bumper): the
+  // nearest that holds over long_run_m of consecutive rows, so that a stray
+  // cell nearer than the object does not decide [m].
+  double long_min_m = 0.5;
+  double long_run_m = 0.06;
   void Check() const;
 };
 
@@ -82,6 +93,14 @@ struct CornerResult {
   int threshold = 0;                               // the threshold used (8 bit)
   Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest standing (or off-ground) point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
+  // For a long object along the flank (NearObstacleOptions::long_min_m): how
+  // far its near edge lies out from the body's side (negative: inside the
+  // car's width) [m]; NaN when what stands is not such an edge, or without a
+  // 3-D calibration.
+  double lateral_m = std::numeric_limits<double>::quiet_NaN();
+  // The same for a long object across the front (or rear): how far ahead of
+  // the front bumper (behind the rear one) its near edge lies [m]; NaN if none.
+  double longitudinal_m = std::numeric_limits<double>::quiet_NaN();
   // How the two views' ground lines up (phase correlation of the two grey
   // views over the search area, every `agreement_every` frames; a calibration
   // check): the shift of the second camera's view against the first [m] and

@@ -71,6 +71,10 @@ nlohmann::json CornersJson(const NearObstacleResult& o) {
     out[CornerName(c)] = {{"status", StatusName(r.status)}, {"reason", r.reason}, {"present", r.present},
                           {"pixels", r.pixels}, {"threshold", r.threshold}, {"x_m", r.closest_m.x()},
                           {"y_m", r.closest_m.y()}, {"distance_m", r.distance_m}};
+    // NaN (no long edge) is written as null.
+    out[CornerName(c)]["lateral_m"] = std::isfinite(r.lateral_m) ? nlohmann::json(r.lateral_m) : nlohmann::json(nullptr);
+    out[CornerName(c)]["longitudinal_m"] =
+        std::isfinite(r.longitudinal_m) ? nlohmann::json(r.longitudinal_m) : nlohmann::json(nullptr);
     if (r.agreement_measured) {
       out[CornerName(c)]["agreement"] = {{"dx_m", r.agreement_shift_m.x()}, {"dy_m", r.agreement_shift_m.y()},
                                          {"peak", r.agreement_peak}, {"texture", r.agreement_texture},
@@ -327,16 +331,30 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
       const CornerTruth& truth = corner_truth[static_cast<int>(c)];
       const bool available = cr.status != StageStatus::kUnavailable;
-      double ratio = -1, error = 0;
+      double ratio = -1, error = 0, point_error = 0;
       if (available && cr.present && truth.present) {
-        error = (cr.closest_m - truth.closest_m).norm();
+        point_error = error = (cr.closest_m - truth.closest_m).norm();
+        // A long object is located by its near edge's distance from the side
+        // (or the bumper): the detector's own figure for it, else its closest
+        // point's offset.
+        if (truth.shape == TruthShape::kAlongSide) {
+          const double said = std::isfinite(cr.lateral_m) ? cr.lateral_m : LateralOffset(truth_body, c, cr.closest_m);
+          error = std::abs(said - truth.edge_m);
+        } else if (truth.shape == TruthShape::kAcross) {
+          const double said =
+              std::isfinite(cr.longitudinal_m) ? cr.longitudinal_m : LongitudinalOffset(truth_body, c, cr.closest_m);
+          error = std::abs(said - truth.edge_m);
+        }
         ratio = error / std::max(0.01 * truth.distance_m, 0.03);
       }
-      metrics.AddCorner(available, cr.present, truth.present, ratio, error);
+      metrics.AddCorner(available, cr.present, truth.present, ratio, error, point_error);
       if (detector.region(c).empty()) continue;
+      static constexpr const char* kShapeNames[] = {"compact", "along_side", "across"};
       corner_eval.push_back({{"corner", CornerName(c)}, {"available", available}, {"present", cr.present},
                              {"truth_present", truth.present}, {"truth_distance_m", truth.distance_m},
-                             {"truth_x_m", truth.closest_m.x()}, {"truth_y_m", truth.closest_m.y()}, {"error_m", error}});
+                             {"truth_x_m", truth.closest_m.x()}, {"truth_y_m", truth.closest_m.y()},
+                             {"truth_shape", kShapeNames[static_cast<int>(truth.shape)]}, {"truth_edge_m", truth.edge_m},
+                             {"error_m", error}, {"point_error_m", point_error}});
     }
     // Per-feature truth for the obstacle filter: the height of the surface
     // under each feature, translation and rotation apart.
@@ -410,6 +428,27 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
         };
         const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
         if (cr.present) mark(cr.closest_m, 5, cv::Scalar(0, 255, 0));
+        // A long object's near edge (green line across the region).
+        if (cr.present && (std::isfinite(cr.lateral_m) || std::isfinite(cr.longitudinal_m))) {
+          const cv::Rect& box = detector.region(c);
+          const Eigen::Vector2d a = detector.geometry().VehicleFromPixel(Eigen::Vector2d(box.x, box.y));
+          const Eigen::Vector2d b = detector.geometry().VehicleFromPixel(Eigen::Vector2d(box.br().x, box.br().y));
+          const bool left = c == Corner::kFrontLeft || c == Corner::kRearLeft;
+          const bool front = c == Corner::kFrontLeft || c == Corner::kFrontRight;
+          auto line = [&](const Eigen::Vector2d& p, const Eigen::Vector2d& q) {
+            const Eigen::Vector2d u = bev.PixelFromVehicle(p), v = bev.PixelFromVehicle(q);
+            cv::line(snap.bev, cv::Point(cvRound(u.x()), cvRound(u.y())), cv::Point(cvRound(v.x()), cvRound(v.y())),
+                     cv::Scalar(0, 255, 0), 2);
+          };
+          if (std::isfinite(cr.lateral_m)) {
+            const double y = left ? truth_body.body_y_max_m + cr.lateral_m : truth_body.body_y_min_m - cr.lateral_m;
+            line({a.x(), y}, {b.x(), y});
+          }
+          if (std::isfinite(cr.longitudinal_m)) {
+            const double x = front ? truth_body.body_x_max_m + cr.longitudinal_m : truth_body.body_x_min_m - cr.longitudinal_m;
+            line({x, a.y()}, {x, b.y()});
+          }
+        }
         const CornerTruth& truth = corner_truth[static_cast<int>(c)];
         if (truth.present) mark(truth.closest_m, 3, cv::Scalar(255, 0, 255));
       }

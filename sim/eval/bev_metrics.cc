@@ -311,26 +311,44 @@ std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, con
                                                const BevGeometry& bev, const NearObstacleDetector& detector,
                                                const BevRig& body) {
   const Eigen::Isometry3d vehicle_from_world = PlanarPart(world_from_vehicle).inverse();
-  cv::Mat tall(bev.size(), CV_8U, cv::Scalar(0));
-  for (size_t i = 0; i < world.objects.size(); ++i) {
+  // Each tall object's footprint, labelled by its index + 1, and its shape.
+  cv::Mat tall(bev.size(), CV_16U, cv::Scalar(0));
+  std::vector<TruthShape> shapes(world.objects.size(), TruthShape::kCompact);
+  for (size_t i = 0; i < world.objects.size() && i < 65535; ++i) {
     double height = 0;
     const std::vector<Eigen::Vector2d> hull = world.FootprintAt(i, t, &height);
     if (height <= 0.05 || hull.size() < 3) continue;
     std::vector<cv::Point> poly;
+    std::vector<cv::Point2f> metres;
     for (const Eigen::Vector2d& w : hull) {
       const Eigen::Vector3d g = vehicle_from_world * Eigen::Vector3d(w.x(), w.y(), 0.0);
       const Eigen::Vector2d p = bev.PixelFromVehicle(g.head<2>());
       poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
+      metres.emplace_back(static_cast<float>(g.x()), static_cast<float>(g.y()));
     }
-    cv::fillConvexPoly(tall, poly, cv::Scalar(255));
+    cv::fillConvexPoly(tall, poly, cv::Scalar(static_cast<double>(i + 1)));
+    // The footprint's longer side and its angle to the vehicle's x axis.
+    const cv::RotatedRect box = cv::minAreaRect(metres);
+    cv::Point2f corners[4];
+    box.points(corners);
+    const cv::Point2f a = corners[1] - corners[0], b = corners[2] - corners[1];
+    const cv::Point2f longer = std::hypot(a.x, a.y) >= std::hypot(b.x, b.y) ? a : b;
+    if (std::hypot(longer.x, longer.y) < kLongObjectM) continue;
+    const double off_x = std::atan2(std::abs(longer.y), std::abs(longer.x)) * 180 / M_PI;  // 0: along x
+    if (off_x <= kLongObjectDeg) shapes[i] = TruthShape::kAlongSide;
+    else if (off_x >= 90 - kLongObjectDeg) shapes[i] = TruthShape::kAcross;
   }
   // The footprints are drawn on the (finer) BEV grid; a footprint pixel belongs
   // to a corner when its point falls in the detector's region on its own grid.
   std::array<CornerTruth, 4> out;
+  std::array<int, 4> label_of = {0, 0, 0, 0};  // per corner, the object holding the closest point
+  std::array<bool, 4> edge_seen = {false, false, false, false};
   const BevGeometry& grid = detector.geometry();
   for (int y = 0; y < tall.rows; ++y) {
     for (int x = 0; x < tall.cols; ++x) {
-      if (!tall.at<uint8_t>(y, x)) continue;
+      const int label = tall.at<uint16_t>(y, x);
+      if (!label) continue;
+      const TruthShape shape = shapes[label - 1];
       const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x, y));
       const Eigen::Vector2d p = grid.PixelFromVehicle(g);
       const cv::Point cell(cvRound(p.x()), cvRound(p.y()));
@@ -339,12 +357,47 @@ std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, con
         if (rect.empty() || !rect.contains(cell) || !detector.region_mask(c).at<uint8_t>(cell - rect.tl())) continue;
         CornerTruth& truth = out[static_cast<int>(c)];
         const double d = body.DistanceToBody(g);
-        if (!truth.present || d < truth.distance_m) truth.distance_m = d, truth.closest_m = g;
+        if (!truth.present || d < truth.distance_m) {
+          truth.distance_m = d;
+          truth.closest_m = g;
+          truth.shape = shape;
+          label_of[static_cast<int>(c)] = label;
+        }
         truth.present = true;
       }
     }
   }
+  // A long object's near edge inside the region (a second pass: which object
+  // is nearest is known only now).
+  for (int y = 0; y < tall.rows; ++y) {
+    for (int x = 0; x < tall.cols; ++x) {
+      const int label = tall.at<uint16_t>(y, x);
+      if (!label) continue;
+      const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x, y));
+      const Eigen::Vector2d p = grid.PixelFromVehicle(g);
+      const cv::Point cell(cvRound(p.x()), cvRound(p.y()));
+      for (Corner c : kAllCorners) {
+        CornerTruth& truth = out[static_cast<int>(c)];
+        if (!truth.present || label != label_of[static_cast<int>(c)] || truth.shape == TruthShape::kCompact) continue;
+        const cv::Rect& rect = detector.region(c);
+        if (!rect.contains(cell) || !detector.region_mask(c).at<uint8_t>(cell - rect.tl())) continue;
+        const double e = truth.shape == TruthShape::kAlongSide ? LateralOffset(body, c, g) : LongitudinalOffset(body, c, g);
+        if (!edge_seen[static_cast<int>(c)] || e < truth.edge_m) truth.edge_m = e;
+        edge_seen[static_cast<int>(c)] = true;
+      }
+    }
+  }
   return out;
+}
+
+double LateralOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g) {
+  const bool left = c == Corner::kFrontLeft || c == Corner::kRearLeft;
+  return left ? g.y() - body.body_y_max_m : body.body_y_min_m - g.y();
+}
+
+double LongitudinalOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g) {
+  const bool front = c == Corner::kFrontLeft || c == Corner::kFrontRight;
+  return front ? g.x() - body.body_x_max_m : body.body_x_min_m - g.x();
 }
 
 }  // namespace avm::sim

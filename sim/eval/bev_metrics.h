@@ -126,11 +126,29 @@ class SeenGround {
 
 // Near-obstacle truth of one corner: an object taller than 5 cm whose footprint
 // meets the detector's region, and the footprint point nearest to the body.
+// A long object (a footprint whose longer side is at least kLongObjectM and
+// within kLongObjectDeg of the vehicle's x or y axis: a curb or a fence, a
+// parked car beside the car, a speed bump across its path) has no single
+// closest point; what locates it is its near edge's distance out from the
+// body's side (along x) or from the bumper (along y).
+inline constexpr double kLongObjectM = 1.0;
+inline constexpr double kLongObjectDeg = 20.0;
+enum class TruthShape { kCompact, kAlongSide, kAcross };
 struct CornerTruth {
   bool present = false;
   Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // vehicle frame
   double distance_m = -1;                               // from the body
+  // The shape of the object that holds the closest point, and for a long one
+  // its near edge inside the region: the smallest offset out from the side
+  // (kAlongSide: lateral) or out from the bumper (kAcross: longitudinal) over
+  // its footprint there [m].
+  TruthShape shape = TruthShape::kCompact;
+  double edge_m = 0;
 };
+// How far a vehicle-frame point lies out from the body's side (lateral) and
+// out from the bumper (longitudinal), on the corner's side [m].
+double LateralOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g);
+double LongitudinalOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g);
 // Indexed by Corner; a corner without a region is absent.
 std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t_s, const Eigen::Isometry3d& world_from_vehicle,
                                                const BevGeometry& bev, const NearObstacleDetector& detector,

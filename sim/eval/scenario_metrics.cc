@@ -44,8 +44,9 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"nod_accuracy", "", "corner-frames (both cameras available) whose present / absent matches truth"},
       {"nod_false_positive_rate", "", "corner-frames said present among those with nothing taller than 5 cm in the region"},
       {"nod_recall", "", "corner-frames said present among those with an obstacle in the region"},
-      {"nod_loc_ratio", "", "worst true positive: closest-point error / max(1 % of its distance, 3 cm)"},
-      {"nod_loc_error_mm", "mm", "median true positive closest-point error"},
+      {"nod_loc_ratio", "", "worst true positive: localisation error / max(1 % of its distance, 3 cm); the closest point's error, for a long object (a curb, a fence, a car beside, a bump across) the error of its near edge's distance from the body's side or bumper"},
+      {"nod_loc_error_mm", "mm", "median true positive localisation error (as nod_loc_ratio's)"},
+      {"nod_point_error_mm", "mm", "median true positive closest-point error, long objects included"},
       {"nod_unavailable_fraction", "", "corner-frames the detector said unavailable"},
       {"nod_ms", "ms", "median wall time of the four corners per frame"},
       {"nod_corner_frames", "", "corner-frames evaluated (both cameras available); with the next three, pools scenarios"},
@@ -153,7 +154,8 @@ void ScenarioMetrics::AddPad(bool found, double centre_error_m, double yaw_error
   pad_final_yaw_rad_ = found ? std::optional<double>(yaw_error_rad) : std::nullopt;
 }
 
-void ScenarioMetrics::AddCorner(bool available, bool present, bool truth_present, double loc_ratio, double loc_error_m) {
+void ScenarioMetrics::AddCorner(bool available, bool present, bool truth_present, double loc_ratio, double loc_error_m,
+                                double point_error_m) {
   if (!available) {
     ++nod_unavailable_;
     return;
@@ -170,6 +172,7 @@ void ScenarioMetrics::AddCorner(bool available, bool present, bool truth_present
   if (present && truth_present && loc_ratio >= 0) {
     nod_ratio_.push_back(loc_ratio);
     nod_error_.push_back(loc_error_m);
+    nod_point_error_.push_back(point_error_m);
   }
 }
 
@@ -241,6 +244,7 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
     if (!nod_ratio_.empty()) {
       v["nod_loc_ratio"] = *std::max_element(nod_ratio_.begin(), nod_ratio_.end());
       v["nod_loc_error_mm"] = 1000.0 * Median(nod_error_);
+      v["nod_point_error_mm"] = 1000.0 * Median(nod_point_error_);
     }
   }
   if (pad_frames_ > 0) {

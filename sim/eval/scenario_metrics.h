@@ -55,7 +55,11 @@ class ScenarioMetrics {
   // One corner of one frame: the detector's answer against truth (an object
   // taller than 5 cm inside the region); `loc_ratio` = position error over
   // max(1 % of the distance, 3 cm), for true positives (else negative).
-  void AddCorner(bool available, bool present, bool truth_present, double loc_ratio, double loc_error_m);
+  // loc_error_m: the closest point's error, or a long object's near-edge
+  // distance error (see CornerTruth); point_error_m: the closest point's error
+  // whatever the shape.
+  void AddCorner(bool available, bool present, bool truth_present, double loc_ratio, double loc_error_m,
+                 double point_error_m);
   void AddObstacleTime(double ms) { nod_ms_.push_back(ms); }
   // Metric name -> value, for every known metric that has data.
   std::map<std::string, double> Values() const;
@@ -74,7 +78,7 @@ class ScenarioMetrics {
   double under_m_per_px_ = 0.01;
   long nod_evaluated_ = 0, nod_correct_ = 0, nod_negatives_ = 0, nod_false_positives_ = 0, nod_positives_ = 0,
        nod_true_positives_ = 0, nod_unavailable_ = 0;
-  std::vector<double> nod_ratio_, nod_error_, nod_ms_;
+  std::vector<double> nod_ratio_, nod_error_, nod_point_error_, nod_ms_;
   int pad_frames_ = 0, pad_found_ = 0;
   std::vector<double> pad_ms_;
   std::optional<double> pad_final_centre_m_, pad_final_yaw_rad_;
