@@ -21,7 +21,9 @@ bool InImage(const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
 // The blur of a camera's view at each BEV pixel [BEV px]: a camera pixel spans
 // 1 / sigma_min(J) BEV pixels along its longest direction, J the Jacobian of the
 // lookup (camera px per BEV px); its bilinear footprint has about 0.4 of that as
-// standard deviation.
+// standard deviation. Where the 3 x 3 derivative reaches an unseen cell (map
+// -1) the Jacobian is meaningless: those cells take the blur of the nearest
+// cell whose neighbours are all seen.
 cv::Mat ViewBlur(const cv::Mat& map_x, const cv::Mat& map_y) {
   cv::Mat xu, xv, yu, yv;
   cv::Sobel(map_x, xu, CV_32F, 1, 0, 3, 1.0 / 8);
@@ -36,6 +38,26 @@ cv::Mat ViewBlur(const cv::Mat& map_x, const cv::Mat& map_y) {
       const double s1 = a * a + b * b + c * c + d * d, det = std::abs(a * d - b * c);
       const double smin = std::sqrt(std::max(0.0, 0.5 * (s1 - std::sqrt(std::max(0.0, s1 * s1 - 4 * det * det)))));
       blur.at<float>(y, x) = static_cast<float>(0.4 / std::max(smin, 1e-3));
+    }
+  }
+  const cv::Mat seen = map_x >= 0;
+  cv::Mat interior;
+  cv::erode(seen, interior, cv::Mat(), {-1, -1}, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  if (cv::countNonZero(interior) == 0) return blur;
+  // Each cell's nearest interior cell (the zeros of ~interior, one label each).
+  cv::Mat distance, labels;
+  cv::distanceTransform(~interior, distance, labels, cv::DIST_L2, cv::DIST_MASK_5, cv::DIST_LABEL_PIXEL);
+  double max_label = 0;
+  cv::minMaxLoc(labels, nullptr, &max_label);
+  std::vector<float> of_label(static_cast<size_t>(max_label) + 1, 0.f);
+  for (int y = 0; y < blur.rows; ++y) {
+    for (int x = 0; x < blur.cols; ++x) {
+      if (interior.at<uint8_t>(y, x)) of_label[labels.at<int>(y, x)] = blur.at<float>(y, x);
+    }
+  }
+  for (int y = 0; y < blur.rows; ++y) {
+    for (int x = 0; x < blur.cols; ++x) {
+      if (seen.at<uint8_t>(y, x) && !interior.at<uint8_t>(y, x)) blur.at<float>(y, x) = of_label[labels.at<int>(y, x)];
     }
   }
   return blur;
@@ -228,6 +250,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
       t.smooth_level[k] = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
       for (int y = 0; y < t.search.height; ++y) {
         for (int x = 0; x < t.search.width; ++x) {
+          if (!t.search_mask.at<uint8_t>(y, x)) continue;  // unseen: no view to smooth (level 0)
           const double self = blur[k].at<float>(y, x), other = blur[1 - k].at<float>(y, x);
           const double extra = std::sqrt(std::max(0.0, other * other - self * self));
           int level = 0;
