@@ -8,6 +8,7 @@
 
 #include "core/birdseye/stitcher.h"
 #include "core/obstacles/near_obstacles.h"
+#include "sim/eval/bev_metrics.h"
 #include "sim/render/renderer.h"
 #include "sim/scenario/scenario.h"
 #include "sim/scene/world.h"
@@ -100,6 +101,34 @@ TEST(NearObstacles, CurbAlongTheFlankGivesItsLateralDistance) {
   std::printf("curb %.2f m out: lateral %.3f m, closest point (%.2f, %.2f) m\n", gap, fr.lateral_m, fr.closest_m.x(),
               fr.closest_m.y());
   EXPECT_TRUE(std::isnan(fr.longitudinal_m)) << fr.longitudinal_m;
+}
+
+// The bench's truth: a curb along the flank is a long object located by its
+// near edge's distance from the side; a cone is compact.
+TEST(NearObstacleTruth, LongObjectsByTheirNearEdgeCompactOnesByTheirPoint) {
+  const double front = 3.65, half_w = 0.925, gap = 0.40;
+  const std::string assets = std::string(AVM_SOURCE_DIR) + "/scenes/assets/";
+  const nlohmann::json j = {{"ground", {{"material", "asphalt"}}},
+                            {"objects",
+                             {{{"asset", assets + "curb.gltf"}, {"pose", {{"x_m", front + 1.0}, {"y_m", -half_w - gap - 0.075}}}},
+                              {{"asset", assets + "cone.gltf"}, {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}}}};
+  const fs::path path = fs::temp_directory_path() / "avm_nod_truth.json";
+  std::ofstream(path) << j.dump();
+  const sim::Scenario s = sim::LoadScenario(path.string());
+  const sim::World world = sim::BuildWorld(s);
+  const BevRig rig = MakeBevRig(s.rig);
+  const BevGeometry bev = DefaultBev(s.rig);
+  const NearObstacleDetector detector(rig, bev);
+  const auto truth = sim::EvaluateCornerTruth(world, 0.0, Eigen::Isometry3d::Identity(), bev, detector, rig);
+  const sim::CornerTruth& fr = truth[static_cast<int>(Corner::kFrontRight)];
+  ASSERT_TRUE(fr.present);
+  EXPECT_EQ(fr.shape, sim::TruthShape::kAlongSide);
+  EXPECT_NEAR(fr.edge_m, gap, 0.01);
+  EXPECT_NEAR(sim::LateralOffset(rig, Corner::kFrontRight, fr.closest_m), fr.edge_m, 0.011);
+  const sim::CornerTruth& fl = truth[static_cast<int>(Corner::kFrontLeft)];
+  ASSERT_TRUE(fl.present);
+  EXPECT_EQ(fl.shape, sim::TruthShape::kCompact);
+  EXPECT_FALSE(truth[static_cast<int>(Corner::kRearLeft)].present);
 }
 
 TEST(NearObstacles, FlatThingsAndEmptyGroundAreAbsent) {
