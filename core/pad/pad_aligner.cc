@@ -54,6 +54,7 @@ void PadOptions::Check() const {
   if (!(search_half_m > 0)) throw std::invalid_argument("pad.search_half_m must be > 0");
   if (!(size_tolerance > 0 && size_tolerance < 1)) throw std::invalid_argument("pad.size_tolerance must be in (0, 1)");
   if (idle_search_every < 1) throw std::invalid_argument("pad.idle_search_every must be >= 1");
+  if (ecc_iterations < 1) throw std::invalid_argument("pad.ecc_iterations must be >= 1");
   if (!(track_half_m > 0)) throw std::invalid_argument("pad.track_half_m must be > 0");
   if (!(design.top_height_m >= 0 && design.top_height_m < 0.5)) {
     throw std::invalid_argument("pad.design.top_height_m must be in [0, 0.5) m");
@@ -211,7 +212,7 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
       double cc = -1;
       try {
         cc = cv::findTransformECC(templ, image, wm, cv::MOTION_EUCLIDEAN,
-                                  cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 30, 1e-4), cv::noArray(), 3);
+                                  cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, options_.ecc_iterations, 1e-4), cv::noArray(), 3);
       } catch (const cv::Exception&) {
         continue;  // did not converge
       }

@@ -40,6 +40,13 @@ struct PadOptions {
   double track_half_m = 0.6;        // after a find, search this far around it [m]
   int idle_search_every = 5;        // with no pad in view, search the whole window every this many frames
   double size_tolerance = 0.25;     // candidates: accepted relative size error of the light field (ECC verifies)
+  // The ECC fit of the pad's template stops after this many iterations (or
+  // when the correlation gains less than 1e-4). On the BEV's mip levels the
+  // fit creeps on for 25-30 iterations where the pose has long settled: full
+  // size, 30 -> 10 changed the final pose of pad_approach by 0.01 mm and
+  // 0.005 degrees, pad_offset and pad_reverse not at all, and its median stage
+  // time went 2.76 -> 1.13 ms.
+  int ecc_iterations = 10;
   // Aligned when the coil is within this box of the pad centre.
   double tolerance_longitudinal_m = 0.05, tolerance_lateral_m = 0.05, tolerance_yaw_deg = 3.0;
   void Check() const;
