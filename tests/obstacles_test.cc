@@ -124,7 +124,7 @@ TEST(NearObstacleTruth, LongObjectsByTheirNearEdgeCompactOnesByTheirPoint) {
   ASSERT_TRUE(fr.present);
   EXPECT_EQ(fr.shape, sim::TruthShape::kAlongSide);
   EXPECT_NEAR(fr.edge_m, gap, 0.01);
-  EXPECT_NEAR(sim::LateralOffset(rig, Corner::kFrontRight, fr.closest_m), fr.edge_m, 0.011);
+  EXPECT_NEAR(LateralOffset(rig, Corner::kFrontRight, fr.closest_m), fr.edge_m, 0.011);
   const sim::CornerTruth& fl = truth[static_cast<int>(Corner::kFrontLeft)];
   ASSERT_TRUE(fl.present);
   EXPECT_EQ(fl.shape, sim::TruthShape::kCompact);

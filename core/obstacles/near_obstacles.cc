@@ -143,6 +143,14 @@ std::array<CameraId, 2> CornerCameras(Corner c) {
   return {CameraId::kFront, CameraId::kLeft};
 }
 
+double LateralOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g) {
+  return IsLeft(c) ? g.y() - rig.body_y_max_m : rig.body_y_min_m - g.y();
+}
+
+double LongitudinalOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g) {
+  return IsFront(c) ? g.x() - rig.body_x_max_m : rig.body_x_min_m - g.x();
+}
+
 void NearObstacleOptions::Check() const {
   if (!(max_distance_m > min_distance_m && min_distance_m >= 0)) {
     throw std::invalid_argument("obstacles: need 0 <= min_distance_m < max_distance_m");
@@ -185,8 +193,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
   const double grow = options_.search_margin_m;
   for (Corner corner : kAllCorners) {
     CornerTable& t = corners_[static_cast<int>(corner)];
-    const bool front = corner == Corner::kFrontLeft || corner == Corner::kFrontRight;
-    const bool left = corner == Corner::kFrontLeft || corner == Corner::kRearLeft;
+    const bool front = IsFront(corner), left = IsLeft(corner);
     const auto cams = CornerCameras(corner);
     cv::Mat region(bev_.size(), CV_8U, cv::Scalar(0)), search(bev_.size(), CV_8U, cv::Scalar(0));
     std::array<cv::Mat, 2> mx, my;
@@ -640,8 +647,6 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         // A long object: the nearest standing cell of each grid row (rows run
         // along x: offsets out from the side) and of each column (offsets out
         // from the bumper).
-        const bool left = corner == Corner::kFrontLeft || corner == Corner::kRearLeft;
-        const bool front = corner == Corner::kFrontLeft || corner == Corner::kFrontRight;
         constexpr double kNone = std::numeric_limits<double>::infinity();
         std::vector<double> row_nearest(zone.height, kNone), col_nearest(zone.width, kNone);
         for (int y = zone.y; y < zone.y + zone.height; ++y) {
@@ -650,10 +655,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
           for (int x = zone.x; x < zone.x + zone.width; ++x) {
             if (!s[x] || !in[x]) continue;
             const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
-            const double side = left ? g.y() - rig_.body_y_max_m : rig_.body_y_min_m - g.y();
-            const double end = front ? g.x() - rig_.body_x_max_m : rig_.body_x_min_m - g.x();
-            row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], side);
-            col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], end);
+            row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], LateralOffset(rig_, corner, g));
+            col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], LongitudinalOffset(rig_, corner, g));
           }
         }
         const int lines = static_cast<int>(std::ceil(options_.long_min_m / bev_.m_per_px - 1e-9));

@@ -24,6 +24,13 @@ inline constexpr std::array<Corner, 4> kAllCorners = {Corner::kFrontLeft, Corner
 const char* CornerName(Corner c);  // "front_left", ...
 // The two cameras that see a corner.
 std::array<CameraId, 2> CornerCameras(Corner c);
+inline bool IsFront(Corner c) { return c == Corner::kFrontLeft || c == Corner::kFrontRight; }
+inline bool IsLeft(Corner c) { return c == Corner::kFrontLeft || c == Corner::kRearLeft; }
+// How far a vehicle-frame ground point lies out from the body's side on the
+// corner's side (lateral) and out from its bumper (longitudinal) [m]: what
+// CornerResult::lateral_m and longitudinal_m measure.
+double LateralOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g);
+double LongitudinalOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g);
 
 struct NearObstacleOptions {
   // The detector's own grid: the BEV's extent at this pitch or the BEV's own,

@@ -433,8 +433,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
           const cv::Rect& box = detector.region(c);
           const Eigen::Vector2d a = detector.geometry().VehicleFromPixel(Eigen::Vector2d(box.x, box.y));
           const Eigen::Vector2d b = detector.geometry().VehicleFromPixel(Eigen::Vector2d(box.br().x, box.br().y));
-          const bool left = c == Corner::kFrontLeft || c == Corner::kRearLeft;
-          const bool front = c == Corner::kFrontLeft || c == Corner::kFrontRight;
+          const bool left = IsLeft(c), front = IsFront(c);
           auto line = [&](const Eigen::Vector2d& p, const Eigen::Vector2d& q) {
             const Eigen::Vector2d u = bev.PixelFromVehicle(p), v = bev.PixelFromVehicle(q);
             cv::line(snap.bev, cv::Point(cvRound(u.x()), cvRound(u.y())), cv::Point(cvRound(v.x()), cvRound(v.y())),

@@ -1,5 +1,6 @@
 #include "sim/eval/bev_metrics.h"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
@@ -340,9 +341,12 @@ std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, con
   }
   // The footprints are drawn on the (finer) BEV grid; a footprint pixel belongs
   // to a corner when its point falls in the detector's region on its own grid.
+  constexpr double kInf = std::numeric_limits<double>::infinity();
   std::array<CornerTruth, 4> out;
   std::array<int, 4> label_of = {0, 0, 0, 0};  // per corner, the object holding the closest point
-  std::array<bool, 4> edge_seen = {false, false, false, false};
+  // Per label and corner, a long object's smallest offset out from the side
+  // (along the side) or the bumper (across) inside the region.
+  std::vector<std::array<double, 4>> edge_of(shapes.size() + 1, {kInf, kInf, kInf, kInf});
   const BevGeometry& grid = detector.geometry();
   for (int y = 0; y < tall.rows; ++y) {
     for (int x = 0; x < tall.cols; ++x) {
@@ -364,40 +368,21 @@ std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, con
           label_of[static_cast<int>(c)] = label;
         }
         truth.present = true;
+        if (shape != TruthShape::kCompact) {
+          const double e = shape == TruthShape::kAlongSide ? LateralOffset(body, c, g) : LongitudinalOffset(body, c, g);
+          double& edge = edge_of[label][static_cast<int>(c)];
+          edge = std::min(edge, e);
+        }
       }
     }
   }
-  // A long object's near edge inside the region (a second pass: which object
-  // is nearest is known only now).
-  for (int y = 0; y < tall.rows; ++y) {
-    for (int x = 0; x < tall.cols; ++x) {
-      const int label = tall.at<uint16_t>(y, x);
-      if (!label) continue;
-      const Eigen::Vector2d g = bev.VehicleFromPixel(Eigen::Vector2d(x, y));
-      const Eigen::Vector2d p = grid.PixelFromVehicle(g);
-      const cv::Point cell(cvRound(p.x()), cvRound(p.y()));
-      for (Corner c : kAllCorners) {
-        CornerTruth& truth = out[static_cast<int>(c)];
-        if (!truth.present || label != label_of[static_cast<int>(c)] || truth.shape == TruthShape::kCompact) continue;
-        const cv::Rect& rect = detector.region(c);
-        if (!rect.contains(cell) || !detector.region_mask(c).at<uint8_t>(cell - rect.tl())) continue;
-        const double e = truth.shape == TruthShape::kAlongSide ? LateralOffset(body, c, g) : LongitudinalOffset(body, c, g);
-        if (!edge_seen[static_cast<int>(c)] || e < truth.edge_m) truth.edge_m = e;
-        edge_seen[static_cast<int>(c)] = true;
-      }
+  for (Corner c : kAllCorners) {
+    CornerTruth& truth = out[static_cast<int>(c)];
+    if (truth.present && truth.shape != TruthShape::kCompact) {
+      truth.edge_m = edge_of[label_of[static_cast<int>(c)]][static_cast<int>(c)];
     }
   }
   return out;
-}
-
-double LateralOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g) {
-  const bool left = c == Corner::kFrontLeft || c == Corner::kRearLeft;
-  return left ? g.y() - body.body_y_max_m : body.body_y_min_m - g.y();
-}
-
-double LongitudinalOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g) {
-  const bool front = c == Corner::kFrontLeft || c == Corner::kFrontRight;
-  return front ? g.x() - body.body_x_max_m : body.body_x_min_m - g.x();
 }
 
 }  // namespace avm::sim

@@ -145,10 +145,6 @@ struct CornerTruth {
   TruthShape shape = TruthShape::kCompact;
   double edge_m = 0;
 };
-// How far a vehicle-frame point lies out from the body's side (lateral) and
-// out from the bumper (longitudinal), on the corner's side [m].
-double LateralOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g);
-double LongitudinalOffset(const BevRig& body, Corner c, const Eigen::Vector2d& g);
 // Indexed by Corner; a corner without a region is absent.
 std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t_s, const Eigen::Isometry3d& world_from_vehicle,
                                                const BevGeometry& bev, const NearObstacleDetector& detector,
