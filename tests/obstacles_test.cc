@@ -174,8 +174,9 @@ TEST(NearObstacles, StopLineSeenSharpAndBlurredStaysAbsent) {
 
 // The pad's top is 4.5 cm above the ground, so its edges shift between the two
 // ground views by a cell or two (462 px survive the 3 x 3 opening at 2 cm/px);
-// nothing of it stands at the lowest layer, 9 cm. (Over the whole
-// nod_charging_pad clip it is still said present in some frames.)
+// nothing of it stands at the lowest layer, 9 cm. (In the nod_charging_pad
+// clip, where its top's edges stand at 9 cm in some frames, the pipeline also
+// tells the detector where the pad finder sees pads: below.)
 TEST(NearObstacles, ChargingPadStaysAbsent) {
   const Views v = Render("pad", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                                   {"pose", {{"x_m", -1.3}, {"y_m", 0.925 + 0.5}}}}});

@@ -141,6 +141,52 @@ TEST(Pad, FindAllFindsEveryPad) {
   EXPECT_TRUE(aligner.FindAll(top.bgr, cv::Mat(), cv::Rect(400, 400, 100, 100)).empty());  // none there
 }
 
+// In a corner of the live BEV the two cameras' views of the pad's raised top
+// blend a few centimetres apart, and its light field's outline is ragged: 0.4
+// m from the front-left corner it fills 0.69 of its rectangle here, 0.65-0.68
+// in nod_charging_pad's first frames (camera noise; 55 x 52 px for 54 x 44).
+// Such a candidate still goes to the fit, which verifies it. With a fill of
+// 0.8 asked for, the pad went unfound there and its top's edges were taken
+// for an obstacle.
+TEST(Pad, FindAllFindsAPadGhostedInACorner) {
+  const double x = 4.0, y = 1.5;
+  const nlohmann::json j = {
+      {"ground", {{"material", "asphalt"}}},
+      {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                    {"pose", {{"x_m", x}, {"y_m", y}}}}}}};
+  Scene scene("corner", j);
+  const auto cams = scene.renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
+  std::array<cv::Mat, 4> images;
+  for (CameraId id : kAllCameras) images[Index(id)] = cams[Index(id)].bgr;
+  const BevGeometry bev = DefaultBev(scene.s.rig);
+  const BevStitcher stitcher(MakeBevRig(scene.s.rig), bev);
+  const BevFrame frame = stitcher.Stitch(images);
+  const Eigen::Vector2d px = bev.PixelFromVehicle({x, y});
+  const cv::Rect window(cvRound(px.x()) - 60, cvRound(px.y()) - 60, 121, 121);
+  const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
+  const std::vector<PadResult> pads = aligner.FindAll(frame.bgr, frame.unknown, window);
+  ASSERT_EQ(pads.size(), 1u);
+  // Its top's parallax undone (the BEV shows it 8.6 cm out from the cameras),
+  // through the camera that dominates each point: measured 16 mm off, well
+  // inside the 6 cm the pipeline grows a flat footprint by.
+  const BevRig rig = MakeBevRig(scene.s.rig);
+  const ObserverLookup observer = [&](const Eigen::Vector2d& g) -> std::optional<Eigen::Vector3d> {
+    const Eigen::Vector2d p = bev.PixelFromVehicle(g);
+    const cv::Point q(cvRound(p.x()), cvRound(p.y()));
+    if (!cv::Rect(cv::Point(0, 0), bev.size()).contains(q)) return std::nullopt;
+    const int cam = stitcher.dominant_camera().at<uint8_t>(q);
+    if (cam >= 4 || !rig.cameras[cam]) return std::nullopt;
+    return rig.cameras[cam]->Centre();
+  };
+  PadResult pad = pads[0];
+  aligner.UndoParallax(pad, observer);
+  EXPECT_LT((pad.centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pad.centre_m.transpose();
+  PadOptions strict;
+  strict.candidate_fill = 0.8;
+  EXPECT_TRUE(PadAligner(bev, {1.4, 0.0}, {1.35, 0.0}, strict).FindAll(frame.bgr, frame.unknown, window).empty())
+      << "the pad no longer looks ghosted here: this test no longer tests the fill";
+}
+
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
   Scene scene("none", nlohmann::json::parse(R"({"ego_body": {"visible": false}, "ground": {"material": "parking_lot"}})"));
   const sim::Scenario& s = scene.s;

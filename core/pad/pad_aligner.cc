@@ -53,6 +53,7 @@ void PadOptions::Check() const {
   }
   if (!(search_half_m > 0)) throw std::invalid_argument("pad.search_half_m must be > 0");
   if (!(size_tolerance > 0 && size_tolerance < 1)) throw std::invalid_argument("pad.size_tolerance must be in (0, 1)");
+  if (!(candidate_fill > 0 && candidate_fill <= 1)) throw std::invalid_argument("pad.candidate_fill must be in (0, 1]");
   if (idle_search_every < 1) throw std::invalid_argument("pad.idle_search_every must be >= 1");
   if (ecc_iterations < 1) throw std::invalid_argument("pad.ecc_iterations must be >= 1");
   if (!(track_half_m > 0)) throw std::invalid_argument("pad.track_half_m must be > 0");
@@ -184,7 +185,7 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
     const cv::RotatedRect rect = cv::minAreaRect(c);
     const double l = std::max(rect.size.width, rect.size.height), w = std::min(rect.size.width, rect.size.height);
     if (std::abs(l - want_l) > tol * want_l || std::abs(w - want_w) > tol * want_w) continue;
-    if (cv::contourArea(c) < 0.8 * l * w) continue;
+    if (cv::contourArea(c) < options_.candidate_fill * l * w) continue;
     // The long axis from the rectangle; ECC refines the pose.
     cv::Point2f pts[4];
     rect.points(pts);

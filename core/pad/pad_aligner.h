@@ -40,6 +40,11 @@ struct PadOptions {
   double track_half_m = 0.6;        // after a find, search this far around it [m]
   int idle_search_every = 5;        // with no pad in view, search the whole window every this many frames
   double size_tolerance = 0.25;     // candidates: accepted relative size error of the light field (ECC verifies)
+  // ... and the least share of its rectangle the light field's outline must
+  // fill. Where two cameras' views of the raised top blend (a corner of the
+  // live BEV) the outline is ragged: 0.65-0.68 for nod_charging_pad's pad 0.4
+  // m from the front-left corner at full size, 0.75-0.79 at CI size.
+  double candidate_fill = 0.6;
   // The ECC fit of the pad's template stops after this many iterations (or
   // when the correlation gains less than 1e-4). On the BEV's mip levels the
   // fit creeps on for 25-30 iterations where the pose has long settled: full

@@ -90,6 +90,13 @@ class Pipeline {
   std::optional<PadAligner> pad_;
   PadAligner flat_finder_;                  // pads anywhere, for the near-obstacle detector
   std::vector<cv::Rect> flat_windows_;      // where it looks: the corners' search boxes grown, BEV px
+  // The pads it found lately (footprints in the last frame's vehicle frame)
+  // and for how many frames since it has not found each.
+  struct RememberedFlat {
+    std::vector<Eigen::Vector2d> footprint;
+    int missed = 0;
+  };
+  std::vector<RememberedFlat> flat_memory_;
   std::array<std::optional<Eigen::Vector3d>, 4> camera_centres_;  // vehicle frame [m], where the rig knows them
   NearObstacleDetector obstacles_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
