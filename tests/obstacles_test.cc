@@ -8,6 +8,7 @@
 
 #include "core/birdseye/stitcher.h"
 #include "core/obstacles/near_obstacles.h"
+#include "core/pipeline/pipeline.h"
 #include "sim/eval/bev_metrics.h"
 #include "sim/render/renderer.h"
 #include "sim/scenario/scenario.h"
@@ -173,15 +174,22 @@ TEST(NearObstacles, StopLineSeenSharpAndBlurredStaysAbsent) {
 }
 
 // The pad's top is 4.5 cm above the ground, so its edges shift between the two
-// ground views by a cell or two (462 px survive the 3 x 3 opening at 2 cm/px);
-// nothing of it stands at the lowest layer, 9 cm. (In the nod_charging_pad
-// clip, where its top's edges stand at 9 cm in some frames, the pipeline also
-// tells the detector where the pad finder sees pads: below.)
+// ground views by a cell or two, and on the lowest layer (6 cm, for the speed
+// bump) they stand: the detector alone cannot tell 4.5 cm from 6 cm on its 2
+// cm grid. The pipeline finds pads of the known design in the corners and
+// hands them to the detector as flat objects, so the pad stays absent.
 TEST(NearObstacles, ChargingPadStaysAbsent) {
   const Views v = Render("pad", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                                   {"pose", {{"x_m", -1.3}, {"y_m", 0.925 + 0.5}}}}});
-  NearObstacleDetector detector(v.rig, v.bev);
-  EXPECT_FALSE(detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kRearLeft)].present);
+  Pipeline pipeline(v.rig, v.bev, PipelineOptions{});
+  FrameInput input;
+  input.images = v.images;
+  const FrameResult r = pipeline.Process(input);
+  const CornerResult& rl = r.obstacles.corners[static_cast<int>(Corner::kRearLeft)];
+  ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
+  EXPECT_FALSE(rl.present) << rl.pixels << " cells stand";
+  NearObstacleDetector alone(v.rig, v.bev);
+  std::printf("the pad alone: %d cells stand\n", alone.Process(v.images, v.gains).corners[static_cast<int>(Corner::kRearLeft)].pixels);
 }
 
 // A pad's footprint the pad aligner found: its top's edges, which the low
@@ -210,13 +218,11 @@ TEST(NearObstacles, KnownPadIsNotAnObstacleButAConeOnItIs) {
   EXPECT_TRUE(r.present) << r.pixels << " px";
 }
 
-// KNOWN MISS (issue 8): the pad's counterpart. The issue's 6 cm speed bump is
-// taller than the 5 cm bar and must be found; 0.5 m ahead of the front corners
-// 6 and 10 cells of it stand (12 needed): its crest is a smooth hump a
-// centimetre above the 5 cm the lowest layer (9 cm) still answers for, and the
-// layer is there to keep the 4.5 cm pad out (nod_speed_bump at full size:
-// found in 13 of 28 corner-frames).
-TEST(NearObstacles, DISABLED_SpeedBumpAheadIsPresent) {
+// The pad's counterpart: the issue's 6 cm speed bump is taller than the 5 cm
+// bar and must be found, 0.5 m ahead of the front corners. Its crest is a
+// smooth hump; with 9 cm as the lowest layer only 6 and 10 cells of it stood
+// (12 needed) and it was missed. On the 6 cm layer it stands.
+TEST(NearObstacles, SpeedBumpAheadIsPresent) {
   const double front = 3.65;
   const std::string bump = std::string(AVM_SOURCE_DIR) + "/scenes/assets/speed_bump.gltf";
   const Views v = Render("bump", {{{"asset", bump}, {"pose", {{"x_m", front + 0.5}, {"y_m", 1.0}}}},

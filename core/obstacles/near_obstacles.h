@@ -60,9 +60,14 @@ struct NearObstacleOptions {
   // the region holds an obstacle when enough of its cells have such a point, and
   // the nearest of them is the closest point. (A ground-only calibration, like
   // the open surround-view project's homographies, decides by the blobs above.)
-  // The lowest layer is 9 cm: a layer also answers for edges a few centimetres
-  // below it, and the 4.5 cm charging pad must stay absent [m].
-  std::vector<double> layer_heights_m = {0.09, 0.13, 0.18, 0.24, 0.31, 0.40, 0.50};
+  // The lowest layer is 6 cm, just over the 5 cm an obstacle must stand: the
+  // issue's 6 cm speed bump stands on it. A layer also answers for edges a few
+  // centimetres below it, so the 4.5 cm charging pad's top edges stand there
+  // too; pads are kept out as known flat objects (below). With 9 cm as the
+  // lowest layer (sessions 6-14), full size: the bump wrong in 15 of its
+  // corner-frames, 5 now; pooled accuracy 0.9590 -> 0.9656, false positives
+  // the same 2 frames; 3 % more time [m].
+  std::vector<double> layer_heights_m = {0.06, 0.09, 0.13, 0.18, 0.24, 0.31, 0.40, 0.50};
   int layer_agree = 16;      // the two views agree at a point: mean colour difference over 3 x 3 at most this ...
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
   int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
