@@ -68,20 +68,20 @@ TEST(NearObstacles, ConeAtTheFrontLeftCornerIsPresentAndLocated) {
   }
 }
 
-// KNOWN MISS (issue 8, localisation within max(1 %, 3 cm)): the cone's base
-// plate (0.38 m square, 3 cm high) reaches 0.19 m towards the car, so its
-// nearest point is 0.37 m from the corner. The height layers find the cone
-// where its surface has structure (the white band, the outline against the
-// asphalt where a 3 x 3 patch of both views agrees): 0.42 m here (0.73 m from
-// the nearest disagreement of the ground views before the layers). The plate
-// is below the lowest layer, and the cone's body starts 3 cm inside it.
+// KNOWN MISS (issue 8, localisation within max(1 %, 3 cm)): the cone's parts
+// higher than 5 cm are its body, 0.156 m in radius there, so its nearest such
+// point is 0.48 m from the corner (its 3 cm base plate, a 0.38 m square, reaches
+// to 0.37 m; the truth counted the plate until session 15). The height layers
+// find the cone at 0.42 m here, 6 cm too near: cells in front of the body, on
+// the plate, stand on the lowest layers (a layer answers for edges a few
+// centimetres below it; the same 0.42 m when 9 cm was the lowest).
 TEST(NearObstacles, DISABLED_ConeLocatedWithinTheBar) {
   const double front = 3.65, half_w = 0.925;
   const Views v = Render("cone_loc", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
                                        {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}});
   NearObstacleDetector detector(v.rig, v.bev);
   const CornerResult fl = detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
-  const double truth = std::hypot(0.45 - 0.19, 0.45 - 0.19);
+  const double truth = std::hypot(0.45, 0.45) - 0.156;
   EXPECT_NEAR(fl.distance_m, truth, std::max(0.01 * truth, 0.03));
 }
 

@@ -143,6 +143,32 @@ INSTANTIATE_TEST_SUITE_P(Materials, GroundMaterial,
 
 // Moving objects follow their keyframes: a pedestrian crossing in front and a
 // car passing alongside are where the interpolated pose says at every time.
+// The footprint of an object's parts above a height, what the near-obstacle
+// truth counts (issue 8: parts higher than 5 cm): a cone's body, whose radius
+// is 0.16 m at its 3 cm base plate and 0.156 m at 5 cm, not the plate, a 0.38 m
+// square; nothing of the 4.5 cm charging pad.
+TEST(Footprint, AboveAHeightLeavesOutTheLowParts) {
+  const Scenario s = ScenarioFrom("above", {{"ego_body", {{"visible", false}}},
+                                            {"objects", {{{"asset", Assets() + "cone.gltf"}, {"pose", {{"x_m", 4.0}, {"y_m", 1.0}}}},
+                                                         {{"asset", Assets() + "charging_pad.gltf"}, {"pose", {{"x_m", -3.0}}}}}}});
+  const World world = BuildWorld(s);
+  auto reach = [](const std::vector<Eigen::Vector2d>& hull, const Eigen::Vector2d& centre) {
+    double r = 0;
+    for (const Eigen::Vector2d& p : hull) r = std::max(r, (p - centre).norm());
+    return r;
+  };
+  double height = 0;
+  const auto whole = world.FootprintAt(0, 0.0, &height);
+  EXPECT_NEAR(reach(whole, {4.0, 1.0}), 0.19 * std::sqrt(2.0), 1e-3);  // the plate's corner
+  EXPECT_NEAR(height, 0.75, 1e-3);
+  const auto body = world.FootprintAt(0, 0.0, &height, 0.05);
+  ASSERT_GE(body.size(), 3u);
+  EXPECT_NEAR(reach(body, {4.0, 1.0}), 0.156, 2e-3);
+  EXPECT_NEAR(height, 0.75, 1e-3);  // the top height is the object's
+  EXPECT_TRUE(world.FootprintAt(1, 0.0, &height, 0.05).empty());
+  EXPECT_LT(height, 0.05);
+}
+
 TEST(MovingObjects, FollowTheirKeyframes) {
   const nlohmann::json walk = {{{"t_s", 0.0}, {"pose", {{"x_m", 4.0}, {"y_m", -2.0}, {"yaw_deg", 90}}}},
                                {{"t_s", 2.0}, {"pose", {{"x_m", 4.0}, {"y_m", 2.0}, {"yaw_deg", 90}}}}};

@@ -317,8 +317,8 @@ std::array<CornerTruth, 4> EvaluateCornerTruth(const World& world, double t, con
   std::vector<TruthShape> shapes(world.objects.size(), TruthShape::kCompact);
   for (size_t i = 0; i < world.objects.size() && i < 65535; ++i) {
     double height = 0;
-    const std::vector<Eigen::Vector2d> hull = world.FootprintAt(i, t, &height);
-    if (height <= 0.05 || hull.size() < 3) continue;
+    const std::vector<Eigen::Vector2d> hull = world.FootprintAt(i, t, &height, kNearObstacleMinHeightM);
+    if (height <= kNearObstacleMinHeightM || hull.size() < 3) continue;
     std::vector<cv::Point> poly;
     std::vector<cv::Point2f> metres;
     for (const Eigen::Vector2d& w : hull) {

@@ -124,13 +124,18 @@ class SeenGround {
   cv::Mat grid_;  // CV_8U: 255 where seen
 };
 
-// Near-obstacle truth of one corner: an object taller than 5 cm whose footprint
-// meets the detector's region, and the footprint point nearest to the body.
+// Near-obstacle truth of one corner (issue 8: "is any object part higher than
+// 5 cm inside the region? its closest footprint point to the car"): an object
+// whose parts higher than kNearObstacleMinHeightM have a footprint that meets
+// the detector's region, and that footprint's point nearest to the body. A
+// cone's 3 cm base plate is not such a part, nor the low flanks of a speed
+// bump (until session 15 the whole object's footprint counted).
 // A long object (a footprint whose longer side is at least kLongObjectM and
 // within kLongObjectDeg of the vehicle's x or y axis: a curb or a fence, a
 // parked car beside the car, a speed bump across its path) has no single
 // closest point; what locates it is its near edge's distance out from the
 // body's side (along x) or from the bumper (along y).
+inline constexpr double kNearObstacleMinHeightM = 0.05;
 inline constexpr double kLongObjectM = 1.0;
 inline constexpr double kLongObjectDeg = 20.0;
 enum class TruthShape { kCompact, kAlongSide, kAcross };

@@ -53,7 +53,7 @@ class ScenarioMetrics {
   // false: the errors are ignored.
   void AddPad(bool found, double centre_error_m, double yaw_error_rad, bool verdict_correct, double ms);
   // One corner of one frame: the detector's answer against truth (an object
-  // taller than 5 cm inside the region); `loc_ratio` = position error over
+  // part higher than 5 cm inside the region); `loc_ratio` = position error over
   // max(1 % of the distance, 3 cm), for true positives (else negative).
   // loc_error_m: the closest point's error, or a long object's near-edge
   // distance error (see CornerTruth); point_error_m: the closest point's error

@@ -85,14 +85,24 @@ World BuildWorld(const Scenario& s) {
   return w;
 }
 
-std::vector<Eigen::Vector2d> World::FootprintAt(size_t i, double t, double* height_m) const {
+std::vector<Eigen::Vector2d> World::FootprintAt(size_t i, double t, double* height_m, double above_m) const {
   const Eigen::Isometry3d world_from_object = objects[i].WorldFromObjectAt(t);
   std::vector<cv::Point2f> points;
   double top = -1e30;
-  for (const Eigen::Vector3d& p : object_models[i].Positions()) {
-    const Eigen::Vector3d q = world_from_object * p;
-    points.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
-    top = std::max(top, q.z());
+  auto add = [&](const Eigen::Vector3d& q) { points.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y())); };
+  const std::vector<Eigen::Vector3d> positions = object_models[i].Positions();  // 3 per triangle
+  for (size_t k = 0; k + 2 < positions.size(); k += 3) {
+    const Eigen::Vector3d tri[3] = {world_from_object * positions[k], world_from_object * positions[k + 1],
+                                    world_from_object * positions[k + 2]};
+    // The triangle's part at or above `above_m`: its corners there and where
+    // its edges cross that height (the hull of those is the part's hull).
+    for (int e = 0; e < 3; ++e) {
+      const Eigen::Vector3d& a = tri[e];
+      const Eigen::Vector3d& b = tri[(e + 1) % 3];
+      top = std::max(top, a.z());
+      if (a.z() >= above_m) add(a);
+      if ((a.z() - above_m) * (b.z() - above_m) < 0) add(a + (b - a) * ((above_m - a.z()) / (b.z() - a.z())));
+    }
   }
   std::vector<cv::Point2f> hull;
   if (points.size() >= 3) cv::convexHull(points, hull, /*clockwise=*/false);

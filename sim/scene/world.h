@@ -1,6 +1,7 @@
 #pragma once
 // The renderable world of a scenario: the ground and every object's model.
 
+#include <limits>
 #include <optional>
 #include <vector>
 
@@ -16,8 +17,12 @@ struct World {
   std::optional<Model> ego_body;      // the ego car, in its own frame; none: not drawn
   Eigen::Isometry3d vehicle_from_ego_body = Eigen::Isometry3d::Identity();
 
-  // Ground footprint (convex hull, world x/y) and top height of object i at time t.
-  std::vector<Eigen::Vector2d> FootprintAt(size_t i, double t_s, double* height_m) const;
+  // Ground footprint (convex hull, world x/y) and top height of object i at
+  // time t. With `above_m`, the footprint of its parts higher than that above
+  // the ground (its triangles clipped at that height): a cone's body without
+  // its low base plate, a speed bump's crest. Empty where nothing is so high.
+  std::vector<Eigen::Vector2d> FootprintAt(size_t i, double t_s, double* height_m,
+                                           double above_m = -std::numeric_limits<double>::infinity()) const;
 };
 
 // Generates textures and loads assets; throws ScenarioError for unreadable assets.
