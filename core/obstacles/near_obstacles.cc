@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 
 #include <opencv2/imgproc.hpp>
@@ -314,6 +315,16 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       if (!seen) c.unseen.at<uint8_t>(y, x) = 255;
     }
   }
+  c.unseen_span.assign(static_cast<size_t>(c.grid.height), cv::Vec2i(c.grid.width, -1));
+  for (int y = 0; y < c.grid.height; ++y) {
+    const uint8_t* u = c.unseen.ptr<uint8_t>(y);
+    cv::Vec2i& span = c.unseen_span[static_cast<size_t>(y)];
+    for (int x = 0; x < c.grid.width; ++x) {
+      if (!u[x]) continue;
+      span[0] = std::min(span[0], x);
+      span[1] = x;
+    }
+  }
   return c;
 }
 
@@ -321,9 +332,16 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
   const cv::Mat src = image.isContinuous() ? image : image.clone();
   out.create(zone.size(), CV_8UC3);
   for (int y = 0; y < zone.height; ++y) {
-    taps.Sample(src.data, static_cast<size_t>(zone.y + y) * grid.width + zone.x, zone.width, GainQ{}, out.ptr<uint8_t>(y));
+    uint8_t* row = out.ptr<uint8_t>(y);
+    taps.Sample(src.data, static_cast<size_t>(zone.y + y) * grid.width + zone.x, zone.width, GainQ{}, row);
+    // Unseen cells black, as cv::remap's constant border gave them.
+    const cv::Vec2i& span = unseen_span[static_cast<size_t>(zone.y + y)];
+    const int first = std::max(span[0], zone.x), last = std::min(span[1], zone.x + zone.width - 1);
+    const uint8_t* u = unseen.ptr<uint8_t>(zone.y + y);
+    for (int x = first; x <= last; ++x) {
+      if (u[x]) std::memset(row + 3 * (x - zone.x), 0, 3);
+    }
   }
-  out.setTo(cv::Scalar::all(0), unseen(zone));
 }
 
 void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const {

@@ -165,6 +165,9 @@ class NearObstacleDetector {
     BilinearTaps taps;      // row-major over the grid
     cv::Size grid;
     cv::Mat unseen;         // CV_8U over the grid: 255 where no camera pixel (the maps' -1)
+    // Per grid row, the columns [first, last] that hold its unseen cells
+    // (first > last: none), so that blacking them out scans only there.
+    std::vector<cv::Vec2i> unseen_span;
     // From per-cell image coordinates (CV_32F, -1: not seen).
     static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size);
     // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size).
