@@ -9,6 +9,7 @@ add_library(avm_core
   birdseye/stitcher.cc
   io/image_input.cc
   pipeline/camera_health.cc
+  pipeline/flat_memory.cc
   pipeline/pipeline.cc
   motion/ego_motion.cc
   motion/klt.cc

@@ -8,6 +8,7 @@
 
 #include "core/birdseye/stitcher.h"
 #include "core/obstacles/near_obstacles.h"
+#include "core/pipeline/flat_memory.h"
 #include "core/pipeline/pipeline.h"
 #include "sim/eval/bev_metrics.h"
 #include "sim/render/renderer.h"
@@ -189,7 +190,37 @@ TEST(NearObstacles, ChargingPadStaysAbsent) {
   ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
   EXPECT_FALSE(rl.present) << rl.pixels << " cells stand";
   NearObstacleDetector alone(v.rig, v.bev);
-  std::printf("the pad alone: %d cells stand\n", alone.Process(v.images, v.gains).corners[static_cast<int>(Corner::kRearLeft)].pixels);
+  const CornerResult by_itself = alone.Process(v.images, v.gains).corners[static_cast<int>(Corner::kRearLeft)];
+  EXPECT_GT(by_itself.pixels, rl.pixels) << "the pipeline's pad footprint did not take part";  // measured: 17 cells
+}
+
+// The pipeline's memory of pads (FlatMemory): one the finder misses in a frame
+// is carried into the new vehicle frame by the motion, for a while, and not
+// twice when found again.
+TEST(FlatMemory, CarriesAMissedPadByTheMotionForAWhile) {
+  FlatMemory memory(0.35);
+  const FlatMemory::Footprint pad = {{3.7, 1.2}, {4.3, 1.2}, {4.3, 1.8}, {3.7, 1.8}};  // centre (4, 1.5)
+  EXPECT_EQ(memory.Update(0.0, {pad}, std::nullopt).size(), 1u);
+  Motion2 m;
+  m.dx_m = 0.15;      // the car moved 15 cm ahead ...
+  m.dyaw_rad = 0.1;   // ... and turned left
+  const auto carried = memory.Update(0.1, {}, m);
+  ASSERT_EQ(carried.size(), 1u);
+  const Eigen::Vector2d centre = 0.5 * (carried[0][0] + carried[0][2]);
+  // The new vehicle frame is the old one moved by (0.15, 0) and turned by 0.1 rad.
+  const Eigen::Isometry2d old_from_new = Eigen::Translation2d(0.15, 0.0) * Eigen::Rotation2Dd(0.1);
+  const Eigen::Vector2d want = old_from_new.inverse() * Eigen::Vector2d(4.0, 1.5);
+  EXPECT_LT((centre - want).norm(), 1e-9) << centre.transpose();
+  EXPECT_LT(centre.y(), 1.5);  // turning left, what lies ahead moves to the right
+  // Found again near where it was carried: once, as found.
+  const FlatMemory::Footprint again = carried[0];
+  EXPECT_EQ(memory.Update(0.2, {again}, Motion2{}).size(), 1u);
+  // Missed from then on: carried at 0.3, 0.4 and 0.5 s, forgotten at 0.6 s.
+  for (double t : {0.3, 0.4, 0.5}) EXPECT_EQ(memory.Update(t, {}, Motion2{}).size(), 1u) << t;
+  EXPECT_TRUE(memory.Update(0.6, {}, Motion2{}).empty());
+  // Without a motion nothing is carried.
+  memory.Update(0.7, {pad}, std::nullopt);
+  EXPECT_TRUE(memory.Update(0.8, {}, std::nullopt).empty());
 }
 
 // A pad's footprint the pad aligner found: its top's edges, which the low

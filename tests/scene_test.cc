@@ -141,8 +141,6 @@ TEST_P(GroundMaterial, RendersWithItsCharacter) {
 INSTANTIATE_TEST_SUITE_P(Materials, GroundMaterial,
                          testing::Values("asphalt", "brick", "cement", "concrete", "parking_lot", "epoxy", "flat"));
 
-// Moving objects follow their keyframes: a pedestrian crossing in front and a
-// car passing alongside are where the interpolated pose says at every time.
 // The footprint of an object's parts above a height, what the near-obstacle
 // truth counts (issue 8: parts higher than 5 cm): a cone's body, whose radius
 // is 0.16 m at its 3 cm base plate and 0.156 m at 5 cm, not the plate, a 0.38 m
@@ -169,6 +167,8 @@ TEST(Footprint, AboveAHeightLeavesOutTheLowParts) {
   EXPECT_LT(height, 0.05);
 }
 
+// Moving objects follow their keyframes: a pedestrian crossing in front and a
+// car passing alongside are where the interpolated pose says at every time.
 TEST(MovingObjects, FollowTheirKeyframes) {
   const nlohmann::json walk = {{{"t_s", 0.0}, {"pose", {{"x_m", 4.0}, {"y_m", -2.0}, {"yaw_deg", 90}}}},
                                {{"t_s", 2.0}, {"pose", {{"x_m", 4.0}, {"y_m", 2.0}, {"yaw_deg", 90}}}}};

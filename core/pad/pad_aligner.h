@@ -43,7 +43,9 @@ struct PadOptions {
   // ... and the least share of its rectangle the light field's outline must
   // fill. Where two cameras' views of the raised top blend (a corner of the
   // live BEV) the outline is ragged: 0.65-0.68 for nod_charging_pad's pad 0.4
-  // m from the front-left corner at full size, 0.75-0.79 at CI size.
+  // m from the front-left corner at full size, 0.75-0.79 at CI size. Both the
+  // coil alignment and the near-obstacle detector's pad search use it; 0.8
+  // -> 0.6 left the pad scenes' final poses at full size unchanged.
   double candidate_fill = 0.6;
   // The ECC fit of the pad's template stops after this many iterations (or
   // when the correlation gains less than 1e-4). On the BEV's mip levels the

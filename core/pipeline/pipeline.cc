@@ -29,11 +29,11 @@ constexpr double kFlatMarginM = 0.06;
 // A pad the finder saw lately but misses in this frame is still there: seen
 // obliquely, ghosted where the two views of a corner blend its raised top, or
 // blurred, its fit scores under the finder's bar for a frame or two. It is
-// carried on by the ego-motion for this many frames (full size: frame 42 of
-// nod_charging_pad, the rear-left pad's fit scored 0.56 against the finder's
-// 0.6, and its top's edges were taken for an obstacle). Without a motion it
-// is forgotten.
-constexpr int kFlatKeepFrames = 3;
+// carried on by the ego-motion for this long after it was last found (3
+// frames at 10 Hz; full size: frame 42 of nod_charging_pad, where the
+// rear-left pad's fit scored 0.56 against the finder's 0.6 and its top's
+// edges were taken for an obstacle). Without a motion it is forgotten [s].
+constexpr double kFlatKeepS = 0.35;
 
 // The footprints of the pads `finder` sees in `windows` of a BEV, their
 // parallax undone, each once (a pad may reach into two windows).
@@ -79,6 +79,7 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
       motion_(bev, MotionOptionsFor(rig, options.motion)),
       underbody_(bev, stitcher_.body_mask(), options.underbody),
       flat_finder_(bev, Eigen::Vector2d::Zero(), BodyCentre(rig), options.pad),
+      flat_memory_(kFlatKeepS),
       obstacles_(rig, bev, options.obstacles),
       monitor_(ImageCellsUsed(stitcher_, options.lens.grid), options.lens) {
   options_.Check();
@@ -162,33 +163,16 @@ FrameResult Pipeline::Process(const FrameInput& input) {
     result.pad.reason = "the rig names no receiver coil";
   }
   // Near obstacles, told where pads lie flat on the ground (found in the
-  // corners' search boxes of this frame's BEV; their top's edges would stand
-  // on the lowest layer).
+  // corners' search boxes of this frame's BEV or, missed now, carried on by
+  // the motion from the last few frames; their top's edges would stand on the
+  // lowest layers).
   const auto obstacles_start = std::chrono::steady_clock::now();
-  auto flat = PadFootprints(flat_finder_, flat_windows_, result.underbody.composite, result.bev.frame.unknown, observer,
-                            options_.pad.design);
-  {
-    std::vector<RememberedFlat> memory;
-    for (const auto& f : flat) memory.push_back({f, 0});
-    if (result.motion.status != StageStatus::kUnavailable) {
-      // The motion is the current vehicle's pose in the last frame's.
-      const Motion2& m = result.motion.motion;
-      const Eigen::Rotation2Dd back(-m.dyaw_rad);
-      const Eigen::Vector2d t(m.dx_m, m.dy_m);
-      for (RememberedFlat old : flat_memory_) {
-        if (old.missed + 1 > kFlatKeepFrames) continue;
-        for (Eigen::Vector2d& p : old.footprint) p = back * (p - t);
-        const Eigen::Vector2d centre = 0.5 * (old.footprint[0] + old.footprint[2]);
-        bool found = false;
-        for (const auto& f : flat) found = found || (0.5 * (f[0] + f[2]) - centre).norm() < 0.2;
-        if (found) continue;
-        ++old.missed;
-        flat.push_back(old.footprint);
-        memory.push_back(std::move(old));
-      }
-    }
-    flat_memory_ = std::move(memory);
-  }
+  std::optional<Motion2> moved;
+  if (result.motion.status != StageStatus::kUnavailable) moved = result.motion.motion;
+  const auto flat = flat_memory_.Update(input.t_s,
+                                        PadFootprints(flat_finder_, flat_windows_, result.underbody.composite,
+                                                      result.bev.frame.unknown, observer, options_.pad.design),
+                                        moved);
   const double flat_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - obstacles_start).count();
   result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat);
   result.obstacles.ms += flat_ms;

@@ -12,6 +12,7 @@
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
 #include "core/pipeline/camera_health.h"
+#include "core/pipeline/flat_memory.h"
 #include "core/pipeline/stage_status.h"
 #include "core/obstacles/near_obstacles.h"
 #include "core/pad/pad_aligner.h"
@@ -90,13 +91,7 @@ class Pipeline {
   std::optional<PadAligner> pad_;
   PadAligner flat_finder_;                  // pads anywhere, for the near-obstacle detector
   std::vector<cv::Rect> flat_windows_;      // where it looks: the corners' search boxes grown, BEV px
-  // The pads it found lately (footprints in the last frame's vehicle frame)
-  // and for how many frames since it has not found each.
-  struct RememberedFlat {
-    std::vector<Eigen::Vector2d> footprint;
-    int missed = 0;
-  };
-  std::vector<RememberedFlat> flat_memory_;
+  FlatMemory flat_memory_;                  // the pads it found lately, for a frame it misses one
   std::array<std::optional<Eigen::Vector3d>, 4> camera_centres_;  // vehicle frame [m], where the rig knows them
   NearObstacleDetector obstacles_;
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();

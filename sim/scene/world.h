@@ -18,9 +18,10 @@ struct World {
   Eigen::Isometry3d vehicle_from_ego_body = Eigen::Isometry3d::Identity();
 
   // Ground footprint (convex hull, world x/y) and top height of object i at
-  // time t. With `above_m`, the footprint of its parts higher than that above
-  // the ground (its triangles clipped at that height): a cone's body without
-  // its low base plate, a speed bump's crest. Empty where nothing is so high.
+  // time t. With `above_m`, the footprint of its parts at or above that height
+  // (its triangles clipped there): a cone's body without its low base plate, a
+  // speed bump's crest; fewer than 3 points where nothing is so high. The
+  // height is the whole object's top either way.
   std::vector<Eigen::Vector2d> FootprintAt(size_t i, double t_s, double* height_m,
                                            double above_m = -std::numeric_limits<double>::infinity()) const;
 };
