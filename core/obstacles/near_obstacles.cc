@@ -304,7 +304,9 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
   c.taps = BilinearTaps(image_size);
   c.grid = map_x.size();
   c.unseen = cv::Mat(c.grid, CV_8U, cv::Scalar(0));
+  c.unseen_span.assign(static_cast<size_t>(c.grid.height), cv::Vec2i(c.grid.width, -1));
   for (int y = 0; y < c.grid.height; ++y) {
+    cv::Vec2i& span = c.unseen_span[static_cast<size_t>(y)];
     for (int x = 0; x < c.grid.width; ++x) {
       const float u = map_x.at<float>(y, x), v = map_y.at<float>(y, x);
       const bool seen = u >= 0 && v >= 0;
@@ -312,15 +314,8 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       // the samples are cv::remap's.
       constexpr float one = 1 << BilinearTaps::kFracBits;
       c.taps.Add(seen ? static_cast<float>(cvRound(u * one)) / one : 0.f, seen ? static_cast<float>(cvRound(v * one)) / one : 0.f);
-      if (!seen) c.unseen.at<uint8_t>(y, x) = 255;
-    }
-  }
-  c.unseen_span.assign(static_cast<size_t>(c.grid.height), cv::Vec2i(c.grid.width, -1));
-  for (int y = 0; y < c.grid.height; ++y) {
-    const uint8_t* u = c.unseen.ptr<uint8_t>(y);
-    cv::Vec2i& span = c.unseen_span[static_cast<size_t>(y)];
-    for (int x = 0; x < c.grid.width; ++x) {
-      if (!u[x]) continue;
+      if (seen) continue;
+      c.unseen.at<uint8_t>(y, x) = 255;
       span[0] = std::min(span[0], x);
       span[1] = x;
     }

@@ -4,28 +4,34 @@
 
 namespace avm {
 
-std::vector<FlatMemory::Footprint> FlatMemory::Update(double t_s, std::vector<Footprint> found,
+std::vector<FlatMemory::Footprint> FlatMemory::Update(double t_s, const std::vector<Footprint>& found,
                                                       const std::optional<Motion2>& motion) {
-  auto centre = [](const Footprint& f) -> Eigen::Vector2d { return 0.5 * (f[0] + f[2]); };
+  std::vector<Footprint> out;
   std::vector<Entry> kept;
-  for (const Footprint& f : found) kept.push_back({f, t_s});
+  // Adds `f` unless a pad already out lies within 0.2 m of it.
+  auto add = [&](const Footprint& f, double seen_t_s) {
+    const Eigen::Vector2d c = 0.5 * (f[0] + f[2]);
+    for (const Footprint& o : out) {
+      if ((0.5 * (o[0] + o[2]) - c).norm() < 0.2) return;
+    }
+    out.push_back(f);
+    kept.push_back({f, seen_t_s});
+  };
+  for (const Footprint& f : found) {
+    if (f.size() >= 3) add(f, t_s);
+  }
   if (motion) {
     // A point p of the last frame is R(-dyaw) (p - t) in this one.
     const Eigen::Rotation2Dd back(-motion->dyaw_rad);
     const Eigen::Vector2d t(motion->dx_m, motion->dy_m);
-    const size_t n_found = found.size();
     for (Entry old : entries_) {
-      if (!(t_s - old.seen_t_s <= keep_s_) || old.footprint.size() < 3) continue;
+      if (!(t_s - old.seen_t_s <= keep_s_)) continue;
       for (Eigen::Vector2d& p : old.footprint) p = back * (p - t);
-      bool again = false;
-      for (size_t k = 0; k < n_found; ++k) again = again || (centre(found[k]) - centre(old.footprint)).norm() < 0.2;
-      if (again) continue;
-      found.push_back(old.footprint);
-      kept.push_back(std::move(old));
+      add(old.footprint, old.seen_t_s);
     }
   }
   entries_ = std::move(kept);
-  return found;
+  return out;
 }
 
 }  // namespace avm

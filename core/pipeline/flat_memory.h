@@ -18,10 +18,11 @@ class FlatMemory {
   explicit FlatMemory(double keep_s) : keep_s_(keep_s) {}
   // This frame's footprints as found, at time `t_s`, with the motion since the
   // last frame (the current vehicle's pose in the last frame's; nullopt: none
-  // known, and what is remembered is forgotten). Returns those found and, after
-  // them, the remembered ones not found again (no found centre within 0.2 m),
-  // carried into this frame's vehicle frame.
-  std::vector<Footprint> Update(double t_s, std::vector<Footprint> found, const std::optional<Motion2>& motion);
+  // known, and what is remembered is forgotten). Returns those found, each pad
+  // once (centres within 0.2 m are one pad; the first is kept), and after them
+  // the remembered ones not found again, carried into this frame's vehicle
+  // frame.
+  std::vector<Footprint> Update(double t_s, const std::vector<Footprint>& found, const std::optional<Motion2>& motion);
 
  private:
   struct Entry {

@@ -36,7 +36,8 @@ constexpr double kFlatMarginM = 0.06;
 constexpr double kFlatKeepS = 0.35;
 
 // The footprints of the pads `finder` sees in `windows` of a BEV, their
-// parallax undone, each once (a pad may reach into two windows).
+// parallax undone (a pad reaching into two windows comes twice; FlatMemory
+// keeps it once).
 std::vector<std::vector<Eigen::Vector2d>> PadFootprints(const PadAligner& finder, const std::vector<cv::Rect>& windows,
                                                         const cv::Mat& bev_bgr, const cv::Mat& unknown,
                                                         const ObserverLookup& observer, const PadDesign& d) {
@@ -45,9 +46,6 @@ std::vector<std::vector<Eigen::Vector2d>> PadFootprints(const PadAligner& finder
   for (const cv::Rect& window : windows) {
     for (PadResult& p : finder.FindAll(bev_bgr, unknown, window)) {
       finder.UndoParallax(p, observer);  // seen from the side a pad's top lies up to 15 cm out
-      bool known = false;
-      for (const auto& f : out) known = known || (f[0] + f[2] - 2 * p.centre_m).norm() < 0.2;  // f[0] + f[2] = 2 x centre
-      if (known) continue;
       const Eigen::Rotation2Dd rot(p.yaw_rad);
       out.push_back({p.centre_m + rot * Eigen::Vector2d(-hx, -hy), p.centre_m + rot * Eigen::Vector2d(hx, -hy),
                      p.centre_m + rot * Eigen::Vector2d(hx, hy), p.centre_m + rot * Eigen::Vector2d(-hx, hy)});
