@@ -316,5 +316,39 @@ TEST(NearObstacles, DeadOrMissingCameraMakesItsCornersUnavailable) {
   EXPECT_FALSE(r.corners[static_cast<int>(Corner::kRearRight)].present);
 }
 
+TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
+  // 16-cell vector blocks and a scalar tail (n = 37), against the definition:
+  // round(sum of the three channels' absolute differences / 3), and of the
+  // channels' sum / 3. Extremes included (0 and 255 in every channel: 765).
+  constexpr int n = 37;
+  cv::RNG rng(7);
+  std::array<std::vector<uint8_t>, 4> v;  // a, b, qa, qb
+  for (auto& row : v) {
+    row.resize(3 * n);
+    for (auto& x : row) x = static_cast<uint8_t>(rng.uniform(0, 256));
+  }
+  for (int c = 0; c < 3; ++c) v[0][c] = 255, v[1][c] = 0, v[2][c] = 0, v[3][c] = 255;            // cell 0
+  for (int c = 0; c < 3; ++c) v[0][3 * 36 + c] = 0, v[1][3 * 36 + c] = 255, v[2][3 * 36 + c] = 255;  // the tail's last
+  std::vector<uint8_t> diffs(3 * n), greys(2 * n);
+  CellDifferences(v[0].data(), v[1].data(), v[2].data(), v[3].data(), n, diffs.data(), greys.data());
+  auto mean_diff = [&](const std::vector<uint8_t>& p, const std::vector<uint8_t>& q, int x) {
+    int s = 0;
+    for (int c = 0; c < 3; ++c) s += std::abs(p[3 * x + c] - q[3 * x + c]);
+    return static_cast<int>(std::lround(s / 3.0));
+  };
+  auto mean = [&](const std::vector<uint8_t>& p, int x) {
+    return static_cast<int>(std::lround((p[3 * x] + p[3 * x + 1] + p[3 * x + 2]) / 3.0));
+  };
+  for (int x = 0; x < n; ++x) {
+    EXPECT_EQ(diffs[3 * x], mean_diff(v[0], v[1], x)) << x;
+    EXPECT_EQ(diffs[3 * x + 1], mean_diff(v[0], v[2], x)) << x;
+    EXPECT_EQ(diffs[3 * x + 2], mean_diff(v[1], v[3], x)) << x;
+    EXPECT_EQ(greys[2 * x], mean(v[0], x)) << x;
+    EXPECT_EQ(greys[2 * x + 1], mean(v[1], x)) << x;
+  }
+  EXPECT_EQ(diffs[0], 255);
+  EXPECT_EQ(diffs[3 * 36], 255);
+}
+
 }  // namespace
 }  // namespace avm

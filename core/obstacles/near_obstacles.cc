@@ -6,6 +6,7 @@
 #include <cstring>
 #include <stdexcept>
 
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 namespace avm {
@@ -123,6 +124,59 @@ double LongEdge(const std::vector<double>& nearest, int min_lines, int run) {
 }
 
 }  // namespace
+
+void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, const uint8_t* qb, int n, uint8_t* diffs,
+                     uint8_t* greys) {
+  // round(s / 3) = floor((s + 1) / 3) = ((s + 1) * 43691) >> 17 for s <= 765.
+  auto third = [](uint32_t s) { return static_cast<uint8_t>(((s + 1) * 43691u) >> 17); };
+  auto ad = [](int u, int v) { return static_cast<uint32_t>(u > v ? u - v : v - u); };
+  int x = 0;
+#if CV_SIMD128
+  // 16 cells at a time, the same integers: floor((s + 1) / 3) is also
+  // ((s + 1) * 21846) >> 16 for s <= 765 (the excess, under 766 / 98304, never
+  // reaches the next integer).
+  const cv::v_uint16x8 one = cv::v_setall_u16(1), k = cv::v_setall_u16(21846);
+  auto third16 = [&](const cv::v_uint16x8& lo, const cv::v_uint16x8& hi) {
+    return cv::v_pack(cv::v_mul_hi(lo + one, k), cv::v_mul_hi(hi + one, k));
+  };
+  // The three channels' sum of c0 + c1 + c2 (bytes), widened.
+  auto sum3 = [](const cv::v_uint8x16& c0, const cv::v_uint8x16& c1, const cv::v_uint8x16& c2, cv::v_uint16x8& lo,
+                 cv::v_uint16x8& hi) {
+    cv::v_uint16x8 l0, h0, l1, h1, l2, h2;
+    cv::v_expand(c0, l0, h0);
+    cv::v_expand(c1, l1, h1);
+    cv::v_expand(c2, l2, h2);
+    lo = l0 + l1 + l2;
+    hi = h0 + h1 + h2;
+  };
+  for (; x + 16 <= n; x += 16) {
+    cv::v_uint8x16 a0, a1, a2, b0, b1, b2, p0, p1, p2, q0, q1, q2;
+    cv::v_load_deinterleave(a + 3 * x, a0, a1, a2);
+    cv::v_load_deinterleave(b + 3 * x, b0, b1, b2);
+    cv::v_load_deinterleave(qa + 3 * x, p0, p1, p2);
+    cv::v_load_deinterleave(qb + 3 * x, q0, q1, q2);
+    cv::v_uint16x8 lo, hi;
+    sum3(cv::v_absdiff(a0, b0), cv::v_absdiff(a1, b1), cv::v_absdiff(a2, b2), lo, hi);
+    const cv::v_uint8x16 d_ab = third16(lo, hi);
+    sum3(cv::v_absdiff(a0, p0), cv::v_absdiff(a1, p1), cv::v_absdiff(a2, p2), lo, hi);
+    const cv::v_uint8x16 d_a = third16(lo, hi);
+    sum3(cv::v_absdiff(b0, q0), cv::v_absdiff(b1, q1), cv::v_absdiff(b2, q2), lo, hi);
+    cv::v_store_interleave(diffs + 3 * x, d_ab, d_a, third16(lo, hi));
+    sum3(a0, a1, a2, lo, hi);
+    const cv::v_uint8x16 g_a = third16(lo, hi);
+    sum3(b0, b1, b2, lo, hi);
+    cv::v_store_interleave(greys + 2 * x, g_a, third16(lo, hi));
+  }
+#endif
+  for (; x < n; ++x) {
+    const uint8_t *pa = a + 3 * x, *pb = b + 3 * x, *pqa = qa + 3 * x, *pqb = qb + 3 * x;
+    diffs[3 * x] = third(ad(pa[0], pb[0]) + ad(pa[1], pb[1]) + ad(pa[2], pb[2]));
+    diffs[3 * x + 1] = third(ad(pa[0], pqa[0]) + ad(pa[1], pqa[1]) + ad(pa[2], pqa[2]));
+    diffs[3 * x + 2] = third(ad(pb[0], pqb[0]) + ad(pb[1], pqb[1]) + ad(pb[2], pqb[2]));
+    greys[2 * x] = third(uint32_t{pa[0]} + pa[1] + pa[2]);
+    greys[2 * x + 1] = third(uint32_t{pb[0]} + pb[1] + pb[2]);
+  }
+}
 
 const char* CornerName(Corner c) {
   switch (c) {
@@ -305,8 +359,10 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
   c.grid = map_x.size();
   c.unseen = cv::Mat(c.grid, CV_8U, cv::Scalar(0));
   c.unseen_span.assign(static_cast<size_t>(c.grid.height), cv::Vec2i(c.grid.width, -1));
+  c.seen_span.assign(static_cast<size_t>(c.grid.height), cv::Vec2i(c.grid.width, -1));
   for (int y = 0; y < c.grid.height; ++y) {
     cv::Vec2i& span = c.unseen_span[static_cast<size_t>(y)];
+    cv::Vec2i& seen_span = c.seen_span[static_cast<size_t>(y)];
     for (int x = 0; x < c.grid.width; ++x) {
       const float u = map_x.at<float>(y, x), v = map_y.at<float>(y, x);
       const bool seen = u >= 0 && v >= 0;
@@ -314,8 +370,17 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       // the samples are cv::remap's.
       constexpr float one = 1 << BilinearTaps::kFracBits;
       c.taps.Add(seen ? static_cast<float>(cvRound(u * one)) / one : 0.f, seen ? static_cast<float>(cvRound(v * one)) / one : 0.f);
-      if (seen) continue;
+      if (seen) {
+        seen_span[0] = std::min(seen_span[0], x);
+        seen_span[1] = x;
+        continue;
+      }
       c.unseen.at<uint8_t>(y, x) = 255;
+    }
+    // Only the unseen cells between the first and last seen ones need blacking
+    // out after sampling: those outside are not sampled.
+    for (int x = seen_span[0]; x <= seen_span[1]; ++x) {
+      if (!c.unseen.at<uint8_t>(y, x)) continue;
       span[0] = std::min(span[0], x);
       span[1] = x;
     }
@@ -323,13 +388,24 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
   return c;
 }
 
-void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out) const {
+void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out,
+                                           const GainQ& gain) const {
   const cv::Mat src = image.isContinuous() ? image : image.clone();
   out.create(zone.size(), CV_8UC3);
   for (int y = 0; y < zone.height; ++y) {
     uint8_t* row = out.ptr<uint8_t>(y);
-    taps.Sample(src.data, static_cast<size_t>(zone.y + y) * grid.width + zone.x, zone.width, GainQ{}, row);
-    // Unseen cells black, as cv::remap's constant border gave them.
+    // Unseen cells black, as cv::remap's constant border gave them: those
+    // before the first and after the last seen cell of the row without
+    // sampling, those between after it.
+    const cv::Vec2i& seen = seen_span[static_cast<size_t>(zone.y + y)];
+    const int from = std::max(seen[0], zone.x), to = std::min(seen[1], zone.x + zone.width - 1);
+    if (from > to) {
+      std::memset(row, 0, 3 * static_cast<size_t>(zone.width));
+      continue;
+    }
+    std::memset(row, 0, 3 * static_cast<size_t>(from - zone.x));
+    taps.Sample(src.data, static_cast<size_t>(zone.y + y) * grid.width + from, to - from + 1, gain, row + 3 * (from - zone.x));
+    std::memset(row + 3 * (to + 1 - zone.x), 0, 3 * static_cast<size_t>(zone.x + zone.width - 1 - to));
     const cv::Vec2i& span = unseen_span[static_cast<size_t>(zone.y + y)];
     const int first = std::max(span[0], zone.x), last = std::min(span[1], zone.x + zone.width - 1);
     const uint8_t* u = unseen.ptr<uint8_t>(zone.y + y);
@@ -400,74 +476,46 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   t.standing.setTo(0);
   if (t.layers.empty() || zone.empty()) return;
   cv::Mat standing = t.standing(zone);
-  const cv::Vec3f gain_a = gains[Index(cams[0])], gain_b = gains[Index(cams[1])];
+  // The BEV's gains, applied as the views are sampled (the stitcher's fixed point).
+  const GainQ gain_a = QuantizeGain(gains[Index(cams[0])]), gain_b = QuantizeGain(gains[Index(cams[1])]);
   const cv::Mat& image_a = images[Index(cams[0])];
   const cv::Mat& image_b = images[Index(cams[1])];
   cv::Mat a, b, a_past, b_past;
-  cv::Mat agree(zone.size(), CV_8U), unlike_a(zone.size(), CV_8U), unlike_b(zone.size(), CV_8U);
-  cv::Mat grey_a(zone.size(), CV_8U), grey_b(zone.size(), CV_8U);
-  cv::Mat lo_a, hi_a, lo_b, hi_b;
+  // Per cell: the views' difference and each view's difference from the ground
+  // past the point (three channels), each view's grey (two channels).
+  cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), lo, hi;
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
-    layer.at[0].Sample(image_a, zone, a);
-    layer.at[1].Sample(image_b, zone, b);
-    layer.past[0].Sample(image_a, zone, a_past);
-    layer.past[1].Sample(image_b, zone, b_past);
-    // Per cell, with the BEV's gains: how unlike the two views are (mean absolute
-    // colour difference of the three channels), how unlike each view is to its
-    // own view of the ground past the point, and each view's grey.
+    layer.at[0].Sample(image_a, zone, a, gain_a);
+    layer.at[1].Sample(image_b, zone, b, gain_b);
+    layer.past[0].Sample(image_a, zone, a_past, gain_a);
+    layer.past[1].Sample(image_b, zone, b_past, gain_b);
+    // Per cell: how unlike the two views are (mean absolute colour difference of
+    // the three channels), how unlike each view is to its own view of the
+    // ground past the point, and each view's grey (the channels' mean).
     for (int y = 0; y < zone.height; ++y) {
-      const uint8_t* pa = a.ptr<uint8_t>(y);
-      const uint8_t* pb = b.ptr<uint8_t>(y);
-      const uint8_t* qa = a_past.ptr<uint8_t>(y);
-      const uint8_t* qb = b_past.ptr<uint8_t>(y);
-      uint8_t* d_ab = agree.ptr<uint8_t>(y);
-      uint8_t* d_a = unlike_a.ptr<uint8_t>(y);
-      uint8_t* d_b = unlike_b.ptr<uint8_t>(y);
-      uint8_t* g_a = grey_a.ptr<uint8_t>(y);
-      uint8_t* g_b = grey_b.ptr<uint8_t>(y);
-      for (int x = 0; x < zone.width; ++x) {
-        float sab = 0, sa = 0, sb = 0, ma = 0, mb = 0;
-        for (int c = 0; c < 3; ++c) {
-          const float va = pa[3 * x + c] * gain_a[c], vb = pb[3 * x + c] * gain_b[c];
-          sab += std::abs(va - vb);
-          sa += std::abs(va - qa[3 * x + c] * gain_a[c]);
-          sb += std::abs(vb - qb[3 * x + c] * gain_b[c]);
-          ma += va;
-          mb += vb;
-        }
-        d_ab[x] = cv::saturate_cast<uint8_t>(sab / 3);
-        d_a[x] = cv::saturate_cast<uint8_t>(sa / 3);
-        d_b[x] = cv::saturate_cast<uint8_t>(sb / 3);
-        g_a[x] = cv::saturate_cast<uint8_t>(ma / 3);
-        g_b[x] = cv::saturate_cast<uint8_t>(mb / 3);
-      }
+      CellDifferences(a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), a_past.ptr<uint8_t>(y), b_past.ptr<uint8_t>(y), zone.width,
+                      diffs.ptr<uint8_t>(y), greys.ptr<uint8_t>(y));
     }
     // Differences summed over 3 x 3 cells, so that single cells that agree by
     // chance (two shifted copies of a white pad overlapping) do not count; and
     // the grey range over 3 x 3 of each view: agreement on a plain surface says
     // nothing about where it is (two rays through a point in front of a plain
     // wall both meet the wall).
-    cv::blur(agree, agree, {3, 3});
-    cv::blur(unlike_a, unlike_a, {3, 3});
-    cv::blur(unlike_b, unlike_b, {3, 3});
-    cv::erode(grey_a, lo_a, cv::Mat());
-    cv::dilate(grey_a, hi_a, cv::Mat());
-    cv::erode(grey_b, lo_b, cv::Mat());
-    cv::dilate(grey_b, hi_b, cv::Mat());
+    cv::blur(diffs, diffs, {3, 3});
+    cv::erode(greys, lo, cv::Mat());
+    cv::dilate(greys, hi, cv::Mat());
     for (int y = 0; y < zone.height; ++y) {
-      const uint8_t* d_ab = agree.ptr<uint8_t>(y);
-      const uint8_t* d_a = unlike_a.ptr<uint8_t>(y);
-      const uint8_t* d_b = unlike_b.ptr<uint8_t>(y);
-      const uint8_t *l_a = lo_a.ptr<uint8_t>(y), *h_a = hi_a.ptr<uint8_t>(y);
-      const uint8_t *l_b = lo_b.ptr<uint8_t>(y), *h_b = hi_b.ptr<uint8_t>(y);
+      const uint8_t* d = diffs.ptr<uint8_t>(y);
+      const uint8_t *l = lo.ptr<uint8_t>(y), *h = hi.ptr<uint8_t>(y);
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
       const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
       uint8_t* out = standing.ptr<uint8_t>(y);
       for (int x = 0; x < zone.width; ++x) {
-        const int contrast = std::min(d_a[x], d_b[x]) - d_ab[x];
-        const int texture = std::min(h_a[x] - l_a[x], h_b[x] - l_b[x]);
-        if (valid[x] && !(on_flat && on_flat[x]) && d_ab[x] <= options_.layer_agree && contrast >= options_.layer_contrast &&
+        const int d_ab = d[3 * x], d_a = d[3 * x + 1], d_b = d[3 * x + 2];
+        const int contrast = std::min(d_a, d_b) - d_ab;
+        const int texture = std::min(h[2 * x] - l[2 * x], h[2 * x + 1] - l[2 * x + 1]);
+        if (valid[x] && !(on_flat && on_flat[x]) && d_ab <= options_.layer_agree && contrast >= options_.layer_contrast &&
             texture >= options_.layer_structure) {
           out[x] = 255;
         }

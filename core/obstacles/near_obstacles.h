@@ -32,6 +32,16 @@ inline bool IsLeft(Corner c) { return c == Corner::kFrontLeft || c == Corner::kR
 double LateralOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g);
 double LongitudinalOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g);
 
+// Per cell of a row of n BGR cells (the views a and b at a point, qa and qb
+// each view's ground past it): the mean absolute difference of the three
+// channels between a and b, a and qa, b and qb (interleaved in `diffs`, three
+// bytes per cell), and the channels' mean of a and of b (`greys`, two per
+// cell), each rounded to the nearest grey level (a sum of three over 3 is never
+// half way). Interleaved, so that one box filter and one erosion and dilation
+// take them all. SIMD where OpenCV has it, the same integers as the scalar tail.
+void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, const uint8_t* qb, int n, uint8_t* diffs,
+                     uint8_t* greys);
+
 struct NearObstacleOptions {
   // The detector's own grid: the BEV's extent at this pitch or the BEV's own,
   // whichever is coarser (obstacles are tens of centimetres; the BEV's 1 cm
@@ -165,13 +175,15 @@ class NearObstacleDetector {
     BilinearTaps taps;      // row-major over the grid
     cv::Size grid;
     cv::Mat unseen;         // CV_8U over the grid: 255 where no camera pixel (the maps' -1)
-    // Per grid row, the columns [first, last] that hold its unseen cells
-    // (first > last: none), so that blacking them out scans only there.
-    std::vector<cv::Vec2i> unseen_span;
+    // Per grid row, the columns [first, last] of its seen cells (first > last:
+    // none), the only ones sampled, and of the unseen cells between those,
+    // blacked out after sampling.
+    std::vector<cv::Vec2i> seen_span, unseen_span;
     // From per-cell image coordinates (CV_32F, -1: not seen).
     static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size);
-    // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size).
-    void Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out) const;
+    // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size),
+    // scaled by `gain`.
+    void Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out, const GainQ& gain = {}) const;
   };
   struct CornerTable {
     cv::Rect rect;                     // the detection region's bounding box
