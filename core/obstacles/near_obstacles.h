@@ -124,10 +124,11 @@ struct CornerResult {
   // the front bumper (behind the rear one) its near edge lies [m]; NaN if none.
   double longitudinal_m = std::numeric_limits<double>::quiet_NaN();
   // How the two views' ground lines up (phase correlation of the two grey
-  // views over the search area, every `agreement_every` frames; a calibration
-  // check): the shift of the second camera's view against the first [m] and
-  // the correlation peak (0..1; low on featureless ground). NaN-free: zero and
-  // 0 when not measured this frame.
+  // views over the search area at half the grid's resolution, every
+  // `agreement_every` frames; a calibration check): the shift of the second
+  // camera's view against the first [m] and the correlation peak (OpenCV's
+  // response: about 0..1, a little over 1 at times; low on featureless
+  // ground). NaN-free: zero and 0 when not measured this frame.
   Eigen::Vector2d agreement_shift_m = Eigen::Vector2d::Zero();
   double agreement_peak = 0;
   double agreement_texture = 0;  // the less textured view's grey standard deviation there
