@@ -350,5 +350,42 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
   EXPECT_EQ(diffs[3 * 36], 255);
 }
 
+TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
+  // 16-cell vector blocks and a scalar tail (n = 45), with and without known
+  // flat cells, and a zero contrast (the scalar path alone), against the
+  // definition.
+  constexpr int n = 45;
+  cv::RNG rng(11);
+  std::vector<uint8_t> diffs(3 * n), lo(2 * n), hi(2 * n), valid(n), flat(n);
+  for (int x = 0; x < n; ++x) {
+    diffs[3 * x] = static_cast<uint8_t>(rng.uniform(0, 24));
+    diffs[3 * x + 1] = static_cast<uint8_t>(rng.uniform(10, 90));
+    diffs[3 * x + 2] = static_cast<uint8_t>(rng.uniform(10, 90));
+    for (int k = 0; k < 2; ++k) {
+      lo[2 * x + k] = static_cast<uint8_t>(rng.uniform(0, 200));
+      hi[2 * x + k] = static_cast<uint8_t>(lo[2 * x + k] + rng.uniform(0, 30));
+    }
+    valid[x] = rng.uniform(0, 4) ? 255 : 0;
+    flat[x] = rng.uniform(0, 4) ? 0 : 255;
+  }
+  for (const int contrast : {16, 0}) {
+    for (const uint8_t* on_flat : {static_cast<const uint8_t*>(nullptr), static_cast<const uint8_t*>(flat.data())}) {
+      std::vector<uint8_t> out(n, 0);
+      out[3] = 255;  // kept whatever the cell says
+      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, out.data());
+      int standing = 0;
+      for (int x = 0; x < n; ++x) {
+        const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
+        const bool stands = valid[x] && !(on_flat && on_flat[x]) && d_ab <= 16 && std::min(d_a, d_b) - d_ab >= contrast &&
+                            std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]) >= 8;
+        EXPECT_EQ(out[x], stands || x == 3 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
+        standing += stands;
+      }
+      EXPECT_GT(standing, 3);      // the case holds cells of both kinds
+      EXPECT_LT(standing, n - 3);
+    }
+  }
+}
+
 }  // namespace
 }  // namespace avm

@@ -178,6 +178,39 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
   }
 }
 
+void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
+                  int n, int agree, int contrast, int structure, uint8_t* out) {
+  int x = 0;
+#if CV_SIMD128
+  // 16 cells at a time where the thresholds fit the bytes' saturating
+  // arithmetic (min(d_a, d_b) - d_ab >= contrast, saturated at 0, needs contrast >= 1).
+  if (agree <= 255 && contrast >= 1 && contrast <= 255 && structure <= 255) {
+    const cv::v_uint8x16 a = cv::v_setall_u8(static_cast<uint8_t>(agree));
+    const cv::v_uint8x16 c = cv::v_setall_u8(static_cast<uint8_t>(contrast));
+    const cv::v_uint8x16 s = cv::v_setall_u8(static_cast<uint8_t>(structure));
+    const cv::v_uint8x16 zero = cv::v_setzero_u8();
+    for (; x + 16 <= n; x += 16) {
+      cv::v_uint8x16 d_ab, d_a, d_b, l0, l1, h0, h1;
+      cv::v_load_deinterleave(diffs + 3 * x, d_ab, d_a, d_b);
+      cv::v_load_deinterleave(lo + 2 * x, l0, l1);
+      cv::v_load_deinterleave(hi + 2 * x, h0, h1);
+      cv::v_uint8x16 keep = (cv::v_load(valid + x) != zero) & (d_ab <= a) & ((cv::v_min(d_a, d_b) - d_ab) >= c) &
+                            (cv::v_min(h0 - l0, h1 - l1) >= s);
+      if (on_flat) keep = keep & (cv::v_load(on_flat + x) == zero);
+      cv::v_store(out + x, cv::v_load(out + x) | keep);
+    }
+  }
+#endif
+  for (; x < n; ++x) {
+    const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
+    const int texture = std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]);
+    if (valid[x] && !(on_flat && on_flat[x]) && d_ab <= agree && std::min(d_a, d_b) - d_ab >= contrast &&
+        texture >= structure) {
+      out[x] = 255;
+    }
+  }
+}
+
 const char* CornerName(Corner c) {
   switch (c) {
     case Corner::kFrontLeft: return "front_left";
@@ -510,18 +543,62 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t *l = lo.ptr<uint8_t>(y), *h = hi.ptr<uint8_t>(y);
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
       const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
-      uint8_t* out = standing.ptr<uint8_t>(y);
-      for (int x = 0; x < zone.width; ++x) {
-        const int d_ab = d[3 * x], d_a = d[3 * x + 1], d_b = d[3 * x + 2];
-        const int contrast = std::min(d_a, d_b) - d_ab;
-        const int texture = std::min(h[2 * x] - l[2 * x], h[2 * x + 1] - l[2 * x + 1]);
-        if (valid[x] && !(on_flat && on_flat[x]) && d_ab <= options_.layer_agree && contrast >= options_.layer_contrast &&
-            texture >= options_.layer_structure) {
-          out[x] = 255;
-        }
-      }
+      MarkStanding(d, l, h, valid, on_flat, zone.width, options_.layer_agree, options_.layer_contrast,
+                   options_.layer_structure, standing.ptr<uint8_t>(y));
     }
   }
+}
+
+NearObstacleDetector::Blobs NearObstacleDetector::MarkBlobs(const CornerTable& t) const {
+  // Blobs, each followed to its foot: the pixel nearest the body. A blob
+  // counts when its foot lies in the region and is not explained by the edge
+  // where one camera stops seeing: its nearest pixel away from that edge must
+  // be (about) as near as its nearest pixel overall. A smear of something
+  // beside the car comes nearest at the edge; a curb along the flank is as near
+  // everywhere.
+  const cv::Mat& off = t.raw_off;
+  cv::Mat labels;
+  const int n = cv::connectedComponents(off, labels, 8, CV_32S);
+  std::vector<float> near_d(n, 1e9f), foot_d(n, 1e9f);
+  std::vector<cv::Point> foot(n);
+  std::vector<int> area(n, 0);
+  for (int y = 0; y < off.rows; ++y) {
+    const int* l = labels.ptr<int>(y);
+    const float* d = t.distance.ptr<float>(y);
+    const float* c = t.from_cut.ptr<float>(y);
+    for (int x = 0; x < off.cols; ++x) {
+      if (l[x] == 0) continue;
+      ++area[l[x]];
+      near_d[l[x]] = std::min(near_d[l[x]], d[x]);
+      if (c[x] > options_.cut_margin_m && d[x] < foot_d[l[x]]) foot_d[l[x]] = d[x], foot[l[x]] = {x, y};
+    }
+  }
+  const float tolerance = static_cast<float>(2 * bev_.m_per_px);
+  std::vector<uint8_t> counts(n, 0);
+  Blobs blobs;
+  for (int i = 1; i < n; ++i) {
+    counts[i] = foot_d[i] < near_d[i] + tolerance && t.in_region.at<uint8_t>(foot[i]) != 0;
+    if (!counts[i]) continue;
+    blobs.pixels += area[i];
+    if (blobs.nearest < 0 || foot_d[i] < foot_d[blobs.nearest]) blobs.nearest = i;
+  }
+  if (blobs.nearest >= 0) blobs.nearest_m = foot_d[blobs.nearest], blobs.foot = foot[blobs.nearest];
+  t.off.setTo(0);
+  for (int y = 0; y < off.rows; ++y) {
+    const int* l = labels.ptr<int>(y);
+    uint8_t* o = t.off.ptr<uint8_t>(y);
+    for (int x = 0; x < off.cols; ++x) {
+      if (l[x]) o[x] = counts[l[x]] ? 255 : 128;
+    }
+  }
+  t.off_marked = true;
+  return blobs;
+}
+
+const cv::Mat& NearObstacleDetector::off_ground(Corner c) const {
+  const CornerTable& t = corners_[static_cast<int>(c)];
+  if (!t.off_marked && !t.raw_off.empty()) MarkBlobs(t);
+  return t.off;
 }
 
 NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& images,
@@ -579,7 +656,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     }
     if (!usable) {
       t.present = false;
+      t.raw_off.release();
       t.off.setTo(0);
+      t.off_marked = true;
       t.standing.setTo(0);
       continue;
     }
@@ -632,50 +711,27 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     cv::threshold(diff8, off, r.threshold, 255, cv::THRESH_BINARY);
     cv::morphologyEx(off, off, cv::MORPH_OPEN, kernel);
     r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, t.search_cells);
-    // Blobs, each followed to its foot: the pixel nearest the body. A blob
-    // counts when its foot lies in the region and is not explained by the edge
-    // where one camera stops seeing: its nearest pixel away from that edge must
-    // be (about) as near as its nearest pixel overall. A smear of something
-    // beside the car comes nearest at the edge; a curb along the flank is as near
-    // everywhere.
-    cv::Mat labels;
-    const int n = cv::connectedComponents(off, labels, 8, CV_32S);
-    std::vector<float> near_d(n, 1e9f), foot_d(n, 1e9f);
-    std::vector<cv::Point> foot(n);
-    std::vector<int> area(n, 0);
-    for (int y = 0; y < off.rows; ++y) {
-      const int* l = labels.ptr<int>(y);
-      const float* d = t.distance.ptr<float>(y);
-      const float* c = t.from_cut.ptr<float>(y);
-      for (int x = 0; x < off.cols; ++x) {
-        if (l[x] == 0) continue;
-        ++area[l[x]];
-        near_d[l[x]] = std::min(near_d[l[x]], d[x]);
-        if (c[x] > options_.cut_margin_m && d[x] < foot_d[l[x]]) foot_d[l[x]] = d[x], foot[l[x]] = {x, y};
-      }
-    }
-    const float tolerance = static_cast<float>(2 * bev_.m_per_px);
-    std::vector<uint8_t> counts(n, 0);
-    r.pixels = 0;
-    int best = -1;
-    for (int i = 1; i < n; ++i) {
-      counts[i] = foot_d[i] < near_d[i] + tolerance && t.in_region.at<uint8_t>(foot[i]) != 0;
-      if (!counts[i]) continue;
-      r.pixels += area[i];
-      if (best < 0 || foot_d[i] < foot_d[best]) best = i;
-    }
-    t.off.setTo(0);
-    for (int y = 0; y < off.rows; ++y) {
-      const int* l = labels.ptr<int>(y);
-      uint8_t* o = t.off.ptr<uint8_t>(y);
-      for (int x = 0; x < off.cols; ++x) {
-        if (l[x]) o[x] = counts[l[x]] ? 255 : 128;
-      }
-    }
+    t.raw_off = off;
+    t.off_marked = false;
     r.status = StageStatus::kOk;
-    if (!t.layers.empty()) {
+    if (t.layers.empty()) {
+      // A ground-only calibration decides by the blobs whose foot is in the region.
+      const Blobs blobs = MarkBlobs(t);
+      r.pixels = blobs.pixels;
+      const double area_m2 = r.pixels * px_area;
+      t.present = t.present ? area_m2 >= options_.off_area_m2 : area_m2 >= options_.on_area_m2;
+      r.present = t.present && blobs.nearest >= 0;
+      t.present = r.present;
+      if (r.present) {
+        r.distance_m = blobs.nearest_m;
+        r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(blobs.foot.x + t.search.x, blobs.foot.y + t.search.y));
+      }
+      continue;
+    }
+    {
       // A 3-D calibration: present when points of the region stand above the
-      // ground (the blobs above only show where to look and what smears).
+      // ground (the off-ground pixels only show where to look; their blobs,
+      // which show what smears, are marked only when an overlay asks).
       // Only near what the ground view already finds off the ground: an object
       // in the region shows there, and the layers cost more than the rest.
       const cv::Rect off_box = cv::boundingRect(off);
@@ -732,15 +788,6 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         r.lateral_m = LongEdge(row_nearest, lines, run);
         r.longitudinal_m = LongEdge(col_nearest, lines, run);
       }
-      continue;
-    }
-    const double area_m2 = r.pixels * px_area;
-    t.present = t.present ? area_m2 >= options_.off_area_m2 : area_m2 >= options_.on_area_m2;
-    r.present = t.present && best > 0;
-    t.present = r.present;
-    if (r.present) {
-      r.distance_m = foot_d[best];
-      r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(foot[best].x + t.search.x, foot[best].y + t.search.y));
     }
   }
   ++frame_;

@@ -42,6 +42,15 @@ double LongitudinalOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g)
 void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, const uint8_t* qb, int n, uint8_t* diffs,
                      uint8_t* greys);
 
+// Per cell of a row of n, after the 3 x 3 box filter of CellDifferences'
+// `diffs` and the 3 x 3 erosion (`lo`) and dilation (`hi`) of its `greys`:
+// out = 255 where the cell is valid (non-zero), not on a known flat object
+// (`on_flat` zero; may be null), the views agree (d_ab <= agree), each differs
+// from its ground past the point by `contrast` more (min(d_a, d_b) - d_ab >=
+// contrast) and both show `structure` of grey range; other cells keep their value.
+void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
+                  int n, int agree, int contrast, int structure, uint8_t* out);
+
 struct NearObstacleOptions {
   // The detector's own grid: the BEV's extent at this pitch or the BEV's own,
   // whichever is coarser (obstacles are tens of centimetres; the BEV's 1 cm
@@ -162,8 +171,9 @@ class NearObstacleDetector {
   // Where the difference is computed: the region grown by search_margin_m.
   const cv::Rect& search_region(Corner c) const { return corners_[static_cast<int>(c)].search; }
   // The last frame's off-ground pixels of a corner (CV_8U over search_region()):
-  // 255 for blobs whose foot is in the region, 128 for the others; for overlays.
-  const cv::Mat& off_ground(Corner c) const { return corners_[static_cast<int>(c)].off; }
+  // 255 for blobs whose foot is in the region, 128 for the others; for overlays
+  // (with a 3-D calibration the blobs are found on this call, not every frame).
+  const cv::Mat& off_ground(Corner c) const;
   // The last frame's points found standing above the ground in the region
   // (CV_8U over search_region(), 255; zero where not looked for).
   const cv::Mat& standing(Corner c) const { return corners_[static_cast<int>(c)].standing; }
@@ -205,7 +215,10 @@ class NearObstacleDetector {
     std::array<std::array<cv::Rect, 4>, 2> smooth_rect;
     std::array<std::array<cv::Mat, 4>, 2> smooth_mask;
     cv::Mat distance;                  // CV_32F distance from the body [m] over search
-    cv::Mat off;                       // last off-ground mask (see off_ground())
+    cv::Mat raw_off;                   // last off-ground pixels (CV_8U over search, 255), unmarked
+    // The same marked by blob (see off_ground()); filled from raw_off when asked.
+    mutable cv::Mat off;
+    mutable bool off_marked = false;
     cv::Mat standing;                  // last standing points (see standing())
     cv::Mat window;                    // Hann window for the agreement check
     // Per height layer (options.layer_heights_m; none without a 3-D calibration),
@@ -221,6 +234,15 @@ class NearObstacleDetector {
     std::vector<Layer> layers;
     bool present = false;
   };
+  // The blobs of t.raw_off whose foot is in the region: their pixel count and
+  // the nearest foot (nearest < 0: none); marks t.off.
+  struct Blobs {
+    int pixels = 0;
+    int nearest = -1;
+    float nearest_m = 0;
+    cv::Point foot;
+  };
+  Blobs MarkBlobs(const CornerTable& t) const;
   // The height layers' lookups of a corner (none for a ground-only calibration).
   void BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const;
   // Marks t.standing over the zone (a rectangle of search inside the region's
