@@ -75,7 +75,9 @@ TEST(NearObstacles, ConeAtTheFrontLeftCornerIsPresentAndLocated) {
 // to 0.37 m; the truth counted the plate until session 15). The height layers
 // find the cone at 0.42 m here, 6 cm too near: cells in front of the body, on
 // the plate, stand on the lowest layers (a layer answers for edges a few
-// centimetres below it; the same 0.42 m when 9 cm was the lowest).
+// centimetres below it; the same 0.42 m when 9 cm was the lowest, and with the
+// 3 cm reference plane of session 16, which moves the clips' median cone
+// error but not this one: those plate cells agree better on their layer).
 TEST(NearObstacles, DISABLED_ConeLocatedWithinTheBar) {
   const double front = 3.65, half_w = 0.925;
   const Views v = Render("cone_loc", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
@@ -353,10 +355,11 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
 TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
   // 16-cell vector blocks and a scalar tail (n = 45), with and without known
   // flat cells, and a zero contrast (the scalar path alone), against the
-  // definition.
+  // definition; with a reference plane, the cells that agree better on the
+  // layer than there.
   constexpr int n = 45;
   cv::RNG rng(11);
-  std::vector<uint8_t> diffs(3 * n), lo(2 * n), hi(2 * n), valid(n), flat(n);
+  std::vector<uint8_t> diffs(3 * n), lo(2 * n), hi(2 * n), valid(n), flat(n), reference(n);
   for (int x = 0; x < n; ++x) {
     diffs[3 * x] = static_cast<uint8_t>(rng.uniform(0, 24));
     diffs[3 * x + 1] = static_cast<uint8_t>(rng.uniform(10, 90));
@@ -367,22 +370,32 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
     }
     valid[x] = rng.uniform(0, 4) ? 255 : 0;
     flat[x] = rng.uniform(0, 4) ? 0 : 255;
+    reference[x] = static_cast<uint8_t>(rng.uniform(0, 30));
   }
   for (const int contrast : {16, 0}) {
     for (const uint8_t* on_flat : {static_cast<const uint8_t*>(nullptr), static_cast<const uint8_t*>(flat.data())}) {
-      std::vector<uint8_t> out(n, 0);
+      std::vector<uint8_t> out(n, 0), above(n, 0);
       out[3] = 255;  // kept whatever the cell says
-      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, out.data());
-      int standing = 0;
+      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, out.data(),
+                   reference.data(), above.data());
+      std::vector<uint8_t> without(n, 0);  // no reference plane: the same cells
+      without[3] = 255;
+      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, without.data());
+      EXPECT_EQ(out, without);
+      int standing = 0, above_count = 0;
       for (int x = 0; x < n; ++x) {
         const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
         const bool stands = valid[x] && !(on_flat && on_flat[x]) && d_ab <= 16 && std::min(d_a, d_b) - d_ab >= contrast &&
                             std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]) >= 8;
         EXPECT_EQ(out[x], stands || x == 3 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
+        EXPECT_EQ(above[x], stands && d_ab < reference[x] ? 255 : 0) << "cell " << x << ", contrast " << contrast;
         standing += stands;
+        above_count += above[x] != 0;
       }
       EXPECT_GT(standing, 3);      // the case holds cells of both kinds
       EXPECT_LT(standing, n - 3);
+      EXPECT_GT(above_count, 0);
+      EXPECT_LT(above_count, standing);
     }
   }
 }

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
+#include <tuple>
+#include <utility>
 
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
@@ -179,7 +181,7 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 }
 
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
-                  int n, int agree, int contrast, int structure, uint8_t* out) {
+                  int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference, uint8_t* above) {
   int x = 0;
 #if CV_SIMD128
   // 16 cells at a time where the thresholds fit the bytes' saturating
@@ -198,6 +200,7 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
                             (cv::v_min(h0 - l0, h1 - l1) >= s);
       if (on_flat) keep = keep & (cv::v_load(on_flat + x) == zero);
       cv::v_store(out + x, cv::v_load(out + x) | keep);
+      if (reference) cv::v_store(above + x, cv::v_load(above + x) | (keep & (d_ab < cv::v_load(reference + x))));
     }
   }
 #endif
@@ -207,6 +210,7 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
     if (valid[x] && !(on_flat && on_flat[x]) && d_ab <= agree && std::min(d_a, d_b) - d_ab >= contrast &&
         texture >= structure) {
       out[x] = 255;
+      if (reference && d_ab < reference[x]) above[x] = 255;
     }
   }
 }
@@ -257,6 +261,9 @@ void NearObstacleOptions::Check() const {
     throw std::invalid_argument("obstacles: layer_agree, layer_contrast and layer_structure must be >= 0");
   }
   if (!(flat_layer_max_m >= 0)) throw std::invalid_argument("obstacles.flat_layer_max_m must be >= 0");
+  if (!(reference_height_m >= 0 && reference_height_m < 5)) {
+    throw std::invalid_argument("obstacles.reference_height_m must be in [0, 5) m");
+  }
   if (!(standing_off_m2 > 0 && standing_off_m2 <= standing_on_m2)) {
     throw std::invalid_argument("obstacles: need 0 < standing_off_m2 <= standing_on_m2");
   }
@@ -339,6 +346,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.distance = dist(t.search).clone();
     t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     t.standing = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+    t.above_reference = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     BuildLayers(cams, t);
     const std::array<cv::Mat, 2> blur = {ViewBlur(map_x[0], map_y[0]), ViewBlur(map_x[1], map_y[1])};
     for (int k = 0; k < 2; ++k) {
@@ -459,7 +467,11 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
   }
   // Only over the region's box: FindStanding's zones never leave it.
   const cv::Rect box = t.rect - t.search.tl();
-  for (double h : options_.layer_heights_m) {
+  std::vector<double> heights = options_.layer_heights_m;
+  const bool reference = options_.reference_height_m > 0;
+  if (reference) heights.insert(heights.begin(), options_.reference_height_m);
+  for (size_t i = 0; i < heights.size(); ++i) {
+    const double h = heights[i];
     if (!(h > 0 && h < 0.9 * std::min(centre[0].z(), centre[1].z()))) continue;
     std::array<cv::Mat, 2> ax, ay, px, py;
     for (int k = 0; k < 2; ++k) {
@@ -499,7 +511,11 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
       layer.at[k] = CellTaps::From(ax[k], ay[k], proj[k]->image_size());
       layer.past[k] = CellTaps::From(px[k], py[k], proj[k]->image_size());
     }
-    t.layers.push_back(std::move(layer));
+    if (reference && i == 0) {
+      t.reference = std::move(layer);
+    } else {
+      t.layers.push_back(std::move(layer));
+    }
   }
 }
 
@@ -507,8 +523,9 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
                                         const std::array<CameraId, 2>& cams, const cv::Rect& zone, const cv::Mat& flat,
                                         CornerTable& t) const {
   t.standing.setTo(0);
+  t.above_reference.setTo(0);
   if (t.layers.empty() || zone.empty()) return;
-  cv::Mat standing = t.standing(zone);
+  cv::Mat standing = t.standing(zone), above = t.above_reference(zone);
   // The BEV's gains, applied as the views are sampled (the stitcher's fixed point).
   const GainQ gain_a = QuantizeGain(gains[Index(cams[0])]), gain_b = QuantizeGain(gains[Index(cams[1])]);
   const cv::Mat& image_a = images[Index(cams[0])];
@@ -517,6 +534,19 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   // Per cell: the views' difference and each view's difference from the ground
   // past the point (three channels), each view's grey (two channels).
   cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), lo, hi;
+  // The views' difference on the reference plane, box-filtered as on the layers.
+  cv::Mat reference;
+  if (!t.reference.valid.empty()) {
+    t.reference.at[0].Sample(image_a, zone, a, gain_a);
+    t.reference.at[1].Sample(image_b, zone, b, gain_b);
+    for (int y = 0; y < zone.height; ++y) {
+      // (Each view as its own ground: only the views' difference is used.)
+      CellDifferences(a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), zone.width,
+                      diffs.ptr<uint8_t>(y), greys.ptr<uint8_t>(y));
+    }
+    cv::blur(diffs, diffs, {3, 3});
+    cv::extractChannel(diffs, reference, 0);
+  }
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
     layer.at[0].Sample(image_a, zone, a, gain_a);
@@ -544,7 +574,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
       const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
       MarkStanding(d, l, h, valid, on_flat, zone.width, options_.layer_agree, options_.layer_contrast,
-                   options_.layer_structure, standing.ptr<uint8_t>(y));
+                   options_.layer_structure, standing.ptr<uint8_t>(y), reference.empty() ? nullptr : reference.ptr<uint8_t>(y),
+                   above.ptr<uint8_t>(y));
     }
   }
 }
@@ -660,6 +691,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       t.off.setTo(0);
       t.off_marked = true;
       t.standing.setTo(0);
+      t.above_reference.setTo(0);
       continue;
     }
     // A difference that forgives a one-pixel shift and the two lenses' different
@@ -757,10 +789,12 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;
       r.present = t.present;
       if (r.present) {
+        // Located by the cells above the reference plane when there are any.
+        const cv::Mat& locate = cv::countNonZero(t.above_reference) > 0 ? t.above_reference : t.standing;
         float nearest = 1e9f;
         cv::Point at;
         for (int y = zone.y; y < zone.y + zone.height; ++y) {
-          const uint8_t* s = t.standing.ptr<uint8_t>(y);
+          const uint8_t* s = locate.ptr<uint8_t>(y);
           const float* d = t.distance.ptr<float>(y);
           for (int x = zone.x; x < zone.x + zone.width; ++x) {
             if (s[x] && d[x] < nearest) nearest = d[x], at = {x, y};
@@ -770,23 +804,32 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.search.x, at.y + t.search.y));
         // A long object: the nearest standing cell of each grid row (rows run
         // along x: offsets out from the side) and of each column (offsets out
-        // from the bumper).
-        constexpr double kNone = std::numeric_limits<double>::infinity();
-        std::vector<double> row_nearest(zone.height, kNone), col_nearest(zone.width, kNone);
-        for (int y = zone.y; y < zone.y + zone.height; ++y) {
-          const uint8_t* s = t.standing.ptr<uint8_t>(y);
-          const uint8_t* in = t.in_region.ptr<uint8_t>(y);
-          for (int x = zone.x; x < zone.x + zone.width; ++x) {
-            if (!s[x] || !in[x]) continue;
-            const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
-            row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], LateralOffset(rig_, corner, g));
-            col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], LongitudinalOffset(rig_, corner, g));
-          }
-        }
+        // from the bumper); by the cells above the reference plane where they
+        // make an edge, else by all (a face down to the ground, like a curb's,
+        // agrees as well on the reference plane as on the layers).
         const int lines = static_cast<int>(std::ceil(options_.long_min_m / bev_.m_per_px - 1e-9));
         const int run = std::max(1, static_cast<int>(std::lround(options_.long_run_m / bev_.m_per_px)));
-        r.lateral_m = LongEdge(row_nearest, lines, run);
-        r.longitudinal_m = LongEdge(col_nearest, lines, run);
+        auto edges = [&](const cv::Mat& cells) {
+          constexpr double kNone = std::numeric_limits<double>::infinity();
+          std::vector<double> row_nearest(zone.height, kNone), col_nearest(zone.width, kNone);
+          for (int y = zone.y; y < zone.y + zone.height; ++y) {
+            const uint8_t* s = cells.ptr<uint8_t>(y);
+            const uint8_t* in = t.in_region.ptr<uint8_t>(y);
+            for (int x = zone.x; x < zone.x + zone.width; ++x) {
+              if (!s[x] || !in[x]) continue;
+              const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
+              row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], LateralOffset(rig_, corner, g));
+              col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], LongitudinalOffset(rig_, corner, g));
+            }
+          }
+          return std::pair{LongEdge(row_nearest, lines, run), LongEdge(col_nearest, lines, run)};
+        };
+        std::tie(r.lateral_m, r.longitudinal_m) = edges(locate);
+        if (&locate != &t.standing && !(std::isfinite(r.lateral_m) && std::isfinite(r.longitudinal_m))) {
+          const auto [lateral, longitudinal] = edges(t.standing);
+          if (!std::isfinite(r.lateral_m)) r.lateral_m = lateral;
+          if (!std::isfinite(r.longitudinal_m)) r.longitudinal_m = longitudinal;
+        }
       }
     }
   }

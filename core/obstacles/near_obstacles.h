@@ -48,8 +48,12 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 // (`on_flat` zero; may be null), the views agree (d_ab <= agree), each differs
 // from its ground past the point by `contrast` more (min(d_a, d_b) - d_ab >=
 // contrast) and both show `structure` of grey range; other cells keep their value.
+// With `reference` (the box-filtered d_ab on the reference plane; may be null)
+// such a cell is also set to 255 in `above` where d_ab < reference, that is
+// where the views agree better on the layer than on that plane.
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
-                  int n, int agree, int contrast, int structure, uint8_t* out);
+                  int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference = nullptr,
+                  uint8_t* above = nullptr);
 
 struct NearObstacleOptions {
   // The detector's own grid: the BEV's extent at this pitch or the BEV's own,
@@ -91,6 +95,16 @@ struct NearObstacleOptions {
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
   int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
   double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground [m]
+  // A layer also answers for edges a few centimetres below it (the lowest, 6
+  // cm, for a cone's 3 cm base plate or a bump's flank), so the views are
+  // also compared on a plane this high, under the 5 cm an obstacle must stand.
+  // A standing cell whose views agree at least as well there may be such a
+  // low part: it counts towards presence, but the closest point and the near
+  // edge are taken from the other standing cells when there are any. CI size:
+  // cones located 63 -> 45 mm (median), the bump 160 -> 60 mm, the same
+  // detections. Deciding presence by the other cells alone loses detections
+  // (pooled accuracy 0.9705 -> 0.9563). 0: no such plane [m].
+  double reference_height_m = 0.03;
   // Inside the footprint of a known flat object (a charging pad the pad aligner
   // found, 4.5 cm high) layers up to this height do not count: they answer for
   // its top's edges (at CI size the 13 cm layer too: 32 -> 14 wrong frames of
@@ -232,6 +246,11 @@ class NearObstacleDetector {
       cv::Mat valid;
     };
     std::vector<Layer> layers;
+    // The plane under the 5 cm (options.reference_height_m); valid empty: none.
+    Layer reference;
+    // The last frame's standing points that agree better on their layer than on
+    // the reference plane (CV_8U over search, 255): where they are located.
+    cv::Mat above_reference;
     bool present = false;
   };
   // The blobs of t.raw_off whose foot is in the region: their pixel count and
