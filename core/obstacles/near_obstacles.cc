@@ -546,6 +546,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     }
     cv::blur(diffs, diffs, {3, 3});
     cv::extractChannel(diffs, reference, 0);
+    // Where the plane cannot be compared, nothing is taken out of the location.
+    reference.setTo(255, ~t.reference.valid(zone));
   }
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
