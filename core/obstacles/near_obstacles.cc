@@ -14,6 +14,30 @@
 namespace avm {
 namespace {
 
+#if CV_SIMD128
+// Universal intrinsics' arithmetic and comparisons: operators up to OpenCV 4.8,
+// functions from 4.9 (the operators are gone in later releases).
+#if CV_VERSION_MAJOR > 4 || (CV_VERSION_MAJOR == 4 && CV_VERSION_MINOR >= 9)
+#define AVM_V_OP(name, fn, op) \
+  template <class V>           \
+  inline V name(const V& a, const V& b) { return cv::fn(a, b); }
+#else
+#define AVM_V_OP(name, fn, op) \
+  template <class V>           \
+  inline V name(const V& a, const V& b) { return a op b; }
+#endif
+AVM_V_OP(VAdd, v_add, +)  // saturating for 8 and 16 bits
+AVM_V_OP(VSub, v_sub, -)  // saturating for 8 and 16 bits
+AVM_V_OP(VAnd, v_and, &)
+AVM_V_OP(VOr, v_or, |)
+AVM_V_OP(VEq, v_eq, ==)
+AVM_V_OP(VNe, v_ne, !=)
+AVM_V_OP(VLt, v_lt, <)
+AVM_V_OP(VLe, v_le, <=)
+AVM_V_OP(VGe, v_ge, >=)
+#undef AVM_V_OP
+#endif
+
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
 constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [BEV px]
 
@@ -139,7 +163,7 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
   // reaches the next integer).
   const cv::v_uint16x8 one = cv::v_setall_u16(1), k = cv::v_setall_u16(21846);
   auto third16 = [&](const cv::v_uint16x8& lo, const cv::v_uint16x8& hi) {
-    return cv::v_pack(cv::v_mul_hi(lo + one, k), cv::v_mul_hi(hi + one, k));
+    return cv::v_pack(cv::v_mul_hi(VAdd(lo, one), k), cv::v_mul_hi(VAdd(hi, one), k));
   };
   // The three channels' sum of c0 + c1 + c2 (bytes), widened.
   auto sum3 = [](const cv::v_uint8x16& c0, const cv::v_uint8x16& c1, const cv::v_uint8x16& c2, cv::v_uint16x8& lo,
@@ -148,8 +172,8 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
     cv::v_expand(c0, l0, h0);
     cv::v_expand(c1, l1, h1);
     cv::v_expand(c2, l2, h2);
-    lo = l0 + l1 + l2;
-    hi = h0 + h1 + h2;
+    lo = VAdd(VAdd(l0, l1), l2);
+    hi = VAdd(VAdd(h0, h1), h2);
   };
   for (; x + 16 <= n; x += 16) {
     cv::v_uint8x16 a0, a1, a2, b0, b1, b2, p0, p1, p2, q0, q1, q2;
@@ -196,11 +220,11 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
       cv::v_load_deinterleave(diffs + 3 * x, d_ab, d_a, d_b);
       cv::v_load_deinterleave(lo + 2 * x, l0, l1);
       cv::v_load_deinterleave(hi + 2 * x, h0, h1);
-      cv::v_uint8x16 keep = (cv::v_load(valid + x) != zero) & (d_ab <= a) & ((cv::v_min(d_a, d_b) - d_ab) >= c) &
-                            (cv::v_min(h0 - l0, h1 - l1) >= s);
-      if (on_flat) keep = keep & (cv::v_load(on_flat + x) == zero);
-      cv::v_store(out + x, cv::v_load(out + x) | keep);
-      if (reference) cv::v_store(above + x, cv::v_load(above + x) | (keep & (d_ab < cv::v_load(reference + x))));
+      cv::v_uint8x16 keep = VAnd(VAnd(VNe(cv::v_load(valid + x), zero), VLe(d_ab, a)),
+                                 VAnd(VGe(VSub(cv::v_min(d_a, d_b), d_ab), c), VGe(cv::v_min(VSub(h0, l0), VSub(h1, l1)), s)));
+      if (on_flat) keep = VAnd(keep, VEq(cv::v_load(on_flat + x), zero));
+      cv::v_store(out + x, VOr(cv::v_load(out + x), keep));
+      if (reference) cv::v_store(above + x, VOr(cv::v_load(above + x), VAnd(keep, VLt(d_ab, cv::v_load(reference + x)))));
     }
   }
 #endif
@@ -546,8 +570,11 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     }
     cv::blur(diffs, diffs, {3, 3});
     cv::extractChannel(diffs, reference, 0);
-    // Where the plane cannot be compared, nothing is taken out of the location.
-    reference.setTo(255, ~t.reference.valid(zone));
+    // Where the plane cannot be compared (at the cell or a neighbour, whose
+    // black samples the box filter took in), nothing is taken out of the location.
+    cv::Mat comparable;
+    cv::erode(t.reference.valid(zone), comparable, cv::Mat(), {-1, -1}, 1, cv::BORDER_REPLICATE);
+    reference.setTo(255, ~comparable);
   }
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
@@ -712,7 +739,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     cv::subtract(lo[0], z[1], below);
     cv::max(above, below, d10);
     cv::min(d01, d10, diff8);
-    if (options_.agreement_every > 0 && frame_ % options_.agreement_every == 0) {
+    // (A search area too small to halve says nothing about the calibration.)
+    if (options_.agreement_every > 0 && frame_ % options_.agreement_every == 0 && t.search.width >= 8 &&
+        t.search.height >= 8) {
       // The ground's texture lines up when both calibrations are right.
       std::array<cv::Mat, 2> f;
       r.agreement_texture = 1e9;

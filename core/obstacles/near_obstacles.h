@@ -48,9 +48,10 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 // (`on_flat` zero; may be null), the views agree (d_ab <= agree), each differs
 // from its ground past the point by `contrast` more (min(d_a, d_b) - d_ab >=
 // contrast) and both show `structure` of grey range; other cells keep their value.
-// With `reference` (the box-filtered d_ab on the reference plane; may be null)
-// such a cell is also set to 255 in `above` where d_ab < reference, that is
-// where the views agree better on the layer than on that plane.
+// With `reference` (the box-filtered d_ab on the reference plane; may be null,
+// and then `above` is not touched; otherwise `above` is required) such a cell
+// is also set to 255 in `above` where d_ab < reference, that is where the
+// views agree better on the layer than on that plane.
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
                   int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference = nullptr,
                   uint8_t* above = nullptr);
@@ -186,7 +187,8 @@ class NearObstacleDetector {
   const cv::Rect& search_region(Corner c) const { return corners_[static_cast<int>(c)].search; }
   // The last frame's off-ground pixels of a corner (CV_8U over search_region()):
   // 255 for blobs whose foot is in the region, 128 for the others; for overlays
-  // (with a 3-D calibration the blobs are found on this call, not every frame).
+  // (with a 3-D calibration the blobs are found on this call, not every frame,
+  // and kept: not safe to call from two threads at once).
   const cv::Mat& off_ground(Corner c) const;
   // The last frame's points found standing above the ground in the region
   // (CV_8U over search_region(), 255; zero where not looked for).
