@@ -531,11 +531,13 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
         if (ok && t.in_region.at<uint8_t>(y, x)) layer.valid.at<uint8_t>(y, x) = 255;
       }
     }
+    // (The reference plane compares the two views alone: no taps past the point.)
+    const bool is_reference = reference && i == 0;
     for (int k = 0; k < 2; ++k) {
       layer.at[k] = CellTaps::From(ax[k], ay[k], proj[k]->image_size());
-      layer.past[k] = CellTaps::From(px[k], py[k], proj[k]->image_size());
+      if (!is_reference) layer.past[k] = CellTaps::From(px[k], py[k], proj[k]->image_size());
     }
-    if (reference && i == 0) {
+    if (is_reference) {
       t.reference = std::move(layer);
     } else {
       t.layers.push_back(std::move(layer));
@@ -636,13 +638,14 @@ NearObstacleDetector::Blobs NearObstacleDetector::MarkBlobs(const CornerTable& t
   const float tolerance = static_cast<float>(2 * bev_.m_per_px);
   std::vector<uint8_t> counts(n, 0);
   Blobs blobs;
+  int best = -1;
   for (int i = 1; i < n; ++i) {
     counts[i] = foot_d[i] < near_d[i] + tolerance && t.in_region.at<uint8_t>(foot[i]) != 0;
     if (!counts[i]) continue;
     blobs.pixels += area[i];
-    if (blobs.nearest < 0 || foot_d[i] < foot_d[blobs.nearest]) blobs.nearest = i;
+    if (best < 0 || foot_d[i] < foot_d[best]) best = i;
   }
-  if (blobs.nearest >= 0) blobs.nearest_m = foot_d[blobs.nearest], blobs.foot = foot[blobs.nearest];
+  if (best >= 0) blobs.nearest_m = foot_d[best], blobs.foot = foot[best];
   t.off.setTo(0);
   for (int y = 0; y < off.rows; ++y) {
     const int* l = labels.ptr<int>(y);
@@ -783,7 +786,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       r.pixels = blobs.pixels;
       const double area_m2 = r.pixels * px_area;
       t.present = t.present ? area_m2 >= options_.off_area_m2 : area_m2 >= options_.on_area_m2;
-      r.present = t.present && blobs.nearest >= 0;
+      r.present = t.present && blobs.pixels > 0;
       t.present = r.present;
       if (r.present) {
         r.distance_m = blobs.nearest_m;
@@ -791,76 +794,74 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       }
       continue;
     }
-    {
-      // A 3-D calibration: present when points of the region stand above the
-      // ground (the off-ground pixels only show where to look; their blobs,
-      // which show what smears, are marked only when an overlay asks).
-      // Only near what the ground view already finds off the ground: an object
-      // in the region shows there, and the layers cost more than the rest.
-      const cv::Rect off_box = cv::boundingRect(off);
-      const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
-      const cv::Rect zone = off_box.empty() ? cv::Rect()
-                                            : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
-                                                       off_box.height + 2 * reach) &
-                                                  (t.rect - t.search.tl());
-      cv::Mat flat_mask;  // known flat objects over the search box (only where layers are looked at)
-      for (size_t i = 0; i < flat.size() && !zone.empty(); ++i) {
-        std::vector<cv::Point> poly;
-        for (const Eigen::Vector2d& g : flat[i]) {
-          const Eigen::Vector2d p = bev_.PixelFromVehicle(g) - Eigen::Vector2d(t.search.x, t.search.y);
-          poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
-        }
-        if (poly.size() < 3) continue;
-        if (flat_mask.empty()) flat_mask = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
-        cv::fillConvexPoly(flat_mask, poly, cv::Scalar(255));
+    // A 3-D calibration: present when points of the region stand above the
+    // ground (the off-ground pixels only show where to look; their blobs,
+    // which show what smears, are marked only when an overlay asks).
+    // Only near what the ground view already finds off the ground: an object
+    // in the region shows there, and the layers cost more than the rest.
+    const cv::Rect off_box = cv::boundingRect(off);
+    const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
+    const cv::Rect zone = off_box.empty() ? cv::Rect()
+                                          : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
+                                                     off_box.height + 2 * reach) &
+                                                (t.rect - t.search.tl());
+    cv::Mat flat_mask;  // known flat objects over the search box (only where layers are looked at)
+    for (size_t i = 0; i < flat.size() && !zone.empty(); ++i) {
+      std::vector<cv::Point> poly;
+      for (const Eigen::Vector2d& g : flat[i]) {
+        const Eigen::Vector2d p = bev_.PixelFromVehicle(g) - Eigen::Vector2d(t.search.x, t.search.y);
+        poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
       }
-      FindStanding(images, gains, cams, zone, flat_mask, t);
-      r.pixels = cv::countNonZero(t.standing);
-      const double area_m2 = r.pixels * px_area;
-      t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;
-      r.present = t.present;
-      if (r.present) {
-        // Located by the cells above the reference plane when there are any.
-        const cv::Mat& locate = cv::countNonZero(t.above_reference) > 0 ? t.above_reference : t.standing;
-        float nearest = 1e9f;
-        cv::Point at;
+      if (poly.size() < 3) continue;
+      if (flat_mask.empty()) flat_mask = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+      cv::fillConvexPoly(flat_mask, poly, cv::Scalar(255));
+    }
+    FindStanding(images, gains, cams, zone, flat_mask, t);
+    r.pixels = cv::countNonZero(t.standing);
+    const double area_m2 = r.pixels * px_area;
+    t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;
+    r.present = t.present;
+    if (r.present) {
+      // Located by the cells above the reference plane when there are any.
+      const cv::Mat& locate = cv::countNonZero(t.above_reference) > 0 ? t.above_reference : t.standing;
+      float nearest = 1e9f;
+      cv::Point at;
+      for (int y = zone.y; y < zone.y + zone.height; ++y) {
+        const uint8_t* s = locate.ptr<uint8_t>(y);
+        const float* d = t.distance.ptr<float>(y);
+        for (int x = zone.x; x < zone.x + zone.width; ++x) {
+          if (s[x] && d[x] < nearest) nearest = d[x], at = {x, y};
+        }
+      }
+      r.distance_m = nearest;
+      r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.search.x, at.y + t.search.y));
+      // A long object: the nearest standing cell of each grid row (rows run
+      // along x: offsets out from the side) and of each column (offsets out
+      // from the bumper); by the cells above the reference plane where they
+      // make an edge, else by all (a face down to the ground, like a curb's,
+      // agrees as well on the reference plane as on the layers).
+      const int lines = static_cast<int>(std::ceil(options_.long_min_m / bev_.m_per_px - 1e-9));
+      const int run = std::max(1, static_cast<int>(std::lround(options_.long_run_m / bev_.m_per_px)));
+      auto edges = [&](const cv::Mat& cells) {
+        constexpr double kNone = std::numeric_limits<double>::infinity();
+        std::vector<double> row_nearest(zone.height, kNone), col_nearest(zone.width, kNone);
         for (int y = zone.y; y < zone.y + zone.height; ++y) {
-          const uint8_t* s = locate.ptr<uint8_t>(y);
-          const float* d = t.distance.ptr<float>(y);
+          const uint8_t* s = cells.ptr<uint8_t>(y);
+          const uint8_t* in = t.in_region.ptr<uint8_t>(y);
           for (int x = zone.x; x < zone.x + zone.width; ++x) {
-            if (s[x] && d[x] < nearest) nearest = d[x], at = {x, y};
+            if (!s[x] || !in[x]) continue;
+            const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
+            row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], LateralOffset(rig_, corner, g));
+            col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], LongitudinalOffset(rig_, corner, g));
           }
         }
-        r.distance_m = nearest;
-        r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.search.x, at.y + t.search.y));
-        // A long object: the nearest standing cell of each grid row (rows run
-        // along x: offsets out from the side) and of each column (offsets out
-        // from the bumper); by the cells above the reference plane where they
-        // make an edge, else by all (a face down to the ground, like a curb's,
-        // agrees as well on the reference plane as on the layers).
-        const int lines = static_cast<int>(std::ceil(options_.long_min_m / bev_.m_per_px - 1e-9));
-        const int run = std::max(1, static_cast<int>(std::lround(options_.long_run_m / bev_.m_per_px)));
-        auto edges = [&](const cv::Mat& cells) {
-          constexpr double kNone = std::numeric_limits<double>::infinity();
-          std::vector<double> row_nearest(zone.height, kNone), col_nearest(zone.width, kNone);
-          for (int y = zone.y; y < zone.y + zone.height; ++y) {
-            const uint8_t* s = cells.ptr<uint8_t>(y);
-            const uint8_t* in = t.in_region.ptr<uint8_t>(y);
-            for (int x = zone.x; x < zone.x + zone.width; ++x) {
-              if (!s[x] || !in[x]) continue;
-              const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
-              row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], LateralOffset(rig_, corner, g));
-              col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], LongitudinalOffset(rig_, corner, g));
-            }
-          }
-          return std::pair{LongEdge(row_nearest, lines, run), LongEdge(col_nearest, lines, run)};
-        };
-        std::tie(r.lateral_m, r.longitudinal_m) = edges(locate);
-        if (&locate != &t.standing && !(std::isfinite(r.lateral_m) && std::isfinite(r.longitudinal_m))) {
-          const auto [lateral, longitudinal] = edges(t.standing);
-          if (!std::isfinite(r.lateral_m)) r.lateral_m = lateral;
-          if (!std::isfinite(r.longitudinal_m)) r.longitudinal_m = longitudinal;
-        }
+        return std::pair{LongEdge(row_nearest, lines, run), LongEdge(col_nearest, lines, run)};
+      };
+      std::tie(r.lateral_m, r.longitudinal_m) = edges(locate);
+      if (&locate != &t.standing && !(std::isfinite(r.lateral_m) && std::isfinite(r.longitudinal_m))) {
+        const auto [lateral, longitudinal] = edges(t.standing);
+        if (!std::isfinite(r.lateral_m)) r.lateral_m = lateral;
+        if (!std::isfinite(r.longitudinal_m)) r.longitudinal_m = longitudinal;
       }
     }
   }

@@ -248,18 +248,18 @@ class NearObstacleDetector {
       cv::Mat valid;
     };
     std::vector<Layer> layers;
-    // The plane under the 5 cm (options.reference_height_m); valid empty: none.
+    // The plane under the 5 cm (options.reference_height_m; `at` taps only);
+    // valid empty: none.
     Layer reference;
     // The last frame's standing points that agree better on their layer than on
     // the reference plane (CV_8U over search, 255): where they are located.
     cv::Mat above_reference;
     bool present = false;
   };
-  // The blobs of t.raw_off whose foot is in the region: their pixel count and
-  // the nearest foot (nearest < 0: none); marks t.off.
+  // The blobs of t.raw_off whose foot is in the region: their pixel count (0:
+  // none) and the nearest foot, its distance from the body; marks t.off.
   struct Blobs {
     int pixels = 0;
-    int nearest = -1;
     float nearest_m = 0;
     cv::Point foot;
   };
