@@ -7,6 +7,10 @@
 #include <cstring>
 #include <optional>
 
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#endif
+
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
 
@@ -246,6 +250,104 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
   overlap_weight_.resize(overlap_weight_.size() + BilinearTaps::kPad, 0);  // the vector path reads past a run
 }
 
+namespace {
+
+// n BGR pixels to three planes of floats. (The compiler's vectorisation of the
+// stride-3 loop took about 0.7 ns a value, as long as the sampling itself.)
+#if defined(__x86_64__) || defined(__i386__)
+__attribute__((target("avx2"))) inline void StorePlane(__m128i lo, __m128i hi, __m128i from_lo, __m128i from_hi,
+                                                        float* out) {
+  const __m128i bytes = _mm_or_si128(_mm_shuffle_epi8(lo, from_lo), _mm_shuffle_epi8(hi, from_hi));
+  _mm256_storeu_ps(out, _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(bytes)));
+}
+
+__attribute__((target("avx2"))) void ToFloatPlanesAvx2(const uint8_t* bgr, size_t n, float* b, float* g, float* r) {
+  const char z = static_cast<char>(0x80);
+  // Bytes 0..15 and 16..23 of 8 pixels: each channel's 8 bytes from the two.
+  const __m128i b_lo = _mm_setr_epi8(0, 3, 6, 9, 12, 15, z, z, z, z, z, z, z, z, z, z);
+  const __m128i b_hi = _mm_setr_epi8(z, z, z, z, z, z, 2, 5, z, z, z, z, z, z, z, z);
+  const __m128i g_lo = _mm_setr_epi8(1, 4, 7, 10, 13, z, z, z, z, z, z, z, z, z, z, z);
+  const __m128i g_hi = _mm_setr_epi8(z, z, z, z, z, 0, 3, 6, z, z, z, z, z, z, z, z);
+  const __m128i r_lo = _mm_setr_epi8(2, 5, 8, 11, 14, z, z, z, z, z, z, z, z, z, z, z);
+  const __m128i r_hi = _mm_setr_epi8(z, z, z, z, z, 1, 4, 7, z, z, z, z, z, z, z, z);
+  size_t k = 0;
+  for (; k + 8 <= n; k += 8) {
+    const __m128i lo = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bgr + 3 * k));
+    const __m128i hi = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(bgr + 3 * k + 16));
+    StorePlane(lo, hi, b_lo, b_hi, b + k);
+    StorePlane(lo, hi, g_lo, g_hi, g + k);
+    StorePlane(lo, hi, r_lo, r_hi, r + k);
+  }
+  for (; k < n; ++k) b[k] = bgr[3 * k], g[k] = bgr[3 * k + 1], r[k] = bgr[3 * k + 2];
+}
+#endif
+
+void ToFloatPlanes(const uint8_t* bgr, size_t n, float* b, float* g, float* r) {
+#if defined(__x86_64__) || defined(__i386__)
+  if (BilinearTaps::UsesVectorPath()) return ToFloatPlanesAvx2(bgr, n, b, g, r);
+#endif
+  for (size_t k = 0; k < n; ++k) b[k] = bgr[3 * k], g[k] = bgr[3 * k + 1], r[k] = bgr[3 * k + 2];
+}
+
+// One gain-solve pass over a camera pair's samples: the sums of the kept
+// samples per side and channel (a's B, G, R, then b's) and how many were kept.
+struct PassSums {
+  int64_t sum[6] = {};
+  int64_t used = 0;
+};
+
+// Both loops are branch-free over planes of floats (disagreement is not rare),
+// so that the compiler vectorises them; the samples are whole grey levels, and
+// a block's sums stay exact in 32-bit integers.
+constexpr size_t kPassBlock = size_t{1} << 16;  // 2^16 * 255 < 2^31
+
+template <typename Keep>
+PassSums Judge(const std::array<std::vector<float>, 6>& planes, size_t n, Keep keep) {
+  PassSums out;
+  for (size_t start = 0; start < n; start += kPassBlock) {
+    const size_t end = std::min(n, start + kPassBlock);
+    int32_t sum[6] = {}, used = 0;
+    const float *a0 = planes[0].data(), *a1 = planes[1].data(), *a2 = planes[2].data();
+    const float *b0 = planes[3].data(), *b1 = planes[4].data(), *b2 = planes[5].data();
+    for (size_t k = start; k < end; ++k) {
+      const int32_t ok = keep(a0[k], a1[k], a2[k], b0[k], b1[k], b2[k]);
+      const int32_t mask = -ok;
+      sum[0] += static_cast<int32_t>(a0[k]) & mask;
+      sum[1] += static_cast<int32_t>(a1[k]) & mask;
+      sum[2] += static_cast<int32_t>(a2[k]) & mask;
+      sum[3] += static_cast<int32_t>(b0[k]) & mask;
+      sum[4] += static_cast<int32_t>(b1[k]) & mask;
+      sum[5] += static_cast<int32_t>(b2[k]) & mask;
+      used += ok;
+    }
+    for (int i = 0; i < 6; ++i) out.sum[i] += sum[i];
+    out.used += used;
+  }
+  return out;
+}
+
+// Without a prior: both views within a factor of 2 in every channel, give or
+// take 8 grey levels.
+PassSums JudgeByRatio(const std::array<std::vector<float>, 6>& planes, size_t n) {
+  return Judge(planes, n, [](float a0, float a1, float a2, float b0, float b1, float b2) {
+    auto within = [](float a, float b) { return static_cast<int32_t>((a <= 2 * b + 8) & (b <= 2 * a + 8)); };
+    return within(a0, b0) & within(a1, b1) & within(a2, b2);
+  });
+}
+
+// The gain-corrected views agree within `agree` grey levels in every channel.
+PassSums JudgeByAgreement(const std::array<std::vector<float>, 6>& planes, size_t n, const float ga[3],
+                          const float gb[3], float agree) {
+  const float ga0 = ga[0], ga1 = ga[1], ga2 = ga[2], gb0 = gb[0], gb1 = gb[1], gb2 = gb[2];
+  return Judge(planes, n, [=](float a0, float a1, float a2, float b0, float b1, float b2) {
+    return static_cast<int32_t>(std::abs(ga0 * a0 - gb0 * b0) < agree) &
+           static_cast<int32_t>(std::abs(ga1 * a1 - gb1 * b1) < agree) &
+           static_cast<int32_t>(std::abs(ga2 * a2 - gb2 * b2) < agree);
+  });
+}
+
+}  // namespace
+
 // Per-channel gains from the overlaps, OpenCV's GainCompensator objective
 // (cv::detail::GainCompensator::feed) solved on samples of the overlaps: the
 // library entry point wants full warped images and masks and recomputes the
@@ -264,10 +366,14 @@ void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const 
   for (const GainPair& p : gain_pairs_) {
     if (!available[p.cam_a] || !available[p.cam_b]) continue;
     const size_t n = p.taps_a.size();
-    p.bgr_a.resize(3 * n);
-    p.bgr_b.resize(3 * n);
-    p.taps_a.Sample(images[p.cam_a], 0, static_cast<int>(n), GainQ{}, p.bgr_a.data());
-    p.taps_b.Sample(images[p.cam_b], 0, static_cast<int>(n), GainQ{}, p.bgr_b.data());
+    p.bgr.resize(3 * n);
+    for (int side = 0; side < 2; ++side) {
+      const BilinearTaps& taps = side == 0 ? p.taps_a : p.taps_b;
+      taps.Sample(images[side == 0 ? p.cam_a : p.cam_b], 0, static_cast<int>(n), GainQ{}, p.bgr.data());
+      for (int ch = 0; ch < 3; ++ch) p.planes[static_cast<size_t>(3 * side + ch)].resize(n);
+      ToFloatPlanes(p.bgr.data(), n, p.planes[static_cast<size_t>(3 * side)].data(),
+                    p.planes[static_cast<size_t>(3 * side + 1)].data(), p.planes[static_cast<size_t>(3 * side + 2)].data());
+    }
   }
   // Every pass judges the samples, the first one too: an obstacle filling the
   // overlaps in the first frame (parked cars beside the corners) must not take
@@ -284,28 +390,17 @@ void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const 
     double sum[4][4][3] = {}, count[4][4] = {};
     for (const GainPair& p : gain_pairs_) {
       if (!available[p.cam_a] || !available[p.cam_b]) continue;
-      const size_t n = p.taps_a.size();
-      const uint8_t* a = p.bgr_a.data();
-      const uint8_t* b = p.bgr_b.data();
-      int64_t sum_a[3] = {}, sum_b[3] = {}, used = 0;
       float ga[3], gb[3];
       for (int ch = 0; ch < 3; ++ch) {
         ga[ch] = static_cast<float>((*gains)[p.cam_a][ch]);
         gb[ch] = static_cast<float>((*gains)[p.cam_b][ch]);
       }
-      const float agree_f = static_cast<float>(agree);
       const bool by_ratio = pass == 0 && !prior;
-      for (size_t k = 0; k < 3 * n; k += 3) {  // branch-free: disagreement is not rare
-        int ok = 1;
-        if (by_ratio) {
-          for (int ch = 0; ch < 3; ++ch) ok &= (a[k + ch] <= 2 * b[k + ch] + 8) & (b[k + ch] <= 2 * a[k + ch] + 8);
-        } else {
-          for (int ch = 0; ch < 3; ++ch) ok &= std::abs(ga[ch] * a[k + ch] - gb[ch] * b[k + ch]) < agree_f;
-        }
-        const int mask = -ok;
-        for (int ch = 0; ch < 3; ++ch) sum_a[ch] += a[k + ch] & mask, sum_b[ch] += b[k + ch] & mask;
-        used += ok;
-      }
+      const PassSums s = by_ratio ? JudgeByRatio(p.planes, p.taps_a.size())
+                                  : JudgeByAgreement(p.planes, p.taps_a.size(), ga, gb, static_cast<float>(agree));
+      const int64_t* sum_a = s.sum;
+      const int64_t* sum_b = s.sum + 3;
+      const int64_t used = s.used;
       for (int ch = 0; ch < 3; ++ch) {
         sum[p.cam_a][p.cam_b][ch] += static_cast<double>(sum_a[ch]);
         sum[p.cam_b][p.cam_a][ch] += static_cast<double>(sum_b[ch]);

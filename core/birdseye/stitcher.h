@@ -106,7 +106,10 @@ class BevStitcher {
   struct GainPair {
     uint8_t cam_a = 0, cam_b = 0;  // cam_a < cam_b
     BilinearTaps taps_a, taps_b;
-    mutable std::vector<uint8_t> bgr_a, bgr_b;  // this frame's samples, 3 bytes each
+    mutable std::vector<uint8_t> bgr;  // this frame's samples of one side, 3 bytes each
+    // This frame's samples, one plane per side and channel (B, G, R of a, then of b),
+    // as floats: the passes compare gained values and sum the kept ones.
+    mutable std::array<std::vector<float>, 6> planes;
   };
 
   void SolveGains(const std::array<const uint8_t*, 4>& images, const std::array<bool, 4>& available,
