@@ -107,31 +107,6 @@ TEST(NearObstacles, CurbAlongTheFlankGivesItsLateralDistance) {
   EXPECT_TRUE(std::isnan(fr.longitudinal_m)) << fr.longitudinal_m;
 }
 
-// A car parked beside ours (nod_parked_cars' first frame): the front camera
-// sees its plain side at the edge of its lens and not its wheel, so only a few
-// cells of the outline and the sill stand; the ground views' difference, the
-// paper's own cue, confirms them. Its location is the known weak point: the
-// few cells and the blobs' foot lie 0.3-0.4 m beyond the side (issue 8).
-TEST(NearObstacles, CarBesideTheCornerIsPresentThoughItsPlainSideStandsOnFewCells) {
-  const Views v = Render("parked_car", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/car.gltf"},
-                                         {"paint_rgb", {0.6, 0.1, 0.1}},
-                                         {"pose", {{"x_m", 2.0}, {"y_m", 2.45}}}}});
-  NearObstacleDetector detector(v.rig, v.bev);
-  const CornerResult fl = detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
-  ASSERT_EQ(fl.status, StageStatus::kOk) << fl.reason;
-  std::printf("car beside: %d cells stand, present %d at %.2f m (its side 0.62 m from the corner)\n", fl.pixels,
-              fl.present, fl.distance_m);
-  EXPECT_TRUE(fl.present) << fl.pixels << " cells";
-  EXPECT_GT(fl.distance_m, 0.2);
-  // The standing cells alone do not find it.
-  NearObstacleOptions alone;
-  alone.confirmed_on_m2 = 0;
-  NearObstacleDetector by_cells(v.rig, v.bev, alone);
-  const CornerResult fl_alone = by_cells.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
-  EXPECT_LT(fl_alone.pixels * v.bev.m_per_px * v.bev.m_per_px, alone.standing_on_m2);
-  EXPECT_FALSE(fl_alone.present);
-}
-
 // The bench's truth: a curb along the flank is a long object located by its
 // near edge's distance from the side; a cone is compact.
 TEST(NearObstacleTruth, LongObjectsByTheirNearEdgeCompactOnesByTheirPoint) {

@@ -4,7 +4,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
-#include <optional>
 #include <stdexcept>
 #include <tuple>
 #include <utility>
@@ -291,9 +290,6 @@ void NearObstacleOptions::Check() const {
   }
   if (!(standing_off_m2 > 0 && standing_off_m2 <= standing_on_m2)) {
     throw std::invalid_argument("obstacles: need 0 < standing_off_m2 <= standing_on_m2");
-  }
-  if (!(confirmed_on_m2 >= 0 && confirmed_on_m2 <= standing_on_m2)) {
-    throw std::invalid_argument("obstacles: need 0 <= confirmed_on_m2 <= standing_on_m2");
   }
   if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
@@ -820,21 +816,10 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       if (flat_mask.empty()) flat_mask = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
       cv::fillConvexPoly(flat_mask, poly, cv::Scalar(255));
     }
-    // Known flat objects are not off the ground for the blobs either.
-    if (!flat_mask.empty()) t.raw_off.setTo(0, flat_mask);
     FindStanding(images, gains, cams, zone, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
     const double area_m2 = r.pixels * px_area;
     t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;
-    std::optional<Blobs> confirming;
-    if (!t.present && options_.confirmed_on_m2 > 0 && area_m2 >= options_.confirmed_on_m2) {
-      // Fewer standing cells, where the ground views' own difference (the
-      // paper's cue, steps 1-6) finds as much off the ground as it would need
-      // on its own: a car's plain side shows structure only at its outline.
-      const Blobs blobs = MarkBlobs(t);
-      if (blobs.pixels * px_area >= options_.on_area_m2) confirming = blobs;
-      t.present = confirming.has_value();
-    }
     r.present = t.present;
     if (r.present) {
       // Located by the cells above the reference plane when there are any.
@@ -848,8 +833,6 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
           if (s[x] && d[x] < nearest) nearest = d[x], at = {x, y};
         }
       }
-      // Confirmed by the blobs: the nearer of their foot and the few cells.
-      if (confirming && confirming->nearest_m < nearest) nearest = confirming->nearest_m, at = confirming->foot;
       r.distance_m = nearest;
       r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.search.x, at.y + t.search.y));
       // A long object: the nearest standing cell of each grid row (rows run

@@ -115,11 +115,6 @@ struct NearObstacleOptions {
   double flat_layer_max_m = 0.14;
   double standing_on_m2 = 0.0048;  // present from this much standing area in the region (12 cells of 2 cm) ...
   double standing_off_m2 = 0.0024; // ... until less than this (hysteresis)
-  // Also present from this much standing area (4 cells) where the ground views'
-  // difference finds on_area_m2 off the ground with its foot in the region
-  // (blobs, outside known flat objects): on a car's plain side only the outline
-  // and the sill stand (0 for the standing area alone) [m^2].
-  double confirmed_on_m2 = 0.0016;
   // A long object beside the car (a curb, a fence, a parked car's side along
   // the flank) or across its front or rear has no single closest point: every
   // point of its near edge is about as close. When the standing cells nearest
