@@ -261,7 +261,8 @@ __attribute__((target("avx2"))) inline void StorePlane(__m128i lo, __m128i hi, _
   _mm256_storeu_ps(out, _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(bytes)));
 }
 
-__attribute__((target("avx2"))) void ToFloatPlanesAvx2(const uint8_t* bgr, size_t n, float* b, float* g, float* r) {
+// The whole chunks of 8 pixels; returns how many pixels it did.
+__attribute__((target("avx2"))) size_t ToFloatPlanesAvx2(const uint8_t* bgr, size_t n, float* b, float* g, float* r) {
   const char z = static_cast<char>(0x80);
   // Bytes 0..15 and 16..23 of 8 pixels: each channel's 8 bytes from the two.
   const __m128i b_lo = _mm_setr_epi8(0, 3, 6, 9, 12, 15, z, z, z, z, z, z, z, z, z, z);
@@ -278,15 +279,16 @@ __attribute__((target("avx2"))) void ToFloatPlanesAvx2(const uint8_t* bgr, size_
     StorePlane(lo, hi, g_lo, g_hi, g + k);
     StorePlane(lo, hi, r_lo, r_hi, r + k);
   }
-  for (; k < n; ++k) b[k] = bgr[3 * k], g[k] = bgr[3 * k + 1], r[k] = bgr[3 * k + 2];
+  return k;
 }
 #endif
 
 void ToFloatPlanes(const uint8_t* bgr, size_t n, float* b, float* g, float* r) {
+  size_t k = 0;
 #if defined(__x86_64__) || defined(__i386__)
-  if (BilinearTaps::UsesVectorPath()) return ToFloatPlanesAvx2(bgr, n, b, g, r);
+  if (BilinearTaps::UsesVectorPath()) k = ToFloatPlanesAvx2(bgr, n, b, g, r);
 #endif
-  for (size_t k = 0; k < n; ++k) b[k] = bgr[3 * k], g[k] = bgr[3 * k + 1], r[k] = bgr[3 * k + 2];
+  for (; k < n; ++k) b[k] = bgr[3 * k], g[k] = bgr[3 * k + 1], r[k] = bgr[3 * k + 2];
 }
 
 // One gain-solve pass over a camera pair's samples: the sums of the kept
@@ -304,11 +306,11 @@ constexpr size_t kPassBlock = size_t{1} << 16;  // 2^16 * 255 < 2^31
 template <typename Keep>
 PassSums Judge(const std::array<std::vector<float>, 6>& planes, size_t n, Keep keep) {
   PassSums out;
+  const float *a0 = planes[0].data(), *a1 = planes[1].data(), *a2 = planes[2].data();
+  const float *b0 = planes[3].data(), *b1 = planes[4].data(), *b2 = planes[5].data();
   for (size_t start = 0; start < n; start += kPassBlock) {
     const size_t end = std::min(n, start + kPassBlock);
     int32_t sum[6] = {}, used = 0;
-    const float *a0 = planes[0].data(), *a1 = planes[1].data(), *a2 = planes[2].data();
-    const float *b0 = planes[3].data(), *b1 = planes[4].data(), *b2 = planes[5].data();
     for (size_t k = start; k < end; ++k) {
       const int32_t ok = keep(a0[k], a1[k], a2[k], b0[k], b1[k], b2[k]);
       const int32_t mask = -ok;
@@ -398,15 +400,12 @@ void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const 
       const bool by_ratio = pass == 0 && !prior;
       const PassSums s = by_ratio ? JudgeByRatio(p.planes, p.taps_a.size())
                                   : JudgeByAgreement(p.planes, p.taps_a.size(), ga, gb, static_cast<float>(agree));
-      const int64_t* sum_a = s.sum;
-      const int64_t* sum_b = s.sum + 3;
-      const int64_t used = s.used;
       for (int ch = 0; ch < 3; ++ch) {
-        sum[p.cam_a][p.cam_b][ch] += static_cast<double>(sum_a[ch]);
-        sum[p.cam_b][p.cam_a][ch] += static_cast<double>(sum_b[ch]);
+        sum[p.cam_a][p.cam_b][ch] += static_cast<double>(s.sum[ch]);
+        sum[p.cam_b][p.cam_a][ch] += static_cast<double>(s.sum[3 + ch]);
       }
-      count[p.cam_a][p.cam_b] += static_cast<double>(used);
-      count[p.cam_b][p.cam_a] += static_cast<double>(used);
+      count[p.cam_a][p.cam_b] += static_cast<double>(s.used);
+      count[p.cam_b][p.cam_a] += static_cast<double>(s.used);
     }
     for (int ch = 0; ch < 3; ++ch) {
       Eigen::Matrix4d m = Eigen::Matrix4d::Zero();

@@ -570,8 +570,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       CellDifferences(a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), zone.width,
                       diffs.ptr<uint8_t>(y), greys.ptr<uint8_t>(y));
     }
-    cv::blur(diffs, diffs, {3, 3});
     cv::extractChannel(diffs, reference, 0);
+    cv::blur(reference, reference, {3, 3});
     // Where the plane cannot be compared (at the cell or a neighbour, whose
     // black samples the box filter took in), nothing is taken out of the location.
     cv::Mat comparable;
