@@ -352,6 +352,50 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
   EXPECT_EQ(diffs[3 * 36], 255);
 }
 
+TEST(Filters3x3, SameBytesAsTheLibrary) {
+  // Against cv::blur (BORDER_REFLECT_101), cv::erode and cv::dilate (3 x 3,
+  // default border; erode also with BORDER_REPLICATE), on random bytes with
+  // runs of 0 and 255, for one to three channels and sizes down to 1 x 1.
+  cv::RNG rng(5);
+  for (const int cn : {1, 2, 3}) {
+    for (const cv::Size size : {cv::Size(1, 1), cv::Size(1, 5), cv::Size(6, 1), cv::Size(2, 2), cv::Size(3, 4),
+                                cv::Size(37, 23), cv::Size(64, 9)}) {
+      cv::Mat src(size, CV_8UC(cn));
+      rng.fill(src, cv::RNG::UNIFORM, 0, 256);
+      if (size.area() > 20) {
+        src(cv::Rect(0, 0, 3, std::min(3, size.height))).setTo(cv::Scalar::all(255));
+        src(cv::Rect(size.width - 3, size.height - 3, 3, 3)).setTo(cv::Scalar::all(0));
+      }
+      cv::Mat box, lo, hi, want_box, want_lo, want_hi, want_replicate;
+      BoxFilter3x3(src, box);
+      MinMax3x3(src, &lo, &hi);
+      cv::blur(src, want_box, {3, 3});
+      cv::erode(src, want_lo, cv::Mat());
+      cv::dilate(src, want_hi, cv::Mat());
+      cv::erode(src, want_replicate, cv::Mat(), {-1, -1}, 1, cv::BORDER_REPLICATE);
+      const std::string what = std::to_string(cn) + " channels, " + std::to_string(size.width) + " x " +
+                               std::to_string(size.height);
+      EXPECT_EQ(cv::norm(box, want_box, cv::NORM_INF), 0) << what;
+      EXPECT_EQ(cv::norm(lo, want_lo, cv::NORM_INF), 0) << what;
+      EXPECT_EQ(cv::norm(hi, want_hi, cv::NORM_INF), 0) << what;
+      EXPECT_EQ(cv::norm(lo, want_replicate, cv::NORM_INF), 0) << what;
+      cv::Mat only_lo;
+      MinMax3x3(src, &only_lo, nullptr);
+      EXPECT_EQ(cv::norm(only_lo, want_lo, cv::NORM_INF), 0) << what;
+    }
+  }
+  // Every sum of nine bytes the box filter can meet rounds as the library's.
+  for (int v = 0; v < 256; ++v) {
+    cv::Mat flat(3, 3, CV_8U, cv::Scalar(v)), box, want;
+    for (int extra = 0; extra < 9 && v + 1 < 256; ++extra) {
+      flat.at<uint8_t>(extra / 3, extra % 3) = static_cast<uint8_t>(v + 1);
+      BoxFilter3x3(flat, box);
+      cv::blur(flat, want, {3, 3});
+      ASSERT_EQ(box.at<uint8_t>(1, 1), want.at<uint8_t>(1, 1)) << v << " + " << extra + 1;
+    }
+  }
+}
+
 TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
   // 16-cell vector blocks and a scalar tail (n = 45), with and without known
   // flat cells, and a zero contrast (the scalar path alone), against the

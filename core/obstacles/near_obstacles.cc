@@ -239,6 +239,61 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
   }
 }
 
+void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
+  CV_Assert(src.depth() == CV_8U && src.channels() <= 4 && src.data != dst.data);
+  dst.create(src.size(), src.type());
+  const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
+  if (rows == 0 || n == 0) return;
+  std::vector<uint16_t> column(static_cast<size_t>(n));  // each byte's sum over the three rows
+  uint16_t* vs = column.data();
+  for (int y = 0; y < rows; ++y) {
+    // BORDER_REFLECT_101: row -1 is row 1, row `rows` is row rows - 2 (a single row is its own neighbour).
+    const int up = y > 0 ? y - 1 : std::min(1, rows - 1), down = y + 1 < rows ? y + 1 : std::max(rows - 2, 0);
+    const uint8_t *r0 = src.ptr<uint8_t>(up), *r1 = src.ptr<uint8_t>(y), *r2 = src.ptr<uint8_t>(down);
+    for (int i = 0; i < n; ++i) vs[i] = static_cast<uint16_t>(r0[i] + r1[i] + r2[i]);
+    uint8_t* out = dst.ptr<uint8_t>(y);
+    // A sum of nine bytes over 9, rounded (never half way): (s + 4) / 9.
+    auto mean = [](unsigned s) { return static_cast<uint8_t>((s + 4) / 9); };
+    if (n == cn) {  // one column, its own neighbour on both sides
+      for (int c = 0; c < cn; ++c) out[c] = mean(3u * vs[c]);
+      continue;
+    }
+    for (int c = 0; c < cn; ++c) out[c] = mean(2u * vs[cn + c] + vs[c]);
+    for (int i = cn; i < n - cn; ++i) out[i] = static_cast<uint8_t>((vs[i - cn] + vs[i] + vs[i + cn] + 4) / 9);
+    for (int i = n - cn; i < n; ++i) out[i] = mean(2u * vs[i - cn] + vs[i]);
+  }
+}
+
+void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi) {
+  CV_Assert(src.depth() == CV_8U && (!lo || lo->data != src.data) && (!hi || hi->data != src.data));
+  if (lo) lo->create(src.size(), src.type());
+  if (hi) hi->create(src.size(), src.type());
+  const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
+  if (rows == 0 || n == 0) return;
+  std::vector<uint8_t> column(2 * static_cast<size_t>(n));  // each byte's min and max over the rows in reach
+  uint8_t *vmin = column.data(), *vmax = vmin + n;
+  for (int y = 0; y < rows; ++y) {
+    // Outside the image no cell takes part: the row itself stands in.
+    const uint8_t *r0 = src.ptr<uint8_t>(y > 0 ? y - 1 : y), *r1 = src.ptr<uint8_t>(y),
+                  *r2 = src.ptr<uint8_t>(y + 1 < rows ? y + 1 : y);
+    for (int i = 0; i < n; ++i) {
+      vmin[i] = std::min(std::min(r0[i], r1[i]), r2[i]);
+      vmax[i] = std::max(std::max(r0[i], r1[i]), r2[i]);
+    }
+    auto across = [&](const uint8_t* v, uint8_t* out, auto pick) {
+      if (n == cn) {
+        std::memcpy(out, v, static_cast<size_t>(n));
+        return;
+      }
+      for (int c = 0; c < cn; ++c) out[c] = pick(v[c], v[cn + c]);
+      for (int i = cn; i < n - cn; ++i) out[i] = pick(pick(v[i - cn], v[i]), v[i + cn]);
+      for (int i = n - cn; i < n; ++i) out[i] = pick(v[i - cn], v[i]);
+    };
+    if (lo) across(vmin, lo->ptr<uint8_t>(y), [](uint8_t a, uint8_t b) { return std::min(a, b); });
+    if (hi) across(vmax, hi->ptr<uint8_t>(y), [](uint8_t a, uint8_t b) { return std::max(a, b); });
+  }
+}
+
 const char* CornerName(Corner c) {
   switch (c) {
     case Corner::kFrontLeft: return "front_left";
@@ -559,7 +614,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   cv::Mat a, b, a_past, b_past;
   // Per cell: the views' difference and each view's difference from the ground
   // past the point (three channels), each view's grey (two channels).
-  cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), lo, hi;
+  cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), box, lo, hi;
   // The views' difference on the reference plane, box-filtered as on the layers.
   cv::Mat reference;
   if (!t.reference.valid.empty()) {
@@ -570,12 +625,13 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       CellDifferences(a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), zone.width,
                       diffs.ptr<uint8_t>(y), greys.ptr<uint8_t>(y));
     }
-    cv::extractChannel(diffs, reference, 0);
-    cv::blur(reference, reference, {3, 3});
+    cv::Mat views;
+    cv::extractChannel(diffs, views, 0);
+    BoxFilter3x3(views, reference);
     // Where the plane cannot be compared (at the cell or a neighbour, whose
     // black samples the box filter took in), nothing is taken out of the location.
     cv::Mat comparable;
-    cv::erode(t.reference.valid(zone), comparable, cv::Mat(), {-1, -1}, 1, cv::BORDER_REPLICATE);
+    MinMax3x3(t.reference.valid(zone), &comparable, nullptr);
     reference.setTo(255, ~comparable);
   }
   for (const CornerTable::Layer& layer : t.layers) {
@@ -596,11 +652,10 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     // the grey range over 3 x 3 of each view: agreement on a plain surface says
     // nothing about where it is (two rays through a point in front of a plain
     // wall both meet the wall).
-    cv::blur(diffs, diffs, {3, 3});
-    cv::erode(greys, lo, cv::Mat());
-    cv::dilate(greys, hi, cv::Mat());
+    BoxFilter3x3(diffs, box);
+    MinMax3x3(greys, &lo, &hi);
     for (int y = 0; y < zone.height; ++y) {
-      const uint8_t* d = diffs.ptr<uint8_t>(y);
+      const uint8_t* d = box.ptr<uint8_t>(y);
       const uint8_t *l = lo.ptr<uint8_t>(y), *h = hi.ptr<uint8_t>(y);
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
       const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
@@ -731,8 +786,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // smaller of the two.
     std::array<cv::Mat, 2> lo, hi;
     for (int k = 0; k < 2; ++k) {
-      cv::erode(z[k], lo[k], kernel);
-      cv::dilate(z[k], hi[k], kernel);
+      MinMax3x3(z[k], &lo[k], &hi[k]);
     }
     cv::Mat above, below, d01, d10, diff8;
     cv::subtract(z[0], hi[1], above);
