@@ -509,7 +509,7 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
 }
 
 void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out,
-                                           const GainQ& gain) const {
+                                           const GainQ& gain, const std::vector<cv::Vec2i>* within) const {
   const cv::Mat src = image.isContinuous() ? image : image.clone();
   out.create(zone.size(), CV_8UC3);
   for (int y = 0; y < zone.height; ++y) {
@@ -518,7 +518,12 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
     // before the first and after the last seen cell of the row without
     // sampling, those between after it.
     const cv::Vec2i& seen = seen_span[static_cast<size_t>(zone.y + y)];
-    const int from = std::max(seen[0], zone.x), to = std::min(seen[1], zone.x + zone.width - 1);
+    int from = std::max(seen[0], zone.x), to = std::min(seen[1], zone.x + zone.width - 1);
+    if (within) {
+      const cv::Vec2i& wanted = (*within)[static_cast<size_t>(zone.y + y)];
+      from = std::max(from, wanted[0]);
+      to = std::min(to, wanted[1]);
+    }
     if (from > to) {
       std::memset(row, 0, 3 * static_cast<size_t>(zone.width));
       continue;
@@ -527,7 +532,7 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
     taps.Sample(src.data, static_cast<size_t>(zone.y + y) * grid.width + from, to - from + 1, gain, row + 3 * (from - zone.x));
     std::memset(row + 3 * (to + 1 - zone.x), 0, 3 * static_cast<size_t>(zone.x + zone.width - 1 - to));
     const cv::Vec2i& span = unseen_span[static_cast<size_t>(zone.y + y)];
-    const int first = std::max(span[0], zone.x), last = std::min(span[1], zone.x + zone.width - 1);
+    const int first = std::max(span[0], from), last = std::min(span[1], to);
     const uint8_t* u = unseen.ptr<uint8_t>(zone.y + y);
     for (int x = first; x <= last; ++x) {
       if (u[x]) std::memset(row + 3 * (x - zone.x), 0, 3);
@@ -598,6 +603,18 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
       t.layers.push_back(std::move(layer));
     }
   }
+  cv::Mat valid(t.search.size(), CV_8U, cv::Scalar(0)), reached;
+  for (const CornerTable::Layer& layer : t.layers) valid |= layer.valid;
+  MinMax3x3(valid, nullptr, &reached);
+  t.layer_span.assign(static_cast<size_t>(reached.rows), cv::Vec2i(reached.cols, -1));
+  for (int y = 0; y < reached.rows; ++y) {
+    const uint8_t* r = reached.ptr<uint8_t>(y);
+    for (int x = 0; x < reached.cols; ++x) {
+      if (!r[x]) continue;
+      t.layer_span[static_cast<size_t>(y)][0] = std::min(t.layer_span[static_cast<size_t>(y)][0], x);
+      t.layer_span[static_cast<size_t>(y)][1] = x;
+    }
+  }
 }
 
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
@@ -618,8 +635,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   // The views' difference on the reference plane, box-filtered as on the layers.
   cv::Mat reference;
   if (!t.reference.valid.empty()) {
-    t.reference.at[0].Sample(image_a, zone, a, gain_a);
-    t.reference.at[1].Sample(image_b, zone, b, gain_b);
+    t.reference.at[0].Sample(image_a, zone, a, gain_a, &t.layer_span);
+    t.reference.at[1].Sample(image_b, zone, b, gain_b, &t.layer_span);
     for (int y = 0; y < zone.height; ++y) {
       // (Each view as its own ground: only the views' difference is used.)
       CellDifferences(a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), zone.width,
@@ -636,10 +653,10 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   }
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
-    layer.at[0].Sample(image_a, zone, a, gain_a);
-    layer.at[1].Sample(image_b, zone, b, gain_b);
-    layer.past[0].Sample(image_a, zone, a_past, gain_a);
-    layer.past[1].Sample(image_b, zone, b_past, gain_b);
+    layer.at[0].Sample(image_a, zone, a, gain_a, &t.layer_span);
+    layer.at[1].Sample(image_b, zone, b, gain_b, &t.layer_span);
+    layer.past[0].Sample(image_a, zone, a_past, gain_a, &t.layer_span);
+    layer.past[1].Sample(image_b, zone, b_past, gain_b, &t.layer_span);
     // Per cell: how unlike the two views are (mean absolute colour difference of
     // the three channels), how unlike each view is to its own view of the
     // ground past the point, and each view's grey (the channels' mean).

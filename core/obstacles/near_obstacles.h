@@ -219,8 +219,10 @@ class NearObstacleDetector {
     // From per-cell image coordinates (CV_32F, -1: not seen).
     static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size);
     // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size),
-    // scaled by `gain`.
-    void Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out, const GainQ& gain = {}) const;
+    // scaled by `gain`; with `within` (per grid row, the columns [first, last]
+    // wanted), only those, the others black.
+    void Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out, const GainQ& gain = {},
+                const std::vector<cv::Vec2i>* within = nullptr) const;
   };
   struct CornerTable {
     cv::Rect rect;                     // the detection region's bounding box
@@ -258,6 +260,10 @@ class NearObstacleDetector {
       cv::Mat valid;
     };
     std::vector<Layer> layers;
+    // Per search row, the columns [first, last] that some layer's valid cell
+    // or its 3 x 3 neighbourhood reaches: the only cells the layers' filters and
+    // decisions read, so the only ones sampled (first > last: none).
+    std::vector<cv::Vec2i> layer_span;
     // The plane under the 5 cm (options.reference_height_m; `at` taps only);
     // valid empty: none.
     Layer reference;
