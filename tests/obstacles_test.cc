@@ -396,6 +396,35 @@ TEST(Filters3x3, SameBytesAsTheLibrary) {
   }
 }
 
+TEST(GainedGrey, EveryColourAsTheLibrarysTransform) {
+  // All 2^24 colours, three gain sets (none, a bright and a dark camera): the
+  // grey is cv::transform's byte for byte, and the masked sums are the greys'.
+  cv::Mat colours(4096, 4096, CV_8UC3), mask(4096, 4096, CV_8U);
+  for (int i = 0; i < 4096 * 4096; ++i) {
+    colours.data[3 * i] = static_cast<uint8_t>(i);
+    colours.data[3 * i + 1] = static_cast<uint8_t>(i >> 8);
+    colours.data[3 * i + 2] = static_cast<uint8_t>(i >> 16);
+    mask.data[i] = (int64_t{i} * 7919) % 5 ? 255 : 0;
+  }
+  for (const cv::Vec3d& gain : {cv::Vec3d(1, 1, 1), cv::Vec3d(1.23, 1.17, 1.31), cv::Vec3d(0.74, 0.81, 0.69)}) {
+    const float m[3] = {static_cast<float>(0.114 * gain[0]), static_cast<float>(0.587 * gain[1]),
+                        static_cast<float>(0.299 * gain[2])};
+    cv::Mat want, grey(colours.size(), CV_8U);
+    cv::transform(colours, want, cv::Matx13f(m[0], m[1], m[2]));
+    int64_t sum = 0, sum_sq = 0;
+    GainedGrey(colours.data, static_cast<int>(colours.total()), m, grey.data, mask.data, sum, sum_sq);
+    EXPECT_EQ(cv::norm(grey, want, cv::NORM_INF), 0) << gain;
+    int64_t want_sum = 0, want_sq = 0;
+    for (int i = 0; i < 4096 * 4096; ++i) {
+      if (!mask.data[i]) continue;
+      want_sum += want.data[i];
+      want_sq += int64_t{want.data[i]} * want.data[i];
+    }
+    EXPECT_EQ(sum, want_sum) << gain;
+    EXPECT_EQ(sum_sq, want_sq) << gain;
+  }
+}
+
 TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
   // 16-cell vector blocks and a scalar tail (n = 45), with and without known
   // flat cells, and a zero contrast (the scalar path alone), against the

@@ -294,6 +294,51 @@ void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi) {
   }
 }
 
+namespace {
+
+template <bool kMasked>
+inline void GainedGreyLoop(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, const uint8_t* mask,
+                           int64_t& sum, int64_t& sum_sq) {
+  const float m0 = m[0], m1 = m[1], m2 = m[2];
+  int64_t s = 0, q = 0;
+  for (int k = 0; k < n; ++k) {
+    const float b = bgr[3 * k], g = bgr[3 * k + 1], r = bgr[3 * k + 2];
+    const float v = std::fma(m2, r, std::fma(m0, b, m1 * g));
+    // Round half to even and saturate, as saturate_cast<uchar> does.
+    const int i = static_cast<int>(std::nearbyint(std::min(std::max(v, 0.f), 255.f)));
+    grey[k] = static_cast<uint8_t>(i);
+    if constexpr (kMasked) {
+      const int w = mask[k] ? i : 0;
+      s += w;
+      q += w * w;
+    }
+  }
+  sum += s;
+  sum_sq += q;
+}
+
+__attribute__((target("avx2,fma"))) void GainedGreyFma(const uint8_t* bgr, int n, const float m[3], uint8_t* grey,
+                                                       const uint8_t* mask, int64_t& sum, int64_t& sum_sq) {
+  if (mask) {
+    GainedGreyLoop<true>(bgr, n, m, grey, mask, sum, sum_sq);
+  } else {
+    GainedGreyLoop<false>(bgr, n, m, grey, mask, sum, sum_sq);
+  }
+}
+
+}  // namespace
+
+void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, const uint8_t* mask, int64_t& sum,
+                int64_t& sum_sq) {
+  static const bool fma = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  if (fma) return GainedGreyFma(bgr, n, m, grey, mask, sum, sum_sq);
+  if (mask) {
+    GainedGreyLoop<true>(bgr, n, m, grey, mask, sum, sum_sq);
+  } else {
+    GainedGreyLoop<false>(bgr, n, m, grey, mask, sum, sum_sq);
+  }
+}
+
 const char* CornerName(Corner c) {
   switch (c) {
     case Corner::kFrontLeft: return "front_left";
@@ -766,14 +811,19 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
                                     " image of the wrong size or type");
       }
       // Gain-corrected grey in one pass (the BEV's gains per channel, then BT.601 luma).
-      cv::Mat colour, grey;
+      cv::Mat colour;
       t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour);
       const cv::Vec3d& g = gains[Index(cams[k])];
-      cv::transform(colour, grey, cv::Matx13f(static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
-                                              static_cast<float>(0.299 * g[2])));
-      cv::Scalar mean, sd;
-      cv::meanStdDev(grey, mean, sd, t.search_mask);
-      if (sd[0] < 1.5) {
+      const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
+                          static_cast<float>(0.299 * g[2])};
+      cv::Mat grey(t.search.size(), CV_8U);
+      int64_t sum = 0, sum_sq = 0;
+      GainedGrey(colour.ptr<uint8_t>(), static_cast<int>(colour.total()), m, grey.ptr<uint8_t>(),
+                 t.search_mask.ptr<uint8_t>(), sum, sum_sq);
+      // The grey's standard deviation over the cells both cameras see.
+      const double cells = std::max(1, t.search_cells), mean = sum / cells;
+      const double sd = std::sqrt(std::max(0.0, sum_sq / cells - mean * mean));
+      if (sd < 1.5) {
         // A dead (black, flat) camera: nothing to compare; not "absent".
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
         usable = false;

@@ -66,6 +66,14 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
 void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst);
 void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi);
 
+// Gained grey of n BGR pixels: grey[k] = the nearest byte to
+// m[2] r + (m[0] b + m[1] g), each step one float multiply-add (fused), as
+// cv::transform with the 1 x 3 matrix (m[0], m[1], m[2]) computes it here
+// (bit for bit over every colour). Also the sum and the sum of squares of the
+// greys where mask[k] is non-zero (mask may be null: none counted).
+void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, const uint8_t* mask, int64_t& sum,
+                int64_t& sum_sq);
+
 struct NearObstacleOptions {
   // The detector's own grid: the BEV's extent at this pitch or the BEV's own,
   // whichever is coarser (obstacles are tens of centimetres; the BEV's 1 cm
