@@ -252,14 +252,18 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
     const uint8_t *r0 = src.ptr<uint8_t>(up), *r1 = src.ptr<uint8_t>(y), *r2 = src.ptr<uint8_t>(down);
     for (int i = 0; i < n; ++i) vs[i] = static_cast<uint16_t>(r0[i] + r1[i] + r2[i]);
     uint8_t* out = dst.ptr<uint8_t>(y);
-    // A sum of nine bytes over 9, rounded (never half way): (s + 4) / 9.
-    auto mean = [](unsigned s) { return static_cast<uint8_t>((s + 4) / 9); };
+    // A sum of nine bytes over 9, rounded (never half way): (s + 4) / 9, which
+    // for s <= 2295 is ((s + 4) * 7282) >> 16 (a 16-bit multiply-high).
+    auto mean = [](unsigned s) { return static_cast<uint8_t>(((s + 4) * 7282u) >> 16); };
     if (n == cn) {  // one column, its own neighbour on both sides
       for (int c = 0; c < cn; ++c) out[c] = mean(3u * vs[c]);
       continue;
     }
     for (int c = 0; c < cn; ++c) out[c] = mean(2u * vs[cn + c] + vs[c]);
-    for (int i = cn; i < n - cn; ++i) out[i] = static_cast<uint8_t>((vs[i - cn] + vs[i] + vs[i + cn] + 4) / 9);
+    for (int i = cn; i < n - cn; ++i) {
+      const uint16_t s = static_cast<uint16_t>(vs[i - cn] + vs[i] + vs[i + cn] + 4);
+      out[i] = static_cast<uint8_t>((uint32_t{s} * 7282u) >> 16);
+    }
     for (int i = n - cn; i < n; ++i) out[i] = mean(2u * vs[i - cn] + vs[i]);
   }
 }
@@ -682,11 +686,10 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   if (!t.reference.valid.empty()) {
     t.reference.at[0].Sample(image_a, zone, a, gain_a, &t.layer_span);
     t.reference.at[1].Sample(image_b, zone, b, gain_b, &t.layer_span);
-    for (int y = 0; y < zone.height; ++y) {
-      // (Each view as its own ground: only the views' difference is used.)
-      CellDifferences(a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), zone.width,
-                      diffs.ptr<uint8_t>(y), greys.ptr<uint8_t>(y));
-    }
+    // (Each view as its own ground: only the views' difference is used. The
+    // buffers are continuous: one run over the zone's cells.)
+    CellDifferences(a.ptr<uint8_t>(), b.ptr<uint8_t>(), a.ptr<uint8_t>(), b.ptr<uint8_t>(), zone.area(),
+                    diffs.ptr<uint8_t>(), greys.ptr<uint8_t>());
     cv::Mat views;
     cv::extractChannel(diffs, views, 0);
     BoxFilter3x3(views, reference);
@@ -704,11 +707,10 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     layer.past[1].Sample(image_b, zone, b_past, gain_b, &t.layer_span);
     // Per cell: how unlike the two views are (mean absolute colour difference of
     // the three channels), how unlike each view is to its own view of the
-    // ground past the point, and each view's grey (the channels' mean).
-    for (int y = 0; y < zone.height; ++y) {
-      CellDifferences(a.ptr<uint8_t>(y), b.ptr<uint8_t>(y), a_past.ptr<uint8_t>(y), b_past.ptr<uint8_t>(y), zone.width,
-                      diffs.ptr<uint8_t>(y), greys.ptr<uint8_t>(y));
-    }
+    // ground past the point, and each view's grey (the channels' mean); the
+    // buffers are continuous, so one run over the zone's cells.
+    CellDifferences(a.ptr<uint8_t>(), b.ptr<uint8_t>(), a_past.ptr<uint8_t>(), b_past.ptr<uint8_t>(), zone.area(),
+                    diffs.ptr<uint8_t>(), greys.ptr<uint8_t>());
     // Differences summed over 3 x 3 cells, so that single cells that agree by
     // chance (two shifted copies of a white pad overlapping) do not count; and
     // the grey range over 3 x 3 of each view: agreement on a plain surface says
