@@ -354,7 +354,8 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
 
 TEST(Filters3x3, SameBytesAsTheLibrary) {
   // Against cv::blur (BORDER_REFLECT_101), cv::erode and cv::dilate (3 x 3,
-  // default border; erode also with BORDER_REPLICATE), on random bytes with
+  // default border; erode also with BORDER_REPLICATE) and, for one channel,
+  // cv::GaussianBlur (3 x 3, sigma 0), on random bytes with
   // runs of 0 and 255, for one to three channels and sizes down to 1 x 1.
   cv::RNG rng(5);
   for (const int cn : {1, 2, 3}) {
@@ -382,6 +383,12 @@ TEST(Filters3x3, SameBytesAsTheLibrary) {
       cv::Mat only_lo;
       MinMax3x3(src, &only_lo, nullptr);
       EXPECT_EQ(cv::norm(only_lo, want_lo, cv::NORM_INF), 0) << what;
+      if (cn == 1) {
+        cv::Mat gauss, want_gauss;
+        Gauss3x3(src, gauss);
+        cv::GaussianBlur(src, want_gauss, {3, 3}, 0);
+        EXPECT_EQ(cv::norm(gauss, want_gauss, cv::NORM_INF), 0) << what;
+      }
     }
   }
   // Every sum of nine bytes the box filter can meet rounds as the library's.

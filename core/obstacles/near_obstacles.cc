@@ -91,21 +91,18 @@ cv::Mat ViewBlur(const cv::Mat& map_x, const cv::Mat& map_y) {
   return blur;
 }
 
-// Otsu's threshold of the masked 8-bit values.
-int OtsuThreshold(const cv::Mat& values, const cv::Mat& mask) {
+// Otsu's threshold of the 8-bit values of `counted` cells, the others zero:
+// the zeros of the cells not counted come off the histogram's first bin.
+int OtsuThreshold(const cv::Mat& values, int counted) {
   int hist[256] = {0};
-  long n = 0;
-  double sum = 0;
   for (int r = 0; r < values.rows; ++r) {
     const uint8_t* v = values.ptr<uint8_t>(r);
-    const uint8_t* m = mask.ptr<uint8_t>(r);
-    for (int c = 0; c < values.cols; ++c) {
-      if (!m[c]) continue;
-      ++hist[v[c]];
-      ++n;
-      sum += v[c];
-    }
+    for (int c = 0; c < values.cols; ++c) ++hist[v[c]];
   }
+  hist[0] -= static_cast<int>(values.total()) - counted;
+  const long n = counted;
+  double sum = 0;
+  for (int t = 1; t < 256; ++t) sum += static_cast<double>(t) * hist[t];
   if (n == 0) return 255;
   double sum_b = 0, best = -1;
   long w_b = 0;
@@ -265,6 +262,28 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
       out[i] = static_cast<uint8_t>((uint32_t{s} * 7282u) >> 16);
     }
     for (int i = n - cn; i < n; ++i) out[i] = mean(2u * vs[i - cn] + vs[i]);
+  }
+}
+
+void Gauss3x3(const cv::Mat& src, cv::Mat& dst) {
+  CV_Assert(src.type() == CV_8UC1 && src.data != dst.data);
+  dst.create(src.size(), src.type());
+  const int rows = src.rows, n = src.cols;
+  if (rows == 0 || n == 0) return;
+  std::vector<uint16_t> column(static_cast<size_t>(n));  // r0 + 2 r1 + r2 per column
+  uint16_t* vs = column.data();
+  for (int y = 0; y < rows; ++y) {
+    const int up = y > 0 ? y - 1 : std::min(1, rows - 1), down = y + 1 < rows ? y + 1 : std::max(rows - 2, 0);
+    const uint8_t *r0 = src.ptr<uint8_t>(up), *r1 = src.ptr<uint8_t>(y), *r2 = src.ptr<uint8_t>(down);
+    for (int i = 0; i < n; ++i) vs[i] = static_cast<uint16_t>(r0[i] + 2 * r1[i] + r2[i]);
+    uint8_t* out = dst.ptr<uint8_t>(y);
+    if (n == 1) {
+      out[0] = static_cast<uint8_t>((4u * vs[0] + 8) >> 4);
+      continue;
+    }
+    out[0] = static_cast<uint8_t>((2u * vs[1] + 2u * vs[0] + 8) >> 4);
+    for (int i = 1; i < n - 1; ++i) out[i] = static_cast<uint8_t>((vs[i - 1] + 2 * vs[i] + vs[i + 1] + 8) >> 4);
+    out[n - 1] = static_cast<uint8_t>((2u * vs[n - 2] + 2u * vs[n - 1] + 8) >> 4);
   }
 }
 
@@ -788,7 +807,6 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
                                                  const std::vector<std::vector<Eigen::Vector2d>>& flat) {
   const auto start = std::chrono::steady_clock::now();
   NearObstacleResult out;
-  const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, {3, 3});
   const double px_area = bev_.m_per_px * bev_.m_per_px;
   for (Corner corner : kAllCorners) {
     CornerTable& t = corners_[static_cast<int>(corner)];
@@ -832,7 +850,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         break;
       }
       // As soft as the other view, level by level.
-      cv::GaussianBlur(grey, z[k], {3, 3}, 0);
+      Gauss3x3(grey, z[k]);
       for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
         const cv::Rect& box = t.smooth_rect[k][i];
         if (box.empty()) continue;
@@ -894,11 +912,13 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       r.agreement_peak = std::isfinite(peak) ? peak : 0.0;
       r.agreement_measured = true;
     }
-    diff8.setTo(0, ~t.search_mask);
-    r.threshold = std::max(OtsuThreshold(diff8, t.search_mask), options_.threshold_floor);
+    cv::bitwise_and(diff8, t.search_mask, diff8);  // (the mask is 0 or 255)
+    r.threshold = std::max(OtsuThreshold(diff8, t.search_cells), options_.threshold_floor);
     cv::Mat off;
     cv::threshold(diff8, off, r.threshold, 255, cv::THRESH_BINARY);
-    cv::morphologyEx(off, off, cv::MORPH_OPEN, kernel);
+    cv::Mat eroded;  // a 3 x 3 opening
+    MinMax3x3(off, &eroded, nullptr);
+    MinMax3x3(eroded, nullptr, &off);
     r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, t.search_cells);
     t.raw_off = off;
     t.off_marked = false;

@@ -64,6 +64,9 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
 // the image take no part; BORDER_REPLICATE gives the same). Either of lo and
 // hi may be null. dst, lo and hi are (re)allocated; none may be src.
 void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst);
+// cv::GaussianBlur(src, dst, {3, 3}, 0) of a CV_8UC1 image, the same bytes:
+// the [1 2 1] x [1 2 1] / 16 kernel, rounded half up, BORDER_REFLECT_101.
+void Gauss3x3(const cv::Mat& src, cv::Mat& dst);
 void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi);
 
 // Gained grey of n BGR pixels: grey[k] = the nearest byte to
