@@ -227,8 +227,16 @@ class NearObstacleDetector {
     // none), the only ones sampled, and of the unseen cells between those,
     // blacked out after sampling.
     std::vector<cv::Vec2i> seen_span, unseen_span;
+    // The byte offsets (into the image) of the distinct 64-byte lines the taps
+    // read, for Prefetch.
+    std::vector<int32_t> lines;
     // From per-cell image coordinates (CV_32F, -1: not seen).
     static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size);
+    // Asks the CPU to bring every line the taps read into its second-level
+    // cache, without waiting: issued a corner ahead, the lines arrive while the
+    // corner before is worked on, instead of one miss at a time as the taps
+    // meet them (the images arrive cold). `image` must be of the taps' size.
+    void Prefetch(const cv::Mat& image) const;
     // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size),
     // scaled by `gain`; with `within` (per grid row, the columns [first, last]
     // wanted), only those, the others black.
