@@ -418,9 +418,19 @@ TEST(GainedGrey, EveryColourAsTheLibrarysTransform) {
                         static_cast<float>(0.299 * gain[2])};
     cv::Mat want, grey(colours.size(), CV_8U);
     cv::transform(colours, want, cv::Matx13f(m[0], m[1], m[2]));
+    // In two runs whose lengths are not multiples of 8 (the vector path's
+    // block), so the scalar tail meets colours too.
     int64_t sum = 0, sum_sq = 0;
-    GainedGrey(colours.data, static_cast<int>(colours.total()), m, grey.data, mask.data, sum, sum_sq);
+    const int first = 1000003, total = static_cast<int>(colours.total());
+    GainedGrey(colours.data, first, m, grey.data, mask.data, sum, sum_sq);
+    GainedGrey(colours.data + 3 * first, total - first, m, grey.data + first, mask.data + first, sum, sum_sq);
     EXPECT_EQ(cv::norm(grey, want, cv::NORM_INF), 0) << gain;
+    cv::Mat unmasked(1, 4099, CV_8U);  // no mask: the greys alone, the sums untouched
+    int64_t none = 0, none_sq = 0;
+    GainedGrey(colours.data, 4099, m, unmasked.data, nullptr, none, none_sq);
+    EXPECT_EQ(cv::norm(unmasked, want.reshape(1, 1).colRange(0, 4099), cv::NORM_INF), 0) << gain;
+    EXPECT_EQ(none, 0);
+    EXPECT_EQ(none_sq, 0);
     int64_t want_sum = 0, want_sq = 0;
     for (int i = 0; i < 4096 * 4096; ++i) {
       if (!mask.data[i]) continue;
