@@ -425,6 +425,19 @@ TEST(GainedGrey, EveryColourAsTheLibrarysTransform) {
     GainedGrey(colours.data, first, m, grey.data, mask.data, sum, sum_sq);
     GainedGrey(colours.data + 3 * first, total - first, m, grey.data + first, mask.data + first, sum, sum_sq);
     EXPECT_EQ(cv::norm(grey, want, cv::NORM_INF), 0) << gain;
+    // The scalar path (other CPUs) over the first million colours.
+    BilinearTaps::ForceScalar(true);
+    cv::Mat scalar(1, first, CV_8U);
+    int64_t scalar_sum = 0, scalar_sq = 0;
+    GainedGrey(colours.data, first, m, scalar.data, mask.data, scalar_sum, scalar_sq);
+    BilinearTaps::ForceScalar(false);
+    EXPECT_EQ(cv::norm(scalar, want.reshape(1, 1).colRange(0, first), cv::NORM_INF), 0) << gain;
+    int64_t part_sum = 0, part_sq = 0;
+    for (int i = 0; i < first; ++i) {
+      if (mask.data[i]) part_sum += want.data[i], part_sq += int64_t{want.data[i]} * want.data[i];
+    }
+    EXPECT_EQ(scalar_sum, part_sum) << gain;
+    EXPECT_EQ(scalar_sq, part_sq) << gain;
     cv::Mat unmasked(1, 4099, CV_8U);  // no mask: the greys alone, the sums untouched
     int64_t none = 0, none_sq = 0;
     GainedGrey(colours.data, 4099, m, unmasked.data, nullptr, none, none_sq);

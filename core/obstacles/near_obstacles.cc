@@ -403,8 +403,8 @@ __attribute__((target("avx2,fma"))) void GainedGreyFma(const uint8_t* bgr, int n
 
 void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, const uint8_t* mask, int64_t& sum,
                 int64_t& sum_sq) {
-  static const bool fma = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  if (fma) return GainedGreyFma(bgr, n, m, grey, mask, sum, sum_sq);
+  static const bool fma = __builtin_cpu_supports("fma");
+  if (fma && BilinearTaps::UsesVectorPath()) return GainedGreyFma(bgr, n, m, grey, mask, sum, sum_sq);
   if (mask) {
     GainedGreyLoop<true>(bgr, n, m, grey, mask, sum, sum_sq);
   } else {

@@ -69,7 +69,8 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst);
 void Gauss3x3(const cv::Mat& src, cv::Mat& dst);
 void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi);
 
-// Gained grey of n BGR pixels: grey[k] = the nearest byte to
+// Gained grey of n BGR pixels (AVX2 and FMA where BilinearTaps::UsesVectorPath(),
+// a scalar loop of the same arithmetic elsewhere): grey[k] = the nearest byte to
 // m[2] r + (m[0] b + m[1] g), each step one float multiply-add (fused), as
 // cv::transform with the 1 x 3 matrix (m[0], m[1], m[2]) computes it here
 // (bit for bit over every colour). Also the sum and the sum of squares of the
