@@ -403,9 +403,12 @@ TEST(Filters3x3, SameBytesAsTheLibrary) {
   }
 }
 
-TEST(GainedGrey, EveryColourAsTheLibrarysTransform) {
-  // All 2^24 colours, three gain sets (none, a bright and a dark camera): the
-  // grey is cv::transform's byte for byte, and the masked sums are the greys'.
+TEST(GainedGrey, EveryColourByTheDefinitionAndAsTheLibrarysTransform) {
+  // All 2^24 colours, three gain sets (none, a bright and a dark camera),
+  // both paths: the grey is the definition's (two fused multiply-adds, round
+  // to nearest even, saturated) and the masked sums are the greys'. Where
+  // OpenCV runs its AVX2 + FMA code (this machine) the greys are also
+  // cv::transform's byte for byte, which the detector used before.
   cv::Mat colours(4096, 4096, CV_8UC3), mask(4096, 4096, CV_8U);
   for (int i = 0; i < 4096 * 4096; ++i) {
     colours.data[3 * i] = static_cast<uint8_t>(i);
@@ -413,45 +416,45 @@ TEST(GainedGrey, EveryColourAsTheLibrarysTransform) {
     colours.data[3 * i + 2] = static_cast<uint8_t>(i >> 16);
     mask.data[i] = (int64_t{i} * 7919) % 5 ? 255 : 0;
   }
+  const bool library_fma = cv::checkHardwareSupport(CV_CPU_AVX2) && cv::checkHardwareSupport(CV_CPU_FMA3);
+  const int total = static_cast<int>(colours.total());
   for (const cv::Vec3d& gain : {cv::Vec3d(1, 1, 1), cv::Vec3d(1.23, 1.17, 1.31), cv::Vec3d(0.74, 0.81, 0.69)}) {
     const float m[3] = {static_cast<float>(0.114 * gain[0]), static_cast<float>(0.587 * gain[1]),
                         static_cast<float>(0.299 * gain[2])};
-    cv::Mat want, grey(colours.size(), CV_8U);
-    cv::transform(colours, want, cv::Matx13f(m[0], m[1], m[2]));
-    // In two runs whose lengths are not multiples of 8 (the vector path's
-    // block), so the scalar tail meets colours too.
-    int64_t sum = 0, sum_sq = 0;
-    const int first = 1000003, total = static_cast<int>(colours.total());
-    GainedGrey(colours.data, first, m, grey.data, mask.data, sum, sum_sq);
-    GainedGrey(colours.data + 3 * first, total - first, m, grey.data + first, mask.data + first, sum, sum_sq);
-    EXPECT_EQ(cv::norm(grey, want, cv::NORM_INF), 0) << gain;
-    // The scalar path (other CPUs) over the first million colours.
-    BilinearTaps::ForceScalar(true);
-    cv::Mat scalar(1, first, CV_8U);
-    int64_t scalar_sum = 0, scalar_sq = 0;
-    GainedGrey(colours.data, first, m, scalar.data, mask.data, scalar_sum, scalar_sq);
-    BilinearTaps::ForceScalar(false);
-    EXPECT_EQ(cv::norm(scalar, want.reshape(1, 1).colRange(0, first), cv::NORM_INF), 0) << gain;
-    int64_t part_sum = 0, part_sq = 0;
-    for (int i = 0; i < first; ++i) {
-      if (mask.data[i]) part_sum += want.data[i], part_sq += int64_t{want.data[i]} * want.data[i];
-    }
-    EXPECT_EQ(scalar_sum, part_sum) << gain;
-    EXPECT_EQ(scalar_sq, part_sq) << gain;
-    cv::Mat unmasked(1, 4099, CV_8U);  // no mask: the greys alone, the sums untouched
-    int64_t none = 0, none_sq = 0;
-    GainedGrey(colours.data, 4099, m, unmasked.data, nullptr, none, none_sq);
-    EXPECT_EQ(cv::norm(unmasked, want.reshape(1, 1).colRange(0, 4099), cv::NORM_INF), 0) << gain;
-    EXPECT_EQ(none, 0);
-    EXPECT_EQ(none_sq, 0);
+    cv::Mat want(colours.size(), CV_8U);
     int64_t want_sum = 0, want_sq = 0;
-    for (int i = 0; i < 4096 * 4096; ++i) {
-      if (!mask.data[i]) continue;
-      want_sum += want.data[i];
-      want_sq += int64_t{want.data[i]} * want.data[i];
+    for (int i = 0; i < total; ++i) {
+      const float v = std::fma(m[2], static_cast<float>(colours.data[3 * i + 2]),
+                               std::fma(m[0], static_cast<float>(colours.data[3 * i]),
+                                        m[1] * static_cast<float>(colours.data[3 * i + 1])));
+      want.data[i] = cv::saturate_cast<uint8_t>(v);
+      if (mask.data[i]) want_sum += want.data[i], want_sq += int64_t{want.data[i]} * want.data[i];
     }
-    EXPECT_EQ(sum, want_sum) << gain;
-    EXPECT_EQ(sum_sq, want_sq) << gain;
+    if (library_fma) {
+      cv::Mat library;
+      cv::transform(colours, library, cv::Matx13f(m[0], m[1], m[2]));
+      EXPECT_EQ(cv::norm(library, want, cv::NORM_INF), 0) << gain;
+    }
+    for (const bool scalar : {false, true}) {
+      BilinearTaps::ForceScalar(scalar);
+      // In two runs whose lengths are not multiples of 8 (the vector path's
+      // block), so the scalar tail meets colours too.
+      cv::Mat grey(colours.size(), CV_8U);
+      int64_t sum = 0, sum_sq = 0;
+      const int first = 1000003;
+      GainedGrey(colours.data, first, m, grey.data, mask.data, sum, sum_sq);
+      GainedGrey(colours.data + 3 * first, total - first, m, grey.data + first, mask.data + first, sum, sum_sq);
+      EXPECT_EQ(cv::norm(grey, want, cv::NORM_INF), 0) << gain << (scalar ? " scalar" : "");
+      EXPECT_EQ(sum, want_sum) << gain;
+      EXPECT_EQ(sum_sq, want_sq) << gain;
+      cv::Mat unmasked(1, 4099, CV_8U);  // no mask: the greys alone, the sums untouched
+      int64_t none = 0, none_sq = 0;
+      GainedGrey(colours.data, 4099, m, unmasked.data, nullptr, none, none_sq);
+      EXPECT_EQ(cv::norm(unmasked, want.reshape(1, 1).colRange(0, 4099), cv::NORM_INF), 0) << gain;
+      EXPECT_EQ(none, 0);
+      EXPECT_EQ(none_sq, 0);
+    }
+    BilinearTaps::ForceScalar(false);
   }
 }
 

@@ -3,12 +3,16 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <stdexcept>
 #include <tuple>
 #include <utility>
 
+#if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
+#define AVM_OBSTACLES_X86 1
+#endif
 
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
@@ -239,7 +243,7 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
 }
 
 void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
-  CV_Assert(src.depth() == CV_8U && src.channels() <= 4 && src.data != dst.data);
+  CV_Assert(src.depth() == CV_8U && src.channels() <= 4 && (src.empty() || src.data != dst.data));
   dst.create(src.size(), src.type());
   const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
   if (rows == 0 || n == 0) return;
@@ -268,7 +272,7 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
 }
 
 void Gauss3x3(const cv::Mat& src, cv::Mat& dst) {
-  CV_Assert(src.type() == CV_8UC1 && src.data != dst.data);
+  CV_Assert(src.type() == CV_8UC1 && (src.empty() || src.data != dst.data));
   dst.create(src.size(), src.type());
   const int rows = src.rows, n = src.cols;
   if (rows == 0 || n == 0) return;
@@ -290,7 +294,8 @@ void Gauss3x3(const cv::Mat& src, cv::Mat& dst) {
 }
 
 void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi) {
-  CV_Assert(src.depth() == CV_8U && (!lo || lo->data != src.data) && (!hi || hi->data != src.data));
+  CV_Assert(src.depth() == CV_8U &&
+            (src.empty() || ((!lo || lo->data != src.data) && (!hi || hi->data != src.data))));
   if (lo) lo->create(src.size(), src.type());
   if (hi) hi->create(src.size(), src.type());
   const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
@@ -342,6 +347,7 @@ inline void GainedGreyLoop(const uint8_t* bgr, int n, const float m[3], uint8_t*
   sum_sq += q;
 }
 
+#ifdef AVM_OBSTACLES_X86
 // One channel of eight BGR pixels (24 bytes in lo and hi) as floats.
 __attribute__((target("avx2"))) inline __m256 Channel8(__m128i lo, __m128i hi, __m128i pick_lo, __m128i pick_hi) {
   const __m128i bytes = _mm_or_si128(_mm_shuffle_epi8(lo, pick_lo), _mm_shuffle_epi8(hi, pick_hi));
@@ -398,13 +404,16 @@ __attribute__((target("avx2,fma"))) void GainedGreyFma(const uint8_t* bgr, int n
     GainedGreyLoop<false>(bgr + 3 * k, n - k, m, grey + k, mask, sum, sum_sq);
   }
 }
+#endif
 
 }  // namespace
 
 void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, const uint8_t* mask, int64_t& sum,
                 int64_t& sum_sq) {
+#ifdef AVM_OBSTACLES_X86
   static const bool fma = __builtin_cpu_supports("fma");
   if (fma && BilinearTaps::UsesVectorPath()) return GainedGreyFma(bgr, n, m, grey, mask, sum, sum_sq);
+#endif
   if (mask) {
     GainedGreyLoop<true>(bgr, n, m, grey, mask, sum, sum_sq);
   } else {
@@ -538,7 +547,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     for (int k = 0; k < 2; ++k) {
       map_x[k] = mx[k](t.search).clone();
       map_y[k] = my[k](t.search).clone();
-      t.ground[k] = CellTaps::From(map_x[k], map_y[k], rig_.cameras[Index(cams[k])]->image_size());
+      t.ground[k] = CellTaps::From(map_x[k], map_y[k], rig_.cameras[Index(cams[k])]->image_size(), true);
     }
     t.distance = dist(t.search).clone();
     t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
@@ -591,7 +600,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
 }
 
 NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Mat& map_x, const cv::Mat& map_y,
-                                                                   cv::Size image_size) {
+                                                                   cv::Size image_size, bool with_lines) {
   CellTaps c;
   c.taps = BilinearTaps(image_size);
   c.grid = map_x.size();
@@ -610,7 +619,7 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       const float tu = seen ? static_cast<float>(cvRound(u * one)) / one : 0.f;
       const float tv = seen ? static_cast<float>(cvRound(v * one)) / one : 0.f;
       c.taps.Add(tu, tv);
-      if (seen) {
+      if (seen && with_lines) {
         // The tap reads 8 bytes from its top-left neighbour in that row and the next.
         const int64_t step = 3 * int64_t{image_size.width};
         const int64_t u0 = std::clamp(static_cast<int>(tu), 0, image_size.width - 2);
@@ -618,6 +627,8 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
         for (const int64_t row : {v0, v0 + 1}) {
           for (const int64_t byte : {3 * u0, 3 * u0 + 7}) c.lines.push_back(static_cast<int32_t>((row * step + byte) & ~int64_t{63}));
         }
+      }
+      if (seen) {
         seen_span[0] = std::min(seen_span[0], x);
         seen_span[1] = x;
         continue;
@@ -640,7 +651,13 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
 
 void NearObstacleDetector::CellTaps::Prefetch(const cv::Mat& image) const {
   const uint8_t* data = image.data;
-  for (const int32_t line : lines) __builtin_prefetch(data + line, 0, 2);
+  // The lines are 64-byte blocks from the image's start (cv::Mat aligns it to
+  // 64); from a buffer that is not aligned each block spans two lines.
+  const bool aligned = (reinterpret_cast<uintptr_t>(data) & 63) == 0;
+  for (const int32_t line : lines) {
+    __builtin_prefetch(data + line, 0, 2);
+    if (!aligned) __builtin_prefetch(data + line + 63, 0, 2);
+  }
 }
 
 void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out,
@@ -738,6 +755,10 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
       t.layers.push_back(std::move(layer));
     }
   }
+  // Where the reference plane can be compared: at the cell and its
+  // neighbours (over the whole search area, so that a zone's edge cells see
+  // their neighbours outside it).
+  if (!t.reference.valid.empty()) MinMax3x3(t.reference.valid, &t.reference_comparable, nullptr);
   cv::Mat valid(t.search.size(), CV_8U, cv::Scalar(0)), reached;
   for (const CornerTable::Layer& layer : t.layers) valid |= layer.valid;
   MinMax3x3(valid, nullptr, &reached);
@@ -781,9 +802,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     BoxFilter3x3(views, reference);
     // Where the plane cannot be compared (at the cell or a neighbour, whose
     // black samples the box filter took in), nothing is taken out of the location.
-    cv::Mat comparable;
-    MinMax3x3(t.reference.valid(zone), &comparable, nullptr);
-    reference.setTo(255, ~comparable);
+    reference.setTo(255, ~t.reference_comparable(zone));
   }
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
@@ -877,7 +896,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   const double px_area = bev_.m_per_px * bev_.m_per_px;
   // The images arrive cold: the lines a corner's ground views read are asked
   // for while the corner before it is worked on (the first corner's now).
-  // bench_obstacles: 12 % less time (median of six runs 1.76 against 2.2 ms).
+  // bench_obstacles: 20 % less time (median of six runs 1.76 against 2.2 ms).
   auto prefetch_ground = [&](int c) {
     if (c >= static_cast<int>(corners_.size()) || corners_[c].rect.empty()) return;
     const auto cams = CornerCameras(static_cast<Corner>(c));
@@ -923,8 +942,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       GainedGrey(colour.ptr<uint8_t>(), static_cast<int>(colour.total()), m, grey.ptr<uint8_t>(),
                  t.search_mask.ptr<uint8_t>(), sum, sum_sq);
       // The grey's standard deviation over the cells both cameras see.
-      const double cells = std::max(1, t.search_cells), mean = sum / cells;
-      const double sd = std::sqrt(std::max(0.0, sum_sq / cells - mean * mean));
+      // (As cv::meanStdDev forms it.)
+      const double scale = 1.0 / std::max(1, t.search_cells), mean = sum * scale;
+      const double sd = std::sqrt(std::max(0.0, sum_sq * scale - mean * mean));
       if (sd < 1.5) {
         // A dead (black, flat) camera: nothing to compare; not "absent".
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";

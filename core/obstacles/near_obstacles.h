@@ -61,7 +61,8 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
 // bytes as the library's: `dst` = cv::blur(src, {3, 3}) (CV_8UC1..4, the
 // default BORDER_REFLECT_101: round(sum / 9)); `lo` and `hi` = cv::erode and
 // cv::dilate of `src` with a 3 x 3 square and the default border (cells outside
-// the image take no part; BORDER_REPLICATE gives the same). Either of lo and
+// the image take no part; BORDER_REPLICATE gives the same, on a whole image:
+// on a region of a larger one the library reads the cells around it). Either of lo and
 // hi may be null. dst, lo and hi are (re)allocated; none may be src.
 void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst);
 // cv::GaussianBlur(src, dst, {3, 3}, 0) of a CV_8UC1 image, the same bytes:
@@ -69,12 +70,14 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst);
 void Gauss3x3(const cv::Mat& src, cv::Mat& dst);
 void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi);
 
-// Gained grey of n BGR pixels (AVX2 and FMA where BilinearTaps::UsesVectorPath(),
-// a scalar loop of the same arithmetic elsewhere): grey[k] = the nearest byte to
-// m[2] r + (m[0] b + m[1] g), each step one float multiply-add (fused), as
-// cv::transform with the 1 x 3 matrix (m[0], m[1], m[2]) computes it here
-// (bit for bit over every colour). Also the sum and the sum of squares of the
-// greys where mask[k] is non-zero (mask may be null: none counted).
+// Gained grey of n BGR pixels (AVX2 and FMA where BilinearTaps::UsesVectorPath()
+// and the CPU has FMA, a scalar loop of the same arithmetic elsewhere):
+// grey[k] = the nearest byte to m[2] r + (m[0] b + m[1] g), each step one
+// fused float multiply-add, which is how cv::transform with the 1 x 3 matrix
+// (m[0], m[1], m[2]) computes it on CPUs with AVX2 and FMA (bit for bit over
+// every colour; its other code paths may round a grey the other way). Also
+// the sum and the sum of squares of the greys where mask[k] is non-zero (mask
+// may be null: none counted).
 void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, const uint8_t* mask, int64_t& sum,
                 int64_t& sum_sq);
 
@@ -229,10 +232,10 @@ class NearObstacleDetector {
     // blacked out after sampling.
     std::vector<cv::Vec2i> seen_span, unseen_span;
     // The byte offsets (into the image) of the distinct 64-byte lines the taps
-    // read, for Prefetch.
+    // read, for Prefetch (only when made `with_lines`).
     std::vector<int32_t> lines;
     // From per-cell image coordinates (CV_32F, -1: not seen).
-    static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size);
+    static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size, bool with_lines = false);
     // Asks the CPU to bring every line the taps read into its second-level
     // cache, without waiting: issued a corner ahead, the lines arrive while the
     // corner before is worked on, instead of one miss at a time as the taps
@@ -285,8 +288,10 @@ class NearObstacleDetector {
     // decisions read, so the only ones sampled (first > last: none).
     std::vector<cv::Vec2i> layer_span;
     // The plane under the 5 cm (options.reference_height_m; `at` taps only);
-    // valid empty: none.
+    // valid empty: none. Where it can be compared: the 3 x 3 erosion of its
+    // valid cells (CV_8U over search).
     Layer reference;
+    cv::Mat reference_comparable;
     // The last frame's standing points that agree better on their layer than on
     // the reference plane (CV_8U over search, 255): where they are located.
     cv::Mat above_reference;
