@@ -7,12 +7,10 @@
 #include <cstring>
 #include <optional>
 
-#if defined(__x86_64__) || defined(__i386__)
-#include <immintrin.h>
-#endif
-
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
+
+#include "core/birdseye/bgr_avx2.h"
 
 namespace avm {
 
@@ -255,29 +253,15 @@ namespace {
 // n BGR pixels to three planes of floats. (The compiler's vectorisation of the
 // stride-3 loop took about 0.7 ns a value, as long as the sampling itself.)
 #if defined(__x86_64__) || defined(__i386__)
-__attribute__((target("avx2"))) inline void StorePlane(__m128i lo, __m128i hi, __m128i from_lo, __m128i from_hi,
-                                                        float* out) {
-  const __m128i bytes = _mm_or_si128(_mm_shuffle_epi8(lo, from_lo), _mm_shuffle_epi8(hi, from_hi));
-  _mm256_storeu_ps(out, _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(bytes)));
-}
-
 // The whole chunks of 8 pixels; returns how many pixels it did.
 __attribute__((target("avx2"))) size_t ToFloatPlanesAvx2(const uint8_t* bgr, size_t n, float* b, float* g, float* r) {
-  const char z = static_cast<char>(0x80);
-  // Bytes 0..15 and 16..23 of 8 pixels: each channel's 8 bytes from the two.
-  const __m128i b_lo = _mm_setr_epi8(0, 3, 6, 9, 12, 15, z, z, z, z, z, z, z, z, z, z);
-  const __m128i b_hi = _mm_setr_epi8(z, z, z, z, z, z, 2, 5, z, z, z, z, z, z, z, z);
-  const __m128i g_lo = _mm_setr_epi8(1, 4, 7, 10, 13, z, z, z, z, z, z, z, z, z, z, z);
-  const __m128i g_hi = _mm_setr_epi8(z, z, z, z, z, 0, 3, 6, z, z, z, z, z, z, z, z);
-  const __m128i r_lo = _mm_setr_epi8(2, 5, 8, 11, 14, z, z, z, z, z, z, z, z, z, z, z);
-  const __m128i r_hi = _mm_setr_epi8(z, z, z, z, z, 1, 4, 7, z, z, z, z, z, z, z, z);
   size_t k = 0;
   for (; k + 8 <= n; k += 8) {
-    const __m128i lo = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bgr + 3 * k));
-    const __m128i hi = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(bgr + 3 * k + 16));
-    StorePlane(lo, hi, b_lo, b_hi, b + k);
-    StorePlane(lo, hi, g_lo, g_hi, g + k);
-    StorePlane(lo, hi, r_lo, r_hi, r + k);
+    __m256 v[3];
+    Bgr8ToFloats(bgr + 3 * k, v);
+    _mm256_storeu_ps(b + k, v[0]);
+    _mm256_storeu_ps(g + k, v[1]);
+    _mm256_storeu_ps(r + k, v[2]);
   }
   return k;
 }

@@ -17,6 +17,8 @@
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/birdseye/bgr_avx2.h"
+
 namespace avm {
 namespace {
 
@@ -348,12 +350,6 @@ inline void GainedGreyLoop(const uint8_t* bgr, int n, const float m[3], uint8_t*
 }
 
 #ifdef AVM_OBSTACLES_X86
-// One channel of eight BGR pixels (24 bytes in lo and hi) as floats.
-__attribute__((target("avx2"))) inline __m256 Channel8(__m128i lo, __m128i hi, __m128i pick_lo, __m128i pick_hi) {
-  const __m128i bytes = _mm_or_si128(_mm_shuffle_epi8(lo, pick_lo), _mm_shuffle_epi8(hi, pick_hi));
-  return _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(bytes));
-}
-
 // The 32-bit lanes into the 64-bit sums, and the lanes cleared (a lane gains
 // at most 255 and 65025 an iteration: 16384 of them fit).
 __attribute__((target("avx2"))) inline void FlushSums(__m256i& s, __m256i& q, int64_t& sum, int64_t& sum_sq) {
@@ -364,27 +360,18 @@ __attribute__((target("avx2"))) inline void FlushSums(__m256i& s, __m256i& q, in
   s = q = _mm256_setzero_si256();
 }
 
-// Eight pixels at a time: the channels picked out of 24 bytes, widened to
-// floats, the same two fused multiply-adds, rounded to nearest even
+// Eight pixels at a time: the channels as floats (Bgr8ToFloats), the same
+// two fused multiply-adds, rounded to nearest even
 // (cvtps) and saturated by the packs, as the scalar loop does.
 __attribute__((target("avx2,fma"))) void GainedGreyFma(const uint8_t* bgr, int n, const float m[3], uint8_t* grey,
                                                        const uint8_t* mask, int64_t& sum, int64_t& sum_sq) {
   const __m256 m0 = _mm256_set1_ps(m[0]), m1 = _mm256_set1_ps(m[1]), m2 = _mm256_set1_ps(m[2]);
-  const int8_t z = -1;  // (pshufb: a zero byte)
-  const __m128i b_lo = _mm_setr_epi8(0, 3, 6, 9, 12, 15, z, z, z, z, z, z, z, z, z, z);
-  const __m128i b_hi = _mm_setr_epi8(z, z, z, z, z, z, 2, 5, z, z, z, z, z, z, z, z);
-  const __m128i g_lo = _mm_setr_epi8(1, 4, 7, 10, 13, z, z, z, z, z, z, z, z, z, z, z);
-  const __m128i g_hi = _mm_setr_epi8(z, z, z, z, z, 0, 3, 6, z, z, z, z, z, z, z, z);
-  const __m128i r_lo = _mm_setr_epi8(2, 5, 8, 11, 14, z, z, z, z, z, z, z, z, z, z, z);
-  const __m128i r_hi = _mm_setr_epi8(z, z, z, z, z, 1, 4, 7, z, z, z, z, z, z, z, z);
   __m256i s = _mm256_setzero_si256(), q = _mm256_setzero_si256();
   int k = 0, blocks = 0;
   for (; k + 8 <= n; k += 8) {
-    const __m128i lo = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bgr + 3 * k));
-    const __m128i hi = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(bgr + 3 * k + 16));
-    const __m256 v = _mm256_fmadd_ps(m2, Channel8(lo, hi, r_lo, r_hi),
-                                     _mm256_fmadd_ps(m0, Channel8(lo, hi, b_lo, b_hi),
-                                                     _mm256_mul_ps(m1, Channel8(lo, hi, g_lo, g_hi))));
+    __m256 c[3];  // B, G, R
+    Bgr8ToFloats(bgr + 3 * k, c);
+    const __m256 v = _mm256_fmadd_ps(m2, c[2], _mm256_fmadd_ps(m0, c[0], _mm256_mul_ps(m1, c[1])));
     const __m256i i32 = _mm256_cvtps_epi32(v);
     const __m128i i16 = _mm_packs_epi32(_mm256_castsi256_si128(i32), _mm256_extracti128_si256(i32, 1));
     const __m128i u8 = _mm_packus_epi16(i16, i16);
