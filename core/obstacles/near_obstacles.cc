@@ -360,9 +360,9 @@ __attribute__((target("avx2"))) inline void FlushSums(__m256i& s, __m256i& q, in
   s = q = _mm256_setzero_si256();
 }
 
-// Eight pixels at a time: the channels as floats (Bgr8ToFloats), the same
-// two fused multiply-adds, rounded to nearest even
-// (cvtps) and saturated by the packs, as the scalar loop does.
+// Eight pixels at a time: the channels as floats (Bgr8ToFloats), the same two
+// fused multiply-adds, rounded to nearest even (cvtps) and saturated by the
+// packs, as the scalar loop does.
 __attribute__((target("avx2,fma"))) void GainedGreyFma(const uint8_t* bgr, int n, const float m[3], uint8_t* grey,
                                                        const uint8_t* mask, int64_t& sum, int64_t& sum_sq) {
   const __m256 m0 = _mm256_set1_ps(m[0]), m1 = _mm256_set1_ps(m[1]), m2 = _mm256_set1_ps(m[2]);
@@ -612,7 +612,9 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
         const int64_t u0 = std::clamp(static_cast<int>(tu), 0, image_size.width - 2);
         const int64_t v0 = std::clamp(static_cast<int>(tv), 0, image_size.height - 2);
         for (const int64_t row : {v0, v0 + 1}) {
-          for (const int64_t byte : {3 * u0, 3 * u0 + 7}) c.lines.push_back(static_cast<int32_t>((row * step + byte) & ~int64_t{63}));
+          for (const int64_t byte : {3 * u0, 3 * u0 + 7}) {
+            c.lines.push_back(static_cast<int32_t>((row * step + byte) & ~int64_t{63}));
+          }
         }
       }
       if (seen) {

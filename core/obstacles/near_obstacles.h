@@ -56,14 +56,15 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
                   int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference = nullptr,
                   uint8_t* above = nullptr);
 
-// The 3 x 3 filters of the height layers, without the library's cost per call
-// (on a corner's few thousand cells it outweighed the arithmetic), the same
-// bytes as the library's: `dst` = cv::blur(src, {3, 3}) (CV_8UC1..4, the
-// default BORDER_REFLECT_101: round(sum / 9)); `lo` and `hi` = cv::erode and
-// cv::dilate of `src` with a 3 x 3 square and the default border (cells outside
-// the image take no part; BORDER_REPLICATE gives the same, on a whole image:
-// on a region of a larger one the library reads the cells around it). Either of lo and
-// hi may be null. dst, lo and hi are (re)allocated; none may be src.
+// The detector's 3 x 3 filters, without the library's cost per call (on a
+// corner's few thousand cells it outweighed the arithmetic), the same bytes as
+// the library's on a whole image: `dst` = cv::blur(src, {3, 3}) (CV_8UC1..4,
+// the default BORDER_REFLECT_101: round(sum / 9)); `lo` and `hi` = cv::erode
+// and cv::dilate of `src` with a 3 x 3 square and the default border (cells
+// outside the image take no part; BORDER_REPLICATE gives the same). On a
+// region of a larger image the library reads the cells around the region;
+// these do not. Either of lo and hi may be null. dst, lo and hi are
+// (re)allocated; none may be src.
 void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst);
 // cv::GaussianBlur(src, dst, {3, 3}, 0) of a CV_8UC1 image, the same bytes:
 // the [1 2 1] x [1 2 1] / 16 kernel, rounded half up, BORDER_REFLECT_101.
