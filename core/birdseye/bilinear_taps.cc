@@ -292,6 +292,20 @@ void BilinearTaps::Push(int32_t offset, uint32_t weight) {
   if (end > image_step() * static_cast<size_t>(size_.height)) wide_ = false;
 }
 
+std::vector<int32_t> BilinearTaps::CacheLines() const {
+  std::vector<int32_t> lines;
+  const auto step = static_cast<int32_t>(image_step());
+  for (size_t k = 0; k < size(); ++k) {
+    for (const int32_t row : {offset_[k], offset_[k] + step}) {
+      lines.push_back(row & ~63);
+      lines.push_back((row + 7) & ~63);
+    }
+  }
+  std::sort(lines.begin(), lines.end());
+  lines.erase(std::unique(lines.begin(), lines.end()), lines.end());
+  return lines;
+}
+
 void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst) const {
   if (wide_) return SampleArrays(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
   SampleScalar(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);

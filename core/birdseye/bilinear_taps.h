@@ -52,6 +52,10 @@ class BilinearTaps {
   // bottom-right corner, which a border margin of a pixel or more keeps out):
   // the vector path needs it, and tables without it take the scalar path.
   bool wide() const { return wide_; }
+  // The byte offsets, from the image's start, of the distinct 64-byte blocks
+  // the taps read (8 bytes from each top-left neighbour in its row and the
+  // next), sorted: what to prefetch before sampling an image that arrives cold.
+  std::vector<int32_t> CacheLines() const;
 
   // Taps made on the fly, for images and points that change every frame (the
   // under-vehicle view's): dst[3k .. 3k+2] = gain * bilinear sample of the

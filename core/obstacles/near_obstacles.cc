@@ -244,6 +244,16 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
   }
 }
 
+namespace {
+
+// The neighbours of index i in 0 .. n - 1 under BORDER_REFLECT_101: -1 is 1,
+// n is n - 2, and a single index is its own neighbour.
+inline std::pair<int, int> Reflect101Neighbours(int i, int n) {
+  return {i > 0 ? i - 1 : std::min(1, n - 1), i + 1 < n ? i + 1 : std::max(n - 2, 0)};
+}
+
+}  // namespace
+
 void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
   CV_Assert(src.depth() == CV_8U && src.channels() <= 4 && (src.empty() || src.data != dst.data));
   dst.create(src.size(), src.type());
@@ -252,8 +262,7 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
   std::vector<uint16_t> column(static_cast<size_t>(n));  // each byte's sum over the three rows
   uint16_t* vs = column.data();
   for (int y = 0; y < rows; ++y) {
-    // BORDER_REFLECT_101: row -1 is row 1, row `rows` is row rows - 2 (a single row is its own neighbour).
-    const int up = y > 0 ? y - 1 : std::min(1, rows - 1), down = y + 1 < rows ? y + 1 : std::max(rows - 2, 0);
+    const auto [up, down] = Reflect101Neighbours(y, rows);
     const uint8_t *r0 = src.ptr<uint8_t>(up), *r1 = src.ptr<uint8_t>(y), *r2 = src.ptr<uint8_t>(down);
     for (int i = 0; i < n; ++i) vs[i] = static_cast<uint16_t>(r0[i] + r1[i] + r2[i]);
     uint8_t* out = dst.ptr<uint8_t>(y);
@@ -281,7 +290,7 @@ void Gauss3x3(const cv::Mat& src, cv::Mat& dst) {
   std::vector<uint16_t> column(static_cast<size_t>(n));  // r0 + 2 r1 + r2 per column
   uint16_t* vs = column.data();
   for (int y = 0; y < rows; ++y) {
-    const int up = y > 0 ? y - 1 : std::min(1, rows - 1), down = y + 1 < rows ? y + 1 : std::max(rows - 2, 0);
+    const auto [up, down] = Reflect101Neighbours(y, rows);
     const uint8_t *r0 = src.ptr<uint8_t>(up), *r1 = src.ptr<uint8_t>(y), *r2 = src.ptr<uint8_t>(down);
     for (int i = 0; i < n; ++i) vs[i] = static_cast<uint16_t>(r0[i] + 2 * r1[i] + r2[i]);
     uint8_t* out = dst.ptr<uint8_t>(y);
@@ -603,20 +612,7 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       // Rounded to the taps' grid as cv::convertMaps does (ties to even), so
       // the samples are cv::remap's.
       constexpr float one = 1 << BilinearTaps::kFracBits;
-      const float tu = seen ? static_cast<float>(cvRound(u * one)) / one : 0.f;
-      const float tv = seen ? static_cast<float>(cvRound(v * one)) / one : 0.f;
-      c.taps.Add(tu, tv);
-      if (seen && with_lines) {
-        // The tap reads 8 bytes from its top-left neighbour in that row and the next.
-        const int64_t step = 3 * int64_t{image_size.width};
-        const int64_t u0 = std::clamp(static_cast<int>(tu), 0, image_size.width - 2);
-        const int64_t v0 = std::clamp(static_cast<int>(tv), 0, image_size.height - 2);
-        for (const int64_t row : {v0, v0 + 1}) {
-          for (const int64_t byte : {3 * u0, 3 * u0 + 7}) {
-            c.lines.push_back(static_cast<int32_t>((row * step + byte) & ~int64_t{63}));
-          }
-        }
-      }
+      c.taps.Add(seen ? static_cast<float>(cvRound(u * one)) / one : 0.f, seen ? static_cast<float>(cvRound(v * one)) / one : 0.f);
       if (seen) {
         seen_span[0] = std::min(seen_span[0], x);
         seen_span[1] = x;
@@ -632,9 +628,7 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       span[1] = x;
     }
   }
-  std::sort(c.lines.begin(), c.lines.end());
-  c.lines.erase(std::unique(c.lines.begin(), c.lines.end()), c.lines.end());
-  c.lines.shrink_to_fit();
+  if (with_lines) c.lines = c.taps.CacheLines();
   return c;
 }
 

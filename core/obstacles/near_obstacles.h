@@ -232,8 +232,8 @@ class NearObstacleDetector {
     // none), the only ones sampled, and of the unseen cells between those,
     // blacked out after sampling.
     std::vector<cv::Vec2i> seen_span, unseen_span;
-    // The byte offsets (into the image) of the distinct 64-byte lines the taps
-    // read, for Prefetch (only when made `with_lines`).
+    // BilinearTaps::CacheLines of the taps, for Prefetch (only when made
+    // `with_lines`).
     std::vector<int32_t> lines;
     // From per-cell image coordinates (CV_32F, -1: not seen).
     static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size, bool with_lines = false);
