@@ -48,6 +48,56 @@ void BM_NearObstacles(benchmark::State& state) {
 }
 BENCHMARK(BM_NearObstacles)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
 
+// Where the time goes: the same frames, with what the caches hold changed.
+// Each iteration first runs something untimed on the frame, then the detector.
+template <class Before>
+void TimedAfter(benchmark::State& state, NearObstacleDetector& detector, Before&& before) {
+  cv::setNumThreads(1);
+  const Clip& c = Frames();
+  size_t i = 0;
+  for (auto _ : state) {
+    const size_t f = i++ % c.images.size();
+    state.PauseTiming();
+    before(c.images[f], c.gains[f]);
+    state.ResumeTiming();
+    benchmark::DoNotOptimize(detector.Process(c.images[f], c.gains[f]));
+  }
+}
+
+// As in the pipeline: the stitcher has just read the frame's four images.
+void BM_NearObstaclesAfterStitch(benchmark::State& state) {
+  const Clip& c = Frames();
+  const BevStitcher stitcher(c.rig, c.geometry);
+  NearObstacleDetector detector(c.rig, c.geometry);
+  BevFrame bev;
+  TimedAfter(state, detector, [&](const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>&) {
+    stitcher.StitchInto(images, &bev);
+  });
+}
+BENCHMARK(BM_NearObstaclesAfterStitch)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// The images warm (a second detector has just read them), the timed
+// detector's own lookup tables cold.
+void BM_NearObstaclesImagesWarm(benchmark::State& state) {
+  const Clip& c = Frames();
+  NearObstacleDetector other(c.rig, c.geometry), detector(c.rig, c.geometry);
+  TimedAfter(state, detector, [&](const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains) {
+    benchmark::DoNotOptimize(other.Process(images, gains));
+  });
+}
+BENCHMARK(BM_NearObstaclesImagesWarm)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// Everything warm (the same detector has just run on the same frame): what the
+// arithmetic alone costs.
+void BM_NearObstaclesWarm(benchmark::State& state) {
+  const Clip& c = Frames();
+  NearObstacleDetector detector(c.rig, c.geometry);
+  TimedAfter(state, detector, [&](const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains) {
+    benchmark::DoNotOptimize(detector.Process(images, gains));
+  });
+}
+BENCHMARK(BM_NearObstaclesWarm)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
+
 }  // namespace
 
 BENCHMARK_MAIN();
