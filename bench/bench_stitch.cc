@@ -12,9 +12,9 @@ namespace {
 
 using namespace avm;
 
-std::array<cv::Mat, 4> Frames(const Rig& rig) {
+std::array<cv::Mat, 4> Frames(const Rig& rig, uint64_t seed = 3) {
   std::array<cv::Mat, 4> images;
-  cv::RNG rng(3);
+  cv::RNG rng(seed);
   for (int c = 0; c < 4; ++c) {
     images[c].create(rig.cameras[c].lens.height, rig.cameras[c].lens.width, CV_8UC3);
     rng.fill(images[c], cv::RNG::UNIFORM, 0, 255);
@@ -36,6 +36,25 @@ void StitchLoop(benchmark::State& state, const StitchOptions& options) {
 
 void BM_StitchPacked(benchmark::State& state) { StitchLoop(state, StitchOptions{}); }
 BENCHMARK(BM_StitchPacked)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// As in a car: every frame's images arrive fresh from the cameras, so none of
+// their lines is in the caches. Ten frames in turn (120 MB, more than the L3);
+// the loop above stitches the same four images every time (12 MB, which stay
+// in the L3 beside the 10.8 MB of taps).
+void BM_StitchColdFrames(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Rig rig = DefaultRig();
+  const BevStitcher stitcher(MakeBevRig(rig), DefaultBev(rig), StitchOptions{});
+  std::vector<std::array<cv::Mat, 4>> frames;
+  for (uint64_t f = 0; f < 10; ++f) frames.push_back(Frames(rig, 3 + f));
+  BevFrame out;
+  size_t i = 0;
+  for (auto _ : state) {
+    stitcher.StitchInto(frames[i++ % frames.size()], &out);
+    benchmark::DoNotOptimize(out.bgr.data);
+  }
+}
+BENCHMARK(BM_StitchColdFrames)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // Without the mip levels: every pixel one bilinear sample of the full images
 // (aliases the near ground; the stitcher's way before session 13).
