@@ -64,7 +64,9 @@ void TimedAfter(benchmark::State& state, NearObstacleDetector& detector, Before&
   }
 }
 
-// As in the pipeline: the stitcher has just read the frame's four images.
+// In the pipeline's order: the stitcher has just read the frame's four images.
+// (In the pipeline the motion, the under-vehicle view and the pad search also
+// run between the two, so a car's case is this one or worse.)
 void BM_NearObstaclesAfterStitch(benchmark::State& state) {
   const Clip& c = Frames();
   const BevStitcher stitcher(c.rig, c.geometry);
@@ -76,19 +78,23 @@ void BM_NearObstaclesAfterStitch(benchmark::State& state) {
 }
 BENCHMARK(BM_NearObstaclesAfterStitch)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
 
-// The images warm (a second detector has just read them), the timed
-// detector's own lookup tables cold.
+// The images warm (a second detector has just read them); the timed
+// detector's own tables and buffers pushed out of the nearer caches by the
+// other's (both sets together fit in the L3).
 void BM_NearObstaclesImagesWarm(benchmark::State& state) {
   const Clip& c = Frames();
-  NearObstacleDetector other(c.rig, c.geometry), detector(c.rig, c.geometry);
+  NearObstacleDetector other(c.rig, c.geometry);
+  NearObstacleDetector detector(c.rig, c.geometry);
   TimedAfter(state, detector, [&](const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains) {
     benchmark::DoNotOptimize(other.Process(images, gains));
   });
 }
 BENCHMARK(BM_NearObstaclesImagesWarm)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
 
-// Everything warm (the same detector has just run on the same frame): what the
-// arithmetic alone costs.
+// Everything warm (the same detector has just run on the same frame): about
+// what the arithmetic costs. Its timed calls are the odd ones of its run, so
+// 10 of 52 include the calibration check (every 5th call) where the others
+// have 11, and each starts from the hysteresis the same frame left.
 void BM_NearObstaclesWarm(benchmark::State& state) {
   const Clip& c = Frames();
   NearObstacleDetector detector(c.rig, c.geometry);

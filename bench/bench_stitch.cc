@@ -38,15 +38,18 @@ void BM_StitchPacked(benchmark::State& state) { StitchLoop(state, StitchOptions{
 BENCHMARK(BM_StitchPacked)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // As in a car: every frame's images arrive fresh from the cameras, so none of
-// their lines is in the caches. Ten frames in turn (120 MB, more than the L3);
-// the loop above stitches the same four images every time (12 MB, which stay
-// in the L3 beside the 10.8 MB of taps).
+// their lines is in the caches. Ten frames in turn (123 MB, more than the L3);
+// the loop above stitches the same four images every time (12 MB, which
+// mostly stay in the L3 beside the 10.8 MB of taps).
 void BM_StitchColdFrames(benchmark::State& state) {
   cv::setNumThreads(1);
   const Rig rig = DefaultRig();
   const BevStitcher stitcher(MakeBevRig(rig), DefaultBev(rig), StitchOptions{});
-  std::vector<std::array<cv::Mat, 4>> frames;
-  for (uint64_t f = 0; f < 10; ++f) frames.push_back(Frames(rig, 3 + f));
+  static const std::vector<std::array<cv::Mat, 4>> frames = [&] {
+    std::vector<std::array<cv::Mat, 4>> f;
+    for (uint64_t k = 0; k < 10; ++k) f.push_back(Frames(rig, 3 + k));
+    return f;
+  }();
   BevFrame out;
   size_t i = 0;
   for (auto _ : state) {
