@@ -1,6 +1,9 @@
 // Stitching four 1280x800 frames into a 1000x1000 BEV on one thread: our one-pass
 // sampler (AVX2, and its scalar path) against the textbook way (per camera undistort remap +
 // warpPerspective + float blending, as the open surround-view project does).
+#include <cstdint>
+#include <vector>
+
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
