@@ -633,6 +633,7 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
 }
 
 void NearObstacleDetector::CellTaps::Prefetch(const cv::Mat& image) const {
+  if (image.type() != CV_8UC3 || image.size() != taps.image_size() || !image.isContinuous()) return;
   const uint8_t* data = image.data;
   // The lines are 64-byte blocks from the image's start (cv::Mat aligns it to
   // 64); from a buffer that is not aligned each block spans two lines.
@@ -883,12 +884,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   auto prefetch_ground = [&](int c) {
     if (c >= static_cast<int>(corners_.size()) || corners_[c].rect.empty()) return;
     const auto cams = CornerCameras(static_cast<Corner>(c));
-    for (int k = 0; k < 2; ++k) {
-      const cv::Mat& image = images[Index(cams[k])];
-      const auto& proj = rig_.cameras[Index(cams[k])];
-      if (!proj || image.type() != CV_8UC3 || image.size() != proj->image_size() || !image.isContinuous()) continue;
-      corners_[c].ground[k].Prefetch(image);
-    }
+    for (int k = 0; k < 2; ++k) corners_[c].ground[k].Prefetch(images[Index(cams[k])]);
   };
   prefetch_ground(0);
   for (Corner corner : kAllCorners) {

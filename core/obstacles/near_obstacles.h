@@ -240,7 +240,9 @@ class NearObstacleDetector {
     // Asks the CPU to bring every line the taps read into its second-level
     // cache, without waiting: issued a corner ahead, the lines arrive while the
     // corner before is worked on, instead of one miss at a time as the taps
-    // meet them (the images arrive cold). `image` must be of the taps' size.
+    // meet them (the images arrive cold). An image the taps cannot read (not
+    // continuous CV_8UC3 of their size) is left alone: the frame's checks
+    // report it.
     void Prefetch(const cv::Mat& image) const;
     // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size),
     // scaled by `gain`; with `within` (per grid row, the columns [first, last]
