@@ -4,10 +4,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
-build/bin/avmbench process --rig ../shared/real/surround-view-sample --frames ../shared/real/surround-view-sample --out "$OUT/real"
+build/bin/avmbench process --stitch-only --rig ../shared/real/surround-view-sample --frames ../shared/real/surround-view-sample --out "$OUT/real"
 ffmpeg -loglevel error -y -i "$OUT/real/bev/000000.png" -vf scale=480:-1 -q:v 4 docs/real_bev.jpg
 build/bin/avmbench render scenes/default.json --out "$OUT/sim" --frames 41 --topview --contact-sheet >/dev/null
-build/bin/avmbench process --rig "$OUT/sim/rig.yaml" --frames "$OUT/sim/frames" --out "$OUT/simbev" >/dev/null
+build/bin/avmbench process --stitch-only --rig "$OUT/sim/rig.yaml" --frames "$OUT/sim/frames" --out "$OUT/simbev" >/dev/null
 F="$OUT/sim/frames/000040"
 ffmpeg -loglevel error -y -i "$F/front.png" -i "$F/rear.png" -i "$F/left.png" -i "$F/right.png" \
   -filter_complex "[0][1][2][3]xstack=inputs=4:layout=0_0|w0_0|0_h0|w0_h0,scale=960:-1" -q:v 4 docs/default_cameras.jpg

@@ -22,6 +22,7 @@ add_library(avm_sim
   cli/render_command.cc
   cli/assets_command.cc
   cli/process_command.cc
+  cli/result_json.cc
   cli/run_command.cc
   cli/generate_command.cc
   cli/experiment_command.cc

@@ -14,6 +14,8 @@ avm_test(scene_test scene_test.cc)
 avm_test(calibration_test calibration_test.cc)
 avm_test(geometry_test geometry_test.cc)
 add_test(NAME cli_render COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
+add_test(NAME cli_process COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/process_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR}
+         ${AVM_SHARED_DIR})
 add_test(NAME underbody_state COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/underbody_state_test.sh $<TARGET_FILE:avmbench>)
 avm_test(bilinear_taps_test bilinear_taps_test.cc)
 avm_test(birdseye_test birdseye_test.cc)

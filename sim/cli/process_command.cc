@@ -1,14 +1,22 @@
 // `avmbench process`: the core alone on recorded frames (renders or a real rig).
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <map>
+#include <optional>
 #include <regex>
+#include <sstream>
 
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/birdseye/stitcher.h"
 #include "core/io/image_input.h"
+#include "core/pipeline/pipeline.h"
 #include "sim/cli/commands.h"
 #include "sim/cli/progress.h"
+#include "sim/cli/result_json.h"
+#include "sim/truth/frame_truth.h"
 
 namespace avm::sim {
 namespace {
@@ -18,6 +26,8 @@ namespace fs = std::filesystem;
 struct ProcessArgs {
   std::string rig, frames, out, bev, blend = "weighted";
   bool no_equalize = false;
+  double fps = 0;           // > 0: frames captured at this rate (without timestamps.txt)
+  bool stitch_only = false;  // the bird's-eye view alone, no other stage
 };
 
 // "1000x1000@0.01" -> a BEV of that many pixels centred where the rig's default is.
@@ -57,13 +67,67 @@ cv::Mat ReadCameraImage(const fs::path& dir, CameraId id) {
   throw std::runtime_error(dir.string() + ": no " + names[0] + (names.size() > 1 ? " or back.png" : ""));
 }
 
+// Capture times of the frame folders, in their order: from DIR/timestamps.txt
+// when there is one (a line "NAME T_S" per folder, as `avmbench render` writes
+// it; # starts a comment), else one frame every 1 / fps seconds from 0, else
+// (a single frame) 0. Anything else is an error naming the file and line.
+std::vector<double> FrameTimes(const fs::path& dir, const std::vector<fs::path>& frames, double fps) {
+  const fs::path file = dir / "timestamps.txt";
+  std::vector<double> times;
+  if (fs::exists(file)) {
+    std::ifstream in(file);
+    if (!in) throw std::runtime_error(file.string() + ": cannot read");
+    std::map<std::string, double> by_name;
+    std::string line;
+    for (int number = 1; std::getline(in, line); ++number) {
+      const size_t hash = line.find('#');
+      if (hash != std::string::npos) line.erase(hash);
+      std::istringstream fields(line);
+      std::string name, value, extra;
+      if (!(fields >> name)) continue;
+      const std::string where = file.string() + " line " + std::to_string(number) + ": ";
+      if (!(fields >> value) || (fields >> extra)) throw std::runtime_error(where + "expected \"FOLDER T_S\", got \"" + line + "\"");
+      double t = 0;
+      try {
+        size_t used = 0;
+        t = std::stod(value, &used);
+        if (used != value.size()) throw std::invalid_argument(value);
+      } catch (const std::exception&) {
+        throw std::runtime_error(where + "time \"" + value + "\" is not a number");
+      }
+      if (!std::isfinite(t)) throw std::runtime_error(where + "time " + value + " is not finite");
+      if (!by_name.emplace(name, t).second) throw std::runtime_error(where + "folder " + name + " listed twice");
+    }
+    for (const fs::path& frame : frames) {
+      const std::string name = frame.filename().string();
+      const auto it = by_name.find(name);
+      if (it == by_name.end()) throw std::runtime_error(file.string() + ": no time for frame folder " + name);
+      if (!times.empty() && !(it->second > times.back())) {
+        throw std::runtime_error(file.string() + ": frame folder " + name + " at " + std::to_string(it->second) +
+                                 " s does not follow the one before it (" + std::to_string(times.back()) + " s)");
+      }
+      times.push_back(it->second);
+    }
+    return times;
+  }
+  if (fps > 0) {
+    for (size_t i = 0; i < frames.size(); ++i) times.push_back(static_cast<double>(i) / fps);
+    return times;
+  }
+  if (frames.size() > 1) {
+    throw std::runtime_error(dir.string() + ": " + std::to_string(frames.size()) +
+                             " frames and no timestamps.txt: give --fps (the pipeline needs their capture times)");
+  }
+  return {0.0};
+}
+
 void RunProcess(const ProcessArgs& args) {
   const BevRig rig = IsSurroundViewRigFolder(args.rig) ? LoadSurroundViewRig(args.rig) : MakeBevRig(LoadRig(args.rig));
-  StitchOptions options;
-  if (args.blend == "narrow") options.blend = SeamBlend::kNarrow;
+  PipelineOptions options;
+  if (args.blend == "narrow") options.stitch.blend = SeamBlend::kNarrow;
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");
-  options.equalize = !args.no_equalize;
-  const BevStitcher stitcher(rig, ParseBev(args.bev, rig.default_bev), options);
+  options.stitch.equalize = !args.no_equalize;
+  const BevGeometry geometry = ParseBev(args.bev, rig.default_bev);
   // Numbered frame folders, or the four images in the folder itself.
   std::vector<fs::path> frames;
   if (!fs::is_directory(args.frames)) throw std::runtime_error(args.frames + ": not a folder");
@@ -73,39 +137,72 @@ void RunProcess(const ProcessArgs& args) {
     }
   }
   std::sort(frames.begin(), frames.end());
-  if (frames.empty()) frames.push_back(args.frames);
-  fs::create_directories(fs::path(args.out) / "bev");
+  const bool folders = !frames.empty();
+  if (!folders) frames.push_back(args.frames);
+  const std::vector<double> times = folders ? FrameTimes(args.frames, frames, args.fps) : std::vector<double>{0.0};
+  const fs::path out(args.out);
+  fs::create_directories(out / "bev");
+  std::optional<BevStitcher> stitcher;
+  std::optional<Pipeline> pipeline;
+  std::ofstream results, trajectory;
+  if (args.stitch_only) {
+    stitcher.emplace(rig, geometry, options.stitch);
+  } else {
+    pipeline.emplace(rig, geometry, options);
+    results.open(out / "results.jsonl");
+    trajectory.open(out / "trajectory_estimate.tum");
+    if (!results || !trajectory) throw std::runtime_error(args.out + ": cannot write results.jsonl or trajectory_estimate.tum");
+    trajectory << "# integrated ego-motion from the first frame: t tx ty tz qx qy qz qw\n";
+  }
   ProgressBar bar("process", static_cast<int>(frames.size()));
   BevFrame bev;
+  auto write = [&](const char* folder, size_t i, const cv::Mat& image) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06zu.png", i);
+    const fs::path path = out / folder / name;
+    if (!cv::imwrite(path.string(), image)) throw std::runtime_error(path.string() + ": cannot write");
+  };
   for (size_t i = 0; i < frames.size(); ++i) {
     std::array<cv::Mat, 4> images;
     for (CameraId id : kAllCameras) images[Index(id)] = ReadCameraImage(frames[i], id);
     try {
-      stitcher.StitchInto(images, &bev);
+      if (stitcher) {
+        stitcher->StitchInto(images, &bev);
+        write("bev", i, bev.bgr);
+      } else {
+        FrameInput input;
+        input.t_s = times[i];
+        input.images = images;
+        const FrameResult result = pipeline->Process(input);
+        write("bev", i, result.bev.frame.bgr);  // the under-vehicle view fills the car's footprint
+        results << ResultJson(static_cast<int>(i), times[i], result).dump() << "\n";
+        trajectory << TumLine(times[i], result.odometry_from_vehicle) << "\n";
+      }
     } catch (const std::invalid_argument& e) {
       throw std::runtime_error(frames[i].string() + ": " + e.what());
     }
-    char name[32];
-    std::snprintf(name, sizeof(name), "%06zu.png", i);
-    const fs::path path = fs::path(args.out) / "bev" / name;
-    if (!cv::imwrite(path.string(), bev.bgr)) throw std::runtime_error(path.string() + ": cannot write");
     bar.Update(static_cast<int>(i + 1));
   }
-  std::printf("wrote %zu BEV frames (%dx%d at %.3f m/px) into %s/bev\n", frames.size(), stitcher.geometry().width_px(),
-              stitcher.geometry().height_px(), stitcher.geometry().m_per_px, args.out.c_str());
+  const BevGeometry& g = stitcher ? stitcher->geometry() : pipeline->stitcher().geometry();
+  std::printf("wrote %zu BEV frames (%dx%d at %.3f m/px) into %s/bev%s\n", frames.size(), g.width_px(), g.height_px(),
+              g.m_per_px, args.out.c_str(),
+              stitcher ? "" : " (the ground under the car from the under-vehicle view, black until seen); results.jsonl and trajectory_estimate.tum beside");
 }
 
 }  // namespace
 
 void RegisterProcessCommand(CLI::App& app) {
   auto args = std::make_shared<ProcessArgs>();
-  auto* cmd = app.add_subcommand("process", "Run the core on recorded frames and write bird's-eye views");
+  auto* cmd = app.add_subcommand("process", "Run the core pipeline on recorded frames: bird's-eye views and every stage's results");
   cmd->add_option("--rig", args->rig, "rig.yaml, or a folder of surround-view yaml files")->required();
   cmd->add_option("--frames", args->frames, "Folder of numbered frame folders, or of the four images")->required();
   cmd->add_option("--out", args->out, "Output folder")->required();
   cmd->add_option("--bev", args->bev, "BEV size and resolution WxH@M_PER_PX (default: the rig's)");
   cmd->add_option("--blend", args->blend, "Seam blending: weighted or narrow")->capture_default_str();
   cmd->add_flag("--no-equalize", args->no_equalize, "Do not equalise exposure between cameras");
+  cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt")
+      ->check(CLI::PositiveNumber);
+  cmd->add_flag("--stitch-only", args->stitch_only, "Write the bird's-eye views alone (no other stage, no results)");
   cmd->callback([args] { RunProcess(*args); });
 }
 

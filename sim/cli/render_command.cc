@@ -23,6 +23,7 @@ struct RenderArgs {
   std::string scenario;
   std::string out;
   int frames = -1;
+  double resolution_scale = 0;  // > 0: overrides the scenario's render.resolution_scale
   bool topview = false;
   bool contact_sheet = false;
 };
@@ -57,7 +58,11 @@ cv::Mat ContactSheet(const std::array<cv::Mat, 4>& cameras, const cv::Mat& top) 
 }
 
 void RunRender(const RenderArgs& args) {
-  const Scenario scenario = LoadScenario(args.scenario);
+  Scenario scenario = LoadScenario(args.scenario);
+  if (args.resolution_scale > 0) {  // as `avmbench run --resolution-scale`: the rig's images scaled
+    scenario.rig = scenario.rig.Scaled(args.resolution_scale / scenario.render.resolution_scale);
+    scenario.render.resolution_scale = args.resolution_scale;
+  }
   const World world = BuildWorld(scenario);
   auto context = CreateOsMesaContext();
   Renderer renderer(*context, world, scenario.rig, scenario.lighting, RendererOptions::From(scenario.render));
@@ -67,7 +72,11 @@ void RunRender(const RenderArgs& args) {
   SaveRig(scenario.rig, (out / "rig.yaml").string());
   std::ofstream truth_file(out / "truth.jsonl");
   std::ofstream tum_file(out / "trajectory_truth.tum");
-  if (!truth_file || !tum_file) throw std::runtime_error(args.out + ": cannot write truth files");
+  // The capture times, beside the frames: what `avmbench process` needs to run
+  // the pipeline on them (not truth: a car's cameras stamp their frames).
+  std::ofstream times_file(out / "frames" / "timestamps.txt");
+  if (!truth_file || !tum_file || !times_file) throw std::runtime_error(args.out + ": cannot write truth files");
+  times_file << "# frame folder, capture time [s]\n";
   tum_file << "# world_from_vehicle of " << scenario.name << ": t tx ty tz qx qy qz qw\n";
   const int count = args.frames >= 0 ? std::min(args.frames, scenario.FrameCount()) : scenario.FrameCount();
   const BevGeometry bev = DefaultBev(scenario.rig);
@@ -104,9 +113,12 @@ void RunRender(const RenderArgs& args) {
     }
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
     tum_file << TumLine(t, world_from_vehicle) << "\n";
+    char stamp[64];
+    std::snprintf(stamp, sizeof(stamp), "%s %.9f\n", name, t);
+    times_file << stamp;
     bar.Update(f + 1);
   }
-  std::printf("rendered %d frames of %s into %s/frames (rig.yaml, truth.jsonl, trajectory_truth.tum beside)\n",
+  std::printf("rendered %d frames of %s into %s/frames (with timestamps.txt; rig.yaml, truth.jsonl, trajectory_truth.tum beside)\n",
               count, scenario.name.c_str(), args.out.c_str());
 }
 
@@ -118,6 +130,9 @@ void RegisterRenderCommand(CLI::App& app) {
   cmd->add_option("scenario", args->scenario, "Scenario JSON file")->required();
   cmd->add_option("--out", args->out, "Output folder")->required();
   cmd->add_option("--frames", args->frames, "Render only the first N frames")->check(CLI::NonNegativeNumber);
+  cmd->add_option("--resolution-scale", args->resolution_scale,
+                  "Render the cameras at this scale of the rig's resolution (0.5: the CI size)")
+      ->check(CLI::PositiveNumber);
   cmd->add_flag("--topview", args->topview, "Also write truth top views (ground only, ground + objects)");
   cmd->add_flag("--contact-sheet", args->contact_sheet,
                 "Also write contact_sheet.png per frame (four cameras beside the truth top view); the last frame's "

@@ -13,6 +13,7 @@
 #include "core/pipeline/pipeline.h"
 #include "sim/cli/commands.h"
 #include "sim/cli/progress.h"
+#include "sim/cli/result_json.h"
 #include "sim/eval/report.h"
 #include "sim/eval/scenario_metrics.h"
 #include "sim/render/camera_effects.h"
@@ -61,56 +62,6 @@ std::vector<std::string> Shard(const std::vector<std::string>& all, const std::s
     if (static_cast<int>(i % static_cast<size_t>(n)) == k - 1) out.push_back(all[i]);
   }
   return out;
-}
-
-// One line of results.jsonl: the pipeline's output for a frame.
-nlohmann::json CornersJson(const NearObstacleResult& o) {
-  nlohmann::json out = nlohmann::json::object();
-  for (Corner c : kAllCorners) {
-    const CornerResult& r = o.corners[static_cast<int>(c)];
-    out[CornerName(c)] = {{"status", StatusName(r.status)}, {"reason", r.reason}, {"present", r.present},
-                          {"pixels", r.pixels}, {"threshold", r.threshold}, {"x_m", r.closest_m.x()},
-                          {"y_m", r.closest_m.y()}, {"distance_m", r.distance_m}};
-    // NaN (no long edge) is written as null.
-    out[CornerName(c)]["lateral_m"] = std::isfinite(r.lateral_m) ? nlohmann::json(r.lateral_m) : nlohmann::json(nullptr);
-    out[CornerName(c)]["longitudinal_m"] =
-        std::isfinite(r.longitudinal_m) ? nlohmann::json(r.longitudinal_m) : nlohmann::json(nullptr);
-    if (r.agreement_measured) {
-      out[CornerName(c)]["agreement"] = {{"dx_m", r.agreement_shift_m.x()}, {"dy_m", r.agreement_shift_m.y()},
-                                         {"peak", r.agreement_peak}, {"texture", r.agreement_texture},
-                                         {"off_fraction", r.off_fraction}};
-    }
-  }
-  out["ms"] = o.ms;
-  return out;
-}
-
-nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
-  nlohmann::json gains = nlohmann::json::array();
-  for (const cv::Vec3d& g : r.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});
-  const EgoMotionResult& m = r.motion;
-  nlohmann::json cameras = nlohmann::json::object();
-  for (CameraId id : kAllCameras) {
-    const CameraHealth& h = r.cameras[Index(id)];
-    cameras[CameraName(id)] = !h.usable ? h.reason : h.warning.empty() ? std::string("ok") : h.warning;
-  }
-  return {{"frame", frame},
-          {"t_s", t_s},
-          {"cameras", cameras},
-          {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
-          {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
-                      {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
-                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", m.predicted_error_mm}, {"ms", m.ms}}},
-          {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
-                         {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
-                         {"ms", r.underbody.ms}}},
-          {"obstacles", CornersJson(r.obstacles)},
-          {"pad", {{"status", StatusName(r.pad.status)}, {"reason", r.pad.reason}, {"x_m", r.pad.centre_m.x()},
-                   {"y_m", r.pad.centre_m.y()}, {"yaw_deg", r.pad.yaw_rad * 180 / M_PI},
-                   {"longitudinal_m", r.pad.longitudinal_m}, {"lateral_m", r.pad.lateral_m},
-                   {"yaw_offset_deg", r.pad.yaw_offset_rad * 180 / M_PI}, {"aligned", r.pad.aligned},
-                   {"parallax_x_mm", 1000 * r.pad.parallax_m.x()}, {"parallax_y_mm", 1000 * r.pad.parallax_m.y()},
-                   {"guidance", r.pad.guidance}, {"ms", r.pad.ms}}}};
 }
 
 // Draws the pad outline and arrow at a pose (vehicle frame) into a BEV image.

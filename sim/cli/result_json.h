@@ -1,0 +1,16 @@
+#pragma once
+// results.jsonl: one JSON object a frame with what the pipeline said, as
+// `avmbench run` and `avmbench process` write it.
+
+#include <nlohmann/json.hpp>
+
+#include "core/pipeline/pipeline.h"
+
+namespace avm::sim {
+
+// The near-obstacle corners of a frame, by corner name, and the stage's time.
+nlohmann::json CornersJson(const NearObstacleResult& o);
+// The whole line for frame `frame` captured at `t_s`.
+nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r);
+
+}  // namespace avm::sim

@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# `avmbench process`: the whole pipeline on recorded frames. On frames that
+# `avmbench render` wrote it must say what `avmbench run` says on the same
+# scenario, frame by frame (the same images, times and calibration; only the
+# stage times differ); bad or missing capture times are clear errors; and the
+# real rig's sample runs through every stage.
+set -euo pipefail
+BIN=$1
+SRC=$2
+SHARED=${3:-}
+OUT=$(mktemp -d)
+trap 'rm -rf "$OUT"' EXIT
+SCENE="$SRC/scenes/suite/straight_asphalt.json"
+"$BIN" render "$SCENE" --out "$OUT/r" --frames 8 --resolution-scale 0.5 > /dev/null
+[[ $(grep -vc '^#' "$OUT/r/frames/timestamps.txt") -eq 8 ]] || { echo "timestamps.txt: not 8 frames"; exit 1; }
+"$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/r/frames" --out "$OUT/p" --bev 500x500@0.02 > /dev/null
+"$BIN" run "$SCENE" --frames 8 --resolution-scale 0.5 --out "$OUT/q" > /dev/null || true  # its verdict is not the point
+no_times() { sed -E 's/"ms":[-+0-9.eE]+,?//g' "$1"; }
+for f in bev/000007.png results.jsonl trajectory_estimate.tum; do
+  [[ -s "$OUT/p/$f" ]] || { echo "process wrote no $f"; exit 1; }
+done
+[[ $(wc -l < "$OUT/p/results.jsonl") -eq 8 ]] || { echo "results.jsonl: not 8 lines"; exit 1; }
+if ! diff <(no_times "$OUT/p/results.jsonl") <(no_times "$OUT/q/straight_asphalt/results.jsonl") > "$OUT/diff"; then
+  echo "process and run disagree on the same frames:"; head -c 2000 "$OUT/diff"; exit 1
+fi
+ok=$(grep -c '"motion":{[^}]*"status":"ok"' "$OUT/p/results.jsonl" || true)
+[[ $ok -ge 6 ]] || { echo "the motion answered ok in $ok of 7 frames"; exit 1; }
+# The same times from --fps when there is no timestamps.txt.
+mv "$OUT/r/frames/timestamps.txt" "$OUT/timestamps.txt"
+"$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/r/frames" --out "$OUT/f" --bev 500x500@0.02 --fps 10 > /dev/null
+diff <(no_times "$OUT/p/results.jsonl") <(no_times "$OUT/f/results.jsonl") > /dev/null || { echo "--fps 10 differs"; exit 1; }
+expect_error() {  # what the error must name, then the arguments
+  local want=$1; shift
+  if "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/r/frames" --out "$OUT/e" "$@" 2> "$OUT/err" > /dev/null; then
+    echo "accepted: $*"; exit 1
+  fi
+  grep -qF -- "$want" "$OUT/err" || { echo "the error does not say \"$want\":"; cat "$OUT/err"; exit 1; }
+}
+expect_error "8 frames and no timestamps.txt: give --fps"
+sed 's/^000003 .*/000003 soon/' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
+expect_error "timestamps.txt line 5: time \"soon\" is not a number"
+sed 's/^000003 .*/000003 0.05/' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
+expect_error "frame folder 000003 at 0.050000 s does not follow"
+grep -v '^000005' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
+expect_error "no time for frame folder 000005"
+# The bird's-eye view alone.
+"$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/r/frames/000002" --out "$OUT/s" --stitch-only > /dev/null
+[[ -s "$OUT/s/bev/000000.png" && ! -e "$OUT/s/results.jsonl" ]] || { echo "--stitch-only wrote the wrong files"; exit 1; }
+# The real rig's sample (four images, the open surround-view project's
+# calibration) through every stage, where the sample is present.
+REAL="$SHARED/real/surround-view-sample"
+if [[ -n "$SHARED" && -d "$REAL" ]]; then
+  "$BIN" process --rig "$REAL" --frames "$REAL" --out "$OUT/real" > /dev/null
+  [[ $(wc -l < "$OUT/real/results.jsonl") -eq 1 ]] || { echo "real sample: not one result"; exit 1; }
+  grep -q '"bev":{[^}]*"status":"ok"' "$OUT/real/results.jsonl" || { echo "real sample: BEV not ok"; exit 1; }
+  grep -q '"reason":"first frame"' "$OUT/real/results.jsonl" || { echo "real sample: no first-frame motion status"; exit 1; }
+else
+  echo "real sample not found: skipped"
+fi
+echo "process ok"
