@@ -43,6 +43,25 @@ sed 's/^000003 .*/000003 0.05/' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamp
 expect_error "frame folder 000003 at 0.050000 s does not follow"
 grep -v '^000005' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
 expect_error "no time for frame folder 000005"
+# A real rig records video: four lossless videos of the same frames (the rear
+# one named as the surround-view project names it) give the same answers, at
+# the videos' own times; the shortest video ends the run, and says so.
+mkdir "$OUT/v"
+for cam in front rear left right; do
+  ffmpeg -loglevel error -framerate 10 -i "$OUT/r/frames/%06d/$cam.png" -c:v ffv1 -pix_fmt bgr0 "$OUT/v/$cam.mkv"
+done
+mv "$OUT/v/rear.mkv" "$OUT/v/back.mkv"
+"$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/v" --out "$OUT/pv" --bev 500x500@0.02 > /dev/null
+diff <(no_times "$OUT/p/results.jsonl") <(no_times "$OUT/pv/results.jsonl") > /dev/null || { echo "the videos' results differ"; exit 1; }
+ffmpeg -loglevel error -y -framerate 10 -i "$OUT/r/frames/%06d/left.png" -frames:v 5 -c:v ffv1 -pix_fmt bgr0 "$OUT/v/left.mkv"
+"$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/v" --out "$OUT/pv5" --bev 500x500@0.02 2> "$OUT/err" > /dev/null
+[[ $(wc -l < "$OUT/pv5/results.jsonl") -eq 5 ]] || { echo "a short video did not end the run at 5 frames"; exit 1; }
+grep -q "front.mkv has frames past frame 5" "$OUT/err" || { echo "the short video is not named:"; cat "$OUT/err"; exit 1; }
+rm "$OUT/v/left.mkv"
+if "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/v" --out "$OUT/pv3" 2> "$OUT/err" > /dev/null; then
+  echo "three videos accepted"; exit 1
+fi
+grep -q "none of the left camera" "$OUT/err" || { echo "the missing video is not named:"; cat "$OUT/err"; exit 1; }
 # The bird's-eye view alone.
 "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/r/frames/000002" --out "$OUT/s" --stitch-only > /dev/null
 [[ -s "$OUT/s/bev/000000.png" && ! -e "$OUT/s/results.jsonl" ]] || { echo "--stitch-only wrote the wrong files"; exit 1; }

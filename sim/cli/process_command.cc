@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 
 #include "core/birdseye/stitcher.h"
 #include "core/io/image_input.h"
@@ -121,6 +122,73 @@ std::vector<double> FrameTimes(const fs::path& dir, const std::vector<fs::path>&
   return {0.0};
 }
 
+// Four videos, one a camera (CAM.mp4, .mkv, .avi or .mov; the rear one also
+// back.*), read in step: the recordings of a real rig. Empty when DIR has none.
+class VideoSource {
+ public:
+  VideoSource(const fs::path& dir, double fps) : fps_(fps) {
+    for (CameraId id : kAllCameras) {
+      std::vector<std::string> stems = {CameraName(id)};
+      if (id == CameraId::kRear) stems.push_back("back");
+      for (const std::string& stem : stems) {
+        for (const char* ext : {".mp4", ".mkv", ".avi", ".mov"}) {
+          if (paths_[Index(id)].empty() && fs::exists(dir / (stem + ext))) paths_[Index(id)] = dir / (stem + ext);
+        }
+      }
+    }
+    int found = 0;
+    for (const fs::path& p : paths_) found += !p.empty();
+    if (found == 0) return;
+    for (CameraId id : kAllCameras) {
+      const fs::path& path = paths_[Index(id)];
+      if (path.empty()) throw std::runtime_error(dir.string() + ": videos of some cameras but none of the " + CameraName(id) + " camera");
+      if (!captures_[Index(id)].open(path.string()) || !captures_[Index(id)].isOpened()) {
+        throw std::runtime_error(path.string() + ": cannot open the video");
+      }
+    }
+  }
+  bool empty() const { return paths_[0].empty(); }
+  int count() const { return static_cast<int>(captures_[0].get(cv::CAP_PROP_FRAME_COUNT)); }
+  // The next frame of every camera and its capture time; false at the end of
+  // the shortest video (the others' frames beyond it are named on stderr).
+  bool Next(std::array<cv::Mat, 4>& images, double& t_s) {
+    bool ended = false;
+    for (CameraId id : kAllCameras) {
+      if (!captures_[Index(id)].read(images[Index(id)]) || images[Index(id)].empty()) ended = true;
+    }
+    if (ended) {
+      for (CameraId id : kAllCameras) {
+        if (!images[Index(id)].empty()) {
+          std::fprintf(stderr, "process: %s has frames past frame %d, where another camera's video ends; stopped there\n",
+                       paths_[Index(id)].string().c_str(), frame_);
+        }
+      }
+      return false;
+    }
+    if (fps_ > 0) {
+      t_s = frame_ / fps_;
+    } else {
+      // To the microsecond: the container's times come through the library's
+      // floating point (700.0000000000001 ms for frame 7 at 10 Hz).
+      t_s = std::round(captures_[0].get(cv::CAP_PROP_POS_MSEC) * 1000.0) / 1e6;
+      if (!std::isfinite(t_s) || (frame_ > 0 && !(t_s > last_t_s_))) {
+        throw std::runtime_error(paths_[0].string() + ": frame " + std::to_string(frame_) +
+                                 " has no usable timestamp (" + std::to_string(t_s) + " s): give --fps");
+      }
+    }
+    last_t_s_ = t_s;
+    ++frame_;
+    return true;
+  }
+
+ private:
+  double fps_;
+  std::array<fs::path, 4> paths_;
+  std::array<cv::VideoCapture, 4> captures_;
+  int frame_ = 0;
+  double last_t_s_ = 0;
+};
+
 void RunProcess(const ProcessArgs& args) {
   const BevRig rig = IsSurroundViewRigFolder(args.rig) ? LoadSurroundViewRig(args.rig) : MakeBevRig(LoadRig(args.rig));
   PipelineOptions options;
@@ -128,18 +196,36 @@ void RunProcess(const ProcessArgs& args) {
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");
   options.stitch.equalize = !args.no_equalize;
   const BevGeometry geometry = ParseBev(args.bev, rig.default_bev);
-  // Numbered frame folders, or the four images in the folder itself.
-  std::vector<fs::path> frames;
+  // Numbered frame folders, four videos, or the four images in the folder itself.
   if (!fs::is_directory(args.frames)) throw std::runtime_error(args.frames + ": not a folder");
+  std::vector<fs::path> frames;
   for (const auto& entry : fs::directory_iterator(args.frames)) {
     if (entry.is_directory() && std::regex_match(entry.path().filename().string(), std::regex(R"(\d+)"))) {
       frames.push_back(entry.path());
     }
   }
   std::sort(frames.begin(), frames.end());
-  const bool folders = !frames.empty();
-  if (!folders) frames.push_back(args.frames);
-  const std::vector<double> times = folders ? FrameTimes(args.frames, frames, args.fps) : std::vector<double>{0.0};
+  const bool numbered = !frames.empty();
+  std::optional<VideoSource> videos;
+  if (frames.empty()) {
+    videos.emplace(args.frames, args.fps);
+    if (videos->empty()) videos.reset();
+  }
+  if (frames.empty() && !videos) frames.push_back(args.frames);  // the four images
+  const std::vector<double> times = numbered ? FrameTimes(args.frames, frames, args.fps) : std::vector<double>(frames.size(), 0.0);
+  // Frame i: its images and time, false past the last one; `where` names it in errors.
+  std::string where;
+  auto next = [&](size_t i, std::array<cv::Mat, 4>& images, double& t_s) {
+    if (videos) {
+      where = args.frames + " frame " + std::to_string(i);
+      return videos->Next(images, t_s);
+    }
+    if (i >= frames.size()) return false;
+    where = frames[i].string();
+    for (CameraId id : kAllCameras) images[Index(id)] = ReadCameraImage(frames[i], id);
+    t_s = times[i];
+    return true;
+  };
   const fs::path out(args.out);
   fs::create_directories(out / "bev");
   std::optional<BevStitcher> stitcher;
@@ -154,37 +240,39 @@ void RunProcess(const ProcessArgs& args) {
     if (!results || !trajectory) throw std::runtime_error(args.out + ": cannot write results.jsonl or trajectory_estimate.tum");
     trajectory << "# integrated ego-motion from the first frame: t tx ty tz qx qy qz qw\n";
   }
-  ProgressBar bar("process", static_cast<int>(frames.size()));
+  ProgressBar bar("process", videos ? std::max(1, videos->count()) : static_cast<int>(frames.size()));
   BevFrame bev;
-  auto write = [&](const char* folder, size_t i, const cv::Mat& image) {
+  auto write = [&](size_t i, const cv::Mat& image) {
     char name[32];
     std::snprintf(name, sizeof(name), "%06zu.png", i);
-    const fs::path path = out / folder / name;
+    const fs::path path = out / "bev" / name;
     if (!cv::imwrite(path.string(), image)) throw std::runtime_error(path.string() + ": cannot write");
   };
-  for (size_t i = 0; i < frames.size(); ++i) {
-    std::array<cv::Mat, 4> images;
-    for (CameraId id : kAllCameras) images[Index(id)] = ReadCameraImage(frames[i], id);
+  size_t done = 0;
+  std::array<cv::Mat, 4> images;
+  double t_s = 0;
+  for (; next(done, images, t_s); ++done) {
     try {
       if (stitcher) {
         stitcher->StitchInto(images, &bev);
-        write("bev", i, bev.bgr);
+        write(done, bev.bgr);
       } else {
         FrameInput input;
-        input.t_s = times[i];
+        input.t_s = t_s;
         input.images = images;
         const FrameResult result = pipeline->Process(input);
-        write("bev", i, result.bev.frame.bgr);  // the under-vehicle view fills the car's footprint
-        results << ResultJson(static_cast<int>(i), times[i], result).dump() << "\n";
-        trajectory << TumLine(times[i], result.odometry_from_vehicle) << "\n";
+        write(done, result.bev.frame.bgr);  // the under-vehicle view fills the car's footprint
+        results << ResultJson(static_cast<int>(done), t_s, result).dump() << "\n";
+        trajectory << TumLine(t_s, result.odometry_from_vehicle) << "\n";
       }
     } catch (const std::invalid_argument& e) {
-      throw std::runtime_error(frames[i].string() + ": " + e.what());
+      throw std::runtime_error(where + ": " + e.what());
     }
-    bar.Update(static_cast<int>(i + 1));
+    bar.Update(static_cast<int>(done + 1));
   }
+  if (done == 0) throw std::runtime_error(args.frames + ": no frame to process");
   const BevGeometry& g = stitcher ? stitcher->geometry() : pipeline->stitcher().geometry();
-  std::printf("wrote %zu BEV frames (%dx%d at %.3f m/px) into %s/bev%s\n", frames.size(), g.width_px(), g.height_px(),
+  std::printf("wrote %zu BEV frames (%dx%d at %.3f m/px) into %s/bev%s\n", done, g.width_px(), g.height_px(),
               g.m_per_px, args.out.c_str(),
               stitcher ? "" : " (the ground under the car from the under-vehicle view, black until seen); results.jsonl and trajectory_estimate.tum beside");
 }
@@ -195,12 +283,14 @@ void RegisterProcessCommand(CLI::App& app) {
   auto args = std::make_shared<ProcessArgs>();
   auto* cmd = app.add_subcommand("process", "Run the core pipeline on recorded frames: bird's-eye views and every stage's results");
   cmd->add_option("--rig", args->rig, "rig.yaml, or a folder of surround-view yaml files")->required();
-  cmd->add_option("--frames", args->frames, "Folder of numbered frame folders, or of the four images")->required();
+  cmd->add_option("--frames", args->frames,
+                  "Folder of numbered frame folders, of the four images, or of four videos (CAM.mp4, .mkv, .avi, .mov)")
+      ->required();
   cmd->add_option("--out", args->out, "Output folder")->required();
   cmd->add_option("--bev", args->bev, "BEV size and resolution WxH@M_PER_PX (default: the rig's)");
   cmd->add_option("--blend", args->blend, "Seam blending: weighted or narrow")->capture_default_str();
   cmd->add_flag("--no-equalize", args->no_equalize, "Do not equalise exposure between cameras");
-  cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt")
+  cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt (videos: instead of their own times)")
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--stitch-only", args->stitch_only, "Write the bird's-eye views alone (no other stage, no results)");
   cmd->callback([args] { RunProcess(*args); });
