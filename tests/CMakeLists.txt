@@ -48,6 +48,13 @@ foreach(stem nod_charging_pad nod_exposure_mismatch nod_flat_markings nod_shadow
            COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/${stem}.json --out ${CMAKE_BINARY_DIR}/closedloop --resolution-scale 0.5)
   set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
 endforeach()
+# The charging pad with a ground-only calibration (as the open surround-view
+# project's homographies are): the pad, a known flat object, is no obstacle on
+# the ground views either.
+add_test(NAME closedloop_nod_charging_pad_ground_only
+         COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/nod_charging_pad.json --out ${CMAKE_BINARY_DIR}/closedloop_ground_only
+                 --resolution-scale 0.5 --pipeline-ground-only)
+set_tests_properties(closedloop_nod_charging_pad_ground_only PROPERTIES LABELS closedloop)
 avm_test(ego_motion_test ego_motion_test.cc)
 avm_test(klt_test klt_test.cc)
 avm_test(underbody_test underbody_test.cc)

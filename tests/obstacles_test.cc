@@ -267,17 +267,6 @@ TEST(NearObstacles, SpeedBumpAheadIsPresent) {
   }
 }
 
-// The same cameras without their 3-D, as a ground homography calibration is.
-class GroundOnly final : public GroundProjector {
- public:
-  explicit GroundOnly(std::shared_ptr<const GroundProjector> inner) : inner_(std::move(inner)) {}
-  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override { return inner_->PixelOfGround(g); }
-  cv::Size image_size() const override { return inner_->image_size(); }
-
- private:
-  std::shared_ptr<const GroundProjector> inner_;
-};
-
 // Without 3-D there are no height layers: the difference of the two ground
 // views decides, and the cone is still found, nearer its far side.
 TEST(NearObstacles, GroundOnlyCalibrationDecidesByTheGroundViews) {
@@ -286,7 +275,7 @@ TEST(NearObstacles, GroundOnlyCalibrationDecidesByTheGroundViews) {
                                          {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}});
   NearObstacleDetector layered(v.rig, v.bev);
   const CornerResult with_layers = layered.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
-  for (auto& camera : v.rig.cameras) camera = std::make_shared<GroundOnly>(camera);
+  for (auto& camera : v.rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
   NearObstacleDetector detector(v.rig, v.bev);
   const NearObstacleResult r = detector.Process(v.images, v.gains);
   const CornerResult& fl = r.corners[static_cast<int>(Corner::kFrontLeft)];

@@ -8,6 +8,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -60,6 +61,24 @@ class RigGroundProjector final : public GroundProjector {
   RigCamera camera_;
   Eigen::Isometry3d camera_from_vehicle_;
   std::optional<Eigen::AlignedBox3d> body_box_;  // vehicle frame
+};
+
+// A calibration seen as the ground alone: `inner`'s ground points, without its
+// 3-D (PixelOfPoint and Centre say nothing), which is all a ground homography
+// calibration such as the open surround-view project's knows. For measuring
+// what such a calibration gives on scenes with truth (`avmbench run
+// --pipeline-ground-only`).
+class GroundOnlyProjector final : public GroundProjector {
+ public:
+  explicit GroundOnlyProjector(std::shared_ptr<const GroundProjector> inner) : inner_(std::move(inner)) {}
+  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override { return inner_->PixelOfGround(g); }
+  std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const override {
+    return inner_->PixelsOfGround(ground);
+  }
+  cv::Size image_size() const override { return inner_->image_size(); }
+
+ private:
+  std::shared_ptr<const GroundProjector> inner_;
 };
 
 // The four cameras' projectors and the ego footprint, for the stitcher.

@@ -1004,8 +1004,25 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     t.raw_off = off;
     t.off_marked = false;
     r.status = StageStatus::kOk;
+    // Known flat objects (pads) over the search box, 255 inside; empty: none.
+    auto flat_cells = [&] {
+      cv::Mat mask;
+      for (const std::vector<Eigen::Vector2d>& footprint : flat) {
+        std::vector<cv::Point> poly;
+        for (const Eigen::Vector2d& g : footprint) {
+          const Eigen::Vector2d p = bev_.PixelFromVehicle(g) - Eigen::Vector2d(t.search.x, t.search.y);
+          poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
+        }
+        if (poly.size() < 3) continue;
+        if (mask.empty()) mask = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+        cv::fillConvexPoly(mask, poly, cv::Scalar(255));
+      }
+      return mask;
+    };
     if (t.layers.empty()) {
-      // A ground-only calibration decides by the blobs whose foot is in the region.
+      // A ground-only calibration decides by the blobs whose foot is in the
+      // region; what differs inside a known flat object is its raised top.
+      if (const cv::Mat on_flat = flat_cells(); !on_flat.empty()) t.raw_off.setTo(0, on_flat);
       const Blobs blobs = MarkBlobs(t);
       r.pixels = blobs.pixels;
       const double area_m2 = r.pixels * px_area;
@@ -1029,17 +1046,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
                                           : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
                                                      off_box.height + 2 * reach) &
                                                 (t.rect - t.search.tl());
-    cv::Mat flat_mask;  // known flat objects over the search box (only where layers are looked at)
-    for (size_t i = 0; i < flat.size() && !zone.empty(); ++i) {
-      std::vector<cv::Point> poly;
-      for (const Eigen::Vector2d& g : flat[i]) {
-        const Eigen::Vector2d p = bev_.PixelFromVehicle(g) - Eigen::Vector2d(t.search.x, t.search.y);
-        poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
-      }
-      if (poly.size() < 3) continue;
-      if (flat_mask.empty()) flat_mask = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
-      cv::fillConvexPoly(flat_mask, poly, cv::Scalar(255));
-    }
+    // Known flat objects over the search box (only where layers are looked at).
+    const cv::Mat flat_mask = zone.empty() ? cv::Mat() : flat_cells();
     FindStanding(images, gains, cams, zone, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
     const double area_m2 = r.pixels * px_area;

@@ -33,6 +33,7 @@ struct RunArgs {
   std::string out;
   std::string shard;
   std::string pipeline_rig;
+  bool pipeline_ground_only = false;
   int frames = -1;
   double resolution_scale = 0;  // > 0: overrides the scenario's render.resolution_scale
   std::string motion_filter = "motion-field";
@@ -137,7 +138,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   if (!args.pipeline_rig.empty()) pipeline_rig = LoadRig(args.pipeline_rig);
   FaultInjector faults(scenario.faults, scenario.seed);
   pipeline_rig = faults.PipelineRig(pipeline_rig);
-  const BevRig bev_rig = MakeBevRig(pipeline_rig);
+  BevRig bev_rig = MakeBevRig(pipeline_rig);
+  if (args.pipeline_ground_only) {  // as a ground homography calibration sees the cameras
+    for (auto& camera : bev_rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
+  }
   // 1 cm/px at full resolution; coarser with the cameras at CI size, so the BEV
   // asks no more of the images than they hold.
   BevGeometry bev = DefaultBev(scenario.rig);
@@ -556,6 +560,9 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_flag("--bev-point-sampling", args->bev_point_sampling,
                "BEV: one bilinear sample of the full camera image per pixel (no mip levels; aliases the near ground)");
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
+  cmd->add_flag("--pipeline-ground-only", args->pipeline_ground_only,
+                "The pipeline's calibration knows the ground alone, as a ground homography calibration (the open "
+                "surround-view project's) does: no height layers, no camera centres");
   cmd->add_option("--underbody-state", args->underbody_state,
                   "Under-vehicle view across runs (an ignition cycle): restore it from this file before the first frame "
                   "if the file exists and the car has not moved, save it there after the last frame");
