@@ -6,6 +6,8 @@ OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 build/bin/avmbench process --stitch-only --rig ../shared/real/surround-view-sample --frames ../shared/real/surround-view-sample --out "$OUT/real"
 ffmpeg -loglevel error -y -i "$OUT/real/bev/000000.png" -vf scale=480:-1 -q:v 4 docs/real_bev.jpg
+build/bin/avmbench process --overlay --rig ../shared/real/surround-view-sample --frames ../shared/real/surround-view-sample --out "$OUT/real_all" >/dev/null
+ffmpeg -loglevel error -y -i "$OUT/real_all/overlay/000000.png" -vf scale=480:-1 -q:v 4 docs/real_overlay.jpg
 build/bin/avmbench render scenes/default.json --out "$OUT/sim" --frames 41 --topview --contact-sheet >/dev/null
 build/bin/avmbench process --stitch-only --rig "$OUT/sim/rig.yaml" --frames "$OUT/sim/frames" --out "$OUT/simbev" >/dev/null
 F="$OUT/sim/frames/000040"

@@ -30,6 +30,7 @@ add_library(avm_sim
   eval/bev_metrics.cc
   eval/scenario_metrics.cc
   eval/report.cc
+  eval/overlay.cc
 )
 target_include_directories(avm_sim PUBLIC ${CMAKE_SOURCE_DIR} ${OSMESA_INCLUDE_DIR})
 target_link_libraries(avm_sim PUBLIC avm_core nlohmann_json::nlohmann_json glm::glm TinyGLTF::TinyGLTF

@@ -69,7 +69,8 @@ grep -q "none of the left camera" "$OUT/err" || { echo "the missing video is not
 # calibration) through every stage, where the sample is present.
 REAL="$SHARED/real/surround-view-sample"
 if [[ -n "$SHARED" && -d "$REAL" ]]; then
-  "$BIN" process --rig "$REAL" --frames "$REAL" --out "$OUT/real" > /dev/null
+  "$BIN" process --rig "$REAL" --frames "$REAL" --out "$OUT/real" --overlay > /dev/null
+  [[ -s "$OUT/real/overlay/000000.png" ]] || { echo "real sample: no overlay"; exit 1; }
   [[ $(wc -l < "$OUT/real/results.jsonl") -eq 1 ]] || { echo "real sample: not one result"; exit 1; }
   grep -q '"bev":{[^}]*"status":"ok"' "$OUT/real/results.jsonl" || { echo "real sample: BEV not ok"; exit 1; }
   grep -q '"reason":"first frame"' "$OUT/real/results.jsonl" || { echo "real sample: no first-frame motion status"; exit 1; }

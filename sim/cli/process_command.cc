@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 #include "core/birdseye/stitcher.h"
@@ -17,6 +18,7 @@
 #include "sim/cli/commands.h"
 #include "sim/cli/progress.h"
 #include "sim/cli/result_json.h"
+#include "sim/eval/overlay.h"
 #include "sim/truth/frame_truth.h"
 
 namespace avm::sim {
@@ -29,6 +31,7 @@ struct ProcessArgs {
   bool no_equalize = false;
   double fps = 0;           // > 0: frames captured at this rate (without timestamps.txt)
   bool stitch_only = false;  // the bird's-eye view alone, no other stage
+  bool overlay = false;      // also OUT/overlay/: what the stages said, drawn on the BEV
 };
 
 // "1000x1000@0.01" -> a BEV of that many pixels centred where the rig's default is.
@@ -120,6 +123,31 @@ std::vector<double> FrameTimes(const fs::path& dir, const std::vector<fs::path>&
                              " frames and no timestamps.txt: give --fps (the pipeline needs their capture times)");
   }
   return {0.0};
+}
+
+// The frame's BEV with what the stages said drawn on it: the near-obstacle
+// corners (sim/eval/overlay.h), the pad found (green) and the receiver coil
+// (yellow cross), and a line of text: the time, the motion's and the pad's
+// status.
+cv::Mat Overlay(const FrameResult& result, const Pipeline& pipeline, const BevRig& rig) {
+  cv::Mat image = result.bev.frame.bgr.clone();
+  const BevGeometry& bev = pipeline.stitcher().geometry();
+  DrawObstacles(image, bev, pipeline.obstacle_detector(), result.obstacles, rig);
+  if (result.pad.status != StageStatus::kUnavailable) {
+    DrawPadOutline(image, bev, result.pad.centre_m, result.pad.yaw_rad, cv::Scalar(0, 255, 0));
+  }
+  if (rig.receiver_coil_m) {
+    const Eigen::Vector2d c = bev.PixelFromVehicle(*rig.receiver_coil_m);
+    cv::drawMarker(image, cv::Point(cvRound(c.x()), cvRound(c.y())), cv::Scalar(0, 255, 255), cv::MARKER_CROSS, 12, 1);
+  }
+  char text[256];
+  std::snprintf(text, sizeof(text), "%.2f s  motion %s  pad %s", result.t_s, StatusName(result.motion.status),
+                result.pad.status != StageStatus::kUnavailable ? result.pad.guidance.c_str() : result.pad.reason.c_str());
+  const double scale = std::max(0.4, image.rows / 1000.0 * 0.6);
+  const cv::Point at(8, static_cast<int>(24 * scale));
+  cv::putText(image, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
+  cv::putText(image, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+  return image;
 }
 
 // Four videos, one a camera (CAM.mp4, .mkv, .avi or .mov; the rear one also
@@ -235,6 +263,7 @@ void RunProcess(const ProcessArgs& args) {
     stitcher.emplace(rig, geometry, options.stitch);
   } else {
     pipeline.emplace(rig, geometry, options);
+    if (args.overlay) fs::create_directories(out / "overlay");
     results.open(out / "results.jsonl");
     trajectory.open(out / "trajectory_estimate.tum");
     if (!results || !trajectory) throw std::runtime_error(args.out + ": cannot write results.jsonl or trajectory_estimate.tum");
@@ -242,10 +271,10 @@ void RunProcess(const ProcessArgs& args) {
   }
   ProgressBar bar("process", videos ? std::max(1, videos->count()) : static_cast<int>(frames.size()));
   BevFrame bev;
-  auto write = [&](size_t i, const cv::Mat& image) {
+  auto write = [&](size_t i, const cv::Mat& image, const char* folder = "bev") {
     char name[32];
     std::snprintf(name, sizeof(name), "%06zu.png", i);
-    const fs::path path = out / "bev" / name;
+    const fs::path path = out / folder / name;
     if (!cv::imwrite(path.string(), image)) throw std::runtime_error(path.string() + ": cannot write");
   };
   size_t done = 0;
@@ -263,6 +292,7 @@ void RunProcess(const ProcessArgs& args) {
         const FrameResult result = pipeline->Process(input);
         write(done, result.bev.frame.bgr);  // the under-vehicle view fills the car's footprint
         results << ResultJson(static_cast<int>(done), t_s, result).dump() << "\n";
+        if (args.overlay) write(done, Overlay(result, *pipeline, rig), "overlay");
         trajectory << TumLine(t_s, result.odometry_from_vehicle) << "\n";
       }
     } catch (const std::invalid_argument& e) {
@@ -293,6 +323,8 @@ void RegisterProcessCommand(CLI::App& app) {
   cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt (videos: instead of their own times)")
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--stitch-only", args->stitch_only, "Write the bird's-eye views alone (no other stage, no results)");
+  cmd->add_flag("--overlay", args->overlay,
+                "Also write OUT/overlay/NNNNNN.png: the near-obstacle corners, the pad and the stages' status drawn on the BEV");
   cmd->callback([args] { RunProcess(*args); });
 }
 

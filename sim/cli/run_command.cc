@@ -14,6 +14,7 @@
 #include "sim/cli/commands.h"
 #include "sim/cli/progress.h"
 #include "sim/cli/result_json.h"
+#include "sim/eval/overlay.h"
 #include "sim/eval/report.h"
 #include "sim/eval/scenario_metrics.h"
 #include "sim/render/camera_effects.h"
@@ -63,19 +64,6 @@ std::vector<std::string> Shard(const std::vector<std::string>& all, const std::s
     if (static_cast<int>(i % static_cast<size_t>(n)) == k - 1) out.push_back(all[i]);
   }
   return out;
-}
-
-// Draws the pad outline and arrow at a pose (vehicle frame) into a BEV image.
-void DrawPadOutline(cv::Mat& image, const BevGeometry& bev, const Eigen::Vector2d& c, double yaw, const cv::Scalar& colour) {
-  const Eigen::Vector2d ax(std::cos(yaw), std::sin(yaw)), ay(-std::sin(yaw), std::cos(yaw));
-  auto px = [&](double x, double y) {
-    const Eigen::Vector2d p = bev.PixelFromVehicle(c + x * ax + y * ay);
-    return cv::Point(cvRound(p.x() * 4), cvRound(p.y() * 4));
-  };
-  const double hx = kPadLengthM / 2, hy = kPadWidthM / 2;
-  const std::vector<cv::Point> box = {px(-hx, -hy), px(hx, -hy), px(hx, hy), px(-hx, hy)};
-  cv::polylines(image, box, true, colour, 1, cv::LINE_AA, 2);
-  cv::line(image, px(0, 0), px(hx + 0.1, 0), colour, 1, cv::LINE_AA, 2);
 }
 
 // The pad overlay of the report: estimate (green), truth (magenta), coil (yellow
@@ -352,59 +340,13 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     }
     if (snapshot_frames.count(f)) {
       ReportSnapshot snap{t, result.underbody.composite.clone(), objects.bgr.clone(), ""};
-      // Near obstacles: off-ground pixels red, standing points yellow, the closest point green, truth's magenta.
+      // Near obstacles (sim/eval/overlay.h), and truth's closest points magenta.
+      DrawObstacles(snap.bev, bev, detector, result.obstacles, truth_body);
       for (Corner c : kAllCorners) {
-        if (detector.region(c).empty()) continue;
-        // The detector's grid may be coarser than the BEV: scale its masks up.
-        const BevGeometry& grid = detector.geometry();
-        auto on_bev = [&](const cv::Rect& r) {
-          const Eigen::Vector2d a = bev.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.x - 0.5, r.y - 0.5)));
-          return cv::Rect(cvRound(a.x() + 0.5), cvRound(a.y() + 0.5), cvRound(r.width * grid.m_per_px / bev.m_per_px),
-                          cvRound(r.height * grid.m_per_px / bev.m_per_px)) & cv::Rect(0, 0, snap.bev.cols, snap.bev.rows);
-        };
-        auto scaled = [](const cv::Mat& mask, const cv::Size& size) {
-          cv::Mat out;
-          cv::resize(mask, out, size, 0, 0, cv::INTER_NEAREST);
-          return out;
-        };
-        const cv::Rect region = on_bev(detector.region(c)), search = on_bev(detector.search_region(c));
-        cv::Mat edge;
-        cv::morphologyEx(scaled(detector.region_mask(c), region.size()), edge, cv::MORPH_GRADIENT, cv::Mat());
-        snap.bev(region).setTo(cv::Scalar(255, 200, 0), edge);
-        // Blobs whose foot is in the region red, the others (smears from outside) orange.
-        const cv::Mat off = scaled(detector.off_ground(c), search.size());
-        snap.bev(search).setTo(cv::Scalar(0, 140, 255), off == 128);
-        snap.bev(search).setTo(cv::Scalar(0, 0, 255), off == 255);
-        // Where the height layers find something standing (yellow).
-        snap.bev(search).setTo(cv::Scalar(0, 255, 255), scaled(detector.standing(c), search.size()));
-        auto mark = [&](const Eigen::Vector2d& g, int radius, const cv::Scalar& colour) {
-          const Eigen::Vector2d p = bev.PixelFromVehicle(g);
-          cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), radius, colour, 2);
-        };
-        const CornerResult& cr = result.obstacles.corners[static_cast<int>(c)];
-        if (cr.present) mark(cr.closest_m, 5, cv::Scalar(0, 255, 0));
-        // A long object's near edge (green line across the region).
-        if (cr.present && (std::isfinite(cr.lateral_m) || std::isfinite(cr.longitudinal_m))) {
-          const cv::Rect& box = detector.region(c);
-          const Eigen::Vector2d a = detector.geometry().VehicleFromPixel(Eigen::Vector2d(box.x, box.y));
-          const Eigen::Vector2d b = detector.geometry().VehicleFromPixel(Eigen::Vector2d(box.br().x, box.br().y));
-          const bool left = IsLeft(c), front = IsFront(c);
-          auto line = [&](const Eigen::Vector2d& p, const Eigen::Vector2d& q) {
-            const Eigen::Vector2d u = bev.PixelFromVehicle(p), v = bev.PixelFromVehicle(q);
-            cv::line(snap.bev, cv::Point(cvRound(u.x()), cvRound(u.y())), cv::Point(cvRound(v.x()), cvRound(v.y())),
-                     cv::Scalar(0, 255, 0), 2);
-          };
-          if (std::isfinite(cr.lateral_m)) {
-            const double y = left ? truth_body.body_y_max_m + cr.lateral_m : truth_body.body_y_min_m - cr.lateral_m;
-            line({a.x(), y}, {b.x(), y});
-          }
-          if (std::isfinite(cr.longitudinal_m)) {
-            const double x = front ? truth_body.body_x_max_m + cr.longitudinal_m : truth_body.body_x_min_m - cr.longitudinal_m;
-            line({x, a.y()}, {x, b.y()});
-          }
-        }
         const CornerTruth& truth = corner_truth[static_cast<int>(c)];
-        if (truth.present) mark(truth.closest_m, 3, cv::Scalar(255, 0, 255));
+        if (detector.region(c).empty() || !truth.present) continue;
+        const Eigen::Vector2d p = bev.PixelFromVehicle(truth.closest_m);
+        cv::circle(snap.bev, cv::Point(cvRound(p.x()), cvRound(p.y())), 3, cv::Scalar(255, 0, 255), 2);
       }
       if (pad_eval.is_object()) snap.caption = DrawPad(snap.bev, bev, result.pad, pad_truth_centre, pad_truth_yaw,
                                                        scenario.rig.vehicle.receiver_coil_in_vehicle.head<2>());
