@@ -291,6 +291,30 @@ TEST(NearObstacles, GroundOnlyCalibrationDecidesByTheGroundViews) {
   EXPECT_LT(with_layers.distance_m, fl.distance_m);
 }
 
+// A ground-only calibration has no layers: it leaves a known pad's cells out
+// of the ground views' blobs instead, whatever their height. The pad is then
+// absent; a cone standing on one still smears past the footprint and is found.
+TEST(NearObstacles, GroundOnlyKnownPadIsNotAnObstacleButAConeOnItIs) {
+  Views pad = Render("pad_front_ground_only", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                                                {"pose", {{"x_m", 4.0}, {"y_m", 1.5}}}}});
+  for (auto& camera : pad.rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
+  NearObstacleDetector detector(pad.rig, pad.bev);
+  const CornerResult plain = detector.Process(pad.images, pad.gains).corners[static_cast<int>(Corner::kFrontLeft)];
+  EXPECT_TRUE(plain.present) << "the pad's raised top differs between the views: " << plain.pixels << " px";
+  NearObstacleDetector told(pad.rig, pad.bev);
+  const CornerResult known =
+      told.Process(pad.images, pad.gains, {Footprint(4.0, 1.5, 0.36, 0.31)}).corners[static_cast<int>(Corner::kFrontLeft)];
+  EXPECT_FALSE(known.present) << known.pixels << " px (" << plain.pixels << " without the footprint)";
+  const double front = 3.65, half_w = 0.925;
+  Views cone = Render("cone_ground_only_pad", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
+                                                {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}});
+  for (auto& camera : cone.rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
+  NearObstacleDetector on_pad(cone.rig, cone.bev);
+  const CornerResult r = on_pad.Process(cone.images, cone.gains, {Footprint(front + 0.45, half_w + 0.45, 0.36, 0.31)})
+                             .corners[static_cast<int>(Corner::kFrontLeft)];
+  EXPECT_TRUE(r.present) << r.pixels << " px";
+}
+
 TEST(NearObstacles, DeadOrMissingCameraMakesItsCornersUnavailable) {
   Views v = Render("dead", nlohmann::json::array());
   NearObstacleDetector detector(v.rig, v.bev);

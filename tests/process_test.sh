@@ -37,12 +37,23 @@ expect_error() {  # what the error must name, then the arguments
   grep -qF -- "$want" "$OUT/err" || { echo "the error does not say \"$want\":"; cat "$OUT/err"; exit 1; }
 }
 expect_error "8 frames and no timestamps.txt: give --fps"
+# Folders in the order of their numbers (9 before 10), not of their names.
+mkdir "$OUT/n"
+for i in 0 1 2 3 4 5 6 7; do cp -r "$OUT/r/frames/00000$i" "$OUT/n/$((i + 3))"; done
+"$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/n" --out "$OUT/pn" --bev 500x500@0.02 --fps 10 > /dev/null
+diff <(no_times "$OUT/p/results.jsonl") <(no_times "$OUT/pn/results.jsonl") > /dev/null ||
+  { echo "folders 3..10 were not taken in the order of their numbers"; exit 1; }
+# The stitch alone needs no times.
+"$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/r/frames" --out "$OUT/so" --stitch-only > /dev/null
+[[ -s "$OUT/so/bev/000007.png" && ! -e "$OUT/so/results.jsonl" ]] || { echo "--stitch-only wrote the wrong files"; exit 1; }
 sed 's/^000003 .*/000003 soon/' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
 expect_error "timestamps.txt line 5: time \"soon\" is not a number"
 sed 's/^000003 .*/000003 0.05/' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
 expect_error "frame folder 000003 at 0.050000 s does not follow"
 grep -v '^000005' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
-expect_error "no time for frame folder 000005"
+expect_error "no line for frame folder 000005"
+cp "$OUT/timestamps.txt" "$OUT/r/frames/timestamps.txt"
+expect_error "--fps too is one source too many" --fps 10
 # A real rig records video: four lossless videos of the same frames (the rear
 # one named as the surround-view project names it) give the same answers, at
 # the videos' own times; the shortest video ends the run, and says so.
@@ -56,15 +67,27 @@ diff <(no_times "$OUT/p/results.jsonl") <(no_times "$OUT/pv/results.jsonl") > /d
 ffmpeg -loglevel error -y -framerate 10 -i "$OUT/r/frames/%06d/left.png" -frames:v 5 -c:v ffv1 -pix_fmt bgr0 "$OUT/v/left.mkv"
 "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/v" --out "$OUT/pv5" --bev 500x500@0.02 2> "$OUT/err" > /dev/null
 [[ $(wc -l < "$OUT/pv5/results.jsonl") -eq 5 ]] || { echo "a short video did not end the run at 5 frames"; exit 1; }
-grep -q "front.mkv has frames past frame 5" "$OUT/err" || { echo "the short video is not named:"; cat "$OUT/err"; exit 1; }
+grep -q "left.mkv ends after 5 frames" "$OUT/err" || { echo "the short video is not named:"; cat "$OUT/err"; exit 1; }
+# A video at another rate is not in step with the others.
+ffmpeg -loglevel error -y -framerate 5 -i "$OUT/r/frames/%06d/left.png" -c:v ffv1 -pix_fmt bgr0 "$OUT/v/left.mkv"
+if "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/v" --out "$OUT/pv6" --bev 500x500@0.02 2> "$OUT/err" > /dev/null; then
+  echo "videos at 10 and 5 Hz accepted"; exit 1
+fi
+grep -q "left.mkv: frame 1 at 0.200000 s, the front.mkv frame at 0.100000 s: the videos are not in step" "$OUT/err" ||
+  { echo "the video out of step is not named:"; cat "$OUT/err"; exit 1; }
 rm "$OUT/v/left.mkv"
 if "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/v" --out "$OUT/pv3" 2> "$OUT/err" > /dev/null; then
   echo "three videos accepted"; exit 1
 fi
 grep -q "none of the left camera" "$OUT/err" || { echo "the missing video is not named:"; cat "$OUT/err"; exit 1; }
-# The bird's-eye view alone.
+# The four images of one frame; a folder with nothing to process.
 "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/r/frames/000002" --out "$OUT/s" --stitch-only > /dev/null
 [[ -s "$OUT/s/bev/000000.png" && ! -e "$OUT/s/results.jsonl" ]] || { echo "--stitch-only wrote the wrong files"; exit 1; }
+mkdir "$OUT/empty"
+if "$BIN" process --rig "$OUT/r/rig.yaml" --frames "$OUT/empty" --out "$OUT/pe" 2> "$OUT/err" > /dev/null; then
+  echo "an empty folder accepted"; exit 1
+fi
+grep -q "no numbered frame folders, no camera videos" "$OUT/err" || { echo "the empty folder's error:"; cat "$OUT/err"; exit 1; }
 # The real rig's sample (four images, the open surround-view project's
 # calibration) through every stage, where the sample is present.
 REAL="$SHARED/real/surround-view-sample"

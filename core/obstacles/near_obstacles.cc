@@ -1021,7 +1021,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     };
     if (t.layers.empty()) {
       // A ground-only calibration decides by the blobs whose foot is in the
-      // region; what differs inside a known flat object is its raised top.
+      // region. What differs inside a known flat object is its raised top, and
+      // with no heights to tell, all of it is left out (off_fraction above
+      // still counts it).
       if (const cv::Mat on_flat = flat_cells(); !on_flat.empty()) t.raw_off.setTo(0, on_flat);
       const Blobs blobs = MarkBlobs(t);
       r.pixels = blobs.pixels;

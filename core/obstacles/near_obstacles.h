@@ -199,7 +199,10 @@ class NearObstacleDetector {
   // normalise the two views' intensities.
   // `flat`: footprints (vehicle frame [m], convex) of objects known to lie low
   // on the ground, such as a charging pad found by the pad aligner; see
-  // NearObstacleOptions::flat_layer_max_m.
+  // NearObstacleOptions::flat_layer_max_m. A ground-only calibration, which
+  // has no layers, leaves the ground views' cells inside them out of its
+  // blobs whatever stands there (something tall on a pad still smears past
+  // the footprint).
   NearObstacleResult Process(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                              const std::vector<std::vector<Eigen::Vector2d>>& flat = {});
 

@@ -1,4 +1,6 @@
 // `avmbench process`: the core alone on recorded frames (renders or a real rig).
+#include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -79,9 +81,14 @@ std::vector<double> FrameTimes(const fs::path& dir, const std::vector<fs::path>&
   const fs::path file = dir / "timestamps.txt";
   std::vector<double> times;
   if (fs::exists(file)) {
+    if (fps > 0) throw std::runtime_error(file.string() + " gives the capture times: --fps too is one source too many");
     std::ifstream in(file);
     if (!in) throw std::runtime_error(file.string() + ": cannot read");
-    std::map<std::string, double> by_name;
+    struct Stamp {
+      double t_s;
+      int line;
+    };
+    std::map<std::string, Stamp> by_name;
     std::string line;
     for (int number = 1; std::getline(in, line); ++number) {
       const size_t hash = line.find('#');
@@ -96,21 +103,26 @@ std::vector<double> FrameTimes(const fs::path& dir, const std::vector<fs::path>&
         size_t used = 0;
         t = std::stod(value, &used);
         if (used != value.size()) throw std::invalid_argument(value);
+      } catch (const std::out_of_range&) {
+        throw std::runtime_error(where + "time \"" + value + "\" is out of range");
       } catch (const std::exception&) {
         throw std::runtime_error(where + "time \"" + value + "\" is not a number");
       }
       if (!std::isfinite(t)) throw std::runtime_error(where + "time " + value + " is not finite");
-      if (!by_name.emplace(name, t).second) throw std::runtime_error(where + "folder " + name + " listed twice");
+      if (!by_name.emplace(name, Stamp{t, number}).second) throw std::runtime_error(where + "folder " + name + " listed twice");
     }
+    int last_line = 0;
     for (const fs::path& frame : frames) {
       const std::string name = frame.filename().string();
       const auto it = by_name.find(name);
-      if (it == by_name.end()) throw std::runtime_error(file.string() + ": no time for frame folder " + name);
-      if (!times.empty() && !(it->second > times.back())) {
-        throw std::runtime_error(file.string() + ": frame folder " + name + " at " + std::to_string(it->second) +
-                                 " s does not follow the one before it (" + std::to_string(times.back()) + " s)");
+      if (it == by_name.end()) throw std::runtime_error(file.string() + ": no line for frame folder " + name);
+      if (!times.empty() && !(it->second.t_s > times.back())) {
+        throw std::runtime_error(file.string() + " line " + std::to_string(it->second.line) + ": frame folder " + name +
+                                 " at " + std::to_string(it->second.t_s) + " s does not follow the folder before it (line " +
+                                 std::to_string(last_line) + ", " + std::to_string(times.back()) + " s)");
       }
-      times.push_back(it->second);
+      times.push_back(it->second.t_s);
+      last_line = it->second.line;
     }
     return times;
   }
@@ -154,7 +166,8 @@ cv::Mat Overlay(const FrameResult& result, const Pipeline& pipeline, const BevRi
 // back.*), read in step: the recordings of a real rig. Empty when DIR has none.
 class VideoSource {
  public:
-  VideoSource(const fs::path& dir, double fps) : fps_(fps) {
+  // `timed`: the frames' capture times are wanted (the pipeline needs them).
+  VideoSource(const fs::path& dir, double fps, bool timed) : fps_(fps), timed_(timed) {
     for (CameraId id : kAllCameras) {
       std::vector<std::string> stems = {CameraName(id)};
       if (id == CameraId::kRear) stems.push_back("back");
@@ -178,16 +191,17 @@ class VideoSource {
   bool empty() const { return paths_[0].empty(); }
   int count() const { return static_cast<int>(captures_[0].get(cv::CAP_PROP_FRAME_COUNT)); }
   // The next frame of every camera and its capture time; false at the end of
-  // the shortest video (the others' frames beyond it are named on stderr).
+  // the shortest video (named on stderr when the others go on).
   bool Next(std::array<cv::Mat, 4>& images, double& t_s) {
-    bool ended = false;
+    std::array<bool, 4> read{};
     for (CameraId id : kAllCameras) {
-      if (!captures_[Index(id)].read(images[Index(id)]) || images[Index(id)].empty()) ended = true;
+      read[Index(id)] = captures_[Index(id)].read(images[Index(id)]) && !images[Index(id)].empty();
     }
-    if (ended) {
-      for (CameraId id : kAllCameras) {
-        if (!images[Index(id)].empty()) {
-          std::fprintf(stderr, "process: %s has frames past frame %d, where another camera's video ends; stopped there\n",
+    if (std::find(read.begin(), read.end(), false) != read.end()) {
+      if (std::find(read.begin(), read.end(), true) != read.end()) {
+        for (CameraId id : kAllCameras) {
+          if (read[Index(id)]) continue;
+          std::fprintf(stderr, "process: %s ends after %d frames, before another camera's video; stopped there\n",
                        paths_[Index(id)].string().c_str(), frame_);
         }
       }
@@ -195,13 +209,28 @@ class VideoSource {
     }
     if (fps_ > 0) {
       t_s = frame_ / fps_;
+    } else if (!timed_) {
+      t_s = 0;
     } else {
-      // To the microsecond: the container's times come through the library's
-      // floating point (700.0000000000001 ms for frame 7 at 10 Hz).
-      t_s = std::round(captures_[0].get(cv::CAP_PROP_POS_MSEC) * 1000.0) / 1e6;
+      // Each video's own time, to the microsecond (the container's times come
+      // through the library's floating point: 700.0000000000001 ms for frame 7
+      // at 10 Hz). The four must agree within half a frame.
+      std::array<double, 4> t{};
+      for (CameraId id : kAllCameras) {
+        t[Index(id)] = std::round(captures_[Index(id)].get(cv::CAP_PROP_POS_MSEC) * 1000.0) / 1e6;
+      }
+      t_s = t[0];
       if (!std::isfinite(t_s) || (frame_ > 0 && !(t_s > last_t_s_))) {
         throw std::runtime_error(paths_[0].string() + ": frame " + std::to_string(frame_) +
                                  " has no usable timestamp (" + std::to_string(t_s) + " s): give --fps");
+      }
+      const double half_frame = frame_ > 0 ? 0.5 * (t_s - last_t_s_) : 0.0;
+      for (CameraId id : kAllCameras) {
+        if (frame_ > 0 && !(std::abs(t[Index(id)] - t_s) <= half_frame)) {
+          throw std::runtime_error(paths_[Index(id)].string() + ": frame " + std::to_string(frame_) + " at " +
+                                   std::to_string(t[Index(id)]) + " s, the " + paths_[0].filename().string() +
+                                   " frame at " + std::to_string(t_s) + " s: the videos are not in step");
+        }
       }
     }
     last_t_s_ = t_s;
@@ -211,6 +240,7 @@ class VideoSource {
 
  private:
   double fps_;
+  bool timed_;
   std::array<fs::path, 4> paths_;
   std::array<cv::VideoCapture, 4> captures_;
   int frame_ = 0;
@@ -227,20 +257,36 @@ void RunProcess(const ProcessArgs& args) {
   // Numbered frame folders, four videos, or the four images in the folder itself.
   if (!fs::is_directory(args.frames)) throw std::runtime_error(args.frames + ": not a folder");
   std::vector<fs::path> frames;
+  const std::regex number(R"(\d+)");
   for (const auto& entry : fs::directory_iterator(args.frames)) {
-    if (entry.is_directory() && std::regex_match(entry.path().filename().string(), std::regex(R"(\d+)"))) {
-      frames.push_back(entry.path());
-    }
+    if (entry.is_directory() && std::regex_match(entry.path().filename().string(), number)) frames.push_back(entry.path());
   }
-  std::sort(frames.begin(), frames.end());
+  // In the order of their numbers (9 before 10), not of their names.
+  auto value = [](const fs::path& p) {
+    const std::string name = p.filename().string();
+    const size_t first = std::min(name.find_first_not_of('0'), name.size());
+    return std::pair<size_t, std::string>(name.size() - first, name.substr(first));
+  };
+  std::sort(frames.begin(), frames.end(), [&](const fs::path& a, const fs::path& b) {
+    const auto va = value(a), vb = value(b);
+    return va != vb ? va < vb : a.filename() < b.filename();
+  });
   const bool numbered = !frames.empty();
+  const bool timed = !args.stitch_only;  // the stitch alone needs no capture times
   std::optional<VideoSource> videos;
   if (frames.empty()) {
-    videos.emplace(args.frames, args.fps);
+    videos.emplace(args.frames, args.fps, timed);
     if (videos->empty()) videos.reset();
   }
-  if (frames.empty() && !videos) frames.push_back(args.frames);  // the four images
-  const std::vector<double> times = numbered ? FrameTimes(args.frames, frames, args.fps) : std::vector<double>(frames.size(), 0.0);
+  if (frames.empty() && !videos) {  // the four images
+    if (!fs::exists(fs::path(args.frames) / "front.png")) {
+      throw std::runtime_error(args.frames + ": no numbered frame folders, no camera videos (front.mp4, ...) and no "
+                               "camera images (front.png, ...)");
+    }
+    frames.push_back(args.frames);
+  }
+  const std::vector<double> times =
+      numbered && timed ? FrameTimes(args.frames, frames, args.fps) : std::vector<double>(frames.size(), 0.0);
   // Frame i: its images and time, false past the last one; `where` names it in errors.
   std::string where;
   auto next = [&](size_t i, std::array<cv::Mat, 4>& images, double& t_s) {
@@ -301,6 +347,9 @@ void RunProcess(const ProcessArgs& args) {
     bar.Update(static_cast<int>(done + 1));
   }
   if (done == 0) throw std::runtime_error(args.frames + ": no frame to process");
+  if (results.is_open() && !(results.flush() && trajectory.flush())) {
+    throw std::runtime_error(args.out + ": writing results.jsonl or trajectory_estimate.tum failed");
+  }
   const BevGeometry& g = stitcher ? stitcher->geometry() : pipeline->stitcher().geometry();
   std::printf("wrote %zu BEV frames (%dx%d at %.3f m/px) into %s/bev%s\n", done, g.width_px(), g.height_px(),
               g.m_per_px, args.out.c_str(),

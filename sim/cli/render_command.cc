@@ -1,4 +1,5 @@
 // `avmbench render SCENARIO --out DIR`: frames, truth buffers and truth files.
+#include <charconv>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -113,9 +114,11 @@ void RunRender(const RenderArgs& args) {
     }
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
     tum_file << TumLine(t, world_from_vehicle) << "\n";
+    // The shortest text that reads back as the same double (0.1, not
+    // 0.10000000000000001): `process` then gives the pipeline run's times.
     char stamp[64];
-    std::snprintf(stamp, sizeof(stamp), "%s %.9f\n", name, t);
-    times_file << stamp;
+    const auto [end, ec] = std::to_chars(stamp, stamp + sizeof(stamp), t);
+    times_file << name << ' ' << std::string(stamp, ec == std::errc() ? end : stamp) << "\n";
     bar.Update(f + 1);
   }
   std::printf("rendered %d frames of %s into %s/frames (with timestamps.txt; rig.yaml, truth.jsonl, trajectory_truth.tum beside)\n",
