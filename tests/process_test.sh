@@ -54,6 +54,7 @@ grep -v '^000005' "$OUT/timestamps.txt" > "$OUT/r/frames/timestamps.txt"
 expect_error "no line for frame folder 000005"
 cp "$OUT/timestamps.txt" "$OUT/r/frames/timestamps.txt"
 expect_error "--fps too is one source too many" --fps 10
+expect_error "--stitch-only runs none of them" --stitch-only --overlay
 # A real rig records video: four lossless videos of the same frames (the rear
 # one named as the surround-view project names it) give the same answers, at
 # the videos' own times; the shortest video ends the run, and says so.

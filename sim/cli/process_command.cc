@@ -1,6 +1,5 @@
 // `avmbench process`: the core alone on recorded frames (renders or a real rig).
 #include <algorithm>
-#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -254,6 +253,9 @@ void RunProcess(const ProcessArgs& args) {
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");
   options.stitch.equalize = !args.no_equalize;
   const BevGeometry geometry = ParseBev(args.bev, rig.default_bev);
+  if (args.stitch_only && args.overlay) {
+    throw std::invalid_argument("--overlay draws what the stages said, and --stitch-only runs none of them");
+  }
   // Numbered frame folders, four videos, or the four images in the folder itself.
   if (!fs::is_directory(args.frames)) throw std::runtime_error(args.frames + ": not a folder");
   std::vector<fs::path> frames;
