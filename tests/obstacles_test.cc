@@ -275,7 +275,7 @@ TEST(NearObstacles, GroundOnlyCalibrationDecidesByTheGroundViews) {
                                          {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}});
   NearObstacleDetector layered(v.rig, v.bev);
   const CornerResult with_layers = layered.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
-  for (auto& camera : v.rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
+  v.rig = GroundOnly(v.rig);
   NearObstacleDetector detector(v.rig, v.bev);
   const NearObstacleResult r = detector.Process(v.images, v.gains);
   const CornerResult& fl = r.corners[static_cast<int>(Corner::kFrontLeft)];
@@ -297,7 +297,7 @@ TEST(NearObstacles, GroundOnlyCalibrationDecidesByTheGroundViews) {
 TEST(NearObstacles, GroundOnlyKnownPadIsNotAnObstacleButAConeOnItIs) {
   Views pad = Render("pad_front_ground_only", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                                                 {"pose", {{"x_m", 4.0}, {"y_m", 1.5}}}}});
-  for (auto& camera : pad.rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
+  pad.rig = GroundOnly(pad.rig);
   NearObstacleDetector detector(pad.rig, pad.bev);
   const CornerResult plain = detector.Process(pad.images, pad.gains).corners[static_cast<int>(Corner::kFrontLeft)];
   EXPECT_TRUE(plain.present) << "the pad's raised top differs between the views: " << plain.pixels << " px";
@@ -308,7 +308,7 @@ TEST(NearObstacles, GroundOnlyKnownPadIsNotAnObstacleButAConeOnItIs) {
   const double front = 3.65, half_w = 0.925;
   Views cone = Render("cone_ground_only_pad", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
                                                 {"pose", {{"x_m", front + 0.45}, {"y_m", half_w + 0.45}}}}});
-  for (auto& camera : cone.rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
+  cone.rig = GroundOnly(cone.rig);
   NearObstacleDetector on_pad(cone.rig, cone.bev);
   const CornerResult r = on_pad.Process(cone.images, cone.gains, {Footprint(front + 0.45, half_w + 0.45, 0.36, 0.31)})
                              .corners[static_cast<int>(Corner::kFrontLeft)];

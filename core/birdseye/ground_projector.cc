@@ -199,6 +199,11 @@ BevGeometry DefaultBev(const Rig& rig) {
   return BevGeometry::Centred(0.5 * (rig.vehicle.FrontX() + rig.vehicle.RearX()), 0.0, 10.0, 0.01);
 }
 
+BevRig GroundOnly(BevRig rig) {
+  for (auto& camera : rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
+  return rig;
+}
+
 BevRig MakeBevRig(const Rig& rig) {
   rig.Check();
   BevRig out;

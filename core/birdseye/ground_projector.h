@@ -104,6 +104,10 @@ BevGeometry DefaultBev(const Rig& rig);
 
 BevRig MakeBevRig(const Rig& rig);
 
+// The same rig with every camera seen through GroundOnlyProjector: what a
+// ground homography calibration of it would know.
+BevRig GroundOnly(BevRig rig);
+
 // Reads a folder of the surround-view project's per-camera yaml files
 // (front.yaml, back.yaml, left.yaml, right.yaml; its back is our rear): keys
 // camera_matrix, dist_coeffs, resolution, project_matrix, scale_xy, shift_xy.

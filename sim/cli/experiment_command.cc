@@ -34,10 +34,7 @@ struct ExperimentArgs {
 // geometry as `run`), keeping the grey BEV, its unknown mask and the truth.
 BevClip RenderClip(const std::string& file, const ExperimentArgs& args) {
   Scenario scenario = LoadScenario(file);
-  if (args.resolution_scale > 0) {
-    scenario.rig = scenario.rig.Scaled(args.resolution_scale / scenario.render.resolution_scale);
-    scenario.render.resolution_scale = args.resolution_scale;
-  }
+  if (args.resolution_scale > 0) scenario.SetResolutionScale(args.resolution_scale);
   const World world = BuildWorld(scenario);
   auto context = CreateOsMesaContext();
   Renderer renderer(*context, world, scenario.rig, scenario.lighting, RendererOptions::From(scenario.render));

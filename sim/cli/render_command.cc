@@ -60,10 +60,7 @@ cv::Mat ContactSheet(const std::array<cv::Mat, 4>& cameras, const cv::Mat& top) 
 
 void RunRender(const RenderArgs& args) {
   Scenario scenario = LoadScenario(args.scenario);
-  if (args.resolution_scale > 0) {  // as `avmbench run --resolution-scale`: the rig's images scaled
-    scenario.rig = scenario.rig.Scaled(args.resolution_scale / scenario.render.resolution_scale);
-    scenario.render.resolution_scale = args.resolution_scale;
-  }
+  if (args.resolution_scale > 0) scenario.SetResolutionScale(args.resolution_scale);
   const World world = BuildWorld(scenario);
   auto context = CreateOsMesaContext();
   Renderer renderer(*context, world, scenario.rig, scenario.lighting, RendererOptions::From(scenario.render));

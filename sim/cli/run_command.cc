@@ -98,10 +98,7 @@ void WriteAtomically(const fs::path& path, const std::string& text) {
 
 Verdict RunScenario(const std::string& file, const RunArgs& args) {
   Scenario scenario = LoadScenario(file);
-  if (args.resolution_scale > 0) {
-    scenario.rig = scenario.rig.Scaled(args.resolution_scale / scenario.render.resolution_scale);
-    scenario.render.resolution_scale = args.resolution_scale;
-  }
+  if (args.resolution_scale > 0) scenario.SetResolutionScale(args.resolution_scale);
   Verdict verdict;
   verdict.scenario = scenario.name;
   verdict.thresholds = ParseExpect(scenario.expect, file);  // before any work: a bad key fails fast
@@ -126,10 +123,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   if (!args.pipeline_rig.empty()) pipeline_rig = LoadRig(args.pipeline_rig);
   FaultInjector faults(scenario.faults, scenario.seed);
   pipeline_rig = faults.PipelineRig(pipeline_rig);
-  BevRig bev_rig = MakeBevRig(pipeline_rig);
-  if (args.pipeline_ground_only) {  // as a ground homography calibration sees the cameras
-    for (auto& camera : bev_rig.cameras) camera = std::make_shared<GroundOnlyProjector>(camera);
-  }
+  // As a ground homography calibration would see the cameras, when asked.
+  const BevRig bev_rig = args.pipeline_ground_only ? GroundOnly(MakeBevRig(pipeline_rig)) : MakeBevRig(pipeline_rig);
   // 1 cm/px at full resolution; coarser with the cameras at CI size, so the BEV
   // asks no more of the images than they hold.
   BevGeometry bev = DefaultBev(scenario.rig);

@@ -193,6 +193,11 @@ Eigen::Vector3d LightingSpec::SunDirectionInWorld() const {
           std::cos(sun_elevation_rad) * std::sin(sun_azimuth_rad), std::sin(sun_elevation_rad)};
 }
 
+void Scenario::SetResolutionScale(double scale) {
+  rig = rig.Scaled(scale / render.resolution_scale);
+  render.resolution_scale = scale;
+}
+
 int Scenario::FrameCount() const {
   return static_cast<int>(std::floor(duration_s * frame_rate_hz + 1e-9)) + 1;
 }

@@ -136,6 +136,10 @@ struct Scenario {
 
   int FrameCount() const;
   double FrameTime(int frame) const { return frame / frame_rate_hz; }
+  // Renders at `scale` of the rig's full resolution instead of
+  // render.resolution_scale (the verbs' --resolution-scale; 0.5: the CI size):
+  // the rig's images and intrinsics scaled to match.
+  void SetResolutionScale(double scale);
   // Exact ego pose: rear-axle centre on the ground, ISO 8855 axes, with the
   // body's bounce (pitch, roll) when the scenario has one.
   Eigen::Isometry3d WorldFromVehicleAt(double t_s) const;
