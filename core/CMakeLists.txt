@@ -7,6 +7,7 @@ add_library(avm_core
   birdseye/bilinear_taps.cc
   birdseye/ground_projector.cc
   birdseye/stitcher.cc
+  birdseye/vignetting.cc
   io/image_input.cc
   pipeline/camera_health.cc
   pipeline/flat_memory.cc

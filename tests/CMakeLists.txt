@@ -43,7 +43,7 @@ endforeach()
 # The near-obstacle scenarios (scenes/nod/) at CI size, whole clips: those whose
 # issue-8 bars hold today. The others miss them (figures and causes in the
 # README's near-obstacle section) and run with scripts/run_nod.sh.
-foreach(stem nod_charging_pad nod_exposure_mismatch nod_flat_markings nod_shadows)
+foreach(stem nod_charging_pad nod_exposure_mismatch nod_flat_markings nod_shadows nod_vignetting)
   add_test(NAME closedloop_${stem}
            COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/${stem}.json --out ${CMAKE_BINARY_DIR}/closedloop --resolution-scale 0.5)
   set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)

@@ -1,12 +1,14 @@
 // The bird's-eye view against the renderer's exact top view, seams under exposure
 // differences, and bad input.
 #include <cmath>
+#include <random>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/stitcher.h"
+#include "core/birdseye/vignetting.h"
 #include "sim/render/renderer.h"
 #include "sim/scene/primitives.h"
 #include "sim/scene/textures.h"
@@ -386,6 +388,74 @@ TEST(BevStitcher, BadInputIsAClearError) {
   BevGeometry bad = DefaultBev(rig);
   bad.m_per_px = -1;
   EXPECT_THROW(BevStitcher(MakeBevRig(rig), bad), std::invalid_argument);
+}
+
+// Pairs of views of the same ground whose log ratio is a group's constant (the
+// two cameras' gains) plus the falloff at each view's angle, with noise and a
+// fifth of them on "obstacles" (anything at all): the estimate finds the
+// falloff and the constants, and a frame with no usable group changes nothing.
+TEST(VignettingEstimator, FindsTheFalloffAndTheGainsFromOverlapRatios) {
+  const Vignetting truth{-0.55, -0.12};
+  const std::array<double, 4> offsets = {0.05, -0.1, 0.2, 0.0};
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> angle(0.5f, 1.8f), junk(-0.6f, 0.6f), unit(0.f, 1.f);
+  std::normal_distribution<float> noise(0.f, 0.01f);
+  std::vector<std::vector<VignettingPair>> groups(4);
+  for (size_t g = 0; g < groups.size(); ++g) {
+    for (int i = 0; i < 3000; ++i) {
+      VignettingPair p;
+      p.off_axis_a = angle(rng);
+      p.off_axis_b = angle(rng);
+      p.log_ratio = unit(rng) < 0.2f ? junk(rng)
+                                     : static_cast<float>(offsets[g] + truth.LogFalloff(p.off_axis_a) -
+                                                          truth.LogFalloff(p.off_axis_b)) + noise(rng);
+      groups[g].push_back(p);
+    }
+  }
+  VignettingEstimator estimator;
+  ASSERT_TRUE(estimator.Update(groups));
+  for (double a = 0; a <= 1.8; a += 0.1) {
+    EXPECT_NEAR(estimator.estimate().LogFalloff(a), truth.LogFalloff(a), 0.01) << a << " rad";
+  }
+  EXPECT_NEAR(estimator.estimate().At90(), std::exp(truth.a2 + truth.a4), 0.01);
+  for (size_t g = 0; g < groups.size(); ++g) {
+    EXPECT_NEAR(estimator.group_offsets()[g], offsets[g], 0.005) << g;
+    EXPECT_GT(estimator.group_kept()[g], 2000) << g;
+  }
+  const Vignetting before = estimator.estimate();
+  std::vector<std::vector<VignettingPair>> few = {std::vector<VignettingPair>(50)};
+  EXPECT_FALSE(estimator.Update(few));
+  EXPECT_FALSE(estimator.Update({}));
+  EXPECT_EQ(estimator.estimate().a2, before.a2);
+  EXPECT_EQ(estimator.estimate().a4, before.a4);
+  EXPECT_EQ(estimator.frames(), 1);
+}
+
+// A lens without vignetting: the ratios are the constants alone.
+TEST(VignettingEstimator, NoFalloffWhereThereIsNone) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> angle(0.5f, 1.8f);
+  std::normal_distribution<float> noise(0.f, 0.02f);
+  std::vector<std::vector<VignettingPair>> groups(2);
+  for (auto& group : groups) {
+    for (int i = 0; i < 2000; ++i) group.push_back({0.1f + noise(rng), angle(rng), angle(rng)});
+  }
+  VignettingEstimator estimator;
+  ASSERT_TRUE(estimator.Update(groups));
+  EXPECT_NEAR(estimator.estimate().At90(), 1.0, 0.01);
+  EXPECT_NEAR(estimator.group_offsets()[0], 0.1, 0.005);
+}
+
+// Where the lens's axis is: a pixel's distance from the principal point in
+// focal lengths, for our rig and the surround-view project's intrinsics.
+TEST(GroundProjector, OffAxisIsTheDistortedAngle) {
+  const Rig rig = DefaultRig();
+  const BevRig bev_rig = MakeBevRig(rig);
+  const KannalaBrandtCamera& lens = rig.camera(CameraId::kFront).lens;
+  const auto& front = *bev_rig.cameras[Index(CameraId::kFront)];
+  EXPECT_NEAR(front.OffAxis(Eigen::Vector2d(lens.cx, lens.cy)).value(), 0.0, 1e-12);
+  EXPECT_NEAR(front.OffAxis(Eigen::Vector2d(lens.cx + lens.fx, lens.cy)).value(), 1.0, 1e-12);
+  EXPECT_NEAR(GroundOnly(bev_rig).cameras[Index(CameraId::kFront)]->OffAxis(Eigen::Vector2d(lens.cx, lens.cy + 0.5 * lens.fy)).value(), 0.5, 1e-12);
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 #include "core/pipeline/flat_memory.h"
 #include "core/pipeline/pipeline.h"
 #include "sim/eval/bev_metrics.h"
+#include "sim/render/camera_effects.h"
 #include "sim/render/renderer.h"
 #include "sim/scenario/scenario.h"
 #include "sim/scene/world.h"
@@ -33,15 +34,24 @@ struct Views {
   BevGeometry bev;
 };
 
-Views Render(const std::string& name, const nlohmann::json& objects) {
-  nlohmann::json j = {{"render", {{"resolution_scale", 0.5}}}, {"ground", {{"material", "asphalt"}}}, {"objects", objects}};
+// `effects`: the scenario's camera_effects (null: none), applied as `run` does.
+Views Render(const std::string& name, const nlohmann::json& objects, const nlohmann::json& effects = nullptr,
+             const std::string& ground = "asphalt") {
+  nlohmann::json j = {{"render", {{"resolution_scale", 0.5}}}, {"ground", {{"material", ground}}}, {"objects", objects}};
+  if (!effects.is_null()) j["camera_effects"] = effects;
   const fs::path path = fs::temp_directory_path() / ("avm_nod_" + name + ".json");
   std::ofstream(path) << j.dump();
   Views v{sim::LoadScenario(path.string()), {}, {}, {}, {}};
   const sim::World world = sim::BuildWorld(v.scenario);
   sim::Renderer renderer(Context(), world, v.scenario.rig, v.scenario.lighting, sim::RendererOptions::From(v.scenario.render));
   const auto cams = renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
-  for (int c = 0; c < 4; ++c) v.images[c] = cams[c].bgr;
+  const sim::CameraEffects camera_effects(v.scenario.rig, v.scenario.camera_effects, v.scenario.seed);
+  for (int c = 0; c < 4; ++c) {
+    const CameraId id = kAllCameras[c];
+    v.images[c] = camera_effects.active(id) ? camera_effects.Apply(id, 0, cams[c], Eigen::Isometry3d::Identity(),
+                                                                   Eigen::Isometry3d::Identity())
+                                            : cams[c].bgr;
+  }
   v.rig = MakeBevRig(v.scenario.rig);
   v.bev = DefaultBev(v.scenario.rig);
   v.bev.m_per_px = 0.02;
@@ -146,6 +156,44 @@ TEST(NearObstacles, FlatThingsAndEmptyGroundAreAbsent) {
     EXPECT_EQ(r.corners[static_cast<int>(c)].status, StageStatus::kOk);
     EXPECT_FALSE(r.corners[static_cast<int>(c)].present) << CornerName(c) << ": " << r.corners[static_cast<int>(c)].pixels << " px";
   }
+}
+
+// Real fisheyes lose a third of their light or more towards 90 degrees off the
+// axis. In a corner both cameras see the ground near their rims, each at its
+// own angle, so a white marking differs between the two views by a ratio that
+// varies over the corner. Undone from the views' own disagreement, the
+// marking stays flat; not undone (vignetting_every 0), it stands up.
+TEST(NearObstacles, FlatThingsUnderVignettingAreAbsentOnceTheFalloffIsFound) {
+  const double front = 3.65, half_w = 0.925, rear = -1.0;
+  const std::string assets = std::string(AVM_SOURCE_DIR) + "/scenes/assets/";
+  nlohmann::json objects = nlohmann::json::array();
+  for (const double x : {front + 0.5, rear - 0.5}) {
+    for (const double y : {half_w + 0.5, -half_w - 0.5}) {
+      objects.push_back({{"shape", "disc"}, {"class", "marking"}, {"radius_m", 0.3}, {"color_rgb", {0.9, 0.9, 0.85}},
+                         {"pose", {{"x_m", x}, {"y_m", y}}}});
+    }
+  }
+  const Views v = Render("vignetting", objects, {{"vignetting", 0.4}, {"noise_sigma", 1.5}}, "parking_lot");
+  NearObstacleDetector detector(v.rig, v.bev);
+  const NearObstacleResult r = detector.Process(v.images, v.gains);
+  // The renderer's lens keeps 0.6 of its light at 90 degrees (by the angle
+  // in the scene; by the lens's distorted angle, which the estimate uses, a
+  // little more).
+  EXPECT_GT(r.vignetting_at_90, 0.55);
+  EXPECT_LT(r.vignetting_at_90, 0.7);
+  for (Corner c : kAllCorners) {
+    const CornerResult& cr = r.corners[static_cast<int>(c)];
+    EXPECT_EQ(cr.status, StageStatus::kOk);
+    EXPECT_FALSE(cr.present) << CornerName(c) << ": " << cr.pixels << " px";
+  }
+  NearObstacleOptions off;
+  off.vignetting_every = 0;
+  NearObstacleDetector unaware(v.rig, v.bev, off);
+  const NearObstacleResult u = unaware.Process(v.images, v.gains);
+  EXPECT_EQ(u.vignetting_at_90, 1.0);
+  int present = 0;
+  for (Corner c : kAllCorners) present += u.corners[static_cast<int>(c)].present;
+  EXPECT_GT(present, 0) << "the test no longer shows what vignetting does to the detector";
 }
 
 // Something tall beside the front wheel: only the left camera sees its foot,

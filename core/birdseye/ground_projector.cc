@@ -137,6 +137,10 @@ class HomographyGroundProjector final : public GroundProjector {
 
  public:
   cv::Size image_size() const override { return size_; }
+  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override {
+    return std::hypot((pixel.x() - k_.at<double>(0, 2)) / k_.at<double>(0, 0),
+                      (pixel.y() - k_.at<double>(1, 2)) / k_.at<double>(1, 1));
+  }
 
  private:
   cv::Matx33d k_new_inv_;
@@ -183,6 +187,11 @@ std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfGround(const Eigen::Ve
 std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfPoint(const Eigen::Vector3d& point) const {
   if (body_box_ && SegmentHitsBox(camera_.vehicle_from_camera.translation(), point, *body_box_)) return std::nullopt;
   return camera_.lens.Project(camera_from_vehicle_ * point);
+}
+
+std::optional<double> RigGroundProjector::OffAxis(const Eigen::Vector2d& pixel) const {
+  const KannalaBrandtCamera& lens = camera_.lens;
+  return std::hypot((pixel.x() - lens.cx) / lens.fx, (pixel.y() - lens.cy) / lens.fy);
 }
 
 bool BevRig::InBody(const Eigen::Vector2d& g) const {

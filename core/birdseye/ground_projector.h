@@ -43,6 +43,11 @@ class GroundProjector {
   }
   // The camera's centre in the vehicle frame [m].
   virtual std::optional<Eigen::Vector3d> Centre() const { return std::nullopt; }
+  // How far off the lens's axis an image pixel looks: its distance from the
+  // principal point in focal lengths, the fisheye models' distorted angle
+  // theta_d [rad]. A lens passes less light away from its axis (vignetting),
+  // by a function of this. nullopt when the calibration has no intrinsics.
+  virtual std::optional<double> OffAxis(const Eigen::Vector2d& /*pixel*/) const { return std::nullopt; }
 };
 
 // Our rig: the ray from the camera centre to the ground point, through the lens.
@@ -56,6 +61,7 @@ class RigGroundProjector final : public GroundProjector {
   cv::Size image_size() const override { return {camera_.lens.width, camera_.lens.height}; }
   std::optional<Eigen::Vector2d> PixelOfPoint(const Eigen::Vector3d& point_in_vehicle) const override;
   std::optional<Eigen::Vector3d> Centre() const override { return camera_.vehicle_from_camera.translation(); }
+  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override;
 
  private:
   RigCamera camera_;
@@ -76,6 +82,8 @@ class GroundOnlyProjector final : public GroundProjector {
     return inner_->PixelsOfGround(ground);
   }
   cv::Size image_size() const override { return inner_->image_size(); }
+  // (The intrinsics are part of such a calibration.)
+  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override { return inner_->OffAxis(pixel); }
 
  private:
   std::shared_ptr<const GroundProjector> inner_;

@@ -417,6 +417,64 @@ void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, cons
   }
 }
 
+namespace {
+// ln of each grey level (0 for 0).
+const std::array<float, 256>& LogGreys() {
+  static const std::array<float, 256> table = [] {
+    std::array<float, 256> l{};
+    for (int i = 1; i < 256; ++i) l[i] = static_cast<float>(std::log(i));
+    return l;
+  }();
+  return table;
+}
+// bgr[3k + c] *= factor[k] / 256, rounded, saturated; k < n.
+void ScaleCells(uint8_t* bgr, const uint16_t* factor, int n) {
+  for (int k = 0; k < n; ++k) {
+    const uint32_t f = factor[k];
+    for (int c = 0; c < 3; ++c) {
+      const uint32_t v = (bgr[3 * k + c] * f + 128) >> 8;
+      bgr[3 * k + c] = static_cast<uint8_t>(v > 255 ? 255 : v);
+    }
+  }
+}
+// The log of the brightness ratio of grey view a over b on the ground they
+// share (mask): the mode of the cells' log ratios (in 1/100 bins over +-0.4,
+// smoothed), refined by their mean within 0.02 of it. Obstacles, which the two
+// views see differently, scatter; the ground piles up at one ratio. 0 when
+// fewer than 100 cells make the mode (or none is bright enough to tell).
+double GroundRatio(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
+  const std::array<float, 256>& kLog = LogGreys();
+  constexpr int kBins = 81;
+  constexpr float kBin = 0.01f, kHalf = 0.405f;
+  std::array<int, kBins> hist{};
+  std::vector<float> ratios;
+  ratios.reserve(a.total() / 4);
+  for (int y = 0; y < a.rows; y += 2) {
+    const uint8_t *pa = a.ptr<uint8_t>(y), *pb = b.ptr<uint8_t>(y), *m = mask.ptr<uint8_t>(y);
+    for (int x = 0; x < a.cols; x += 2) {
+      if (!m[x] || pa[x] < 20 || pb[x] < 20 || pa[x] > 250 || pb[x] > 250) continue;
+      const float r = kLog[pa[x]] - kLog[pb[x]];
+      if (!(std::abs(r) < kHalf)) continue;
+      ++hist[static_cast<int>((r + kHalf) / kBin)];
+      ratios.push_back(r);
+    }
+  }
+  int best = -1, best_count = 0;
+  for (int i = 0; i < kBins; ++i) {
+    const int c = 2 * hist[i] + (i > 0 ? hist[i - 1] : 0) + (i + 1 < kBins ? hist[i + 1] : 0);
+    if (c > best_count) best = i, best_count = c;
+  }
+  if (best < 0) return 0;
+  const float mode = (best + 0.5f) * kBin - kHalf;
+  double sum = 0;
+  int n = 0;
+  for (const float r : ratios) {
+    if (std::abs(r - mode) <= 0.02f) sum += r, ++n;
+  }
+  return n >= 100 ? sum / n : 0.0;
+}
+}  // namespace
+
 const char* CornerName(Corner c) {
   switch (c) {
     case Corner::kFrontLeft: return "front_left";
@@ -471,6 +529,7 @@ void NearObstacleOptions::Check() const {
   }
   if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
+  if (vignetting_every < 0) throw std::invalid_argument("obstacles.vignetting_every must be >= 0");
 }
 
 NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry& bev, const NearObstacleOptions& options)
@@ -543,7 +602,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     for (int k = 0; k < 2; ++k) {
       map_x[k] = mx[k](t.search).clone();
       map_y[k] = my[k](t.search).clone();
-      t.ground[k] = CellTaps::From(map_x[k], map_y[k], rig_.cameras[Index(cams[k])]->image_size(), true);
+      t.ground[k] = CellTaps::From(map_x[k], map_y[k], *rig_.cameras[Index(cams[k])], true);
     }
     t.distance = dist(t.search).clone();
     t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
@@ -593,12 +652,105 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     cv::distanceTransform(~t.cut, t.from_cut, cv::DIST_L2, cv::DIST_MASK_PRECISE);
     t.from_cut *= bev_.m_per_px;
   }
+  bool any = false;
+  has_intrinsics_ = true;
+  for (const CornerTable& t : corners_) {
+    if (t.rect.empty()) continue;
+    any = true;
+    for (const CellTaps& g : t.ground) has_intrinsics_ = has_intrinsics_ && !g.off_axis.empty();
+  }
+  has_intrinsics_ = has_intrinsics_ && any;
+}
+
+void NearObstacleDetector::ApplyVignetting(const Vignetting& v) {
+  constexpr double unit = CellTaps::kOffAxisUnit * (1 << CellTaps::kFalloffShift);
+  constexpr size_t entries = 65536 >> CellTaps::kFalloffShift;
+  std::vector<double> log_falloff(entries);
+  for (size_t i = 0; i < entries; ++i) log_falloff[i] = v.LogFalloff((static_cast<double>(i) + 0.5) * unit);
+  // Undone towards the axis: the views as a lens without vignetting would
+  // give them, so the layers' tests in grey levels mean what they mean there
+  // (towards the corners' mean falloff instead, CI size: parked cars with 30 %
+  // lost at 90 degrees 0.740 accuracy, against 0.784 this way).
+  std::vector<uint16_t> table(entries);
+  for (size_t i = 0; i < entries; ++i) {
+    table[i] = static_cast<uint16_t>(std::clamp(std::lround(256.0 * std::exp(-log_falloff[i])), 0L, 1023L));
+  }
+  for (CornerTable& t : corners_) {
+    if (t.rect.empty()) continue;
+    for (CellTaps& g : t.ground) g.SetFalloff(table);
+    for (CornerTable::Layer& layer : t.layers) {
+      for (CellTaps& c : layer.at) c.SetFalloff(table);
+      for (CellTaps& c : layer.past) c.SetFalloff(table);
+    }
+    for (CellTaps& c : t.reference.at) c.SetFalloff(table);
+  }
+  applied_ = v;
+}
+
+void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains) {
+  const std::array<float, 256>& kLog = LogGreys();  // (the pairs are limited to 20..250)
+  std::vector<std::vector<VignettingPair>> groups;
+  double widest = 0;  // the largest off-axis angle among the pairs [rad]
+  for (Corner corner : kAllCorners) {
+    CornerTable& t = corners_[static_cast<int>(corner)];
+    if (t.rect.empty()) continue;
+    const auto cams = CornerCameras(corner);
+    std::array<cv::Mat, 2> grey;
+    bool usable = true;
+    for (int k = 0; k < 2 && usable; ++k) {
+      const cv::Mat& image = images[Index(cams[k])];
+      if (image.empty() || image.type() != CV_8UC3 || image.size() != t.ground[k].taps.image_size()) {
+        usable = false;
+        break;
+      }
+      cv::Mat colour;
+      t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour);
+      const cv::Vec3d& g = gains[Index(cams[k])];
+      const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
+                          static_cast<float>(0.299 * g[2])};
+      grey[k].create(t.search.size(), CV_8U);
+      int64_t sum = 0, sum_sq = 0;
+      GainedGrey(colour.ptr<uint8_t>(), static_cast<int>(colour.total()), m, grey[k].ptr<uint8_t>(), nullptr, sum, sum_sq);
+    }
+    if (!usable) continue;
+    std::vector<VignettingPair>& pairs = groups.emplace_back();
+    const int width = t.search.width;
+    // Every other cell each way: neighbours say the same.
+    for (int y = 0; y < t.search.height; y += 2) {
+      const uint8_t* mask = t.search_mask.ptr<uint8_t>(y);
+      const uint8_t *ga = grey[0].ptr<uint8_t>(y), *gb = grey[1].ptr<uint8_t>(y);
+      for (int x = 0; x < width; x += 2) {
+        if (!mask[x] || ga[x] < 20 || gb[x] < 20 || ga[x] > 250 || gb[x] > 250) continue;
+        const size_t i = static_cast<size_t>(y) * width + x;
+        VignettingPair p;
+        p.off_axis_a = static_cast<float>(t.ground[0].off_axis[i] * CellTaps::kOffAxisUnit);
+        p.off_axis_b = static_cast<float>(t.ground[1].off_axis[i] * CellTaps::kOffAxisUnit);
+        // The views as sampled carry the falloff undone so far: put it back.
+        p.log_ratio = kLog[ga[x]] - kLog[gb[x]] +
+                      static_cast<float>(applied_.LogFalloff(p.off_axis_a) - applied_.LogFalloff(p.off_axis_b));
+        widest = std::max<double>(widest, std::max(p.off_axis_a, p.off_axis_b));
+        pairs.push_back(p);
+      }
+    }
+  }
+  if (!vignetting_.Update(groups)) return;
+  // Re-made only where the new estimate moves some view by 0.4 % (a grey
+  // level at 255) or more.
+  const Vignetting& v = vignetting_.estimate();
+  double moved = 0;
+  for (int i = 0; i <= 64; ++i) {
+    const double angle = widest * i / 64;
+    moved = std::max(moved, std::abs(v.LogFalloff(angle) - applied_.LogFalloff(angle)));
+  }
+  if (moved >= 0.004) ApplyVignetting(v);
 }
 
 NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Mat& map_x, const cv::Mat& map_y,
-                                                                   cv::Size image_size, bool with_lines) {
+                                                                   const GroundProjector& camera, bool with_lines) {
   CellTaps c;
-  c.taps = BilinearTaps(image_size);
+  c.taps = BilinearTaps(camera.image_size());
+  const bool intrinsics = camera.OffAxis(Eigen::Vector2d(0, 0)).has_value();
+  if (intrinsics) c.off_axis.assign(map_x.total(), 0);
   c.grid = map_x.size();
   c.unseen = cv::Mat(c.grid, CV_8U, cv::Scalar(0));
   c.unseen_span.assign(static_cast<size_t>(c.grid.height), cv::Vec2i(c.grid.width, -1));
@@ -613,6 +765,10 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       // the samples are cv::remap's.
       constexpr float one = 1 << BilinearTaps::kFracBits;
       c.taps.Add(seen ? static_cast<float>(cvRound(u * one)) / one : 0.f, seen ? static_cast<float>(cvRound(v * one)) / one : 0.f);
+      if (seen && intrinsics) {
+        const double angle = camera.OffAxis(Eigen::Vector2d(u, v)).value_or(0.0) / kOffAxisUnit;
+        c.off_axis[static_cast<size_t>(y) * c.grid.width + x] = static_cast<uint16_t>(std::clamp(std::lround(angle), 0L, 65535L));
+      }
       if (seen) {
         seen_span[0] = std::min(seen_span[0], x);
         seen_span[1] = x;
@@ -630,6 +786,14 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
   }
   if (with_lines) c.lines = c.taps.CacheLines();
   return c;
+}
+
+void NearObstacleDetector::CellTaps::SetFalloff(const std::vector<uint16_t>& table) {
+  if (off_axis.empty()) return;
+  falloff.resize(off_axis.size());
+  for (size_t i = 0; i < off_axis.size(); ++i) {
+    falloff[i] = table[std::min<size_t>(off_axis[i] >> kFalloffShift, table.size() - 1)];
+  }
 }
 
 void NearObstacleDetector::CellTaps::Prefetch(const cv::Mat& image) const {
@@ -665,7 +829,9 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
       continue;
     }
     std::memset(row, 0, 3 * static_cast<size_t>(from - zone.x));
-    taps.Sample(src.data, static_cast<size_t>(zone.y + y) * grid.width + from, to - from + 1, gain, row + 3 * (from - zone.x));
+    const size_t first_tap = static_cast<size_t>(zone.y + y) * grid.width + from;
+    taps.Sample(src.data, first_tap, to - from + 1, gain, row + 3 * (from - zone.x));
+    if (!falloff.empty()) ScaleCells(row + 3 * (from - zone.x), falloff.data() + first_tap, to - from + 1);
     std::memset(row + 3 * (to + 1 - zone.x), 0, 3 * static_cast<size_t>(zone.x + zone.width - 1 - to));
     const cv::Vec2i& span = unseen_span[static_cast<size_t>(zone.y + y)];
     const int first = std::max(span[0], from), last = std::min(span[1], to);
@@ -730,8 +896,8 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
     // (The reference plane compares the two views alone: no taps past the point.)
     const bool is_reference = reference && i == 0;
     for (int k = 0; k < 2; ++k) {
-      layer.at[k] = CellTaps::From(ax[k], ay[k], proj[k]->image_size());
-      if (!is_reference) layer.past[k] = CellTaps::From(px[k], py[k], proj[k]->image_size());
+      layer.at[k] = CellTaps::From(ax[k], ay[k], *proj[k]);
+      if (!is_reference) layer.past[k] = CellTaps::From(px[k], py[k], *proj[k]);
     }
     if (is_reference) {
       t.reference = std::move(layer);
@@ -886,6 +1052,10 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     const auto cams = CornerCameras(static_cast<Corner>(c));
     for (int k = 0; k < 2; ++k) corners_[c].ground[k].Prefetch(images[Index(cams[k])]);
   };
+  if (options_.vignetting_every > 0 && has_intrinsics_ && frame_ % options_.vignetting_every == 0) {
+    UpdateVignetting(images, gains);
+  }
+  out.vignetting_at_90 = applied_.At90();
   prefetch_ground(0);
   for (Corner corner : kAllCorners) {
     CornerTable& t = corners_[static_cast<int>(corner)];
@@ -896,7 +1066,24 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       continue;
     }
     const auto cams = CornerCameras(corner);
-    std::array<cv::Mat, 2> z;  // gain-corrected, lightly smoothed grey views
+    std::array<cv::Mat, 2> z, grey;  // gain-corrected grey views; z lightly smoothed
+    // The BEV's gains, and after the normalisation below this corner's.
+    std::array<cv::Vec3d, 2> view_gain = {gains[Index(cams[0])], gains[Index(cams[1])]};
+    std::array<cv::Mat, 2> colour;
+    // Gain-corrected grey in one pass (the gains per channel, then BT.601
+    // luma); returns the grey's standard deviation over the cells both cameras
+    // see (as cv::meanStdDev forms it).
+    auto grey_view = [&](int k) {
+      const cv::Vec3d& g = view_gain[k];
+      const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
+                          static_cast<float>(0.299 * g[2])};
+      grey[k].create(t.search.size(), CV_8U);
+      int64_t sum = 0, sum_sq = 0;
+      GainedGrey(colour[k].ptr<uint8_t>(), static_cast<int>(colour[k].total()), m, grey[k].ptr<uint8_t>(),
+                 t.search_mask.ptr<uint8_t>(), sum, sum_sq);
+      const double scale = 1.0 / std::max(1, t.search_cells), mean = sum * scale;
+      return std::sqrt(std::max(0.0, sum_sq * scale - mean * mean));
+    };
     bool usable = true;
     for (int k = 0; k < 2 && usable; ++k) {
       const cv::Mat& image = images[Index(cams[k])];
@@ -910,28 +1097,28 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(cams[k]) +
                                     " image of the wrong size or type");
       }
-      // Gain-corrected grey in one pass (the BEV's gains per channel, then BT.601 luma).
-      cv::Mat colour;
-      t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour);
-      const cv::Vec3d& g = gains[Index(cams[k])];
-      const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
-                          static_cast<float>(0.299 * g[2])};
-      cv::Mat grey(t.search.size(), CV_8U);
-      int64_t sum = 0, sum_sq = 0;
-      GainedGrey(colour.ptr<uint8_t>(), static_cast<int>(colour.total()), m, grey.ptr<uint8_t>(),
-                 t.search_mask.ptr<uint8_t>(), sum, sum_sq);
-      // The grey's standard deviation over the cells both cameras see.
-      // (As cv::meanStdDev forms it.)
-      const double scale = 1.0 / std::max(1, t.search_cells), mean = sum * scale;
-      const double sd = std::sqrt(std::max(0.0, sum_sq * scale - mean * mean));
-      if (sd < 1.5) {
+      t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour[k]);
+      if (grey_view(k) < 1.5) {
         // A dead (black, flat) camera: nothing to compare; not "absent".
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
         usable = false;
         break;
       }
+    }
+    if (usable && options_.normalise_views) {
+      // The two views' intensities normalised over the corner's ground: the
+      // BEV's gains match the cameras over all four overlaps at once.
+      const double offset = GroundRatio(grey[0], grey[1], t.search_mask);
+      r.view_ratio = std::exp(offset);
+      if (offset != 0) {
+        view_gain[0] *= std::exp(-offset / 2);
+        view_gain[1] *= std::exp(offset / 2);
+        for (int k = 0; k < 2; ++k) grey_view(k);
+      }
+    }
+    for (int k = 0; k < 2 && usable; ++k) {
       // As soft as the other view, level by level.
-      Gauss3x3(grey, z[k]);
+      Gauss3x3(grey[k], z[k]);
       for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
         const cv::Rect& box = t.smooth_rect[k][i];
         if (box.empty()) continue;
@@ -1050,7 +1237,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
                                                 (t.rect - t.search.tl());
     // Known flat objects over the search box (only where layers are looked at).
     const cv::Mat flat_mask = zone.empty() ? cv::Mat() : flat_cells();
-    FindStanding(images, gains, cams, zone, flat_mask, t);
+    std::array<cv::Vec3d, 4> corner_gains = gains;
+    for (int k = 0; k < 2; ++k) corner_gains[Index(cams[k])] = view_gain[k];
+    FindStanding(images, corner_gains, cams, zone, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
     const double area_m2 = r.pixels * px_area;
     t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;

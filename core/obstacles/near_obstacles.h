@@ -14,6 +14,7 @@
 #include "core/birdseye/bev_geometry.h"
 #include "core/birdseye/bilinear_taps.h"
 #include "core/birdseye/ground_projector.h"
+#include "core/birdseye/vignetting.h"
 #include "core/pipeline/stage_status.h"
 
 namespace avm {
@@ -151,6 +152,20 @@ struct NearObstacleOptions {
   // cell nearer than the object does not decide [m].
   double long_min_m = 0.5;
   double long_run_m = 0.06;
+  // Vignetting (core/birdseye/vignetting.h): in a corner both cameras see the
+  // ground far off their axes, each at its own angle, so the same ground looks
+  // darker in one view than in the other by a ratio that varies over the
+  // corner and that the BEV's one gain per camera does not take out. It is
+  // estimated from the four corners' ground views every this many frames
+  // (the first frame included; 0: never, and nothing is undone) and undone in
+  // every view the detector samples. Needs the cameras' intrinsics
+  // (GroundProjector::OffAxis).
+  int vignetting_every = 5;
+  // The two views' intensities normalised per corner and frame (the paper's
+  // step), on top of the BEV's gains: the ratio their ground shows
+  // (CornerResult::view_ratio) split between them.
+  bool normalise_views = true;
+  VignettingEstimator::Options vignetting;
   void Check() const;
 };
 
@@ -183,11 +198,18 @@ struct CornerResult {
   double agreement_peak = 0;
   double agreement_texture = 0;  // the less textured view's grey standard deviation there
   double off_fraction = 0;       // all off-ground pixels (counting or not) over the search area
+  // The brightness ratio of the first camera's view over the second's on the
+  // corner's ground after the BEV's gains and the vignetting, which the views
+  // are normalised by (NearObstacleOptions::normalise_views; 1: none).
+  double view_ratio = 1;
   bool agreement_measured = false;
 };
 
 struct NearObstacleResult {
   std::array<CornerResult, 4> corners;  // indexed by Corner
+  // The vignetting undone in this frame's views: the brightness left at 90
+  // degrees off the axis (1: none undone).
+  double vignetting_at_90 = 1;
   double ms = 0;
 };
 
@@ -238,8 +260,19 @@ class NearObstacleDetector {
     // BilinearTaps::CacheLines of the taps, for Prefetch (only when made
     // `with_lines`).
     std::vector<int32_t> lines;
-    // From per-cell image coordinates (CV_32F, -1: not seen).
-    static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, cv::Size image_size, bool with_lines = false);
+    // Per cell, its pixel's off-axis angle (GroundProjector::OffAxis) in units
+    // of kOffAxisUnit rad, 0 where unseen; empty without intrinsics.
+    std::vector<uint16_t> off_axis;
+    // Per cell, the factor (1/256) that undoes the vignetting there; empty:
+    // none applied.
+    std::vector<uint16_t> falloff;
+    static constexpr double kOffAxisUnit = 1.0 / 16384;
+    // From per-cell image coordinates (CV_32F, -1: not seen) of `camera`.
+    static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, const GroundProjector& camera,
+                         bool with_lines = false);
+    // falloff from a table of factors indexed by off_axis >> kFalloffShift.
+    static constexpr int kFalloffShift = 4;
+    void SetFalloff(const std::vector<uint16_t>& table);
     // Asks the CPU to bring every line the taps read into its second-level
     // cache, without waiting: issued a corner ahead, the lines arrive while the
     // corner before is worked on, instead of one miss at a time as the taps
@@ -323,6 +356,14 @@ class NearObstacleDetector {
   NearObstacleOptions options_;
   std::array<CornerTable, 4> corners_;
   long frame_ = 0;
+  // Estimates the vignetting from the corners' ground views (images as
+  // Process has them) and, where it moved, undoes the new estimate in every
+  // table.
+  void UpdateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
+  void ApplyVignetting(const Vignetting& v);
+  VignettingEstimator vignetting_;
+  Vignetting applied_;  // what the tables undo now
+  bool has_intrinsics_ = false;
 };
 
 }  // namespace avm

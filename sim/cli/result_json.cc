@@ -21,6 +21,7 @@ nlohmann::json CornersJson(const NearObstacleResult& o) {
                                          {"off_fraction", r.off_fraction}};
     }
   }
+  out["vignetting_at_90"] = o.vignetting_at_90;
   out["ms"] = o.ms;
   return out;
 }
