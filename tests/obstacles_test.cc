@@ -1,4 +1,5 @@
 // Near-obstacle detection in the overlap corners on rendered views.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -462,6 +463,31 @@ TEST(Filters3x3, SameBytesAsTheLibrary) {
       ASSERT_EQ(box.at<uint8_t>(1, 1), want.at<uint8_t>(1, 1)) << v << " + " << extra + 1;
     }
   }
+}
+
+TEST(ScaleBytes, EveryByteAndFactorByTheDefinitionOnBothPaths) {
+  // Every byte with every factor 0..1023, in a run whose length is not a
+  // multiple of the vector path's 16, so the scalar tail meets them too.
+  std::vector<uint8_t> bytes, want;
+  std::vector<uint16_t> factors;
+  for (int f = 0; f <= 1023; ++f) {
+    for (int b = 0; b < 256; ++b) {
+      bytes.push_back(static_cast<uint8_t>(b));
+      factors.push_back(static_cast<uint16_t>(f));
+      want.push_back(static_cast<uint8_t>(std::min(255, (b * f + 128) >> 8)));
+    }
+  }
+  const int n = static_cast<int>(bytes.size()) - 5;
+  for (const bool scalar : {false, true}) {
+    BilinearTaps::ForceScalar(scalar);
+    std::vector<uint8_t> got = bytes;
+    ScaleBytes(got.data(), factors.data(), n);
+    for (int i = 0; i < static_cast<int>(got.size()); ++i) {
+      ASSERT_EQ(got[i], i < n ? want[i] : bytes[i]) << "byte " << int{bytes[i]} << " factor " << factors[i]
+                                                    << (scalar ? " scalar" : "");
+    }
+  }
+  BilinearTaps::ForceScalar(false);
 }
 
 TEST(GainedGrey, EveryColourByTheDefinitionAndAsTheLibrarysTransform) {

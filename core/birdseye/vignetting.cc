@@ -32,53 +32,69 @@ bool VignettingEstimator::Update(const std::vector<std::vector<VignettingPair>>&
   kept_.assign(groups.size(), 0);
   std::vector<double> centre(groups.size(), 0.0), sum_y(groups.size(), 0.0);
   std::vector<Eigen::Vector2d> sum_x(groups.size(), Eigen::Vector2d::Zero());
+  // Each pair's regressors and log ratio, once.
+  std::vector<std::vector<std::array<float, 3>>> rows(groups.size());
+  for (size_t g = 0; g < groups.size(); ++g) {
+    if (static_cast<int>(groups[g].size()) < options_.min_pairs) continue;
+    rows[g].reserve(groups[g].size());
+    for (const VignettingPair& p : groups[g]) {
+      const Eigen::Vector2d x = Regressors(p);
+      rows[g].push_back({static_cast<float>(x.x()), static_cast<float>(x.y()), p.log_ratio});
+    }
+  }
   Eigen::Matrix2d frame_normal = Eigen::Matrix2d::Zero();
   Eigen::Vector2d frame_rhs = Eigen::Vector2d::Zero();
   bool taught = false;
-  std::vector<double> residuals;
+  std::vector<float> residuals;
   for (size_t round = 0; round < options_.cut_offs.size(); ++round) {
-    const double cut = options_.cut_offs[round];
+    const float cut = static_cast<float>(options_.cut_offs[round]);
+    const float m2 = static_cast<float>(model.x()), m4 = static_cast<float>(model.y());
     frame_normal.setZero();
     frame_rhs.setZero();
     taught = false;
     for (size_t g = 0; g < groups.size(); ++g) {
-      const std::vector<VignettingPair>& pairs = groups[g];
+      const std::vector<std::array<float, 3>>& r = rows[g];
       kept_[g] = 0;
-      if (static_cast<int>(pairs.size()) < options_.min_pairs) continue;
-      residuals.resize(pairs.size());
-      for (size_t i = 0; i < pairs.size(); ++i) residuals[i] = pairs[i].log_ratio - Regressors(pairs[i]).dot(model);
+      if (r.empty()) continue;
       if (round == 0) {
         // The first round starts from the median: obstacles may cover much of an overlap.
-        std::vector<double> sorted = residuals;
-        auto mid = sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2);
-        std::nth_element(sorted.begin(), mid, sorted.end());
+        residuals.resize(r.size());
+        for (size_t i = 0; i < r.size(); ++i) residuals[i] = r[i][2] - m2 * r[i][0] - m4 * r[i][1];
+        auto mid = residuals.begin() + static_cast<std::ptrdiff_t>(residuals.size() / 2);
+        std::nth_element(residuals.begin(), mid, residuals.end());
         centre[g] = *mid;
       }
-      double sw = 0, sy = 0;
-      Eigen::Vector2d sx = Eigen::Vector2d::Zero(), sxy = Eigen::Vector2d::Zero();
-      Eigen::Matrix2d sxx = Eigen::Matrix2d::Zero();
-      for (size_t i = 0; i < pairs.size(); ++i) {
-        if (!(std::abs(residuals[i] - centre[g]) < cut)) continue;
-        const Eigen::Vector2d x = Regressors(pairs[i]);
-        const double y = pairs[i].log_ratio;
+      const float c = static_cast<float>(centre[g]);
+      double sw = 0, sy = 0, s1 = 0, s2 = 0, s11 = 0, s12 = 0, s22 = 0, s1y = 0, s2y = 0;
+      for (const std::array<float, 3>& row : r) {
+        const float x1 = row[0], x2 = row[1], y = row[2];
+        if (!(std::abs(y - m2 * x1 - m4 * x2 - c) < cut)) continue;
         sw += 1;
         sy += y;
-        sx += x;
-        sxy += x * y;
-        sxx += x * x.transpose();
+        s1 += x1;
+        s2 += x2;
+        s11 += x1 * x1;
+        s12 += x1 * x2;
+        s22 += x2 * x2;
+        s1y += x1 * y;
+        s2y += x2 * y;
       }
       if (sw < options_.min_pairs) continue;
       kept_[g] = static_cast<int>(sw);
       sum_y[g] = sy;
-      sum_x[g] = sx;
+      sum_x[g] = Eigen::Vector2d(s1, s2);
       // The group's constant eliminated: the centred equations.
-      frame_normal += sxx - sx * sx.transpose() / sw;
-      frame_rhs += sxy - sx * sy / sw;
+      frame_normal(0, 0) += s11 - s1 * s1 / sw;
+      frame_normal(0, 1) += s12 - s1 * s2 / sw;
+      frame_normal(1, 1) += s22 - s2 * s2 / sw;
+      frame_rhs.x() += s1y - s1 * sy / sw;
+      frame_rhs.y() += s2y - s2 * sy / sw;
       // Its constant under the current model, for the next round's cut.
-      centre[g] = (sy - sx.dot(model)) / sw;
+      centre[g] = (sy - s1 * model.x() - s2 * model.y()) / sw;
       taught = true;
     }
     if (!taught) break;
+    frame_normal(1, 0) = frame_normal(0, 1);
     const Eigen::Matrix2d a = options_.forget * normal_ + frame_normal + options_.ridge * Eigen::Matrix2d::Identity();
     const Eigen::Vector2d b = options_.forget * rhs_ + frame_rhs;
     model = a.ldlt().solve(b);

@@ -418,6 +418,37 @@ void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, cons
 }
 
 namespace {
+void ScaleBytesLoop(uint8_t* bytes, const uint16_t* factor, int n) {
+  for (int i = 0; i < n; ++i) {
+    const uint32_t v = (bytes[i] * static_cast<uint32_t>(factor[i]) + 128) >> 8;
+    bytes[i] = static_cast<uint8_t>(v > 255 ? 255 : v);
+  }
+}
+
+#ifdef AVM_OBSTACLES_X86
+// 16 bytes a step: (b * 2^7) * f with rounding >> 15 (pmulhrsw) is (b f + 128) >> 8.
+__attribute__((target("avx2"))) void ScaleBytesAvx2(uint8_t* bytes, const uint16_t* factor, int n) {
+  int i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m256i b = _mm256_slli_epi16(_mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(bytes + i))), 7);
+    const __m256i f = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(factor + i));
+    const __m256i v = _mm256_mulhrs_epi16(b, f);
+    const __m128i packed = _mm_packus_epi16(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(bytes + i), packed);
+  }
+  ScaleBytesLoop(bytes + i, factor + i, n - i);
+}
+#endif
+}  // namespace
+
+void ScaleBytes(uint8_t* bytes, const uint16_t* factor, int n) {
+#ifdef AVM_OBSTACLES_X86
+  if (BilinearTaps::UsesVectorPath()) return ScaleBytesAvx2(bytes, factor, n);
+#endif
+  ScaleBytesLoop(bytes, factor, n);
+}
+
+namespace {
 // ln of each grey level (0 for 0).
 const std::array<float, 256>& LogGreys() {
   static const std::array<float, 256> table = [] {
@@ -426,16 +457,6 @@ const std::array<float, 256>& LogGreys() {
     return l;
   }();
   return table;
-}
-// bgr[3k + c] *= factor[k] / 256, rounded, saturated; k < n.
-void ScaleCells(uint8_t* bgr, const uint16_t* factor, int n) {
-  for (int k = 0; k < n; ++k) {
-    const uint32_t f = factor[k];
-    for (int c = 0; c < 3; ++c) {
-      const uint32_t v = (bgr[3 * k + c] * f + 128) >> 8;
-      bgr[3 * k + c] = static_cast<uint8_t>(v > 255 ? 255 : v);
-    }
-  }
 }
 // The log of the brightness ratio of grey view a over b on the ground they
 // share (mask): the mode of the cells' log ratios (in 1/100 bins over +-0.4,
@@ -695,31 +716,31 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
     CornerTable& t = corners_[static_cast<int>(corner)];
     if (t.rect.empty()) continue;
     const auto cams = CornerCameras(corner);
-    std::array<cv::Mat, 2> grey;
     bool usable = true;
-    for (int k = 0; k < 2 && usable; ++k) {
+    for (int k = 0; k < 2; ++k) {
       const cv::Mat& image = images[Index(cams[k])];
-      if (image.empty() || image.type() != CV_8UC3 || image.size() != t.ground[k].taps.image_size()) {
-        usable = false;
-        break;
-      }
-      cv::Mat colour;
-      t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour);
-      const cv::Vec3d& g = gains[Index(cams[k])];
-      const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
-                          static_cast<float>(0.299 * g[2])};
-      grey[k].create(t.search.size(), CV_8U);
-      int64_t sum = 0, sum_sq = 0;
-      GainedGrey(colour.ptr<uint8_t>(), static_cast<int>(colour.total()), m, grey[k].ptr<uint8_t>(), nullptr, sum, sum_sq);
+      usable = usable && !image.empty() && image.type() == CV_8UC3 && image.size() == t.ground[k].taps.image_size();
     }
     if (!usable) continue;
     std::vector<VignettingPair>& pairs = groups.emplace_back();
     const int width = t.search.width;
-    // Every other cell each way: neighbours say the same.
-    for (int y = 0; y < t.search.height; y += 2) {
+    // Every third cell each way: neighbours say the same.
+    constexpr int kStep = 3;
+    std::array<cv::Mat, 2> colour, grey;
+    for (int y = 0; y < t.search.height; y += kStep) {
+      const cv::Rect row(0, y, width, 1);
+      for (int k = 0; k < 2; ++k) {
+        t.ground[k].Sample(images[Index(cams[k])], row, colour[k]);
+        const cv::Vec3d& g = gains[Index(cams[k])];
+        const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
+                            static_cast<float>(0.299 * g[2])};
+        grey[k].create(1, width, CV_8U);
+        int64_t sum = 0, sum_sq = 0;
+        GainedGrey(colour[k].ptr<uint8_t>(), width, m, grey[k].ptr<uint8_t>(), nullptr, sum, sum_sq);
+      }
       const uint8_t* mask = t.search_mask.ptr<uint8_t>(y);
-      const uint8_t *ga = grey[0].ptr<uint8_t>(y), *gb = grey[1].ptr<uint8_t>(y);
-      for (int x = 0; x < width; x += 2) {
+      const uint8_t *ga = grey[0].ptr<uint8_t>(), *gb = grey[1].ptr<uint8_t>();
+      for (int x = 0; x < width; x += kStep) {
         if (!mask[x] || ga[x] < 20 || gb[x] < 20 || ga[x] > 250 || gb[x] > 250) continue;
         const size_t i = static_cast<size_t>(y) * width + x;
         VignettingPair p;
@@ -790,9 +811,10 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
 
 void NearObstacleDetector::CellTaps::SetFalloff(const std::vector<uint16_t>& table) {
   if (off_axis.empty()) return;
-  falloff.resize(off_axis.size());
+  falloff.resize(3 * off_axis.size());
   for (size_t i = 0; i < off_axis.size(); ++i) {
-    falloff[i] = table[std::min<size_t>(off_axis[i] >> kFalloffShift, table.size() - 1)];
+    const uint16_t f = table[std::min<size_t>(off_axis[i] >> kFalloffShift, table.size() - 1)];
+    falloff[3 * i] = falloff[3 * i + 1] = falloff[3 * i + 2] = f;
   }
 }
 
@@ -831,7 +853,7 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
     std::memset(row, 0, 3 * static_cast<size_t>(from - zone.x));
     const size_t first_tap = static_cast<size_t>(zone.y + y) * grid.width + from;
     taps.Sample(src.data, first_tap, to - from + 1, gain, row + 3 * (from - zone.x));
-    if (!falloff.empty()) ScaleCells(row + 3 * (from - zone.x), falloff.data() + first_tap, to - from + 1);
+    if (!falloff.empty()) ScaleBytes(row + 3 * (from - zone.x), falloff.data() + 3 * first_tap, 3 * (to - from + 1));
     std::memset(row + 3 * (to + 1 - zone.x), 0, 3 * static_cast<size_t>(zone.x + zone.width - 1 - to));
     const cv::Vec2i& span = unseen_span[static_cast<size_t>(zone.y + y)];
     const int first = std::max(span[0], from), last = std::min(span[1], to);

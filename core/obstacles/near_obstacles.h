@@ -83,6 +83,11 @@ void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi);
 void GainedGrey(const uint8_t* bgr, int n, const float m[3], uint8_t* grey, const uint8_t* mask, int64_t& sum,
                 int64_t& sum_sq);
 
+// bytes[i] = min(255, (bytes[i] * factor[i] + 128) >> 8), i < n, factor[i] at
+// most 1023 (a gain of 4 in 1/256): how the detector undoes vignetting in a
+// sampled row (AVX2 where BilinearTaps::UsesVectorPath(), the same bytes).
+void ScaleBytes(uint8_t* bytes, const uint16_t* factor, int n);
+
 struct NearObstacleOptions {
   // The detector's own grid: the BEV's extent at this pitch or the BEV's own,
   // whichever is coarser (obstacles are tens of centimetres; the BEV's 1 cm
@@ -263,8 +268,8 @@ class NearObstacleDetector {
     // Per cell, its pixel's off-axis angle (GroundProjector::OffAxis) in units
     // of kOffAxisUnit rad, 0 where unseen; empty without intrinsics.
     std::vector<uint16_t> off_axis;
-    // Per cell, the factor (1/256) that undoes the vignetting there; empty:
-    // none applied.
+    // Per cell, the factor (1/256) that undoes the vignetting there, once per
+    // channel (ScaleBytes' form); empty: none applied.
     std::vector<uint16_t> falloff;
     static constexpr double kOffAxisUnit = 1.0 / 16384;
     // From per-cell image coordinates (CV_32F, -1: not seen) of `camera`.
