@@ -43,11 +43,17 @@ endforeach()
 # The near-obstacle scenarios (scenes/nod/) at CI size, whole clips: those whose
 # issue-8 bars hold today. The others miss them (figures and causes in the
 # README's near-obstacle section) and run with scripts/run_nod.sh.
-foreach(stem nod_charging_pad nod_exposure_mismatch nod_flat_markings nod_shadows nod_vignetting)
+foreach(stem nod_charging_pad nod_exposure_mismatch nod_flat_markings nod_shadows)
   add_test(NAME closedloop_${stem}
            COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/${stem}.json --out ${CMAKE_BINARY_DIR}/closedloop --resolution-scale 0.5)
   set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
 endforeach()
+# Beyond the issue's list (scenes/nod_stress/): the negatives seen through
+# lenses that lose 40 % of their light at 90 degrees off the axis.
+add_test(NAME closedloop_nod_vignetting
+         COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod_stress/nod_vignetting.json --out ${CMAKE_BINARY_DIR}/closedloop
+                 --resolution-scale 0.5)
+set_tests_properties(closedloop_nod_vignetting PROPERTIES LABELS closedloop)
 # The charging pad with a ground-only calibration (as the open surround-view
 # project's homographies are): the pad, a known flat object, is no obstacle on
 # the ground views either.
