@@ -10,7 +10,8 @@ nlohmann::json CornersJson(const NearObstacleResult& o) {
     const CornerResult& r = o.corners[static_cast<int>(c)];
     out[CornerName(c)] = {{"status", StatusName(r.status)}, {"reason", r.reason}, {"present", r.present},
                           {"pixels", r.pixels}, {"threshold", r.threshold}, {"x_m", r.closest_m.x()},
-                          {"y_m", r.closest_m.y()}, {"distance_m", r.distance_m}};
+                          {"y_m", r.closest_m.y()}, {"distance_m", r.distance_m},
+                          {"view_ratio", r.view_ratio}};
     // NaN (no long edge) is written as null.
     out[CornerName(c)]["lateral_m"] = std::isfinite(r.lateral_m) ? nlohmann::json(r.lateral_m) : nlohmann::json(nullptr);
     out[CornerName(c)]["longitudinal_m"] =
