@@ -431,6 +431,49 @@ TEST(VignettingEstimator, FindsTheFalloffAndTheGainsFromOverlapRatios) {
   EXPECT_EQ(estimator.frames(), 1);
 }
 
+// In a corner one camera sees the ground further off its axis than the other
+// almost everywhere: the regressors' means are far from zero, so a group's
+// constant and the falloff trade off, and each round must cut around the
+// constant under the model it has just solved, not the one before.
+TEST(VignettingEstimator, FindsTheFalloffWhereOneViewIsAlwaysTheWider) {
+  const Vignetting truth{-0.45, -0.2};
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> wide(1.2f, 1.8f), narrow(0.5f, 1.1f), junk(-0.6f, 0.6f), unit(0.f, 1.f);
+  std::normal_distribution<float> noise(0.f, 0.01f);
+  std::vector<std::vector<VignettingPair>> groups(4);
+  for (size_t g = 0; g < groups.size(); ++g) {
+    for (int i = 0; i < 2000; ++i) {
+      VignettingPair p;
+      // Two groups with a wider, two with b wider, as the four corners' cameras.
+      p.off_axis_a = g % 2 ? wide(rng) : narrow(rng);
+      p.off_axis_b = g % 2 ? narrow(rng) : wide(rng);
+      p.log_ratio = unit(rng) < 0.15f ? junk(rng)
+                                      : static_cast<float>(0.03 * g + truth.LogFalloff(p.off_axis_a) -
+                                                           truth.LogFalloff(p.off_axis_b)) + noise(rng);
+      groups[g].push_back(p);
+    }
+  }
+  VignettingEstimator estimator;
+  ASSERT_TRUE(estimator.Update(groups));
+  for (double a = 0; a <= 1.8; a += 0.1) {
+    EXPECT_NEAR(estimator.estimate().LogFalloff(a), truth.LogFalloff(a), 0.01) << a << " rad";
+  }
+  for (size_t g = 0; g < groups.size(); ++g) EXPECT_NEAR(estimator.group_offsets()[g], 0.03 * g, 0.005) << g;
+}
+
+TEST(VignettingEstimator, BadOptionsAreAClearError) {
+  const auto bad = [](auto change) {
+    VignettingEstimator::Options o;
+    change(o);
+    return o;
+  };
+  EXPECT_THROW(VignettingEstimator(bad([](auto& o) { o.forget = 1.0; })), std::invalid_argument);
+  EXPECT_THROW(VignettingEstimator(bad([](auto& o) { o.ridge = 0; })), std::invalid_argument);
+  EXPECT_THROW(VignettingEstimator(bad([](auto& o) { o.cut_offs[1] = -0.1; })), std::invalid_argument);
+  EXPECT_THROW(VignettingEstimator(bad([](auto& o) { o.min_pairs = 0; })), std::invalid_argument);
+  EXPECT_NO_THROW(VignettingEstimator(VignettingEstimator::Options{}));
+}
+
 // A lens without vignetting: the ratios are the constants alone.
 TEST(VignettingEstimator, NoFalloffWhereThereIsNone) {
   std::mt19937 rng(3);

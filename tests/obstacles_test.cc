@@ -478,6 +478,10 @@ TEST(ScaleBytes, EveryByteAndFactorByTheDefinitionOnBothPaths) {
     }
   }
   const int n = static_cast<int>(bytes.size()) - 5;
+  // (Both passes are the scalar path on a CPU without AVX2.)
+  struct ScalarOff {
+    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
+  } restore;
   for (const bool scalar : {false, true}) {
     BilinearTaps::ForceScalar(scalar);
     std::vector<uint8_t> got = bytes;
@@ -487,7 +491,6 @@ TEST(ScaleBytes, EveryByteAndFactorByTheDefinitionOnBothPaths) {
                                                     << (scalar ? " scalar" : "");
     }
   }
-  BilinearTaps::ForceScalar(false);
 }
 
 TEST(GainedGrey, EveryColourByTheDefinitionAndAsTheLibrarysTransform) {

@@ -72,6 +72,22 @@ TEST(SurroundView, StitchesTheRealSampleOnItsCanvas) {
   EXPECT_GT(cv::mean(grey(cv::Rect(350, 400, 500, 100)))[0], 90.0);
 }
 
+// The intrinsics say where each lens's axis is: a pixel's off-axis angle is
+// its distance from camera_matrix's principal point in focal lengths (the
+// vignetting model's variable), also seen through the ground-only wrapper.
+TEST(SurroundView, OffAxisFromTheCameraMatrix) {
+  if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
+  cv::FileStorage fs((kSample / "front.yaml").string(), cv::FileStorage::READ);
+  cv::Mat k;
+  fs["camera_matrix"] >> k;
+  const BevRig rig = LoadSurroundViewRig(kSample.string());
+  const auto& front = *rig.cameras[Index(CameraId::kFront)];
+  const double fx = k.at<double>(0, 0), fy = k.at<double>(1, 1), cx = k.at<double>(0, 2), cy = k.at<double>(1, 2);
+  EXPECT_NEAR(front.OffAxis(Eigen::Vector2d(cx, cy)).value(), 0.0, 1e-12);
+  EXPECT_NEAR(front.OffAxis(Eigen::Vector2d(cx + 0.3 * fx, cy - 0.4 * fy)).value(), 0.5, 1e-12);
+  EXPECT_NEAR(GroundOnly(rig).cameras[Index(CameraId::kFront)]->OffAxis(Eigen::Vector2d(cx, cy + fy)).value(), 1.0, 1e-12);
+}
+
 // The cloth's 40 cm checker corners in the stitched view must lie on a regular
 // 40 px grid (1 cm/px): detect corners on the cloth, fit the grid's rotation and
 // offset robustly, report the RMS distance of the inliers to their grid nodes.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 #include <Eigen/Dense>
 
@@ -18,6 +19,17 @@ Eigen::Vector2d Regressors(const VignettingPair& p) {
 }
 
 }  // namespace
+
+void VignettingEstimator::Options::Check() const {
+  if (!(forget >= 0 && forget < 1)) throw std::invalid_argument("vignetting.forget must be in [0, 1)");
+  if (!(ridge > 0)) throw std::invalid_argument("vignetting.ridge must be > 0");
+  for (const double c : cut_offs) {
+    if (!(c > 0)) throw std::invalid_argument("vignetting.cut_offs must each be > 0");
+  }
+  if (min_pairs < 1) throw std::invalid_argument("vignetting.min_pairs must be >= 1");
+}
+
+VignettingEstimator::VignettingEstimator(const Options& options) : options_(options) { options_.Check(); }
 
 double Vignetting::LogFalloff(double off_axis_rad) const {
   const double r = off_axis_rad / kQuarterTurn, r2 = r * r;
@@ -89,18 +101,22 @@ bool VignettingEstimator::Update(const std::vector<std::vector<VignettingPair>>&
       frame_normal(1, 1) += s22 - s2 * s2 / sw;
       frame_rhs.x() += s1y - s1 * sy / sw;
       frame_rhs.y() += s2y - s2 * sy / sw;
-      // Its constant under the current model, for the next round's cut.
-      centre[g] = (sy - s1 * model.x() - s2 * model.y()) / sw;
       taught = true;
     }
     if (!taught) break;
     frame_normal(1, 0) = frame_normal(0, 1);
     const Eigen::Matrix2d a = options_.forget * normal_ + frame_normal + options_.ridge * Eigen::Matrix2d::Identity();
     const Eigen::Vector2d b = options_.forget * rhs_ + frame_rhs;
-    model = a.ldlt().solve(b);
-    if (!model.allFinite()) model = Eigen::Vector2d(estimate_.a2, estimate_.a4);
+    const Eigen::Vector2d solved = a.ldlt().solve(b);
+    if (solved.allFinite()) model = solved;
+    // The next round cuts around each group's constant under the model just solved.
+    for (size_t g = 0; g < groups.size(); ++g) {
+      if (kept_[g] > 0) centre[g] = (sum_y[g] - sum_x[g].dot(model)) / kept_[g];
+    }
   }
-  if (!taught) {
+  // (A frame whose last round keeps too few pairs teaches nothing, whatever
+  // the rounds before it kept.)
+  if (!taught || !frame_normal.allFinite() || !frame_rhs.allFinite()) {
     offsets_.assign(groups.size(), 0.0);
     kept_.assign(groups.size(), 0);
     return false;

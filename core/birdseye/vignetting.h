@@ -22,7 +22,9 @@ struct Vignetting {
   double a2 = 0, a4 = 0;
   // The log of the brightness at this off-axis angle [rad] relative to the axis.
   double LogFalloff(double off_axis_rad) const;
-  // The brightness left at 90 degrees (1: none lost).
+  // The brightness left at 90 degrees off the axis by the lens model's
+  // distorted angle (GroundProjector::OffAxis), not by the angle of the ray
+  // in the scene (1: none lost).
   double At90() const;
 };
 
@@ -48,9 +50,10 @@ class VignettingEstimator {
     double ridge = 1.0;        // pulls a2, a4 towards 0 (in units of one pair's weight)
     std::array<double, 3> cut_offs = {0.4, 0.2, 0.1};  // the rounds' cut-offs on the log ratio
     int min_pairs = 200;       // a group with fewer kept pairs teaches nothing
+    void Check() const;        // throws std::invalid_argument naming the option
   };
   VignettingEstimator() = default;
-  explicit VignettingEstimator(const Options& options) : options_(options) {}
+  explicit VignettingEstimator(const Options& options);
 
   // One frame's groups. Returns whether it changed the estimate (some group was
   // usable).

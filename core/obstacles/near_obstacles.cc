@@ -476,7 +476,7 @@ double GroundRatio(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
       if (!m[x] || pa[x] < 20 || pb[x] < 20 || pa[x] > 250 || pb[x] > 250) continue;
       const float r = kLog[pa[x]] - kLog[pb[x]];
       if (!(std::abs(r) < kHalf)) continue;
-      ++hist[static_cast<int>((r + kHalf) / kBin)];
+      ++hist[std::min(static_cast<int>((r + kHalf) / kBin), kBins - 1)];
       ratios.push_back(r);
     }
   }
@@ -551,11 +551,13 @@ void NearObstacleOptions::Check() const {
   if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
   if (vignetting_every < 0) throw std::invalid_argument("obstacles.vignetting_every must be >= 0");
+  vignetting.Check();
 }
 
 NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry& bev, const NearObstacleOptions& options)
     : rig_(rig), bev_(bev), options_(options) {
   options_.Check();
+  vignetting_ = VignettingEstimator(options_.vignetting);
   bev_.Check();
   if (options_.grid_m_per_px > bev_.m_per_px) {
     BevGeometry coarse = bev_;
@@ -683,11 +685,16 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
   has_intrinsics_ = has_intrinsics_ && any;
 }
 
-void NearObstacleDetector::ApplyVignetting(const Vignetting& v) {
+void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_rad) {
   constexpr double unit = CellTaps::kOffAxisUnit * (1 << CellTaps::kFalloffShift);
   constexpr size_t entries = 65536 >> CellTaps::kFalloffShift;
   std::vector<double> log_falloff(entries);
-  for (size_t i = 0; i < entries; ++i) log_falloff[i] = v.LogFalloff((static_cast<double>(i) + 0.5) * unit);
+  for (size_t i = 0; i < entries; ++i) {
+    // Held beyond the widest angle the fit saw (no extrapolation of the
+    // polynomial), and kept within what a factor of 1/256 .. 4 can undo.
+    const double angle = std::min((static_cast<double>(i) + 0.5) * unit, widest_rad);
+    log_falloff[i] = std::clamp(v.LogFalloff(angle), -std::log(4.0), std::log(256.0));
+  }
   // Undone towards the axis: the views as a lens without vignetting would
   // give them, so the layers' tests in grey levels mean what they mean there
   // (towards the corners' mean falloff instead, CI size: parked cars with 30 %
@@ -706,6 +713,10 @@ void NearObstacleDetector::ApplyVignetting(const Vignetting& v) {
     for (CellTaps& c : t.reference.at) c.SetFalloff(table);
   }
   applied_ = v;
+  // What the tables undo, as the pairs must put it back: the log of each
+  // factor as rounded.
+  applied_log_.resize(entries);
+  for (size_t i = 0; i < entries; ++i) applied_log_[i] = static_cast<float>(std::log(std::max<int>(table[i], 1) / 256.0));
 }
 
 void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains) {
@@ -722,23 +733,30 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
       usable = usable && !image.empty() && image.type() == CV_8UC3 && image.size() == t.ground[k].taps.image_size();
     }
     if (!usable) continue;
-    std::vector<VignettingPair>& pairs = groups.emplace_back();
+    std::array<cv::Mat, 2> view;  // (continuous, once: Sample would copy per row)
+    for (int k = 0; k < 2; ++k) {
+      const cv::Mat& image = images[Index(cams[k])];
+      view[k] = image.isContinuous() ? image : image.clone();
+    }
+    std::vector<VignettingPair> pairs;
+    std::array<int64_t, 2> sum{}, sum_sq{};
+    int64_t counted = 0;
     const int width = t.search.width;
     // Every third cell each way: neighbours say the same.
     constexpr int kStep = 3;
     std::array<cv::Mat, 2> colour, grey;
     for (int y = 0; y < t.search.height; y += kStep) {
       const cv::Rect row(0, y, width, 1);
+      const uint8_t* mask = t.search_mask.ptr<uint8_t>(y);
       for (int k = 0; k < 2; ++k) {
-        t.ground[k].Sample(images[Index(cams[k])], row, colour[k]);
+        t.ground[k].Sample(view[k], row, colour[k]);
         const cv::Vec3d& g = gains[Index(cams[k])];
         const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
                             static_cast<float>(0.299 * g[2])};
         grey[k].create(1, width, CV_8U);
-        int64_t sum = 0, sum_sq = 0;
-        GainedGrey(colour[k].ptr<uint8_t>(), width, m, grey[k].ptr<uint8_t>(), nullptr, sum, sum_sq);
+        GainedGrey(colour[k].ptr<uint8_t>(), width, m, grey[k].ptr<uint8_t>(), mask, sum[k], sum_sq[k]);
       }
-      const uint8_t* mask = t.search_mask.ptr<uint8_t>(y);
+      counted += cv::countNonZero(t.search_mask.row(y));
       const uint8_t *ga = grey[0].ptr<uint8_t>(), *gb = grey[1].ptr<uint8_t>();
       for (int x = 0; x < width; x += kStep) {
         if (!mask[x] || ga[x] < 20 || gb[x] < 20 || ga[x] > 250 || gb[x] > 250) continue;
@@ -747,12 +765,24 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
         p.off_axis_a = static_cast<float>(t.ground[0].off_axis[i] * CellTaps::kOffAxisUnit);
         p.off_axis_b = static_cast<float>(t.ground[1].off_axis[i] * CellTaps::kOffAxisUnit);
         // The views as sampled carry the falloff undone so far: put it back.
-        p.log_ratio = kLog[ga[x]] - kLog[gb[x]] +
-                      static_cast<float>(applied_.LogFalloff(p.off_axis_a) - applied_.LogFalloff(p.off_axis_b));
+        p.log_ratio = kLog[ga[x]] - kLog[gb[x]];
+        if (!applied_log_.empty()) {
+          p.log_ratio += applied_log_[t.ground[0].off_axis[i] >> CellTaps::kFalloffShift] -
+                         applied_log_[t.ground[1].off_axis[i] >> CellTaps::kFalloffShift];
+        }
         widest = std::max<double>(widest, std::max(p.off_axis_a, p.off_axis_b));
         pairs.push_back(p);
       }
     }
+    // A dead (black, flat) view says nothing about the lens: as Process
+    // judges it, by the grey's standard deviation over the cells sampled.
+    bool flat = false;
+    for (int k = 0; k < 2; ++k) {
+      const double mean = counted > 0 ? static_cast<double>(sum[k]) / counted : 0.0;
+      const double var = counted > 0 ? static_cast<double>(sum_sq[k]) / counted - mean * mean : 0.0;
+      flat = flat || std::sqrt(std::max(0.0, var)) < 1.5;
+    }
+    if (!flat) groups.push_back(std::move(pairs));
   }
   if (!vignetting_.Update(groups)) return;
   // Re-made only where the new estimate moves some view by 0.4 % (a grey
@@ -763,7 +793,7 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
     const double angle = widest * i / 64;
     moved = std::max(moved, std::abs(v.LogFalloff(angle) - applied_.LogFalloff(angle)));
   }
-  if (moved >= 0.004) ApplyVignetting(v);
+  if (moved >= 0.004) ApplyVignetting(v, widest);
 }
 
 NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Mat& map_x, const cv::Mat& map_y,
@@ -1074,6 +1104,15 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     const auto cams = CornerCameras(static_cast<Corner>(c));
     for (int k = 0; k < 2; ++k) corners_[c].ground[k].Prefetch(images[Index(cams[k])]);
   };
+  // Images of the wrong size or type are an error before anything changes.
+  for (CameraId id : kAllCameras) {
+    const cv::Mat& image = images[Index(id)];
+    const auto& proj = rig_.cameras[Index(id)];
+    if (!image.empty() && proj && (image.type() != CV_8UC3 || image.size() != proj->image_size())) {
+      throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(id) +
+                                  " image of the wrong size or type");
+    }
+  }
   if (options_.vignetting_every > 0 && has_intrinsics_ && frame_ % options_.vignetting_every == 0) {
     UpdateVignetting(images, gains);
   }

@@ -365,9 +365,12 @@ class NearObstacleDetector {
   // Process has them) and, where it moved, undoes the new estimate in every
   // table.
   void UpdateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
-  void ApplyVignetting(const Vignetting& v);
+  // Makes every table's factors undo `v`, held constant past `widest_rad`
+  // (the widest off-axis angle the fit saw).
+  void ApplyVignetting(const Vignetting& v, double widest_rad);
   VignettingEstimator vignetting_;
   Vignetting applied_;  // what the tables undo now
+  std::vector<float> applied_log_;  // per factor-table entry, the log of the factor applied (empty: none)
   bool has_intrinsics_ = false;
 };
 
