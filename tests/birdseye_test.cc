@@ -2,6 +2,7 @@
 // differences, and bad input.
 #include <cmath>
 #include <random>
+#include <tuple>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -390,38 +391,54 @@ TEST(BevStitcher, BadInputIsAClearError) {
   EXPECT_THROW(BevStitcher(MakeBevRig(rig), bad), std::invalid_argument);
 }
 
-// Pairs of views of the same ground whose log ratio is a group's constant (the
-// two cameras' gains) plus the falloff at each view's angle, with noise and a
-// fifth of them on "obstacles" (anything at all): the estimate finds the
-// falloff and the constants, and a frame with no usable group changes nothing.
-TEST(VignettingEstimator, FindsTheFalloffAndTheGainsFromOverlapRatios) {
-  const Vignetting truth{-0.55, -0.12};
-  const std::array<double, 4> offsets = {0.05, -0.1, 0.2, 0.0};
-  std::mt19937 rng(7);
-  std::uniform_real_distribution<float> angle(0.5f, 1.8f), junk(-0.6f, 0.6f), unit(0.f, 1.f);
+// Groups of n pairs of views of the same ground: the log ratio is the group's
+// constant (the two cameras' gains) plus the falloff at each view's angle, with
+// noise, and a share of the pairs on "obstacles" (anything at all). angles(g,
+// rng) draws a pair's two angles in group g.
+template <class Angles>
+std::vector<std::vector<VignettingPair>> SyntheticPairs(const Vignetting& truth, const std::vector<double>& offsets,
+                                                        int n, float junk_share, uint32_t seed, Angles angles) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> junk(-0.6f, 0.6f), unit(0.f, 1.f);
   std::normal_distribution<float> noise(0.f, 0.01f);
-  std::vector<std::vector<VignettingPair>> groups(4);
+  std::vector<std::vector<VignettingPair>> groups(offsets.size());
   for (size_t g = 0; g < groups.size(); ++g) {
-    for (int i = 0; i < 3000; ++i) {
+    for (int i = 0; i < n; ++i) {
       VignettingPair p;
-      p.off_axis_a = angle(rng);
-      p.off_axis_b = angle(rng);
-      p.log_ratio = unit(rng) < 0.2f ? junk(rng)
-                                     : static_cast<float>(offsets[g] + truth.LogFalloff(p.off_axis_a) -
-                                                          truth.LogFalloff(p.off_axis_b)) + noise(rng);
+      std::tie(p.off_axis_a, p.off_axis_b) = angles(g, rng);
+      p.log_ratio = unit(rng) < junk_share ? junk(rng)
+                                           : static_cast<float>(offsets[g] + truth.LogFalloff(p.off_axis_a) -
+                                                                truth.LogFalloff(p.off_axis_b)) + noise(rng);
       groups[g].push_back(p);
     }
   }
-  VignettingEstimator estimator;
-  ASSERT_TRUE(estimator.Update(groups));
+  return groups;
+}
+
+void ExpectFalloffAndOffsets(const VignettingEstimator& estimator, const Vignetting& truth,
+                             const std::vector<double>& offsets) {
   for (double a = 0; a <= 1.8; a += 0.1) {
     EXPECT_NEAR(estimator.estimate().LogFalloff(a), truth.LogFalloff(a), 0.01) << a << " rad";
   }
+  for (size_t g = 0; g < offsets.size(); ++g) EXPECT_NEAR(estimator.group_offsets()[g], offsets[g], 0.005) << g;
+}
+
+// Angles drawn alike for both views, a fifth of the pairs junk: the estimate
+// finds the falloff and the constants, and a frame with no usable group
+// changes nothing.
+TEST(VignettingEstimator, FindsTheFalloffAndTheGainsFromOverlapRatios) {
+  const Vignetting truth{-0.55, -0.12};
+  const std::vector<double> offsets = {0.05, -0.1, 0.2, 0.0};
+  const auto groups = SyntheticPairs(truth, offsets, 3000, 0.2f, 7, [](size_t, std::mt19937& rng) {
+    std::uniform_real_distribution<float> angle(0.5f, 1.8f);
+    const float a = angle(rng);
+    return std::pair{a, angle(rng)};
+  });
+  VignettingEstimator estimator;
+  ASSERT_TRUE(estimator.Update(groups));
+  ExpectFalloffAndOffsets(estimator, truth, offsets);
   EXPECT_NEAR(estimator.estimate().At90(), std::exp(truth.a2 + truth.a4), 0.01);
-  for (size_t g = 0; g < groups.size(); ++g) {
-    EXPECT_NEAR(estimator.group_offsets()[g], offsets[g], 0.005) << g;
-    EXPECT_GT(estimator.group_kept()[g], 2000) << g;
-  }
+  for (size_t g = 0; g < groups.size(); ++g) EXPECT_GT(estimator.group_kept()[g], 2000) << g;
   const Vignetting before = estimator.estimate();
   std::vector<std::vector<VignettingPair>> few = {std::vector<VignettingPair>(50)};
   EXPECT_FALSE(estimator.Update(few));
@@ -437,28 +454,16 @@ TEST(VignettingEstimator, FindsTheFalloffAndTheGainsFromOverlapRatios) {
 // constant under the model it has just solved, not the one before.
 TEST(VignettingEstimator, FindsTheFalloffWhereOneViewIsAlwaysTheWider) {
   const Vignetting truth{-0.45, -0.2};
-  std::mt19937 rng(11);
-  std::uniform_real_distribution<float> wide(1.2f, 1.8f), narrow(0.5f, 1.1f), junk(-0.6f, 0.6f), unit(0.f, 1.f);
-  std::normal_distribution<float> noise(0.f, 0.01f);
-  std::vector<std::vector<VignettingPair>> groups(4);
-  for (size_t g = 0; g < groups.size(); ++g) {
-    for (int i = 0; i < 2000; ++i) {
-      VignettingPair p;
-      // Two groups with a wider, two with b wider, as the four corners' cameras.
-      p.off_axis_a = g % 2 ? wide(rng) : narrow(rng);
-      p.off_axis_b = g % 2 ? narrow(rng) : wide(rng);
-      p.log_ratio = unit(rng) < 0.15f ? junk(rng)
-                                      : static_cast<float>(0.03 * g + truth.LogFalloff(p.off_axis_a) -
-                                                           truth.LogFalloff(p.off_axis_b)) + noise(rng);
-      groups[g].push_back(p);
-    }
-  }
+  const std::vector<double> offsets = {0.0, 0.03, 0.06, 0.09};
+  // Two groups with a wider, two with b wider, as the four corners' cameras.
+  const auto groups = SyntheticPairs(truth, offsets, 2000, 0.15f, 11, [](size_t g, std::mt19937& rng) {
+    std::uniform_real_distribution<float> wide(1.2f, 1.8f), narrow(0.5f, 1.1f);
+    const float w = wide(rng), n = narrow(rng);
+    return g % 2 ? std::pair{w, n} : std::pair{n, w};
+  });
   VignettingEstimator estimator;
   ASSERT_TRUE(estimator.Update(groups));
-  for (double a = 0; a <= 1.8; a += 0.1) {
-    EXPECT_NEAR(estimator.estimate().LogFalloff(a), truth.LogFalloff(a), 0.01) << a << " rad";
-  }
-  for (size_t g = 0; g < groups.size(); ++g) EXPECT_NEAR(estimator.group_offsets()[g], 0.03 * g, 0.005) << g;
+  ExpectFalloffAndOffsets(estimator, truth, offsets);
 }
 
 TEST(VignettingEstimator, BadOptionsAreAClearError) {
