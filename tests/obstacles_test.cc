@@ -187,6 +187,13 @@ TEST(NearObstacles, FlatThingsUnderVignettingAreAbsentOnceTheFalloffIsFound) {
     EXPECT_EQ(cr.status, StageStatus::kOk);
     EXPECT_FALSE(cr.present) << CornerName(c) << ": " << cr.pixels << " px";
   }
+  // The same frame again and again: each new estimate starts from views with
+  // the last one undone and must put it back exactly, or it drifts.
+  for (int frame = 1; frame <= 15; ++frame) {
+    const NearObstacleResult again = detector.Process(v.images, v.gains);
+    EXPECT_NEAR(again.vignetting_at_90, r.vignetting_at_90, 0.01) << "frame " << frame;
+    for (Corner c : kAllCorners) EXPECT_FALSE(again.corners[static_cast<int>(c)].present) << CornerName(c) << " frame " << frame;
+  }
   NearObstacleOptions off;
   off.vignetting_every = 0;
   NearObstacleDetector unaware(v.rig, v.bev, off);

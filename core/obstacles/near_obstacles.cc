@@ -713,10 +713,10 @@ void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_ra
     for (CellTaps& c : t.reference.at) c.SetFalloff(table);
   }
   applied_ = v;
-  // What the tables undo, as the pairs must put it back: the log of each
-  // factor as rounded.
+  // What the tables undo, as the pairs must put it back: the log falloff
+  // each factor undoes, as rounded (the factor is 1 / falloff).
   applied_log_.resize(entries);
-  for (size_t i = 0; i < entries; ++i) applied_log_[i] = static_cast<float>(std::log(std::max<int>(table[i], 1) / 256.0));
+  for (size_t i = 0; i < entries; ++i) applied_log_[i] = static_cast<float>(std::log(256.0 / std::max<int>(table[i], 1)));
 }
 
 void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains) {

@@ -370,7 +370,7 @@ class NearObstacleDetector {
   void ApplyVignetting(const Vignetting& v, double widest_rad);
   VignettingEstimator vignetting_;
   Vignetting applied_;  // what the tables undo now
-  std::vector<float> applied_log_;  // per factor-table entry, the log of the factor applied (empty: none)
+  std::vector<float> applied_log_;  // per factor-table entry, the log falloff its factor undoes (empty: none)
   bool has_intrinsics_ = false;
 };
 
