@@ -449,6 +449,19 @@ void ScaleBytes(uint8_t* bytes, const uint16_t* factor, int n) {
 }
 
 namespace {
+// BT.601 luma weights times a camera's gains per channel (B, G, R), in the
+// form GainedGrey takes them.
+std::array<float, 3> LumaWeights(const cv::Vec3d& g) {
+  return {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]), static_cast<float>(0.299 * g[2])};
+}
+// A view whose greys spread less than this is dead (black, flat) [grey levels].
+constexpr double kFlatViewSd = 1.5;
+// The standard deviation of n greys from their sum and sum of squares (as
+// cv::meanStdDev forms it).
+double GreySd(int64_t sum, int64_t sum_sq, int64_t n) {
+  const double scale = 1.0 / std::max<int64_t>(1, n), mean = sum * scale;
+  return std::sqrt(std::max(0.0, sum_sq * scale - mean * mean));
+}
 // ln of each grey level (0 for 0).
 const std::array<float, 256>& LogGreys() {
   static const std::array<float, 256> table = [] {
@@ -727,12 +740,8 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
     CornerTable& t = corners_[static_cast<int>(corner)];
     if (t.rect.empty()) continue;
     const auto cams = CornerCameras(corner);
-    bool usable = true;
-    for (int k = 0; k < 2; ++k) {
-      const cv::Mat& image = images[Index(cams[k])];
-      usable = usable && !image.empty() && image.type() == CV_8UC3 && image.size() == t.ground[k].taps.image_size();
-    }
-    if (!usable) continue;
+    // (Process has checked the images' size and type.)
+    if (images[Index(cams[0])].empty() || images[Index(cams[1])].empty()) continue;
     std::array<cv::Mat, 2> view;  // (continuous, once: Sample would copy per row)
     for (int k = 0; k < 2; ++k) {
       const cv::Mat& image = images[Index(cams[k])];
@@ -750,11 +759,9 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
       const uint8_t* mask = t.search_mask.ptr<uint8_t>(y);
       for (int k = 0; k < 2; ++k) {
         t.ground[k].Sample(view[k], row, colour[k]);
-        const cv::Vec3d& g = gains[Index(cams[k])];
-        const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
-                            static_cast<float>(0.299 * g[2])};
         grey[k].create(1, width, CV_8U);
-        GainedGrey(colour[k].ptr<uint8_t>(), width, m, grey[k].ptr<uint8_t>(), mask, sum[k], sum_sq[k]);
+        GainedGrey(colour[k].ptr<uint8_t>(), width, LumaWeights(gains[Index(cams[k])]).data(), grey[k].ptr<uint8_t>(),
+                   mask, sum[k], sum_sq[k]);
       }
       counted += cv::countNonZero(t.search_mask.row(y));
       const uint8_t *ga = grey[0].ptr<uint8_t>(), *gb = grey[1].ptr<uint8_t>();
@@ -776,13 +783,9 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
     }
     // A dead (black, flat) view says nothing about the lens: as Process
     // judges it, by the grey's standard deviation over the cells sampled.
-    bool flat = false;
-    for (int k = 0; k < 2; ++k) {
-      const double mean = counted > 0 ? static_cast<double>(sum[k]) / counted : 0.0;
-      const double var = counted > 0 ? static_cast<double>(sum_sq[k]) / counted - mean * mean : 0.0;
-      flat = flat || std::sqrt(std::max(0.0, var)) < 1.5;
+    if (GreySd(sum[0], sum_sq[0], counted) >= kFlatViewSd && GreySd(sum[1], sum_sq[1], counted) >= kFlatViewSd) {
+      groups.push_back(std::move(pairs));
     }
-    if (!flat) groups.push_back(std::move(pairs));
   }
   if (!vignetting_.Update(groups)) return;
   // Re-made only where the new estimate moves some view by 0.4 % (a grey
@@ -1135,15 +1138,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // luma); returns the grey's standard deviation over the cells both cameras
     // see (as cv::meanStdDev forms it).
     auto grey_view = [&](int k) {
-      const cv::Vec3d& g = view_gain[k];
-      const float m[3] = {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]),
-                          static_cast<float>(0.299 * g[2])};
       grey[k].create(t.search.size(), CV_8U);
       int64_t sum = 0, sum_sq = 0;
-      GainedGrey(colour[k].ptr<uint8_t>(), static_cast<int>(colour[k].total()), m, grey[k].ptr<uint8_t>(),
-                 t.search_mask.ptr<uint8_t>(), sum, sum_sq);
-      const double scale = 1.0 / std::max(1, t.search_cells), mean = sum * scale;
-      return std::sqrt(std::max(0.0, sum_sq * scale - mean * mean));
+      GainedGrey(colour[k].ptr<uint8_t>(), static_cast<int>(colour[k].total()), LumaWeights(view_gain[k]).data(),
+                 grey[k].ptr<uint8_t>(), t.search_mask.ptr<uint8_t>(), sum, sum_sq);
+      return GreySd(sum, sum_sq, t.search_cells);
     };
     bool usable = true;
     for (int k = 0; k < 2 && usable; ++k) {
@@ -1153,13 +1152,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         usable = false;
         break;
       }
-      const auto& proj = rig_.cameras[Index(cams[k])];
-      if (image.type() != CV_8UC3 || image.size() != proj->image_size()) {
-        throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(cams[k]) +
-                                    " image of the wrong size or type");
-      }
       t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour[k]);
-      if (grey_view(k) < 1.5) {
+      if (grey_view(k) < kFlatViewSd) {
         // A dead (black, flat) camera: nothing to compare; not "absent".
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
         usable = false;
