@@ -1,6 +1,7 @@
 // Stitching four 1280x800 frames into a 1000x1000 BEV on one thread: our one-pass
 // sampler (AVX2, and its scalar path) against the textbook way (per camera undistort remap +
 // warpPerspective + float blending, as the open surround-view project does).
+#include <cmath>
 #include <cstdint>
 #include <vector>
 
@@ -25,10 +26,11 @@ std::array<cv::Mat, 4> Frames(const Rig& rig, uint64_t seed = 3) {
   return images;
 }
 
-void StitchLoop(benchmark::State& state, const StitchOptions& options) {
+void StitchLoop(benchmark::State& state, const StitchOptions& options, const Vignetting* vignetting = nullptr) {
   cv::setNumThreads(1);
   const Rig rig = DefaultRig();
-  const BevStitcher stitcher(MakeBevRig(rig), DefaultBev(rig), options);
+  BevStitcher stitcher(MakeBevRig(rig), DefaultBev(rig), options);
+  if (vignetting && !stitcher.SetVignetting(*vignetting, 1.8)) state.SkipWithError("vignetting not taken");
   const auto images = Frames(rig);
   BevFrame out;
   for (auto _ : state) {
@@ -39,6 +41,14 @@ void StitchLoop(benchmark::State& state, const StitchOptions& options) {
 
 void BM_StitchPacked(benchmark::State& state) { StitchLoop(state, StitchOptions{}); }
 BENCHMARK(BM_StitchPacked)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// With the lenses' vignetting undone in every sample (a lens losing 40 % at
+// 90 degrees; SetVignetting): a factor per sample, on both paths of the blend.
+void BM_StitchVignetting(benchmark::State& state) {
+  const Vignetting v{0.8 * std::log(0.6), 0.2 * std::log(0.6)};
+  StitchLoop(state, StitchOptions{}, &v);
+}
+BENCHMARK(BM_StitchVignetting)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // As in a car: every frame's images arrive fresh from the cameras, so none of
 // their lines is in the caches. Ten frames in turn (123 MB, more than the L3);

@@ -91,8 +91,12 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
   std::mt19937 rng(7);
   for (size_t k = 0; k < pa.xy.size(); ++k) weight[k] = static_cast<uint16_t>(rng() % 257);
   const GainQ ga = QuantizeGain({0.7, 1.1, 8.5}), gb = QuantizeGain({1.2, 0.9, 1.0});
+  // Per-tap factors (the stitcher's vignetting), 0 to the most, 8 readable past the end.
+  std::vector<uint16_t> fa(pa.xy.size() + 8), fb(pb.xy.size() + 8);
+  for (auto& f : fa) f = static_cast<uint16_t>(rng() % (BilinearTaps::kMaxFactor + 1));
+  for (auto& f : fb) f = static_cast<uint16_t>(rng() % (BilinearTaps::kMaxFactor + 1));
   // Runs of every length from 1 to 40 at every start, so each tail case is covered.
-  auto run = [&](bool scalar, std::vector<uint8_t>* sample, std::vector<uint8_t>* blend) {
+  auto run = [&](bool scalar, std::vector<uint8_t>* sample, std::vector<uint8_t>* blend, bool factored) {
     BilinearTaps::ForceScalar(scalar);
     sample->assign(3 * pa.xy.size() + 3, 77);
     blend->assign(3 * pa.xy.size() + 3, 77);
@@ -105,16 +109,56 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
     // Last run first: a run that wrote past its end would spoil one written before.
     for (auto r = runs.rbegin(); r != runs.rend(); ++r) {
       const auto [first, n] = *r;
-      pa.taps.Sample(a.data, first, n, ga, sample->data() + 3 * first);
-      pa.taps.Blend(a.data, first, ga, pb.taps, b.data, first, gb, weight.data() + first, n, blend->data() + 3 * first);
+      const uint16_t* f_a = factored ? fa.data() + first : nullptr;
+      const uint16_t* f_b = factored ? fb.data() + first : nullptr;
+      pa.taps.Sample(a.data, first, n, ga, sample->data() + 3 * first, f_a);
+      pa.taps.Blend(a.data, first, ga, pb.taps, b.data, first, gb, weight.data() + first, n, blend->data() + 3 * first,
+                    f_a, f_b);
     }
     BilinearTaps::ForceScalar(false);
   };
   std::vector<uint8_t> sample_s, blend_s, sample_v, blend_v;
-  run(true, &sample_s, &blend_s);
-  run(false, &sample_v, &blend_v);
+  run(true, &sample_s, &blend_s, false);
+  run(false, &sample_v, &blend_v, false);
   EXPECT_EQ(sample_s, sample_v);
   EXPECT_EQ(blend_s, blend_v);
+  // With factors: the two paths agree too, and each sample is the plain one
+  // scaled by its factor (up to the rounding of both, and the saturation).
+  std::vector<uint8_t> fsample_s, fblend_s, fsample_v, fblend_v;
+  run(true, &fsample_s, &fblend_s, true);
+  run(false, &fsample_v, &fblend_v, true);
+  EXPECT_EQ(fsample_s, fsample_v);
+  EXPECT_EQ(fblend_s, fblend_v);
+  EXPECT_EQ(fsample_v.back(), 77);
+  EXPECT_EQ(fblend_v.back(), 77);
+  {
+    std::vector<uint8_t> only_b(3 * pb.xy.size());
+    pb.taps.Sample(b.data, 0, static_cast<int>(pb.xy.size()), gb, only_b.data());
+    for (size_t k = 0; k < pa.xy.size(); ++k) {
+      const double f = fa[k] / 256.0, g = fb[k] / 256.0;
+      for (int ch = 0; ch < 3; ++ch) {
+        const double plain = sample_v[3 * k + ch];  // rounded once already: up to 0.5 off, times f
+        if (plain < 255) {
+          ASSERT_NEAR(fsample_v[3 * k + ch], std::min(255.0, plain * f), 0.5 * f + 0.51)
+              << "pixel " << k << " channel " << ch << " factor " << fa[k];
+        }
+        if (plain < 255 && only_b[3 * k + ch] < 255) {
+          const double want =
+              (weight[k] * std::min(255.0, plain * f) + (256 - weight[k]) * std::min(255.0, only_b[3 * k + ch] * g)) / 256.0;
+          ASSERT_NEAR(fblend_v[3 * k + ch], want, 0.5 * std::max(f, g) + 1.01) << "pixel " << k << " channel " << ch;
+        }
+      }
+    }
+  }
+  // Factor 256 is the plain sample, within the one rounding more.
+  {
+    std::vector<uint16_t> unit(pa.xy.size() + 8, 256);
+    std::vector<uint8_t> with_unit(3 * pa.xy.size());
+    pa.taps.Sample(a.data, 0, static_cast<int>(pa.xy.size()), ga, with_unit.data(), unit.data());
+    for (size_t i = 0; i < with_unit.size(); ++i) ASSERT_NEAR(with_unit[i], sample_v[i], 1) << "byte " << i;
+  }
+  EXPECT_THROW(pa.taps.Blend(a.data, 0, ga, pb.taps, b.data, 0, gb, weight.data(), 4, blend_v.data(), fa.data(), nullptr),
+               std::invalid_argument);
   // Nothing written past the last run.
   EXPECT_EQ(sample_v.back(), 77);
   EXPECT_EQ(blend_v.back(), 77);

@@ -494,6 +494,78 @@ TEST(VignettingEstimator, NoFalloffWhereThereIsNone) {
   EXPECT_NEAR(estimator.group_offsets()[0], 0.1, 0.005);
 }
 
+// The images as a lens with vignetting `v` would give them (each pixel darkened
+// by its off-axis angle).
+std::array<cv::Mat, 4> Vignetted(const std::array<cv::Mat, 4>& images, const BevRig& rig, const Vignetting& v) {
+  std::array<cv::Mat, 4> out;
+  for (int c = 0; c < 4; ++c) {
+    cv::Mat falloff(images[c].size(), CV_32FC3);
+    for (int y = 0; y < falloff.rows; ++y) {
+      for (int x = 0; x < falloff.cols; ++x) {
+        const double f = std::exp(v.LogFalloff(rig.cameras[c]->OffAxis(Eigen::Vector2d(x, y)).value()));
+        falloff.at<cv::Vec3f>(y, x) = cv::Vec3f::all(static_cast<float>(f));
+      }
+    }
+    cv::Mat f32;
+    images[c].convertTo(f32, CV_32FC3);
+    cv::multiply(f32, falloff, f32);
+    f32.convertTo(out[c], CV_8UC3);
+  }
+  return out;
+}
+
+// Mean absolute difference over the pixels some camera sees.
+double MeanDifference(const BevFrame& a, const BevFrame& b) {
+  cv::Mat diff;
+  cv::absdiff(a.bgr, b.bgr, diff);
+  const cv::Scalar m = cv::mean(diff, a.unknown == 0);
+  return (m[0] + m[1] + m[2]) / 3;
+}
+
+// Bright cement seen through lenses that lose 40 % at 90 degrees: stitched
+// with the falloff undone, the BEV is the one the same ground gives without
+// vignetting, to the rounding of the darkened bytes, and the gains stay at 1;
+// without, the rims are dark and the gains pull the corners apart. A model
+// inside the dead band, or none, leaves the plain stitch byte for byte; both
+// paths give the same bytes.
+TEST(BevVignetting, UndoneWhereTheModelSays) {
+  const Rig rig = DefaultRig();
+  BevGeometry bev = DefaultBev(rig);
+  bev.m_per_px = 0.02;
+  const BevRig bev_rig = MakeBevRig(rig);
+  const Rendered r = RenderFlat(MakeCementTexture(9, 2000, 0.002), 4.0, bev);
+  const Vignetting lens{0.8 * std::log(0.6), 0.2 * std::log(0.6)};
+  const std::array<cv::Mat, 4> dark = Vignetted(r.images, bev_rig, lens);
+  BevStitcher stitcher(bev_rig, bev);
+  const BevFrame clear = stitcher.Stitch(r.images);
+  const BevFrame plain = stitcher.Stitch(dark);
+  EXPECT_TRUE(stitcher.SetVignetting(lens, 1.8));
+  EXPECT_EQ(stitcher.vignetting().a2, lens.a2);
+  const BevFrame undone = stitcher.Stitch(dark);
+  const double before = MeanDifference(plain, clear), after = MeanDifference(undone, clear);
+  std::printf("BEV against the clear lenses' BEV: %.2f grey levels off without the vignetting undone, %.2f with\n",
+              before, after);
+  EXPECT_GT(before, 10.0);
+  EXPECT_LT(after, 1.0);
+  for (int c = 0; c < 4; ++c) {
+    for (int ch = 0; ch < 3; ++ch) EXPECT_NEAR(undone.gains[c][ch], clear.gains[c][ch], 0.01) << c << " " << ch;
+  }
+  BilinearTaps::ForceScalar(true);
+  const BevFrame scalar = stitcher.Stitch(dark);
+  BilinearTaps::ForceScalar(false);
+  EXPECT_EQ(cv::countNonZero(scalar.bgr.reshape(1) != undone.bgr.reshape(1)), 0);
+  // Off again: a model of 0.5 % (the estimate on lenses without vignetting), none, a NaN.
+  const BevStitcher fresh(bev_rig, bev);
+  const BevFrame fresh_frame = fresh.Stitch(dark);
+  for (const Vignetting& off : {Vignetting{std::log(0.995), 0}, Vignetting{}, Vignetting{NAN, 0}}) {
+    EXPECT_FALSE(stitcher.SetVignetting(off, 1.8));
+    EXPECT_EQ(stitcher.vignetting().a2, 0.0);
+    const BevFrame again = stitcher.Stitch(dark);
+    EXPECT_EQ(cv::countNonZero(again.bgr.reshape(1) != fresh_frame.bgr.reshape(1)), 0);
+    EXPECT_EQ(again.gains, fresh_frame.gains);
+  }
+}
+
 // Where the lens's axis is: a pixel's distance from the principal point in
 // focal lengths, for our rig and the surround-view project's intrinsics.
 TEST(GroundProjector, OffAxisIsTheDistortedAngle) {

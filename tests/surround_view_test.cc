@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/stitcher.h"
+#include "core/obstacles/near_obstacles.h"
 
 namespace avm {
 namespace {
@@ -86,6 +87,73 @@ TEST(SurroundView, OffAxisFromTheCameraMatrix) {
   EXPECT_NEAR(front.OffAxis(Eigen::Vector2d(cx, cy)).value(), 0.0, 1e-12);
   EXPECT_NEAR(front.OffAxis(Eigen::Vector2d(cx + 0.3 * fx, cy - 0.4 * fy)).value(), 0.5, 1e-12);
   EXPECT_NEAR(GroundOnly(rig).cameras[Index(CameraId::kFront)]->OffAxis(Eigen::Vector2d(cx, cy + fy)).value(), 1.0, 1e-12);
+}
+
+// The sample's lenses darken their rims, and the detector's estimate from the
+// corners' ground views says by how much; the stitch takes it on this rig's
+// intrinsics (camera_matrix) and keeps its canvas. What it does to each
+// corner's two views on the cloth's white squares is printed, not held to a
+// bar: there the views differ by 18-30 grey levels with the gains alone, and
+// undoing the falloff moves that by -2 to +4 (misregistration at the squares'
+// edges, a cloth that is not equally bright from every direction and views
+// near saturation outweigh the lens).
+TEST(SurroundView, VignettingEstimateIsTakenByTheStitch) {
+  if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
+  const BevRig rig = LoadSurroundViewRig(kSample.string());
+  const auto images = SampleImages();
+  NearObstacleDetector detector(rig, rig.default_bev);
+  std::array<cv::Vec3d, 4> unit;
+  unit.fill(cv::Vec3d(1, 1, 1));
+  ASSERT_TRUE(detector.EstimateVignetting(images, unit));
+  EXPECT_FALSE(detector.EstimateVignetting(images, unit)) << "once a frame";
+  const Vignetting v = detector.vignetting();
+  std::printf("brightness left at 90 degrees: %.3f (widest angle seen %.2f rad)\n", v.At90(),
+              detector.vignetting_widest_rad());
+  EXPECT_LT(v.At90(), 0.95);
+  EXPECT_GT(v.At90(), 0.6);
+  const BevStitcher plain(rig, rig.default_bev);
+  BevStitcher undone(rig, rig.default_bev);
+  ASSERT_TRUE(undone.SetVignetting(v, detector.vignetting_widest_rad()));
+  const BevFrame plain_frame = plain.Stitch(images), undone_frame = undone.Stitch(images);
+  EXPECT_EQ(cv::countNonZero(plain_frame.unknown != undone_frame.unknown), 0);
+  // Each camera's view on the BEV, and where in its image each BEV pixel lies
+  // (its coordinates projected as an image), for the factor there.
+  std::array<cv::Mat, 4> view, factor;
+  for (int c = 0; c < 4; ++c) {
+    const cv::Size size = rig.cameras[c]->image_size();
+    cv::Mat xy(size, CV_32FC2);
+    for (int y = 0; y < size.height; ++y) {
+      for (int x = 0; x < size.width; ++x) xy.at<cv::Vec2f>(y, x) = cv::Vec2f(static_cast<float>(x), static_cast<float>(y));
+    }
+    const cv::Mat at = plain.ProjectCamera(static_cast<CameraId>(c), xy);
+    factor[c] = cv::Mat(at.size(), CV_32F, cv::Scalar(1));
+    for (int y = 0; y < at.rows; ++y) {
+      for (int x = 0; x < at.cols; ++x) {
+        const cv::Vec2f p = at.at<cv::Vec2f>(y, x);
+        const double angle = std::min(rig.cameras[c]->OffAxis(Eigen::Vector2d(p[0], p[1])).value(),
+                                      detector.vignetting_widest_rad());
+        factor[c].at<float>(y, x) = static_cast<float>(std::exp(-v.LogFalloff(angle)));
+      }
+    }
+    cv::cvtColor(plain.ProjectCamera(static_cast<CameraId>(c), images[c]), view[c], cv::COLOR_BGR2GRAY);
+    view[c].convertTo(view[c], CV_32F);
+  }
+  auto grey_gain = [](const BevFrame& f, int c) { return (f.gains[c][0] + f.gains[c][1] + f.gains[c][2]) / 3; };
+  const std::array<std::pair<CameraId, CameraId>, 4> corners = {
+      std::pair{CameraId::kFront, CameraId::kLeft}, {CameraId::kFront, CameraId::kRight},
+      {CameraId::kRear, CameraId::kLeft}, {CameraId::kRear, CameraId::kRight}};
+  for (const auto& [ca, cb] : corners) {
+    const int a = Index(ca), b = Index(cb);
+    const cv::Mat cloth = plain.coverage()[a] & plain.coverage()[b] & (view[a] > 150) & (view[b] > 150);
+    ASSERT_GT(cv::countNonZero(cloth), 2000) << CameraName(ca) << "-" << CameraName(cb);
+    cv::Mat before, after;
+    cv::absdiff(view[a] * grey_gain(plain_frame, a), view[b] * grey_gain(plain_frame, b), before);
+    cv::absdiff(view[a].mul(factor[a]) * grey_gain(undone_frame, a), view[b].mul(factor[b]) * grey_gain(undone_frame, b),
+                after);
+    std::printf("%s-%s corner, cloth's white: the two views %.1f grey levels apart with the gains alone, %.1f with "
+                "the vignetting undone\n", CameraName(ca), CameraName(cb), cv::mean(before, cloth)[0],
+                cv::mean(after, cloth)[0]);
+  }
 }
 
 // The cloth's 40 cm checker corners in the stitched view must lie on a regular

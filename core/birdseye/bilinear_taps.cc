@@ -21,6 +21,11 @@ constexpr int kOne = 1 << kFracBits;
 constexpr int kSampleShift = 2 * kFracBits + 8;
 constexpr int kBlendShift = 2 * kFracBits;  // gained sample -> 1/256 grey level
 constexpr int32_t kWhite = 255 << 8;        // each camera saturates before the blend
+// With per-tap factors (1/2^kFactorBits): the gained sample to 1/256 grey
+// level, then times the factor, then to grey levels.
+constexpr int kFactorBits = BilinearTaps::kFactorBits;
+constexpr int kGainedShift = kSampleShift - 8;
+constexpr int kFactoredShift = 8 + kFactorBits;
 
 std::atomic<bool> force_scalar{false};
 
@@ -40,13 +45,19 @@ struct Weights4 {
 };
 
 void SampleScalar(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
-                  const GainQ& gain, uint8_t* dst) {
+                  const GainQ& gain, uint8_t* dst, const uint16_t* factor) {
   for (int k = 0; k < n; ++k) {
     const uint8_t* p = image + offset[k];
     const Weights4 w(weight[k]);
     for (int ch = 0; ch < 3; ++ch) {
-      const uint32_t v = (static_cast<uint32_t>(w(p, step, ch) * gain.bgr[ch]) + (1u << (kSampleShift - 1))) >>
-                         kSampleShift;
+      const uint32_t gained = static_cast<uint32_t>(w(p, step, ch) * gain.bgr[ch]);
+      uint32_t v;
+      if (factor) {
+        const uint32_t g = (gained + (1u << (kGainedShift - 1))) >> kGainedShift;
+        v = (g * factor[k] + (1u << (kFactoredShift - 1))) >> kFactoredShift;
+      } else {
+        v = (gained + (1u << (kSampleShift - 1))) >> kSampleShift;
+      }
       dst[3 * k + ch] = static_cast<uint8_t>(std::min<uint32_t>(v, 255));
     }
   }
@@ -54,15 +65,22 @@ void SampleScalar(const uint8_t* image, size_t step, const int32_t* offset, cons
 
 void BlendScalar(const uint8_t* image_a, size_t step_a, const int32_t* offset_a, const uint32_t* weight_a,
                  const GainQ& gain_a, const uint8_t* image_b, size_t step_b, const int32_t* offset_b,
-                 const uint32_t* weight_b, const GainQ& gain_b, const uint16_t* blend, int n, uint8_t* dst) {
+                 const uint32_t* weight_b, const GainQ& gain_b, const uint16_t* blend, int n, uint8_t* dst,
+                 const uint16_t* factor_a, const uint16_t* factor_b) {
+  // A gained sample in 1/256 grey level, times its factor where there is one.
+  auto side = [](int32_t gained, const uint16_t* factor, int k) {
+    const int32_t v = (gained + (1 << (kBlendShift - 1))) >> kBlendShift;
+    if (!factor) return std::min(v, kWhite);
+    return std::min((v * factor[k] + (1 << (kFactorBits - 1))) >> kFactorBits, kWhite);
+  };
   for (int k = 0; k < n; ++k) {
     const uint8_t* pa = image_a + offset_a[k];
     const uint8_t* pb = image_b + offset_b[k];
     const Weights4 ua(weight_a[k]), ub(weight_b[k]);
     const int32_t wa = blend[k], wb = 256 - wa;
     for (int ch = 0; ch < 3; ++ch) {
-      const int32_t a = std::min((ua(pa, step_a, ch) * gain_a.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
-      const int32_t b = std::min((ub(pb, step_b, ch) * gain_b.bgr[ch] + (1 << (kBlendShift - 1))) >> kBlendShift, kWhite);
+      const int32_t a = side(ua(pa, step_a, ch) * gain_a.bgr[ch], factor_a, k);
+      const int32_t b = side(ub(pb, step_b, ch) * gain_b.bgr[ch], factor_b, k);
       const int32_t v = (a * wa + b * wb + (1 << 15)) >> 16;
       dst[3 * k + ch] = static_cast<uint8_t>(std::min(v, 255));
     }
@@ -76,7 +94,7 @@ bool HaveAvx2() {
 }
 
 // 8 bytes at each of four offsets: i0, i1 in the low lane, i2, i3 in the high one.
-__attribute__((target("avx2"))) inline __m256i Row4(const uint8_t* image, const int32_t* offset, int i0, int i1, int i2,
+__attribute__((target("avx2"), always_inline)) inline __m256i Row4(const uint8_t* image, const int32_t* offset, int i0, int i1, int i2,
                                                     int i3) {
   const auto* p0 = reinterpret_cast<const __m128i*>(image + offset[i0]);
   const auto* p1 = reinterpret_cast<const __m128i*>(image + offset[i1]);
@@ -91,7 +109,7 @@ __attribute__((target("avx2"))) inline __m256i Row4(const uint8_t* image, const 
 // Every tap must read 8 bytes from its top-left neighbour in both rows
 // (BilinearTaps::wide()): one 8-byte load per row holds both neighbours. Plain
 // loads beat a 64-bit gather here (1.29 against 1.46 ns a sample).
-__attribute__((target("avx2"))) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
+__attribute__((target("avx2"), always_inline)) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
                                                           const uint32_t* weight, __m256i r[4]) {
   // Pixels 0,1,4,5 in one register, 2,3,6,7 in the other: their 128-bit lanes
   // then hold r's pixel pairs.
@@ -117,7 +135,7 @@ __attribute__((target("avx2"))) inline void Bilinear8(const uint8_t* image, size
   }
 }
 
-__attribute__((target("avx2"))) inline __m256i GainVector(const GainQ& g) {
+__attribute__((target("avx2"), always_inline)) inline __m256i GainVector(const GainQ& g) {
   return _mm256_setr_epi32(g.bgr[0], g.bgr[1], g.bgr[2], 0, g.bgr[0], g.bgr[1], g.bgr[2], 0);
 }
 
@@ -125,7 +143,7 @@ __attribute__((target("avx2"))) inline __m256i GainVector(const GainQ& g) {
 // dst, and the 4 bytes past them overwritten with junk, so a chunk is stored in
 // place only where the run has room for 28 bytes (10 pixels) from its start.
 constexpr int kChunkRoom = 10;
-__attribute__((target("avx2"))) inline void Store8(const __m256i r[4], uint8_t* dst) {
+__attribute__((target("avx2"), always_inline)) inline void Store8(const __m256i r[4], uint8_t* dst) {
   const __m256i bytes = _mm256_packus_epi16(_mm256_packus_epi32(r[0], r[1]), _mm256_packus_epi32(r[2], r[3]));
   const char z = static_cast<char>(0x80);
   const __m256i bgr = _mm256_shuffle_epi8(
@@ -141,14 +159,25 @@ struct Side {
   size_t step;
   const int32_t* offset;
   const uint32_t* weight;
+  const uint16_t* factor = nullptr;  // per tap (1/2^kFactorBits), or none
 };
+
+// Eight taps' factors, each repeated over its pixel's four lanes in r's order
+// (f[0] for pixels 0|4, f[1] for 1|5, ...).
+__attribute__((target("avx2"), always_inline)) inline void Factors8(const uint16_t* factor, __m256i f[4]) {
+  const __m256i v = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(factor)));
+  f[0] = _mm256_shuffle_epi32(v, 0x00);
+  f[1] = _mm256_shuffle_epi32(v, 0x55);
+  f[2] = _mm256_shuffle_epi32(v, 0xAA);
+  f[3] = _mm256_shuffle_epi32(v, 0xFF);
+}
 
 // Taps ahead of the one being sampled whose image rows are prefetched: the side
 // cameras walk their images across rows, which the hardware does not foresee.
 constexpr int kPrefetchAhead = 16;
 static_assert(kPrefetchAhead + 8 <= static_cast<int>(BilinearTaps::kPad));
 
-__attribute__((target("avx2"))) inline void Gather8(const Side& s, int k, __m256i r[4]) {
+__attribute__((target("avx2"), always_inline)) inline void Gather8(const Side& s, int k, __m256i r[4]) {
   for (int j = 0; j < 8; j += 2) {  // every other tap: neighbours share cache lines
     const uint8_t* ahead = s.image + s.offset[k + kPrefetchAhead + j];
     _mm_prefetch(reinterpret_cast<const char*>(ahead), _MM_HINT_T0);
@@ -157,26 +186,40 @@ __attribute__((target("avx2"))) inline void Gather8(const Side& s, int k, __m256
   Bilinear8(s.image, s.step, s.offset + k, s.weight + k, r);
 }
 
-__attribute__((target("avx2"))) inline void SampleChunk(const Side& side, int k, __m256i gain, uint8_t* dst) {
-  const __m256i round = _mm256_set1_epi32(1 << (kSampleShift - 1));
+template <bool kFactored>
+__attribute__((target("avx2"), always_inline)) inline void SampleChunk(const Side& side, int k, __m256i gain, uint8_t* dst) {
   __m256i r[4];
   Gather8(side, k, r);
-  for (__m256i& v : r) v = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(v, gain), round), kSampleShift);
+  if constexpr (kFactored) {
+    const __m256i round = _mm256_set1_epi32(1 << (kGainedShift - 1));
+    const __m256i round_f = _mm256_set1_epi32(1 << (kFactoredShift - 1));
+    __m256i f[4];
+    Factors8(side.factor + k, f);
+    for (int i = 0; i < 4; ++i) {
+      const __m256i g = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(r[i], gain), round), kGainedShift);
+      r[i] = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(g, f[i]), round_f), kFactoredShift);
+    }
+  } else {
+    const __m256i round = _mm256_set1_epi32(1 << (kSampleShift - 1));
+    for (__m256i& v : r) v = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(v, gain), round), kSampleShift);
+  }
   Store8(r, dst);
 }
 
+template <bool kFactored>
 __attribute__((target("avx2"))) void SampleAvx2(const Side& side, int n, const GainQ& gain, uint8_t* dst) {
   const __m256i g = GainVector(gain);
   int k = 0;
-  for (; k + kChunkRoom <= n; k += 8) SampleChunk(side, k, g, dst + 3 * k);
+  for (; k + kChunkRoom <= n; k += 8) SampleChunk<kFactored>(side, k, g, dst + 3 * k);
   for (; k < n; k += 8) {  // the last pixels through a buffer: nothing past the run is written
     uint8_t buffer[32];
-    SampleChunk(side, k, g, buffer);
+    SampleChunk<kFactored>(side, k, g, buffer);
     std::memcpy(dst + 3 * k, buffer, 3 * static_cast<size_t>(std::min(8, n - k)));
   }
 }
 
-__attribute__((target("avx2"))) inline void BlendChunk(const Side& sa, const Side& sb, int k, __m256i ga,
+template <bool kFactored>
+__attribute__((target("avx2"), always_inline)) inline void BlendChunk(const Side& sa, const Side& sb, int k, __m256i ga,
                                                         __m256i gb, const uint16_t* blend, uint8_t* dst) {
   const __m256i round = _mm256_set1_epi32(1 << (kBlendShift - 1));
   const __m256i round_blend = _mm256_set1_epi32(1 << 15);
@@ -188,11 +231,21 @@ __attribute__((target("avx2"))) inline void BlendChunk(const Side& sa, const Sid
   const __m256i wa = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(blend + k)));
   const __m256i was[4] = {_mm256_shuffle_epi32(wa, 0x00), _mm256_shuffle_epi32(wa, 0x55),
                           _mm256_shuffle_epi32(wa, 0xAA), _mm256_shuffle_epi32(wa, 0xFF)};
+  __m256i fa[4], fb[4];
+  if constexpr (kFactored) {
+    Factors8(sa.factor + k, fa);
+    Factors8(sb.factor + k, fb);
+  }
+  const __m256i round_f = _mm256_set1_epi32(1 << (kFactorBits - 1));
   for (int i = 0; i < 4; ++i) {
-    const __m256i va =
-        _mm256_min_epi32(_mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(a[i], ga), round), kBlendShift), white);
-    const __m256i vb =
-        _mm256_min_epi32(_mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[i], gb), round), kBlendShift), white);
+    __m256i va = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(a[i], ga), round), kBlendShift);
+    __m256i vb = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[i], gb), round), kBlendShift);
+    if constexpr (kFactored) {
+      va = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(va, fa[i]), round_f), kFactorBits);
+      vb = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(vb, fb[i]), round_f), kFactorBits);
+    }
+    va = _mm256_min_epi32(va, white);
+    vb = _mm256_min_epi32(vb, white);
     const __m256i sum =
         _mm256_add_epi32(_mm256_mullo_epi32(va, was[i]), _mm256_mullo_epi32(vb, _mm256_sub_epi32(full, was[i])));
     a[i] = _mm256_srli_epi32(_mm256_add_epi32(sum, round_blend), 16);
@@ -200,14 +253,15 @@ __attribute__((target("avx2"))) inline void BlendChunk(const Side& sa, const Sid
   Store8(a, dst);
 }
 
+template <bool kFactored>
 __attribute__((target("avx2"))) void BlendAvx2(const Side& sa, const GainQ& gain_a, const Side& sb,
                                                const GainQ& gain_b, const uint16_t* blend, int n, uint8_t* dst) {
   const __m256i ga = GainVector(gain_a), gb = GainVector(gain_b);
   int k = 0;
-  for (; k + kChunkRoom <= n; k += 8) BlendChunk(sa, sb, k, ga, gb, blend, dst + 3 * k);
+  for (; k + kChunkRoom <= n; k += 8) BlendChunk<kFactored>(sa, sb, k, ga, gb, blend, dst + 3 * k);
   for (; k < n; k += 8) {
     uint8_t buffer[32];
-    BlendChunk(sa, sb, k, ga, gb, blend, buffer);
+    BlendChunk<kFactored>(sa, sb, k, ga, gb, blend, buffer);
     std::memcpy(dst + 3 * k, buffer, 3 * static_cast<size_t>(std::min(8, n - k)));
   }
 }
@@ -306,17 +360,23 @@ std::vector<int32_t> BilinearTaps::CacheLines() const {
   return lines;
 }
 
-void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst) const {
-  if (wide_) return SampleArrays(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
-  SampleScalar(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
+void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst,
+                          const uint16_t* factor) const {
+#ifdef AVM_HAVE_X86
+  if (factor && wide_ && UseVector()) {
+    return SampleAvx2<true>({image, image_step(), &offset_[first], &weight_[first], factor}, n, gain, dst);
+  }
+#endif
+  if (wide_ && !factor) return SampleArrays(image, image_step(), &offset_[first], &weight_[first], n, gain, dst);
+  SampleScalar(image, image_step(), &offset_[first], &weight_[first], n, gain, dst, factor);
 }
 
 void BilinearTaps::SampleArrays(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
                                 const GainQ& gain, uint8_t* dst) {
 #ifdef AVM_HAVE_X86
-  if (UseVector()) return SampleAvx2({image, step, offset, weight}, n, gain, dst);
+  if (UseVector()) return SampleAvx2<false>({image, step, offset, weight}, n, gain, dst);
 #endif
-  SampleScalar(image, step, offset, weight, n, gain, dst);
+  SampleScalar(image, step, offset, weight, n, gain, dst, nullptr);
 }
 
 void BilinearTaps::LineTaps(int64_t x, int64_t y, int64_t dx, int64_t dy, int n, size_t step, int32_t* offset,
@@ -338,16 +398,18 @@ void BilinearTaps::LineTaps(int64_t x, int64_t y, int64_t dx, int64_t dy, int n,
 
 void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& gain_a, const BilinearTaps& b_taps,
                          const uint8_t* image_b, size_t first_b, const GainQ& gain_b, const uint16_t* weight_a, int n,
-                         uint8_t* dst) const {
+                         uint8_t* dst, const uint16_t* factor_a, const uint16_t* factor_b) const {
+  if (!factor_a != !factor_b) throw std::invalid_argument("bilinear taps: blend with factors on one side only");
 #ifdef AVM_HAVE_X86
   if (UseVector() && wide_ && b_taps.wide_) {
-    return BlendAvx2({image_a, image_step(), &offset_[first_a], &weight_[first_a]}, gain_a,
-                     {image_b, b_taps.image_step(), &b_taps.offset_[first_b], &b_taps.weight_[first_b]}, gain_b,
-                     weight_a, n, dst);
+    const Side a{image_a, image_step(), &offset_[first_a], &weight_[first_a], factor_a};
+    const Side b{image_b, b_taps.image_step(), &b_taps.offset_[first_b], &b_taps.weight_[first_b], factor_b};
+    if (factor_a) return BlendAvx2<true>(a, gain_a, b, gain_b, weight_a, n, dst);
+    return BlendAvx2<false>(a, gain_a, b, gain_b, weight_a, n, dst);
   }
 #endif
   BlendScalar(image_a, image_step(), &offset_[first_a], &weight_[first_a], gain_a, image_b, b_taps.image_step(),
-              &b_taps.offset_[first_b], &b_taps.weight_[first_b], gain_b, weight_a, n, dst);
+              &b_taps.offset_[first_b], &b_taps.weight_[first_b], gain_b, weight_a, n, dst, factor_a, factor_b);
 }
 
 void BilinearTaps::ForceScalar(bool scalar) { force_scalar.store(scalar, std::memory_order_relaxed); }

@@ -41,12 +41,18 @@ class BilinearTaps {
 
   // dst[3k .. 3k+2] = gain * bilinear sample of `image` at tap first + k, k < n.
   // `image` is CV_8UC3, continuous, of image_size() (not checked here).
-  void Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst) const;
+  // With `factor`, each sample is also scaled by factor[k] / 2^kFactorBits
+  // (at most kMaxFactor: how the stitcher undoes vignetting); the array must be
+  // readable for 8 entries past n. Without, the bytes are those of the
+  // unfactored arithmetic, not those of factor 1.
+  void Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst,
+              const uint16_t* factor = nullptr) const;
   // dst = (wa * a + (256 - wa) * b) / 256 per pixel, a and b gained samples of
-  // this and `b_taps`, wa = weight_a[k] in 0..256.
+  // this and `b_taps`, wa = weight_a[k] in 0..256; with factors (both sides or
+  // neither), a and b scaled as Sample's before the blend.
   void Blend(const uint8_t* image_a, size_t first_a, const GainQ& gain_a, const BilinearTaps& b_taps,
              const uint8_t* image_b, size_t first_b, const GainQ& gain_b, const uint16_t* weight_a, int n,
-             uint8_t* dst) const;
+             uint8_t* dst, const uint16_t* factor_a = nullptr, const uint16_t* factor_b = nullptr) const;
 
   // Whether every tap can be read as two 8-byte rows (all but taps at the image's
   // bottom-right corner, which a border margin of a pixel or more keeps out):
@@ -93,6 +99,9 @@ class BilinearTaps {
   // variant changed no PSNR in the BEV tests and moved the phase correlation
   // of single tiles by a few hundredths of a pixel either way.)
   static constexpr int kFracBits = 5;
+  // Per-tap factors (Sample, Blend): 1/256, up to 4 (keeps the products inside 31 bits).
+  static constexpr int kFactorBits = 8;
+  static constexpr uint16_t kMaxFactor = 1023;
 
  private:
   void Push(int32_t offset, uint32_t weight);

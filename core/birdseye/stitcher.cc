@@ -24,7 +24,7 @@ void StitchOptions::Check() const {
 }
 
 BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const StitchOptions& options)
-    : bev_(bev), options_(options) {
+    : bev_(bev), options_(options), cameras_(rig.cameras) {
   bev_.Check();
   options_.Check();
   const int w = bev_.width_px(), h = bev_.height_px();
@@ -223,6 +223,7 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
       // The solve samples the full images.
       pair->taps_a.Add(reinterpret_cast<const float*>(map_x[lo].data)[i], reinterpret_cast<const float*>(map_y[lo].data)[i]);
       pair->taps_b.Add(reinterpret_cast<const float*>(map_x[hi].data)[i], reinterpret_cast<const float*>(map_y[hi].data)[i]);
+      pair->bev.push_back(i);
     }
   }
   // The part of each level above the full image that its taps, and the levels
@@ -355,7 +356,9 @@ void BevStitcher::SolveGains(const std::array<const uint8_t*, 4>& images, const 
     p.bgr.resize(3 * n);
     for (int side = 0; side < 2; ++side) {
       const BilinearTaps& taps = side == 0 ? p.taps_a : p.taps_b;
-      taps.Sample(images[side == 0 ? p.cam_a : p.cam_b], 0, static_cast<int>(n), GainQ{}, p.bgr.data());
+      const std::vector<uint16_t>& factor = side == 0 ? p.factor_a : p.factor_b;
+      taps.Sample(images[side == 0 ? p.cam_a : p.cam_b], 0, static_cast<int>(n), GainQ{}, p.bgr.data(),
+                  factor.empty() ? nullptr : factor.data());
       for (int ch = 0; ch < 3; ++ch) p.planes[static_cast<size_t>(3 * side + ch)].resize(n);
       ToFloatPlanes(p.bgr.data(), n, p.planes[static_cast<size_t>(3 * side)].data(),
                     p.planes[static_cast<size_t>(3 * side + 1)].data(), p.planes[static_cast<size_t>(3 * side + 2)].data());
@@ -471,9 +474,13 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     std::memset(out->unknown.data + bev, 255, static_cast<size_t>(length));
   };
   // One camera's gained samples into the BEV.
+  // Each source's factors from `first` on (SetVignetting), or none.
+  auto factor = [&](int src, int32_t first) -> const uint16_t* {
+    return factor_.empty() ? nullptr : factor_[static_cast<size_t>(src)].data() + first;
+  };
   auto sample = [&](int src, int32_t first, int32_t bev, int32_t length) {
     taps_[static_cast<size_t>(src)].Sample(source_data[static_cast<size_t>(src)], static_cast<size_t>(first), length,
-                                           gain[CameraOf(src)], dst + 3 * static_cast<size_t>(bev));
+                                           gain[CameraOf(src)], dst + 3 * static_cast<size_t>(bev), factor(src, first));
   };
   for (int src = 0; src < static_cast<int>(taps_.size()); ++src) {
     for (const Run& r : exclusive_[static_cast<size_t>(src)]) {
@@ -498,8 +505,76 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
     taps_[r.src_a].Blend(source_data[r.src_a], static_cast<size_t>(r.sample_a), gain[cam_a], taps_[r.src_b],
                          source_data[r.src_b], static_cast<size_t>(r.sample_b), gain[cam_b],
-                         overlap_weight_.data() + r.weight, r.length, dst + 3 * static_cast<size_t>(r.bev));
+                         overlap_weight_.data() + r.weight, r.length, dst + 3 * static_cast<size_t>(r.bev),
+                         factor(r.src_a, r.sample_a), factor(r.src_b, r.sample_b));
   }
+}
+
+bool BevStitcher::SetVignetting(const Vignetting& v, double widest_rad) {
+  const bool intrinsics = std::all_of(cameras_.begin(), cameras_.end(), [](const auto& c) {
+    return c && c->OffAxis(Eigen::Vector2d(0, 0)).has_value();
+  });
+  auto off = [&] {
+    factor_.clear();
+    for (GainPair& p : gain_pairs_) p.factor_a.clear(), p.factor_b.clear();
+    vignetting_ = Vignetting{};
+    return false;
+  };
+  if (!intrinsics || !std::isfinite(v.a2) || !std::isfinite(v.a4) || !std::isfinite(widest_rad) || !(widest_rad > 0)) {
+    return off();
+  }
+  const int w = bev_.width_px();
+  auto angle_at = [&](int c, int32_t i) {
+    const Eigen::Vector2d px(full_map_x_[c].at<float>(i / w, i % w), full_map_y_[c].at<float>(i / w, i % w));
+    const double a = cameras_[c]->OffAxis(px).value_or(0.0) / kOffAxisUnit;
+    return static_cast<uint16_t>(std::clamp(std::lround(a), 0L, 65535L));
+  };
+  if (off_axis_.empty()) {  // once: each tap's angle, from the BEV pixel it serves
+    off_axis_.assign(taps_.size(), {});
+    for (size_t src = 0; src < taps_.size(); ++src) off_axis_[src].assign(taps_[src].size(), 0);
+    for (size_t src = 0; src < taps_.size(); ++src) {
+      const int c = CameraOf(static_cast<int>(src));
+      for (const Run& r : exclusive_[src]) {
+        for (int32_t k = 0; k < r.length; ++k) off_axis_[src][static_cast<size_t>(r.sample + k)] = angle_at(c, r.bev + k);
+      }
+    }
+    for (const OverlapRun& r : overlaps_) {
+      for (int32_t k = 0; k < r.length; ++k) {
+        off_axis_[r.src_a][static_cast<size_t>(r.sample_a + k)] = angle_at(CameraOf(r.src_a), r.bev + k);
+        off_axis_[r.src_b][static_cast<size_t>(r.sample_b + k)] = angle_at(CameraOf(r.src_b), r.bev + k);
+      }
+    }
+    pair_off_axis_.assign(gain_pairs_.size(), {});
+    for (size_t p = 0; p < gain_pairs_.size(); ++p) {
+      for (int side = 0; side < 2; ++side) {
+        const int c = side == 0 ? gain_pairs_[p].cam_a : gain_pairs_[p].cam_b;
+        for (const int32_t i : gain_pairs_[p].bev) pair_off_axis_[p][side].push_back(angle_at(c, i));
+      }
+    }
+  }
+  constexpr size_t entries = 65536 >> kFactorShift;
+  const std::vector<uint16_t> table = UndoFactors(v, widest_rad, kOffAxisUnit * (1 << kFactorShift), entries);
+  // Off unless some sample the BEV takes changes by the dead band or more.
+  const double band = 256.0 * kVignettingDeadBand;
+  auto matters = [&](const std::vector<uint16_t>& angles) {
+    return std::any_of(angles.begin(), angles.end(), [&](uint16_t a) {
+      return std::abs(table[a >> kFactorShift] - 256.0) >= band;
+    });
+  };
+  if (!std::any_of(off_axis_.begin(), off_axis_.end(), matters)) return off();
+  auto factors = [&](const std::vector<uint16_t>& angles, size_t pad) {
+    std::vector<uint16_t> f(angles.size() + pad, 256);
+    for (size_t k = 0; k < angles.size(); ++k) f[k] = table[angles[k] >> kFactorShift];
+    return f;
+  };
+  factor_.assign(taps_.size(), {});
+  for (size_t src = 0; src < taps_.size(); ++src) factor_[src] = factors(off_axis_[src], BilinearTaps::kPad);
+  for (size_t p = 0; p < gain_pairs_.size(); ++p) {
+    gain_pairs_[p].factor_a = factors(pair_off_axis_[p][0], BilinearTaps::kPad);
+    gain_pairs_[p].factor_b = factors(pair_off_axis_[p][1], BilinearTaps::kPad);
+  }
+  vignetting_ = v;
+  return true;
 }
 
 cv::Mat BevStitcher::ProjectCamera(CameraId camera, const cv::Mat& image, int interpolation) const {

@@ -13,6 +13,7 @@
 #include "core/birdseye/bev_geometry.h"
 #include "core/birdseye/bilinear_taps.h"
 #include "core/birdseye/ground_projector.h"
+#include "core/birdseye/vignetting.h"
 
 namespace avm {
 
@@ -46,6 +47,10 @@ struct StitchOptions {
   // ground's fine texture. 1: always the full image. Fewer for images too
   // small to halve that often.
   int mip_levels = 3;
+  // The pipeline hands the near-obstacle detector's vignetting estimate to the
+  // stitcher (SetVignetting), which undoes it in every sample; off, the BEV
+  // keeps the lenses' falloff.
+  bool undo_vignetting = true;
   void Check() const;
 };
 
@@ -74,6 +79,22 @@ class BevStitcher {
                   const std::array<bool, 4>& available = {true, true, true, true},
                   const std::array<cv::Vec3d, 4>* prior_gains = nullptr) const;
   BevFrame Stitch(const std::array<cv::Mat, 4>& images) const;
+
+  // Undoes the lenses' vignetting (core/birdseye/vignetting.h) in every sample
+  // from now on, towards each camera's axis, the gain solve's included: in the
+  // corners both cameras see the ground near their rims, each at its own
+  // angle, and one gain per camera cannot make the two agree. `widest_rad`:
+  // the falloff is held past this off-axis angle (the widest the estimate
+  // saw). A model that changes no sample by 1 % or more (kVignettingDeadBand)
+  // switches it off, so the stitch is then the plain one, byte for byte and in
+  // cost. Needs the cameras' intrinsics (GroundProjector::OffAxis); without
+  // them it is off whatever the model. Returns whether it is on. The first
+  // call computes each sample's off-axis angle (a pass over the taps), later
+  // ones only its factor.
+  bool SetVignetting(const Vignetting& v, double widest_rad);
+  // What the samples undo now (zero when off).
+  const Vignetting& vignetting() const { return vignetting_; }
+  static constexpr double kVignettingDeadBand = 0.01;
 
   // One camera alone on the BEV (no gains, no blending; black where it does not
   // see the ground): for seam checks and reports.
@@ -106,6 +127,8 @@ class BevStitcher {
   struct GainPair {
     uint8_t cam_a = 0, cam_b = 0;  // cam_a < cam_b
     BilinearTaps taps_a, taps_b;
+    std::vector<int32_t> bev;  // the BEV pixel of each sample
+    std::vector<uint16_t> factor_a, factor_b;  // SetVignetting's, empty when off
     mutable std::vector<uint8_t> bgr;  // this frame's samples of one side, 3 bytes each
     // This frame's samples, one plane per side and channel (B, G, R of a, then of b),
     // as floats: the passes compare gained values and sum the kept ones.
@@ -117,6 +140,14 @@ class BevStitcher {
 
   BevGeometry bev_;
   StitchOptions options_;
+  std::array<std::shared_ptr<const GroundProjector>, 4> cameras_;
+  // Vignetting: per source, each tap's off-axis angle (kOffAxisUnit rad;
+  // computed on the first SetVignetting) and factor (empty when off).
+  static constexpr double kOffAxisUnit = 1.0 / 16384;
+  static constexpr int kFactorShift = 4;  // the factor table's step: 16 units
+  std::vector<std::vector<uint16_t>> off_axis_, factor_;
+  std::vector<std::array<std::vector<uint16_t>, 2>> pair_off_axis_;  // per gain pair, side
+  Vignetting vignetting_;
   // Samples come from sources: camera c at mip level l is source c * levels_ + l.
   int levels_ = 1;
   int Source(int camera, int level) const { return camera * levels_ + level; }

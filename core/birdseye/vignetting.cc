@@ -38,6 +38,16 @@ double Vignetting::LogFalloff(double off_axis_rad) const {
 
 double Vignetting::At90() const { return std::exp(a2 + a4); }
 
+std::vector<uint16_t> UndoFactors(const Vignetting& v, double widest_rad, double step_rad, size_t entries) {
+  std::vector<uint16_t> table(entries);
+  for (size_t i = 0; i < entries; ++i) {
+    const double angle = std::min((static_cast<double>(i) + 0.5) * step_rad, widest_rad);
+    const double log_falloff = std::clamp(v.LogFalloff(angle), -std::log(4.0), std::log(256.0));
+    table[i] = static_cast<uint16_t>(std::clamp(std::lround(256.0 * std::exp(-log_falloff)), 0L, 1023L));
+  }
+  return table;
+}
+
 bool VignettingEstimator::Update(const std::vector<std::vector<VignettingPair>>& groups) {
   Eigen::Vector2d model(estimate_.a2, estimate_.a4);
   offsets_.assign(groups.size(), 0.0);

@@ -12,6 +12,7 @@
 // a2 (r_a^2 - r_b^2) + a4 (r_a^4 - r_b^4).
 
 #include <array>
+#include <cstdint>
 #include <vector>
 
 #include <Eigen/Core>
@@ -27,6 +28,12 @@ struct Vignetting {
   // in the scene (1: none lost).
   double At90() const;
 };
+
+// The factors (1/256) that undo `v` towards the axis, by off-axis angle: entry
+// i for angles in [i, i + 1) * step_rad (taken at its middle). Held past
+// widest_rad (no extrapolation of the polynomial beyond the angles a fit saw)
+// and kept within what 1/256 .. 4 can undo (1 .. 1023).
+std::vector<uint16_t> UndoFactors(const Vignetting& v, double widest_rad, double step_rad, size_t entries);
 
 // One pair of views of a ground point: the log of their brightness ratio
 // (view a over view b) and each view's off-axis angle [rad].

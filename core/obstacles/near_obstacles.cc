@@ -701,21 +701,11 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
 void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_rad) {
   constexpr double unit = CellTaps::kOffAxisUnit * (1 << CellTaps::kFalloffShift);
   constexpr size_t entries = 65536 >> CellTaps::kFalloffShift;
-  std::vector<double> log_falloff(entries);
-  for (size_t i = 0; i < entries; ++i) {
-    // Held beyond the widest angle the fit saw (no extrapolation of the
-    // polynomial), and kept within what a factor of 1/256 .. 4 can undo.
-    const double angle = std::min((static_cast<double>(i) + 0.5) * unit, widest_rad);
-    log_falloff[i] = std::clamp(v.LogFalloff(angle), -std::log(4.0), std::log(256.0));
-  }
   // Undone towards the axis: the views as a lens without vignetting would
   // give them, so the layers' tests in grey levels mean what they mean there
   // (towards the corners' mean falloff instead, CI size: parked cars with 30 %
   // lost at 90 degrees 0.740 accuracy, against 0.784 this way).
-  std::vector<uint16_t> table(entries);
-  for (size_t i = 0; i < entries; ++i) {
-    table[i] = static_cast<uint16_t>(std::clamp(std::lround(256.0 * std::exp(-log_falloff[i])), 0L, 1023L));
-  }
+  const std::vector<uint16_t> table = UndoFactors(v, widest_rad, unit, entries);
   for (CornerTable& t : corners_) {
     if (t.rect.empty()) continue;
     for (CellTaps& g : t.ground) g.SetFalloff(table);
@@ -726,6 +716,7 @@ void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_ra
     for (CellTaps& c : t.reference.at) c.SetFalloff(table);
   }
   applied_ = v;
+  applied_widest_rad_ = widest_rad;
   // What the tables undo, as the pairs must put it back: the log falloff
   // each factor undoes, as rounded (the factor is 1 / falloff).
   applied_log_.resize(entries);
@@ -1093,6 +1084,27 @@ const cv::Mat& NearObstacleDetector::off_ground(Corner c) const {
   return t.off;
 }
 
+void NearObstacleDetector::CheckImages(const std::array<cv::Mat, 4>& images) const {
+  for (CameraId id : kAllCameras) {
+    const cv::Mat& image = images[Index(id)];
+    const auto& proj = rig_.cameras[Index(id)];
+    if (!image.empty() && proj && (image.type() != CV_8UC3 || image.size() != proj->image_size())) {
+      throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(id) +
+                                  " image of the wrong size or type");
+    }
+  }
+}
+
+bool NearObstacleDetector::EstimateVignetting(const std::array<cv::Mat, 4>& images,
+                                              const std::array<cv::Vec3d, 4>& gains) {
+  CheckImages(images);
+  if (estimated_frame_ == frame_) return false;
+  estimated_frame_ = frame_;
+  if (options_.vignetting_every <= 0 || !has_intrinsics_ || frame_ % options_.vignetting_every != 0) return false;
+  UpdateVignetting(images, gains);
+  return true;
+}
+
 NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& images,
                                                  const std::array<cv::Vec3d, 4>& gains,
                                                  const std::vector<std::vector<Eigen::Vector2d>>& flat) {
@@ -1107,18 +1119,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     const auto cams = CornerCameras(static_cast<Corner>(c));
     for (int k = 0; k < 2; ++k) corners_[c].ground[k].Prefetch(images[Index(cams[k])]);
   };
-  // Images of the wrong size or type are an error before anything changes.
-  for (CameraId id : kAllCameras) {
-    const cv::Mat& image = images[Index(id)];
-    const auto& proj = rig_.cameras[Index(id)];
-    if (!image.empty() && proj && (image.type() != CV_8UC3 || image.size() != proj->image_size())) {
-      throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(id) +
-                                  " image of the wrong size or type");
-    }
-  }
-  if (options_.vignetting_every > 0 && has_intrinsics_ && frame_ % options_.vignetting_every == 0) {
-    UpdateVignetting(images, gains);
-  }
+  EstimateVignetting(images, gains);  // (and the images' check: an error before anything changes)
   out.vignetting_at_90 = applied_.At90();
   prefetch_ground(0);
   for (Corner corner : kAllCorners) {

@@ -233,6 +233,19 @@ class NearObstacleDetector {
   NearObstacleResult Process(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                              const std::vector<std::vector<Eigen::Vector2d>>& flat = {});
 
+  // The vignetting estimate (NearObstacleOptions::vignetting_every) on the
+  // frames its schedule asks for, from the corners' ground views: Process
+  // makes it itself unless this was called first for the same frame, so that
+  // a caller can hand the estimate on before the frame's other stages (the
+  // pipeline's stitcher) with the gains it has then (the previous frame's).
+  // Returns whether an estimate was made. Throws std::invalid_argument for an
+  // image of the wrong size or type, as Process does.
+  bool EstimateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
+  // What the detector's views undo now (zero: nothing), and the widest
+  // off-axis angle the estimate saw, past which it is held [rad].
+  const Vignetting& vignetting() const { return applied_; }
+  double vignetting_widest_rad() const { return applied_widest_rad_; }
+
   // The grid the regions and masks below live on (the BEV's extent, see
   // NearObstacleOptions::grid_m_per_px).
   const BevGeometry& geometry() const { return bev_; }
@@ -361,6 +374,8 @@ class NearObstacleDetector {
   NearObstacleOptions options_;
   std::array<CornerTable, 4> corners_;
   long frame_ = 0;
+  long estimated_frame_ = -1;  // the frame EstimateVignetting last ran for
+  void CheckImages(const std::array<cv::Mat, 4>& images) const;
   // Estimates the vignetting from the corners' ground views (images as
   // Process has them) and, where it moved, undoes the new estimate in every
   // table.
@@ -370,6 +385,7 @@ class NearObstacleDetector {
   void ApplyVignetting(const Vignetting& v, double widest_rad);
   VignettingEstimator vignetting_;
   Vignetting applied_;  // what the tables undo now
+  double applied_widest_rad_ = 0;  // and the widest angle they hold it to
   std::vector<float> applied_log_;  // per factor-table entry, the log falloff its factor undoes (empty: none)
   bool has_intrinsics_ = false;
 };

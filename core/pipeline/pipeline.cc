@@ -144,12 +144,28 @@ FrameResult Pipeline::Process(const FrameInput& input) {
       ++missing;
     }
   }
+  // The lenses' vignetting, estimated on the detector's schedule before the
+  // stitch, so that the BEV undoes it in this very frame (the first one too),
+  // with the gains known now: the previous frame's, or none (each overlap's
+  // constant ratio, which is all the gains change, is taken out by the fit).
+  // Its time is the detector's; handing it to the stitcher is the BEV's.
+  const auto vignetting_start = std::chrono::steady_clock::now();
+  std::array<cv::Vec3d, 4> unit_gains;
+  unit_gains.fill(cv::Vec3d(1, 1, 1));
+  obstacles_.EstimateVignetting(images, have_gains_ ? last_gains_ : unit_gains);
+  const auto vignetting_end = std::chrono::steady_clock::now();
+  const Vignetting& v = obstacles_.vignetting();
+  if (options_.stitch.undo_vignetting && (v.a2 != offered_vignetting_.a2 || v.a4 != offered_vignetting_.a4)) {
+    stitcher_.SetVignetting(v, obstacles_.vignetting_widest_rad());
+    offered_vignetting_ = v;
+  }
   stitcher_.StitchInto(images, &result.bev.frame, available, have_gains_ ? &last_gains_ : nullptr);
   last_gains_ = result.bev.frame.gains;
   have_gains_ = true;
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   if (result.bev.status == StageStatus::kOk && !result.bev.reason.empty()) result.bev.status = StageStatus::kDegraded;
-  result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  const double vignetting_ms = std::chrono::duration<double, std::milli>(vignetting_end - vignetting_start).count();
+  result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() - vignetting_ms;
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown, input.t_s);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
   auto observer = [this](const Eigen::Vector2d& ground_m) { return ObserverOf(ground_m); };
@@ -173,7 +189,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
                                         moved);
   const double flat_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - obstacles_start).count();
   result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat);
-  result.obstacles.ms += flat_ms;
+  result.obstacles.ms += flat_ms + vignetting_ms;
   result.calibration = calibration_.Update(result.obstacles);
   for (CameraId id : kAllCameras) {
     if (result.calibration[Index(id)].empty()) continue;

@@ -104,6 +104,7 @@ class Pipeline {
   std::optional<double> last_t_s_;
   std::array<cv::Vec3d, 4> last_gains_;  // seeds the next frame's gain solve
   bool have_gains_ = false;
+  Vignetting offered_vignetting_;  // the detector's estimate the stitcher was last given
 };
 
 }  // namespace avm
