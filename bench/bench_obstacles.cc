@@ -46,7 +46,7 @@ void BM_NearObstacles(benchmark::State& state) {
     ++i;
   }
 }
-BENCHMARK(BM_NearObstacles)->Unit(benchmark::kMillisecond)->Iterations(3000)->Repetitions(1)->ReportAggregatesOnly(true);
+BENCHMARK(BM_NearObstacles)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // Where the time goes: the same frames, with what the caches hold changed.
 // Each iteration first runs something untimed on the frame, then the detector.
