@@ -524,10 +524,10 @@ double MeanDifference(const BevFrame& a, const BevFrame& b) {
 
 // Bright cement seen through lenses that lose 40 % at 90 degrees: stitched
 // with the falloff undone, the BEV is the one the same ground gives without
-// vignetting, to the rounding of the darkened bytes, and the gains stay at 1;
-// without, the rims are dark and the gains pull the corners apart. A model
-// inside the dead band, or none, leaves the plain stitch byte for byte; both
-// paths give the same bytes.
+// vignetting, to the rounding of the darkened bytes, with the clear lenses'
+// gains; without, the rims are dark. A model inside the dead band, or none, or
+// a stitcher told to keep the vignetting, leaves the plain stitch byte for
+// byte; both paths give the same bytes.
 TEST(BevVignetting, UndoneWhereTheModelSays) {
   const Rig rig = DefaultRig();
   BevGeometry bev = DefaultBev(rig);
@@ -548,6 +548,8 @@ TEST(BevVignetting, UndoneWhereTheModelSays) {
   EXPECT_GT(before, 10.0);
   EXPECT_LT(after, 1.0);
   for (int c = 0; c < 4; ++c) {
+    std::printf("camera %d gain (G): clear lenses %.3f, vignetting kept %.3f, undone %.3f\n", c, clear.gains[c][1],
+                plain.gains[c][1], undone.gains[c][1]);
     for (int ch = 0; ch < 3; ++ch) EXPECT_NEAR(undone.gains[c][ch], clear.gains[c][ch], 0.01) << c << " " << ch;
   }
   BilinearTaps::ForceScalar(true);
@@ -557,6 +559,11 @@ TEST(BevVignetting, UndoneWhereTheModelSays) {
   // Off again: a model of 0.5 % (the estimate on lenses without vignetting), none, a NaN.
   const BevStitcher fresh(bev_rig, bev);
   const BevFrame fresh_frame = fresh.Stitch(dark);
+  StitchOptions keep;
+  keep.undo_vignetting = false;
+  BevStitcher keeping(bev_rig, bev, keep);
+  EXPECT_FALSE(keeping.SetVignetting(lens, 1.8));
+  EXPECT_EQ(cv::countNonZero(keeping.Stitch(dark).bgr.reshape(1) != fresh_frame.bgr.reshape(1)), 0);
   for (const Vignetting& off : {Vignetting{std::log(0.995), 0}, Vignetting{}, Vignetting{NAN, 0}}) {
     EXPECT_FALSE(stitcher.SetVignetting(off, 1.8));
     EXPECT_EQ(stitcher.vignetting().a2, 0.0);

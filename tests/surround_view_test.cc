@@ -91,12 +91,14 @@ TEST(SurroundView, OffAxisFromTheCameraMatrix) {
 
 // The sample's lenses darken their rims, and the detector's estimate from the
 // corners' ground views says by how much; the stitch takes it on this rig's
-// intrinsics (camera_matrix) and keeps its canvas. What it does to each
-// corner's two views on the cloth's white squares is printed, not held to a
-// bar: there the views differ by 18-30 grey levels with the gains alone, and
-// undoing the falloff moves that by -2 to +4 (misregistration at the squares'
-// edges, a cloth that is not equally bright from every direction and views
-// near saturation outweigh the lens).
+// intrinsics (camera_matrix), keeps its canvas, and brightens each pixel one
+// camera alone gives by the factor at its angle (and the change of gain).
+// What that does to each corner's two views on the cloth's white squares is
+// printed (the views through the same factors, as the stitch applies them to
+// the samples it blends), not held to a bar: there the views differ by 18-30
+// grey levels with the gains alone, and undoing the falloff moves that by -2
+// to +4 (misregistration at the squares' edges, a cloth that is not equally
+// bright from every direction and views near saturation outweigh the lens).
 TEST(SurroundView, VignettingEstimateIsTakenByTheStitch) {
   if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
   const BevRig rig = LoadSurroundViewRig(kSample.string());
@@ -139,6 +141,34 @@ TEST(SurroundView, VignettingEstimateIsTakenByTheStitch) {
     view[c].convertTo(view[c], CV_32F);
   }
   auto grey_gain = [](const BevFrame& f, int c) { return (f.gains[c][0] + f.gains[c][1] + f.gains[c][2]) / 3; };
+  // Where one camera alone gives the pixel (its sector, away from the
+  // corners), the undone BEV over the plain one is that camera's factor there
+  // times the change of its gain: the stitch applies the factors it says.
+  {
+    cv::Mat plain_grey, undone_grey;
+    cv::cvtColor(plain_frame.bgr, plain_grey, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(undone_frame.bgr, undone_grey, cv::COLOR_BGR2GRAY);
+    plain_grey.convertTo(plain_grey, CV_32F);
+    undone_grey.convertTo(undone_grey, CV_32F);
+    for (int c = 0; c < 4; ++c) {
+      cv::Mat alone = plain.coverage()[c].clone();
+      for (int o = 0; o < 4; ++o) {
+        if (o != c) alone &= ~plain.coverage()[o];
+      }
+      std::vector<float> error;
+      const double gain_change = grey_gain(undone_frame, c) / grey_gain(plain_frame, c);
+      for (int y = 0; y < alone.rows; y += 3) {
+        for (int x = 0; x < alone.cols; x += 3) {
+          const float p = plain_grey.at<float>(y, x), u = undone_grey.at<float>(y, x);
+          if (!alone.at<uint8_t>(y, x) || p < 40 || u > 240) continue;
+          error.push_back(static_cast<float>(u / p / (factor[c].at<float>(y, x) * gain_change) - 1));
+        }
+      }
+      ASSERT_GT(error.size(), 1000u) << CameraName(static_cast<CameraId>(c));
+      std::nth_element(error.begin(), error.begin() + error.size() / 2, error.end());
+      EXPECT_NEAR(error[error.size() / 2], 0.0, 0.01) << CameraName(static_cast<CameraId>(c)) << ": median ratio error";
+    }
+  }
   const std::array<std::pair<CameraId, CameraId>, 4> corners = {
       std::pair{CameraId::kFront, CameraId::kLeft}, {CameraId::kFront, CameraId::kRight},
       {CameraId::kRear, CameraId::kLeft}, {CameraId::kRear, CameraId::kRight}};

@@ -49,7 +49,8 @@ class BilinearTaps {
               const uint16_t* factor = nullptr) const;
   // dst = (wa * a + (256 - wa) * b) / 256 per pixel, a and b gained samples of
   // this and `b_taps`, wa = weight_a[k] in 0..256; with factors (both sides or
-  // neither), a and b scaled as Sample's before the blend.
+  // neither, each readable for 8 entries past n), a and b scaled as Sample's
+  // before the blend.
   void Blend(const uint8_t* image_a, size_t first_a, const GainQ& gain_a, const BilinearTaps& b_taps,
              const uint8_t* image_b, size_t first_b, const GainQ& gain_b, const uint16_t* weight_a, int n,
              uint8_t* dst, const uint16_t* factor_a = nullptr, const uint16_t* factor_b = nullptr) const;

@@ -520,7 +520,7 @@ bool BevStitcher::SetVignetting(const Vignetting& v, double widest_rad) {
     vignetting_ = Vignetting{};
     return false;
   };
-  if (!intrinsics || !std::isfinite(v.a2) || !std::isfinite(v.a4) || !std::isfinite(widest_rad) || !(widest_rad > 0)) {
+  if (!options_.undo_vignetting || !intrinsics || !std::isfinite(v.a2) || !std::isfinite(v.a4) || !std::isfinite(widest_rad) || !(widest_rad > 0)) {
     return off();
   }
   const int w = bev_.width_px();

@@ -47,9 +47,9 @@ struct StitchOptions {
   // ground's fine texture. 1: always the full image. Fewer for images too
   // small to halve that often.
   int mip_levels = 3;
-  // The pipeline hands the near-obstacle detector's vignetting estimate to the
-  // stitcher (SetVignetting), which undoes it in every sample; off, the BEV
-  // keeps the lenses' falloff.
+  // SetVignetting is taken (the pipeline hands it the near-obstacle
+  // detector's estimate); off, the BEV keeps the lenses' falloff and
+  // SetVignetting changes nothing.
   bool undo_vignetting = true;
   void Check() const;
 };
@@ -87,8 +87,9 @@ class BevStitcher {
   // the falloff is held past this off-axis angle (the widest the estimate
   // saw). A model that changes no sample by 1 % or more (kVignettingDeadBand)
   // switches it off, so the stitch is then the plain one, byte for byte and in
-  // cost. Needs the cameras' intrinsics (GroundProjector::OffAxis); without
-  // them it is off whatever the model. Returns whether it is on. The first
+  // cost. Needs the cameras' intrinsics (GroundProjector::OffAxis) and
+  // StitchOptions::undo_vignetting; without them it is off whatever the
+  // model. Returns whether it is on. The first
   // call computes each sample's off-axis angle (a pass over the taps), later
   // ones only its factor.
   bool SetVignetting(const Vignetting& v, double widest_rad);

@@ -731,7 +731,7 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
     CornerTable& t = corners_[static_cast<int>(corner)];
     if (t.rect.empty()) continue;
     const auto cams = CornerCameras(corner);
-    // (Process has checked the images' size and type.)
+    // (EstimateVignetting has checked the images' size and type.)
     if (images[Index(cams[0])].empty() || images[Index(cams[1])].empty()) continue;
     std::array<cv::Mat, 2> view;  // (continuous, once: Sample would copy per row)
     for (int k = 0; k < 2; ++k) {
@@ -1089,8 +1089,11 @@ void NearObstacleDetector::CheckImages(const std::array<cv::Mat, 4>& images) con
     const cv::Mat& image = images[Index(id)];
     const auto& proj = rig_.cameras[Index(id)];
     if (!image.empty() && proj && (image.type() != CV_8UC3 || image.size() != proj->image_size())) {
-      throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(id) +
-                                  " image of the wrong size or type");
+      const cv::Size want = proj->image_size();
+      throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(id) + " image is " +
+                                  std::to_string(image.cols) + "x" + std::to_string(image.rows) + " type " +
+                                  std::to_string(image.type()) + ", expected " + std::to_string(want.width) + "x" +
+                                  std::to_string(want.height) + " CV_8UC3");
     }
   }
 }

@@ -239,7 +239,9 @@ class NearObstacleDetector {
   // a caller can hand the estimate on before the frame's other stages (the
   // pipeline's stitcher) with the gains it has then (the previous frame's).
   // Returns whether an estimate was made. Throws std::invalid_argument for an
-  // image of the wrong size or type, as Process does.
+  // image of the wrong size or type, as Process does. (Once a frame: a frame
+  // whose Process never ran, because a stage before it threw, keeps the mark,
+  // and the retried frame makes no estimate.)
   bool EstimateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
   // What the detector's views undo now (zero: nothing), and the widest
   // off-axis angle the estimate saw, past which it is held [rad].
@@ -376,8 +378,8 @@ class NearObstacleDetector {
   long frame_ = 0;
   long estimated_frame_ = -1;  // the frame EstimateVignetting last ran for
   void CheckImages(const std::array<cv::Mat, 4>& images) const;
-  // Estimates the vignetting from the corners' ground views (images as
-  // Process has them) and, where it moved, undoes the new estimate in every
+  // Estimates the vignetting from the corners' ground views (images checked
+  // by CheckImages) and, where it moved, undoes the new estimate in every
   // table.
   void UpdateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
   // Makes every table's factors undo `v`, held constant past `widest_rad`

@@ -146,25 +146,31 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   }
   // The lenses' vignetting, estimated on the detector's schedule before the
   // stitch, so that the BEV undoes it in this very frame (the first one too),
-  // with the gains known now: the previous frame's, or none (each overlap's
-  // constant ratio, which is all the gains change, is taken out by the fit).
-  // Its time is the detector's; handing it to the stitcher is the BEV's.
-  const auto vignetting_start = std::chrono::steady_clock::now();
-  std::array<cv::Vec3d, 4> unit_gains;
-  unit_gains.fill(cv::Vec3d(1, 1, 1));
-  obstacles_.EstimateVignetting(images, have_gains_ ? last_gains_ : unit_gains);
-  const auto vignetting_end = std::chrono::steady_clock::now();
-  const Vignetting& v = obstacles_.vignetting();
-  if (options_.stitch.undo_vignetting && (v.a2 != offered_vignetting_.a2 || v.a4 != offered_vignetting_.a4)) {
-    stitcher_.SetVignetting(v, obstacles_.vignetting_widest_rad());
-    offered_vignetting_ = v;
+  // with the gains known now: the previous frame's, or none. The fit takes
+  // each overlap's constant ratio out, which is most of what the gains
+  // change; they still move the grey window its pairs must lie in, so the
+  // estimate differs in its last digits from one made with this frame's
+  // gains. Its time is the detector's; handing it to the stitcher is the
+  // BEV's. With the BEV keeping the vignetting the detector makes its
+  // estimate itself, after the stitch, as it did before the BEV took it.
+  double vignetting_ms = 0;
+  if (options_.stitch.undo_vignetting) {
+    const auto vignetting_start = std::chrono::steady_clock::now();
+    std::array<cv::Vec3d, 4> unit_gains;
+    unit_gains.fill(cv::Vec3d(1, 1, 1));
+    obstacles_.EstimateVignetting(images, have_gains_ ? last_gains_ : unit_gains);
+    vignetting_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - vignetting_start).count();
+    const Vignetting& v = obstacles_.vignetting();
+    if (v.a2 != offered_vignetting_.a2 || v.a4 != offered_vignetting_.a4) {
+      stitcher_.SetVignetting(v, obstacles_.vignetting_widest_rad());
+      offered_vignetting_ = v;
+    }
   }
   stitcher_.StitchInto(images, &result.bev.frame, available, have_gains_ ? &last_gains_ : nullptr);
   last_gains_ = result.bev.frame.gains;
   have_gains_ = true;
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   if (result.bev.status == StageStatus::kOk && !result.bev.reason.empty()) result.bev.status = StageStatus::kDegraded;
-  const double vignetting_ms = std::chrono::duration<double, std::milli>(vignetting_end - vignetting_start).count();
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() - vignetting_ms;
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown, input.t_s);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
