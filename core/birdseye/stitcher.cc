@@ -473,11 +473,11 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     fill_unknown(bev, length);
     std::memset(out->unknown.data + bev, 255, static_cast<size_t>(length));
   };
-  // One camera's gained samples into the BEV.
   // Each source's factors from `first` on (SetVignetting), or none.
   auto factor = [&](int src, int32_t first) -> const uint16_t* {
     return factor_.empty() ? nullptr : factor_[static_cast<size_t>(src)].data() + first;
   };
+  // One camera's gained samples into the BEV.
   auto sample = [&](int src, int32_t first, int32_t bev, int32_t length) {
     taps_[static_cast<size_t>(src)].Sample(source_data[static_cast<size_t>(src)], static_cast<size_t>(first), length,
                                            gain[CameraOf(src)], dst + 3 * static_cast<size_t>(bev), factor(src, first));
@@ -520,7 +520,8 @@ bool BevStitcher::SetVignetting(const Vignetting& v, double widest_rad) {
     vignetting_ = Vignetting{};
     return false;
   };
-  if (!options_.undo_vignetting || !intrinsics || !std::isfinite(v.a2) || !std::isfinite(v.a4) || !std::isfinite(widest_rad) || !(widest_rad > 0)) {
+  if (!options_.undo_vignetting || !intrinsics || !std::isfinite(v.a2) || !std::isfinite(v.a4) ||
+      !std::isfinite(widest_rad) || !(widest_rad > 0)) {
     return off();
   }
   const int w = bev_.width_px();
