@@ -202,6 +202,31 @@ TEST(NearObstacles, FlatThingsUnderVignettingAreAbsentOnceTheFalloffIsFound) {
   int present = 0;
   for (Corner c : kAllCorners) present += u.corners[static_cast<int>(c)].present;
   EXPECT_GT(present, 0) << "the test no longer shows what vignetting does to the detector";
+  // The pipeline makes the estimate before the first frame's stitch and hands
+  // it to the stitcher, so that frame's BEV is already undone; told to keep
+  // the vignetting, the BEV is the plain stitch byte for byte.
+  FrameInput input;
+  input.images = v.images;
+  Pipeline pipeline(v.rig, v.bev, PipelineOptions{});
+  const FrameResult undone = pipeline.Process(input);
+  EXPECT_NEAR(pipeline.stitcher().vignetting().At90(), r.vignetting_at_90, 0.02);
+  PipelineOptions keep_options;
+  keep_options.stitch.undo_vignetting = false;
+  Pipeline keeping(v.rig, v.bev, keep_options);
+  const FrameResult kept = keeping.Process(input);
+  EXPECT_EQ(keeping.stitcher().vignetting().a2, 0.0);
+  EXPECT_NEAR(kept.obstacles.vignetting_at_90, r.vignetting_at_90, 1e-12) << "the detector's own estimate, as before";
+  const BevFrame plain = BevStitcher(v.rig, v.bev).Stitch(v.images);
+  // (Where some camera sees the ground: under the car the under-vehicle view
+  // writes into the pipeline's frame.)
+  auto differing = [&](const cv::Mat& bgr) {
+    cv::Mat d;
+    cv::absdiff(bgr, plain.bgr, d);
+    cv::cvtColor(d, d, cv::COLOR_BGR2GRAY);
+    return cv::countNonZero((d > 0) & (plain.unknown == 0));
+  };
+  EXPECT_EQ(differing(kept.bev.frame.bgr), 0);
+  EXPECT_GT(differing(undone.bev.frame.bgr), 10000);
 }
 
 // Something tall beside the front wheel: only the left camera sees its foot,
