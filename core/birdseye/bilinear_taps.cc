@@ -22,9 +22,8 @@ constexpr int kSampleShift = 2 * kFracBits + 8;
 constexpr int kBlendShift = 2 * kFracBits;  // gained sample -> 1/256 grey level
 constexpr int32_t kWhite = 255 << 8;        // each camera saturates before the blend
 // With per-tap factors (1/2^kFactorBits): the gained sample to 1/256 grey
-// level, then times the factor, then to grey levels.
+// level (kBlendShift), then times the factor, then to grey levels.
 constexpr int kFactorBits = BilinearTaps::kFactorBits;
-constexpr int kGainedShift = kSampleShift - 8;
 constexpr int kFactoredShift = 8 + kFactorBits;
 
 std::atomic<bool> force_scalar{false};
@@ -53,7 +52,7 @@ void SampleScalar(const uint8_t* image, size_t step, const int32_t* offset, cons
       const uint32_t gained = static_cast<uint32_t>(w(p, step, ch) * gain.bgr[ch]);
       uint32_t v;
       if (factor) {
-        const uint32_t g = (gained + (1u << (kGainedShift - 1))) >> kGainedShift;
+        const uint32_t g = (gained + (1u << (kBlendShift - 1))) >> kBlendShift;
         v = (g * factor[k] + (1u << (kFactoredShift - 1))) >> kFactoredShift;
       } else {
         v = (gained + (1u << (kSampleShift - 1))) >> kSampleShift;
@@ -191,12 +190,12 @@ __attribute__((target("avx2"), always_inline)) inline void SampleChunk(const Sid
   __m256i r[4];
   Gather8(side, k, r);
   if constexpr (kFactored) {
-    const __m256i round = _mm256_set1_epi32(1 << (kGainedShift - 1));
+    const __m256i round = _mm256_set1_epi32(1 << (kBlendShift - 1));
     const __m256i round_f = _mm256_set1_epi32(1 << (kFactoredShift - 1));
     __m256i f[4];
     Factors8(side.factor + k, f);
     for (int i = 0; i < 4; ++i) {
-      const __m256i g = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(r[i], gain), round), kGainedShift);
+      const __m256i g = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(r[i], gain), round), kBlendShift);
       r[i] = _mm256_srli_epi32(_mm256_add_epi32(_mm256_mullo_epi32(g, f[i]), round_f), kFactoredShift);
     }
   } else {

@@ -527,8 +527,7 @@ bool BevStitcher::SetVignetting(const Vignetting& v, double widest_rad) {
   const int w = bev_.width_px();
   auto angle_at = [&](int c, int32_t i) {
     const Eigen::Vector2d px(full_map_x_[c].at<float>(i / w, i % w), full_map_y_[c].at<float>(i / w, i % w));
-    const double a = cameras_[c]->OffAxis(px).value_or(0.0) / kOffAxisUnit;
-    return static_cast<uint16_t>(std::clamp(std::lround(a), 0L, 65535L));
+    return OffAxisCode(cameras_[c]->OffAxis(px).value_or(0.0));
   };
   if (off_axis_.empty()) {  // once: each tap's angle, from the BEV pixel it serves
     off_axis_.assign(taps_.size(), {});
@@ -553,19 +552,18 @@ bool BevStitcher::SetVignetting(const Vignetting& v, double widest_rad) {
       }
     }
   }
-  constexpr size_t entries = 65536 >> kFactorShift;
-  const std::vector<uint16_t> table = UndoFactors(v, widest_rad, kOffAxisUnit * (1 << kFactorShift), entries);
+  const std::vector<uint16_t> table = UndoFactors(v, widest_rad);
   // Off unless some sample the BEV takes changes by the dead band or more.
   const double band = 256.0 * kVignettingDeadBand;
   auto matters = [&](const std::vector<uint16_t>& angles) {
     return std::any_of(angles.begin(), angles.end(), [&](uint16_t a) {
-      return std::abs(table[a >> kFactorShift] - 256.0) >= band;
+      return std::abs(table[a >> kUndoShift] - 256.0) >= band;
     });
   };
   if (!std::any_of(off_axis_.begin(), off_axis_.end(), matters)) return off();
   auto factors = [&](const std::vector<uint16_t>& angles, size_t pad) {
     std::vector<uint16_t> f(angles.size() + pad, 256);
-    for (size_t k = 0; k < angles.size(); ++k) f[k] = table[angles[k] >> kFactorShift];
+    for (size_t k = 0; k < angles.size(); ++k) f[k] = table[angles[k] >> kUndoShift];
     return f;
   };
   factor_.assign(taps_.size(), {});

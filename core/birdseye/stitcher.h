@@ -89,9 +89,8 @@ class BevStitcher {
   // switches it off, so the stitch is then the plain one, byte for byte and in
   // cost. Needs the cameras' intrinsics (GroundProjector::OffAxis) and
   // StitchOptions::undo_vignetting; without them it is off whatever the
-  // model. Returns whether it is on. The first
-  // call computes each sample's off-axis angle (a pass over the taps), later
-  // ones only its factor.
+  // model. Returns whether it is on. The first call computes each sample's
+  // off-axis angle (a pass over the taps), later ones only its factor.
   bool SetVignetting(const Vignetting& v, double widest_rad);
   // What the samples undo now (zero when off).
   const Vignetting& vignetting() const { return vignetting_; }
@@ -142,10 +141,8 @@ class BevStitcher {
   BevGeometry bev_;
   StitchOptions options_;
   std::array<std::shared_ptr<const GroundProjector>, 4> cameras_;
-  // Vignetting: per source, each tap's off-axis angle (kOffAxisUnit rad;
-  // computed on the first SetVignetting) and factor (empty when off).
-  static constexpr double kOffAxisUnit = 1.0 / 16384;
-  static constexpr int kFactorShift = 4;  // the factor table's step: 16 units
+  // Vignetting: per source, each tap's off-axis angle (OffAxisCode; computed
+  // on the first SetVignetting) and factor (empty when off).
   std::vector<std::vector<uint16_t>> off_axis_, factor_;
   std::vector<std::array<std::vector<uint16_t>, 2>> pair_off_axis_;  // per gain pair, side
   Vignetting vignetting_;

@@ -38,9 +38,14 @@ double Vignetting::LogFalloff(double off_axis_rad) const {
 
 double Vignetting::At90() const { return std::exp(a2 + a4); }
 
-std::vector<uint16_t> UndoFactors(const Vignetting& v, double widest_rad, double step_rad, size_t entries) {
-  std::vector<uint16_t> table(entries);
-  for (size_t i = 0; i < entries; ++i) {
+uint16_t OffAxisCode(double off_axis_rad) {
+  return static_cast<uint16_t>(std::clamp(std::lround(off_axis_rad / kOffAxisUnitRad), 0L, 65535L));
+}
+
+std::vector<uint16_t> UndoFactors(const Vignetting& v, double widest_rad) {
+  constexpr double step_rad = kOffAxisUnitRad * (1 << kUndoShift);
+  std::vector<uint16_t> table(kUndoEntries);
+  for (size_t i = 0; i < kUndoEntries; ++i) {
     const double angle = std::min((static_cast<double>(i) + 0.5) * step_rad, widest_rad);
     const double log_falloff = std::clamp(v.LogFalloff(angle), -std::log(4.0), std::log(256.0));
     table[i] = static_cast<uint16_t>(std::clamp(std::lround(256.0 * std::exp(-log_falloff)), 0L, 1023L));

@@ -29,11 +29,19 @@ struct Vignetting {
   double At90() const;
 };
 
-// The factors (1/256) that undo `v` towards the axis, by off-axis angle: entry
-// i for angles in [i, i + 1) * step_rad (taken at its middle). Held past
-// widest_rad (no extrapolation of the polynomial beyond the angles a fit saw)
-// and kept within what 1/256 .. 4 can undo (1 .. 1023).
-std::vector<uint16_t> UndoFactors(const Vignetting& v, double widest_rad, double step_rad, size_t entries);
+// Off-axis angles as the samplers keep them per pixel (the stitcher's taps,
+// the detector's cells): uint16 codes in units of kOffAxisUnitRad, 0 .. 4 rad.
+constexpr double kOffAxisUnitRad = 1.0 / 16384;
+uint16_t OffAxisCode(double off_axis_rad);
+// A table of UndoFactors covers each 2^kUndoShift codes with one entry.
+constexpr int kUndoShift = 4;
+constexpr size_t kUndoEntries = 65536 >> kUndoShift;
+
+// The factors (1/256) that undo `v` towards the axis, by off-axis code: entry
+// code >> kUndoShift (kUndoEntries of them, each taken at its codes' middle
+// angle). Held past widest_rad (no extrapolation of the polynomial beyond the
+// angles a fit saw) and kept within what 1/256 .. 4 can undo (1 .. 1023).
+std::vector<uint16_t> UndoFactors(const Vignetting& v, double widest_rad);
 
 // One pair of views of a ground point: the log of their brightness ratio
 // (view a over view b) and each view's off-axis angle [rad].

@@ -699,13 +699,11 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
 }
 
 void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_rad) {
-  constexpr double unit = CellTaps::kOffAxisUnit * (1 << CellTaps::kFalloffShift);
-  constexpr size_t entries = 65536 >> CellTaps::kFalloffShift;
   // Undone towards the axis: the views as a lens without vignetting would
   // give them, so the layers' tests in grey levels mean what they mean there
   // (towards the corners' mean falloff instead, CI size: parked cars with 30 %
   // lost at 90 degrees 0.740 accuracy, against 0.784 this way).
-  const std::vector<uint16_t> table = UndoFactors(v, widest_rad, unit, entries);
+  const std::vector<uint16_t> table = UndoFactors(v, widest_rad);
   for (CornerTable& t : corners_) {
     if (t.rect.empty()) continue;
     for (CellTaps& g : t.ground) g.SetFalloff(table);
@@ -719,8 +717,8 @@ void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_ra
   applied_widest_rad_ = widest_rad;
   // What the tables undo, as the pairs must put it back: the log falloff
   // each factor undoes, as rounded (the factor is 1 / falloff).
-  applied_log_.resize(entries);
-  for (size_t i = 0; i < entries; ++i) applied_log_[i] = static_cast<float>(std::log(256.0 / std::max<int>(table[i], 1)));
+  applied_log_.resize(table.size());
+  for (size_t i = 0; i < table.size(); ++i) applied_log_[i] = static_cast<float>(std::log(256.0 / std::max<int>(table[i], 1)));
 }
 
 void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains) {
@@ -760,13 +758,13 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
         if (!mask[x] || ga[x] < 20 || gb[x] < 20 || ga[x] > 250 || gb[x] > 250) continue;
         const size_t i = static_cast<size_t>(y) * width + x;
         VignettingPair p;
-        p.off_axis_a = static_cast<float>(t.ground[0].off_axis[i] * CellTaps::kOffAxisUnit);
-        p.off_axis_b = static_cast<float>(t.ground[1].off_axis[i] * CellTaps::kOffAxisUnit);
+        p.off_axis_a = static_cast<float>(t.ground[0].off_axis[i] * kOffAxisUnitRad);
+        p.off_axis_b = static_cast<float>(t.ground[1].off_axis[i] * kOffAxisUnitRad);
         // The views as sampled carry the falloff undone so far: put it back.
         p.log_ratio = kLog[ga[x]] - kLog[gb[x]];
         if (!applied_log_.empty()) {
-          p.log_ratio += applied_log_[t.ground[0].off_axis[i] >> CellTaps::kFalloffShift] -
-                         applied_log_[t.ground[1].off_axis[i] >> CellTaps::kFalloffShift];
+          p.log_ratio += applied_log_[t.ground[0].off_axis[i] >> kUndoShift] -
+                         applied_log_[t.ground[1].off_axis[i] >> kUndoShift];
         }
         widest = std::max<double>(widest, std::max(p.off_axis_a, p.off_axis_b));
         pairs.push_back(p);
@@ -811,8 +809,7 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       constexpr float one = 1 << BilinearTaps::kFracBits;
       c.taps.Add(seen ? static_cast<float>(cvRound(u * one)) / one : 0.f, seen ? static_cast<float>(cvRound(v * one)) / one : 0.f);
       if (seen && intrinsics) {
-        const double angle = camera.OffAxis(Eigen::Vector2d(u, v)).value_or(0.0) / kOffAxisUnit;
-        c.off_axis[static_cast<size_t>(y) * c.grid.width + x] = static_cast<uint16_t>(std::clamp(std::lround(angle), 0L, 65535L));
+        c.off_axis[static_cast<size_t>(y) * c.grid.width + x] = OffAxisCode(camera.OffAxis(Eigen::Vector2d(u, v)).value_or(0.0));
       }
       if (seen) {
         seen_span[0] = std::min(seen_span[0], x);
@@ -837,7 +834,7 @@ void NearObstacleDetector::CellTaps::SetFalloff(const std::vector<uint16_t>& tab
   if (off_axis.empty()) return;
   falloff.resize(3 * off_axis.size());
   for (size_t i = 0; i < off_axis.size(); ++i) {
-    const uint16_t f = table[std::min<size_t>(off_axis[i] >> kFalloffShift, table.size() - 1)];
+    const uint16_t f = table[off_axis[i] >> kUndoShift];
     falloff[3 * i] = falloff[3 * i + 1] = falloff[3 * i + 2] = f;
   }
 }

@@ -280,18 +280,16 @@ class NearObstacleDetector {
     // BilinearTaps::CacheLines of the taps, for Prefetch (only when made
     // `with_lines`).
     std::vector<int32_t> lines;
-    // Per cell, its pixel's off-axis angle (GroundProjector::OffAxis) in units
-    // of kOffAxisUnit rad, 0 where unseen; empty without intrinsics.
+    // Per cell, its pixel's off-axis angle (GroundProjector::OffAxis) as an
+    // OffAxisCode, 0 where unseen; empty without intrinsics.
     std::vector<uint16_t> off_axis;
     // Per cell, the factor (1/256) that undoes the vignetting there, once per
     // channel (ScaleBytes' form); empty: none applied.
     std::vector<uint16_t> falloff;
-    static constexpr double kOffAxisUnit = 1.0 / 16384;
     // From per-cell image coordinates (CV_32F, -1: not seen) of `camera`.
     static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, const GroundProjector& camera,
                          bool with_lines = false);
-    // falloff from a table of factors indexed by off_axis >> kFalloffShift.
-    static constexpr int kFalloffShift = 4;
+    // falloff from a table of UndoFactors.
     void SetFalloff(const std::vector<uint16_t>& table);
     // Asks the CPU to bring every line the taps read into its second-level
     // cache, without waiting: issued a corner ahead, the lines arrive while the
