@@ -161,6 +161,34 @@ void BM_StitchTextbook(benchmark::State& state) {
 }
 BENCHMARK(BM_StitchTextbook)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
+// The sampling kernels alone, on a 60 x 40 image and 4000 taps that stay in the
+// L1 cache: what the arithmetic costs without the memory traffic of a real
+// stitch (items: samples for Sample, blended pixels of two samples for Blend).
+void KernelHot(benchmark::State& state, bool blend) {
+  cv::Mat image(40, 60, CV_8UC3);
+  cv::RNG rng(1);
+  rng.fill(image, cv::RNG::UNIFORM, 0, 255);
+  BilinearTaps taps(image.size());
+  constexpr int n = 4000;
+  for (int i = 0; i < n; ++i) taps.Add(1.3f + static_cast<float>(i % 50), 1.6f + static_cast<float>(i / 50 % 30));
+  std::vector<uint8_t> out(3 * n);
+  std::vector<uint16_t> weight(n + BilinearTaps::kPad, 100);
+  const GainQ gain = QuantizeGain({0.9, 1.0, 1.1});
+  for (auto _ : state) {
+    if (blend) {
+      taps.Blend(image.data, 0, gain, taps, image.data, 0, gain, weight.data(), n, out.data());
+    } else {
+      taps.Sample(image.data, 0, n, gain, out.data());
+    }
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(state.iterations() * n);
+}
+void BM_SampleKernelHot(benchmark::State& state) { KernelHot(state, false); }
+BENCHMARK(BM_SampleKernelHot)->Repetitions(5)->ReportAggregatesOnly(true);
+void BM_BlendKernelHot(benchmark::State& state) { KernelHot(state, true); }
+BENCHMARK(BM_BlendKernelHot)->Repetitions(5)->ReportAggregatesOnly(true);
+
 }  // namespace
 
 BENCHMARK_MAIN();

@@ -110,27 +110,28 @@ __attribute__((target("avx2"), always_inline)) inline __m256i Row4(const uint8_t
 // loads beat a 64-bit gather here (1.29 against 1.46 ns a sample).
 __attribute__((target("avx2"), always_inline)) inline void Bilinear8(const uint8_t* image, size_t step, const int32_t* offset,
                                                           const uint32_t* weight, __m256i r[4]) {
-  // Pixels 0,1,4,5 in one register, 2,3,6,7 in the other: their 128-bit lanes
-  // then hold r's pixel pairs.
-  const __m256i w = _mm256_permute4x64_epi64(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(weight)), 0xD8);
-  // (left, right) byte pairs per channel; bytes 6 and 7 are junk.
-  const __m256i pairs = _mm256_setr_epi8(0, 3, 1, 4, 2, 5, 6, 7, 8, 11, 9, 12, 10, 13, 14, 15, 0, 3, 1, 4, 2, 5, 6, 7,
-                                         8, 11, 9, 12, 10, 13, 14, 15);
-  const __m256i wx_index = _mm256_setr_epi8(0, 1, 0, 1, 0, 1, 0, 1, 8, 9, 8, 9, 8, 9, 8, 9, 0, 1, 0, 1, 0, 1, 0, 1, 8, 9,
-                                            8, 9, 8, 9, 8, 9);
-  const __m256i wy_first = _mm256_setr_epi8(2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2,
+  // Tap k's weights sit in dword k % 4 of lane k / 4, so one in-lane shuffle
+  // spreads taps i and i + 4 over r[i]'s two lanes.
+  const __m256i w = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(weight));
+  // A lane holds a tap's 8 bytes of its top row, then 8 of the next: (left,
+  // right) byte pairs per channel, top then bottom (bytes 6, 7, 14, 15 junk).
+  const __m256i pairs = _mm256_setr_epi8(0, 3, 8, 11, 1, 4, 9, 12, 2, 5, 10, 13, 6, 7, 14, 15, 0, 3, 8, 11, 1, 4, 9, 12,
+                                         2, 5, 10, 13, 6, 7, 14, 15);
+  const __m256i wx_index = _mm256_setr_epi8(0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1,
+                                            0, 1, 0, 1, 0, 1);
+  const __m256i wy_index = _mm256_setr_epi8(2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2,
                                             -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128);
-  const __m256i wy_second = _mm256_add_epi16(wy_first, _mm256_set1_epi16(8));
-  for (int half = 0; half < 2; ++half) {
-    const int i0 = 2 * half, i1 = i0 + 1, i2 = i0 + 4, i3 = i0 + 5;
-    const __m256i wq = _mm256_cvtepu32_epi64(half == 0 ? _mm256_castsi256_si128(w) : _mm256_extracti128_si256(w, 1));
-    const __m256i top = _mm256_shuffle_epi8(Row4(image, offset, i0, i1, i2, i3), pairs);
-    const __m256i bottom = _mm256_shuffle_epi8(Row4(image + step, offset, i0, i1, i2, i3), pairs);
-    const __m256i wx = _mm256_shuffle_epi8(wq, wx_index);
-    const __m256i h_top = _mm256_maddubs_epi16(top, wx);
-    const __m256i h_bottom = _mm256_maddubs_epi16(bottom, wx);
-    r[2 * half] = _mm256_madd_epi16(_mm256_unpacklo_epi16(h_top, h_bottom), _mm256_shuffle_epi8(wq, wy_first));
-    r[2 * half + 1] = _mm256_madd_epi16(_mm256_unpackhi_epi16(h_top, h_bottom), _mm256_shuffle_epi8(wq, wy_second));
+  auto rows = [&](int i) {  // tap i's two rows, 8 bytes each
+    const uint8_t* p = image + offset[i];
+    return _mm_castpd_si128(_mm_loadh_pd(_mm_castsi128_pd(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))),
+                                         reinterpret_cast<const double*>(p + step)));
+  };
+  for (int i = 0; i < 4; ++i) {
+    const __m256i px = _mm256_inserti128_si256(_mm256_castsi128_si256(rows(i)), rows(i + 4), 1);
+    const __m256i tap = _mm256_set1_epi8(static_cast<char>(4 * i));
+    const __m256i h = _mm256_maddubs_epi16(_mm256_shuffle_epi8(px, pairs),
+                                           _mm256_shuffle_epi8(w, _mm256_add_epi8(wx_index, tap)));
+    r[i] = _mm256_madd_epi16(h, _mm256_shuffle_epi8(w, _mm256_or_si256(wy_index, tap)));
   }
 }
 
