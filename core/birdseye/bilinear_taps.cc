@@ -172,17 +172,10 @@ __attribute__((target("avx2"), always_inline)) inline void Factors8(const uint16
   f[3] = _mm256_shuffle_epi32(v, 0xFF);
 }
 
-// Taps ahead of the one being sampled whose image rows are prefetched: the side
-// cameras walk their images across rows, which the hardware does not foresee.
-constexpr int kPrefetchAhead = 16;
-static_assert(kPrefetchAhead + 8 <= static_cast<int>(BilinearTaps::kPad));
-
+// No software prefetch of the taps' image rows: asking for every other tap's
+// two rows 16 taps ahead (sessions 8-22) cost more instructions than it saved
+// in waits, warm images or cold (paired runs in one process, session 23).
 __attribute__((target("avx2"), always_inline)) inline void Gather8(const Side& s, int k, __m256i r[4]) {
-  for (int j = 0; j < 8; j += 2) {  // every other tap: neighbours share cache lines
-    const uint8_t* ahead = s.image + s.offset[k + kPrefetchAhead + j];
-    _mm_prefetch(reinterpret_cast<const char*>(ahead), _MM_HINT_T0);
-    _mm_prefetch(reinterpret_cast<const char*>(ahead + s.step), _MM_HINT_T0);
-  }
   Bilinear8(s.image, s.step, s.offset + k, s.weight + k, r);
 }
 

@@ -94,8 +94,8 @@ class BilinearTaps {
   static bool UsesVectorPath();
 
   // The vector path reads up to this many taps (and blend weights) past a run
-  // (8 a chunk, and 16 more to prefetch their image rows).
-  static constexpr size_t kPad = 24;
+  // (8 a chunk).
+  static constexpr size_t kPad = 8;
   // Sub-pixel precision: 1/32 px, as cv::remap's INTER_TAB_SIZE. (A 1/64 px
   // variant changed no PSNR in the BEV tests and moved the phase correlation
   // of single tiles by a few hundredths of a pixel either way.)
