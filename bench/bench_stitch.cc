@@ -161,9 +161,9 @@ void BM_StitchTextbook(benchmark::State& state) {
 }
 BENCHMARK(BM_StitchTextbook)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
-// The sampling kernels alone, on a 60 x 40 image and 4000 taps that stay in the
-// L1 cache: what the arithmetic costs without the memory traffic of a real
-// stitch (items: samples for Sample, blended pixels of two samples for Blend).
+// The sampling kernels alone, on a 60 x 40 image and 4000 taps (with the output
+// and blend weights about 60 KB, in the L1 and L2 caches): what the arithmetic
+// costs without the memory traffic of a real stitch (items: samples for Sample, blended pixels of two samples for Blend).
 void KernelHot(benchmark::State& state, bool blend) {
   cv::Mat image(40, 60, CV_8UC3);
   cv::RNG rng(1);

@@ -92,17 +92,6 @@ bool HaveAvx2() {
   return have;
 }
 
-// 8 bytes at each of four offsets: i0, i1 in the low lane, i2, i3 in the high one.
-__attribute__((target("avx2"), always_inline)) inline __m256i Row4(const uint8_t* image, const int32_t* offset, int i0, int i1, int i2,
-                                                    int i3) {
-  const auto* p0 = reinterpret_cast<const __m128i*>(image + offset[i0]);
-  const auto* p1 = reinterpret_cast<const __m128i*>(image + offset[i1]);
-  const auto* p2 = reinterpret_cast<const __m128i*>(image + offset[i2]);
-  const auto* p3 = reinterpret_cast<const __m128i*>(image + offset[i3]);
-  return _mm256_inserti128_si256(_mm256_castsi128_si256(_mm_unpacklo_epi64(_mm_loadl_epi64(p0), _mm_loadl_epi64(p1))),
-                                 _mm_unpacklo_epi64(_mm_loadl_epi64(p2), _mm_loadl_epi64(p3)), 1);
-}
-
 // Eight taps: four dword lanes per pixel (B, G, R, junk) in Weights4's units,
 // as r0 = pixels 0|4, r1 = 1|5, r2 = 2|6, r3 = 3|7 (the two 128-bit halves).
 // Every tap must read 8 bytes from its top-left neighbour in both rows

@@ -68,7 +68,7 @@ class BilinearTaps {
   // under-vehicle view's): dst[3k .. 3k+2] = gain * bilinear sample of the
   // CV_8UC3 image at `image` (row step `step`) at tap k, k < n, with offset[k]
   // (bytes) and weight[k] (Weight()) in this class's form. The arrays must be
-  // readable for kPad entries past n, the first 8 of them valid taps, and every
+  // readable, and valid taps, for kPad entries past n, and every
   // tap must read 8 bytes from its top-left neighbour in its row and the next
   // inside the allocation.
   static void SampleArrays(const uint8_t* image, size_t step, const int32_t* offset, const uint32_t* weight, int n,
