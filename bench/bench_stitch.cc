@@ -163,7 +163,8 @@ BENCHMARK(BM_StitchTextbook)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repet
 
 // The sampling kernels alone, on a 60 x 40 image and 4000 taps (with the output
 // and blend weights about 60 KB, in the L1 and L2 caches): what the arithmetic
-// costs without the memory traffic of a real stitch (items: samples for Sample, blended pixels of two samples for Blend).
+// costs without the memory traffic of a real stitch. Items: samples for
+// Sample, blended pixels (two samples each) for Blend.
 void KernelHot(benchmark::State& state, bool blend) {
   cv::Mat image(40, 60, CV_8UC3);
   cv::RNG rng(1);
