@@ -425,13 +425,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     const int c = Index(id);
     if (!available[c]) continue;
     const cv::Mat& image = images[c];
-    const cv::Size want = image_size_[c];
-    if (image.type() != CV_8UC3 || image.size() != want) {
-      throw std::invalid_argument(std::string("stitch: ") + CameraName(id) + " image is " +
-                                  std::to_string(image.cols) + "x" + std::to_string(image.rows) + " type " +
-                                  std::to_string(image.type()) + ", expected " + std::to_string(want.width) + "x" +
-                                  std::to_string(want.height) + " CV_8UC3");
-    }
+    CheckCameraImage("stitch", id, image, image_size_[c]);
     continuous[c] = image.isContinuous() ? image : image.clone();
     data[c] = continuous[c].data;
   }

@@ -158,6 +158,13 @@ const char* CameraName(CameraId id) {
   return "?";
 }
 
+void CheckCameraImage(const std::string& who, CameraId id, const cv::Mat& image, cv::Size want) {
+  if (image.type() == CV_8UC3 && image.size() == want) return;
+  throw std::invalid_argument(who + ": " + CameraName(id) + " image is " + std::to_string(image.cols) + "x" +
+                              std::to_string(image.rows) + " type " + std::to_string(image.type()) + ", expected " +
+                              std::to_string(want.width) + "x" + std::to_string(want.height) + " CV_8UC3");
+}
+
 void VehicleBody::Check() const {
   auto positive = [](const char* name, double v) {
     if (!(v > 0) || !std::isfinite(v)) {

@@ -18,6 +18,9 @@ inline constexpr std::array<CameraId, 4> kAllCameras = {CameraId::kFront, Camera
 // "front", "rear", "left", "right".
 const char* CameraName(CameraId id);
 inline int Index(CameraId id) { return static_cast<int>(id); }
+// Throws std::invalid_argument "<who>: <camera> image is WxH type T, expected
+// WxH CV_8UC3" unless `image` is CV_8UC3 of `want`.
+void CheckCameraImage(const std::string& who, CameraId id, const cv::Mat& image, cv::Size want);
 
 // One mounted camera.
 struct RigCamera {

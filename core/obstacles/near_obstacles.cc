@@ -1085,13 +1085,7 @@ void NearObstacleDetector::CheckImages(const std::array<cv::Mat, 4>& images) con
   for (CameraId id : kAllCameras) {
     const cv::Mat& image = images[Index(id)];
     const auto& proj = rig_.cameras[Index(id)];
-    if (!image.empty() && proj && (image.type() != CV_8UC3 || image.size() != proj->image_size())) {
-      const cv::Size want = proj->image_size();
-      throw std::invalid_argument(std::string("NearObstacleDetector: ") + CameraName(id) + " image is " +
-                                  std::to_string(image.cols) + "x" + std::to_string(image.rows) + " type " +
-                                  std::to_string(image.type()) + ", expected " + std::to_string(want.width) + "x" +
-                                  std::to_string(want.height) + " CV_8UC3");
-    }
+    if (!image.empty() && proj) CheckCameraImage("NearObstacleDetector", id, image, proj->image_size());
   }
 }
 
