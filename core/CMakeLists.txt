@@ -10,6 +10,7 @@ add_library(avm_core
   birdseye/vignetting.cc
   io/image_input.cc
   pipeline/camera_health.cc
+  pipeline/extrinsic_refiner.cc
   pipeline/flat_memory.cc
   pipeline/pipeline.cc
   motion/ego_motion.cc

@@ -18,6 +18,7 @@ add_test(NAME cli_process COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/process_test.sh $<
          ${AVM_SHARED_DIR})
 add_test(NAME underbody_state COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/underbody_state_test.sh $<TARGET_FILE:avmbench>)
 avm_test(bilinear_taps_test bilinear_taps_test.cc)
+avm_test(extrinsic_refiner_test extrinsic_refiner_test.cc)
 avm_test(birdseye_test birdseye_test.cc)
 avm_test(surround_view_test surround_view_test.cc)
 add_test(NAME generate_and_run COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/generate_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})

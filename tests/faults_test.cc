@@ -23,11 +23,11 @@ struct ClipRun {
   std::vector<json> results, evaluation;
 };
 
-ClipRun RunScenario(const std::string& name) {
+ClipRun RunScenario(const std::string& name, const std::string& flags = "") {
   // One folder per process: CTest runs these tests side by side.
   const fs::path out = fs::temp_directory_path() / ("avm_faults_test_" + std::to_string(::getpid()));
   const std::string cmd = std::string(AVM_CLI) + " run " + AVM_SOURCE_DIR + "/scenes/faults/" + name +
-                          ".json --out " + out.string() + " --resolution-scale 0.5 > " + (out / (name + ".log")).string() + " 2>&1";
+                          ".json --out " + out.string() + " --resolution-scale 0.5 " + flags + " > " + (out / (name + ".log")).string() + " 2>&1";
   fs::create_directories(out);
   const int rc = std::system(cmd.c_str());
   EXPECT_EQ(rc, 0) << cmd;
@@ -165,7 +165,8 @@ TEST(Faults, DroppedFramesAreATimestampJumpTheMotionSpans) {
 }
 
 TEST(Faults, CalibrationErrorKeepsTheRunGoingAndTheBevFailsItsBars) {
-  const ClipRun run = RunScenario("fault_calibration");
+  // The calibration check alone: the pipeline keeps the calibration it is given.
+  const ClipRun run = RunScenario("fault_calibration", "--no-calibration-refinement");
   ExpectSurvives(run, 1e9, 41);
   // The front camera's 2 degrees shift its ground by centimetres at the seams:
   // the bench sees it in the tile shift (the BEV bar is 0.3 px).
@@ -187,6 +188,39 @@ TEST(Faults, CalibrationErrorKeepsTheRunGoingAndTheBevFailsItsBars) {
   EXPECT_GT(suspect, 5);
   for (const json& r : Baseline().results) {
     EXPECT_EQ(r["bev"]["reason"].get<std::string>().find("calibration"), std::string::npos) << "clean run, t = " << r["t_s"];
+  }
+}
+
+TEST(Faults, CalibrationYawIsRefinedOnline) {
+  const ClipRun run = RunScenario("fault_calibration");
+  ExpectSurvives(run, 1e9, 41);
+  // The front camera's 2 degrees are measured in its two corners, while the
+  // rear ones agree, and corrected once each corner has three clear
+  // measurements (one every 5 frames; the cone passing the front-left corner
+  // pulls two of its peaks under the refiner's 0.7: frame 25).
+  int first = -1, last = -1;
+  for (size_t i = 0; i < run.results.size(); ++i) {
+    if (!run.results[i]["calibration"]["refined"].get<bool>()) continue;
+    if (first < 0) first = static_cast<int>(i);
+    last = static_cast<int>(i);
+  }
+  ASSERT_GE(first, 0) << "never refined";
+  EXPECT_LE(first, 30);
+  const json& yaw = run.results.back()["calibration"]["yaw_correction_deg"];
+  EXPECT_NEAR(yaw["front"].get<double>(), 2.0, 0.3) << yaw;
+  for (const char* other : {"rear", "left", "right"}) EXPECT_NEAR(yaw[other].get<double>(), 0.0, 0.2) << yaw;
+  // With the new tables (from the frame after the last correction on) the BEV
+  // lines up with the truth again, within its bar (0.3 px; 2.6 px before),
+  // and the check no longer names a camera.
+  for (size_t i = static_cast<size_t>(last) + 1; i < run.results.size(); ++i) {
+    EXPECT_LE(run.evaluation[i]["bev_tile_shift_px"].get<double>(), 0.3) << "t = " << run.results[i]["t_s"];
+    EXPECT_EQ(run.results[i]["bev"]["reason"].get<std::string>().find("calibration"), std::string::npos)
+        << "t = " << run.results[i]["t_s"];
+  }
+  // An exact calibration is left alone.
+  for (const json& r : Baseline().results) {
+    EXPECT_FALSE(r["calibration"]["refined"].get<bool>()) << "clean run, t = " << r["t_s"];
+    for (const auto& [camera, deg] : r["calibration"]["yaw_correction_deg"].items()) EXPECT_EQ(deg.get<double>(), 0.0) << camera;
   }
 }
 

@@ -633,6 +633,19 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.search = cv::boundingRect(search) | t.rect;
     t.search_mask = search(t.search).clone();
     t.search_cells = cv::countNonZero(t.search_mask);
+    {  // Where the calibration check measures: its Hann window over the cells both cameras see.
+      double sum = 0, su = 0, sv = 0;
+      const int w = t.search.width, h = t.search.height;
+      for (int v = 0; v < h; ++v) {
+        const double wv = 0.5 - 0.5 * std::cos(2 * M_PI * (v + 0.5) / h);
+        for (int u = 0; u < w; ++u) {
+          if (!t.search_mask.at<uint8_t>(v, u)) continue;
+          const double wt = wv * (0.5 - 0.5 * std::cos(2 * M_PI * (u + 0.5) / w));
+          sum += wt, su += wt * u, sv += wt * v;
+        }
+      }
+      if (sum > 0) t.agreement_point = bev_.VehicleFromPixel(Eigen::Vector2d(t.search.x + su / sum, t.search.y + sv / sum));
+    }
     t.in_region = region(t.search).clone();
     std::array<cv::Mat, 2> map_x, map_y;
     for (int k = 0; k < 2; ++k) {

@@ -256,6 +256,9 @@ class NearObstacleDetector {
   const cv::Mat& region_mask(Corner c) const { return corners_[static_cast<int>(c)].mask; }
   // Where the difference is computed: the region grown by search_margin_m.
   const cv::Rect& search_region(Corner c) const { return corners_[static_cast<int>(c)].search; }
+  // The vehicle-frame point the corner's calibration check measures at (the
+  // centroid of its window over the cells both cameras see) [m].
+  const Eigen::Vector2d& agreement_point(Corner c) const { return corners_[static_cast<int>(c)].agreement_point; }
   // The last frame's off-ground pixels of a corner (CV_8U over search_region()):
   // 255 for blobs whose foot is in the region, 128 for the others; for overlays
   // (with a 3-D calibration the blobs are found on this call, not every frame,
@@ -329,6 +332,7 @@ class NearObstacleDetector {
     mutable bool off_marked = false;
     cv::Mat standing;                  // last standing points (see standing())
     cv::Mat window;                    // Hann window for the agreement check
+    Eigen::Vector2d agreement_point = Eigen::Vector2d::Zero();  // see agreement_point()
     // Per height layer (options.layer_heights_m; none without a 3-D calibration),
     // fixed-point lookups over search (filled inside the region's box): each
     // camera at the point (x, y, h), and each camera at the ground point where

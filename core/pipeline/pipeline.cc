@@ -73,6 +73,8 @@ EgoMotionOptions MotionOptionsFor(const BevRig& rig, EgoMotionOptions options) {
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
     : options_(options),
+      rig_(rig),
+      bev_(bev),
       stitcher_(rig, bev, options.stitch),
       motion_(bev, MotionOptionsFor(rig, options.motion)),
       underbody_(bev, stitcher_.body_mask(), options.underbody),
@@ -85,6 +87,16 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
     if (rig.cameras[Index(id)]) camera_centres_[Index(id)] = rig.cameras[Index(id)]->Centre();
   }
   if (rig.receiver_coil_m) pad_.emplace(bev, *rig.receiver_coil_m, BodyCentre(rig), options.pad);
+  if (options.refine_calibration) {
+    std::array<Eigen::Vector2d, 4> points;
+    for (Corner c : kAllCorners) points[static_cast<int>(c)] = obstacles_.agreement_point(c);
+    std::array<std::optional<Eigen::Vector2d>, 4> nadirs;
+    for (CameraId id : kAllCameras) {
+      if (camera_centres_[Index(id)]) nadirs[Index(id)] = camera_centres_[Index(id)]->head<2>();
+    }
+    refiner_.emplace(points, nadirs, options.refine);
+    if (!refiner_->enabled()) refiner_.reset();
+  }
   // Pads as flat objects for the near-obstacle detector (flat_finder_):
   // searched in each corner's search box (the detector's grid) grown so that a
   // pad reaching into it is found whole.
@@ -100,6 +112,19 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
     const cv::Point hi(static_cast<int>(std::ceil(std::max(a.x(), b.x()))) + g, static_cast<int>(std::ceil(std::max(a.y(), b.y()))) + g);
     flat_windows_.push_back(cv::Rect(lo, hi) & cv::Rect(cv::Point(0, 0), bev.size()));
   }
+}
+
+void Pipeline::Recalibrate() {
+  BevRig rig = rig_;
+  for (int c = 0; c < 4; ++c) {
+    if (yaw_correction_[c] != 0) rig.cameras[c] = std::make_shared<YawCorrectedProjector>(rig_.cameras[c], yaw_correction_[c]);
+  }
+  stitcher_ = BevStitcher(rig, bev_, options_.stitch);
+  obstacles_ = NearObstacleDetector(rig, bev_, options_.obstacles);
+  // The new detector makes its vignetting estimate again (its first frame),
+  // and the new stitcher takes it then; the calibration check starts afresh.
+  offered_vignetting_ = Vignetting{};
+  calibration_ = CalibrationMonitor();
 }
 
 std::optional<Eigen::Vector3d> Pipeline::ObserverOf(const Eigen::Vector2d& ground_m) const {
@@ -197,6 +222,16 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat);
   result.obstacles.ms += flat_ms + vignetting_ms;
   result.calibration = calibration_.Update(result.obstacles);
+  if (refiner_) {
+    const auto refine_start = std::chrono::steady_clock::now();
+    if (const auto error = refiner_->Update(result.obstacles)) {
+      for (int c = 0; c < 4; ++c) yaw_correction_[c] += (*error)[c];
+      Recalibrate();
+      result.calibration_refined = true;
+    }
+    result.calibration_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - refine_start).count();
+  }
+  result.yaw_correction_rad = yaw_correction_;
   for (CameraId id : kAllCameras) {
     if (result.calibration[Index(id)].empty()) continue;
     result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + CameraName(id) + " " + result.calibration[Index(id)];

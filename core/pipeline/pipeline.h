@@ -12,6 +12,7 @@
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
 #include "core/pipeline/camera_health.h"
+#include "core/pipeline/extrinsic_refiner.h"
 #include "core/pipeline/flat_memory.h"
 #include "core/pipeline/stage_status.h"
 #include "core/obstacles/near_obstacles.h"
@@ -28,6 +29,10 @@ struct PipelineOptions {
   PadOptions pad;
   NearObstacleOptions obstacles;
   LensMonitor::Options lens;
+  // Online refinement of the cameras' yaw from the overlaps (ExtrinsicRefiner;
+  // calibrations that know their cameras in 3-D only).
+  bool refine_calibration = true;
+  ExtrinsicRefiner::Options refine;
   void Check() const {
     stitch.Check();
     motion.Check();
@@ -35,6 +40,7 @@ struct PipelineOptions {
     pad.Check();
     obstacles.Check();
     lens.Check();
+    refine.Check();
   }
 };
 
@@ -60,6 +66,12 @@ struct FrameResult {
   PadResult pad;  // unavailable with a reason when the rig names no receiver coil
   NearObstacleResult obstacles;
   Eigen::Isometry3d odometry_from_vehicle = Eigen::Isometry3d::Identity();  // integrated motion, start = identity
+  // The calibration's yaw errors the pipeline has corrected so far, per
+  // CameraId [rad] (PipelineOptions::refine_calibration), and whether this
+  // frame corrected them (the next frame is the first with the new tables).
+  std::array<double, 4> yaw_correction_rad = {0, 0, 0, 0};
+  bool calibration_refined = false;
+  double calibration_ms = 0;  // wall time of the refinement, the tables' rebuild included [ms]
 };
 
 class Pipeline {
@@ -83,8 +95,13 @@ class Pipeline {
   // the car, under it the camera of the frame the under-vehicle view shows it
   // from; nullopt where not known.
   std::optional<Eigen::Vector3d> ObserverOf(const Eigen::Vector2d& ground_m) const;
+  // The stitcher and the near-obstacle detector from the calibration with
+  // yaw_correction_ undone (the rest of the pipeline needs no camera).
+  void Recalibrate();
 
   PipelineOptions options_;
+  BevRig rig_;    // the calibration as given
+  BevGeometry bev_;
   BevStitcher stitcher_;
   EgoMotionEstimator motion_;
   UnderbodyView underbody_;
@@ -97,6 +114,8 @@ class Pipeline {
   Eigen::Isometry3d odometry_from_vehicle_ = Eigen::Isometry3d::Identity();
   CameraMonitor monitor_;
   CalibrationMonitor calibration_;
+  std::optional<ExtrinsicRefiner> refiner_;
+  std::array<double, 4> yaw_correction_ = {0, 0, 0, 0};
   bool moving_ = false;       // the car moved over the last frame
   double sweep_m_ = 0;        // how far (turning: 2 m per radian) it moved
   Motion2 last_step_;         // the last motion the stage answered ...

@@ -30,6 +30,7 @@ namespace fs = std::filesystem;
 struct ProcessArgs {
   std::string rig, frames, out, bev, blend = "weighted";
   bool no_equalize = false;
+  bool no_calibration_refinement = false;
   double fps = 0;           // > 0: frames captured at this rate (without timestamps.txt)
   bool stitch_only = false;  // the bird's-eye view alone, no other stage
   bool overlay = false;      // also OUT/overlay/: what the stages said, drawn on the BEV
@@ -252,6 +253,7 @@ void RunProcess(const ProcessArgs& args) {
   if (args.blend == "narrow") options.stitch.blend = SeamBlend::kNarrow;
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");
   options.stitch.equalize = !args.no_equalize;
+  options.refine_calibration = !args.no_calibration_refinement;
   const BevGeometry geometry = ParseBev(args.bev, rig.default_bev);
   if (args.stitch_only && args.overlay) {
     throw std::invalid_argument("--overlay draws what the stages said, and --stitch-only runs none of them");
@@ -371,6 +373,8 @@ void RegisterProcessCommand(CLI::App& app) {
   cmd->add_option("--bev", args->bev, "BEV size and resolution WxH@M_PER_PX (default: the rig's)");
   cmd->add_option("--blend", args->blend, "Seam blending: weighted or narrow")->capture_default_str();
   cmd->add_flag("--no-equalize", args->no_equalize, "Do not equalise exposure between cameras");
+  cmd->add_flag("--no-calibration-refinement", args->no_calibration_refinement,
+               "Keep the calibration as given: no online refinement of the cameras' yaw from the overlaps");
   cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt (videos: instead of their own times)")
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--stitch-only", args->stitch_only, "Write the bird's-eye views alone (no other stage, no results)");

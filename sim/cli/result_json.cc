@@ -36,9 +36,12 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
     const CameraHealth& h = r.cameras[Index(id)];
     cameras[CameraName(id)] = !h.usable ? h.reason : h.warning.empty() ? std::string("ok") : h.warning;
   }
+  nlohmann::json yaw = nlohmann::json::object();
+  for (CameraId id : kAllCameras) yaw[CameraName(id)] = r.yaw_correction_rad[Index(id)] * 180 / M_PI;
   return {{"frame", frame},
           {"t_s", t_s},
           {"cameras", cameras},
+          {"calibration", {{"yaw_correction_deg", yaw}, {"refined", r.calibration_refined}, {"ms", r.calibration_ms}}},
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},

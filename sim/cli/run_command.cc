@@ -43,6 +43,7 @@ struct RunArgs {
   bool save_bev = false;
   bool bev_point_sampling = false;
   bool bev_keep_vignetting = false;
+  bool no_calibration_refinement = false;
   std::string underbody_state;  // restore before the first frame (if the file exists), save after the last
 };
 
@@ -137,6 +138,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   if (args.motion_no_slip_prior) pipeline_options.motion.slip_sigma_mm = 0;
   if (args.bev_point_sampling) pipeline_options.stitch.mip_levels = 1;
   if (args.bev_keep_vignetting) pipeline_options.stitch.undo_vignetting = false;
+  if (args.no_calibration_refinement) pipeline_options.refine_calibration = false;
   Pipeline pipeline(bev_rig, bev, pipeline_options);
   // In kMotionField mode, what the filter removes is what RANSAC rejects.
   const bool histogram = pipeline_options.motion.filter == ObstacleFilter::kHistogram;
@@ -500,6 +502,8 @@ void RegisterRunCommand(CLI::App& app) {
                "BEV: one bilinear sample of the full camera image per pixel (no mip levels; aliases the near ground)");
   cmd->add_flag("--bev-keep-vignetting", args->bev_keep_vignetting,
                "BEV: keep the lenses' vignetting (the near-obstacle detector's estimate is not undone in the stitch)");
+  cmd->add_flag("--no-calibration-refinement", args->no_calibration_refinement,
+               "Keep the calibration as given: no online refinement of the cameras' yaw from the overlaps");
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
   cmd->add_flag("--pipeline-ground-only", args->pipeline_ground_only,
                 "The pipeline's calibration knows the ground alone, as a ground homography calibration (the open "
