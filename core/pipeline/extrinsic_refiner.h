@@ -41,7 +41,7 @@ struct ExtrinsicRefinerOptions {
   // corner's own edges are off the ground to the detector, 5 % at 1 degree.)
   double max_off_fraction = 0.1;
   int window = 3;                  // the last this many measurements of a corner, their median ...
-  double max_spread_m = 0.02;      // ... all within this of it (per axis): a calibration error holds still
+  double max_spread_m = 0.03;      // ... all within this of it (per axis): a calibration error holds still
   int min_corners = 3;             // corners with a full window before solving
   double min_error_rad = 0.25 * 3.14159265358979 / 180;  // smaller errors are left alone
   // The model must explain the shifts: to this RMS, and to this share of
