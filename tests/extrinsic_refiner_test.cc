@@ -23,27 +23,35 @@ Rig Yawed(CameraId id, double deg) {
   return rig;
 }
 
-TEST(YawCorrectedProjector, GivesTheRealCameraBack) {
+TEST(YawCorrected, GivesTheRealCameraBack) {
   const Rig real = DefaultRig();
   for (CameraId id : kAllCameras) {
     const RigGroundProjector truth(real.camera(id), real.vehicle);
-    const auto wrong = std::make_shared<RigGroundProjector>(Yawed(id, 1.5).camera(id), real.vehicle);
-    const YawCorrectedProjector corrected(wrong, 1.5 * kDeg);
-    int compared = 0;
-    for (double x = -4; x <= 6; x += 0.5) {
-      for (double y = -4; y <= 4; y += 0.5) {
+    const RigGroundProjector wrong(Yawed(id, 1.5).camera(id), real.vehicle);
+    const auto corrected = wrong.YawCorrected(1.5 * kDeg);
+    ASSERT_TRUE(corrected);
+    int compared = 0, hidden = 0;
+    for (double x = -4; x <= 6; x += 0.25) {
+      for (double y = -4; y <= 4; y += 0.25) {
         const Eigen::Vector2d g(x, y);
-        const auto want = truth.PixelOfGround(g), got = corrected.PixelOfGround(g), off = wrong->PixelOfGround(g);
-        if (!want || !got || !off) continue;
+        const auto want = truth.PixelOfGround(g), got = corrected->PixelOfGround(g);
+        // Seen or not (the body hides the same ground from the real camera) alike.
+        ASSERT_EQ(want.has_value(), got.has_value()) << CameraName(id) << " at " << g.transpose();
+        if (!want) {
+          ++hidden;
+          continue;
+        }
         EXPECT_NEAR((*got - *want).norm(), 0.0, 1e-6) << CameraName(id) << " at " << g.transpose();
         const Eigen::Vector3d p(x, y, 0.4);
-        const auto want_p = truth.PixelOfPoint(p), got_p = corrected.PixelOfPoint(p);
-        if (want_p && got_p) EXPECT_NEAR((*got_p - *want_p).norm(), 0.0, 1e-6) << CameraName(id);
+        const auto want_p = truth.PixelOfPoint(p), got_p = corrected->PixelOfPoint(p);
+        ASSERT_EQ(want_p.has_value(), got_p.has_value()) << CameraName(id) << " at " << p.transpose();
+        if (want_p) EXPECT_NEAR((*got_p - *want_p).norm(), 0.0, 1e-6) << CameraName(id);
         ++compared;
       }
     }
-    EXPECT_GT(compared, 40) << CameraName(id);
-    EXPECT_EQ(corrected.Centre()->x(), truth.Centre()->x());
+    EXPECT_GT(compared, 200) << CameraName(id);
+    EXPECT_GT(hidden, 200) << CameraName(id);
+    EXPECT_EQ(*corrected->Centre(), *truth.Centre());
   }
   // The uncorrected calibration is really off: several pixels at 3 m.
   const RigGroundProjector truth(real.camera(CameraId::kFront), real.vehicle);
@@ -51,11 +59,10 @@ TEST(YawCorrectedProjector, GivesTheRealCameraBack) {
   EXPECT_GT((*wrong.PixelOfGround({6.5, 0.5}) - *truth.PixelOfGround({6.5, 0.5})).norm(), 2.0);
 }
 
-TEST(YawCorrectedProjector, NeedsACameraCentreAndAFiniteError) {
+TEST(YawCorrected, OnlyWhereTheCalibrationKnowsItsCamera) {
   const BevRig rig = MakeBevRig(DefaultRig());
-  EXPECT_THROW(YawCorrectedProjector(GroundOnly(rig).cameras[0], 0.01), std::invalid_argument);
-  EXPECT_THROW(YawCorrectedProjector(rig.cameras[0], std::nan("")), std::invalid_argument);
-  EXPECT_THROW(YawCorrectedProjector(nullptr, 0.01), std::invalid_argument);
+  EXPECT_EQ(GroundOnly(rig).cameras[0]->YawCorrected(0.01), nullptr);
+  EXPECT_THROW(rig.cameras[0]->YawCorrected(std::nan("")), std::invalid_argument);
 }
 
 // Corners' measuring points and the cameras' nadirs like the default rig's.
@@ -134,7 +141,17 @@ TEST(ExtrinsicRefiner, AnswersOnceTheMeasurementsAreClear) {
   ASSERT_TRUE(got);
   for (int c = 0; c < 4; ++c) EXPECT_NEAR((*got)[c], e[c], 0.01 * kDeg) << c;
   // It starts again: the next measurements come from the new calibration.
-  EXPECT_FALSE(refiner.Update(Measured(Shifts({0, 0, 0, 0}))));
+  for (int i = 0; i < 3; ++i) EXPECT_FALSE(refiner.Update(Measured(Shifts({0, 0, 0, 0}))));
+  // What the correction left on a corrected camera is taken down to 0.1
+  // degree; the same on a camera never corrected is not.
+  const NearObstacleResult left_over = Measured(Shifts({0, 0, -0.15 * kDeg, 0}));
+  std::optional<std::array<double, 4>> again;
+  for (int i = 0; i < 3 && !again; ++i) again = refiner.Update(left_over);
+  ASSERT_TRUE(again);
+  EXPECT_NEAR((*again)[2], -0.15 * kDeg, 0.01 * kDeg);
+  EXPECT_NEAR(refiner.total_rad()[2], -1.15 * kDeg, 0.02 * kDeg);
+  ExtrinsicRefiner fresh(kPoints, Nadirs());
+  for (int i = 0; i < 5; ++i) EXPECT_FALSE(fresh.Update(left_over));
 }
 
 TEST(ExtrinsicRefiner, LeavesSmallErrorsAndWhatItCannotExplain) {
@@ -160,6 +177,30 @@ TEST(ExtrinsicRefiner, LeavesSmallErrorsAndWhatItCannotExplain) {
     for (int i = 0; i < 5; ++i) EXPECT_FALSE(refiner.Update(r));
     EXPECT_EQ(refiner.last_corners(), 0);
   }
+}
+
+TEST(ExtrinsicRefiner, CorrectsOnlyTheCamerasThatAreOff) {
+  ExtrinsicRefiner refiner(kPoints, Nadirs());
+  const auto r = Measured(Shifts({1.0 * kDeg, 0.1 * kDeg, -1.0 * kDeg, -0.1 * kDeg}));
+  std::optional<std::array<double, 4>> got;
+  for (int i = 0; i < 3 && !got; ++i) got = refiner.Update(r);
+  ASSERT_TRUE(got);
+  EXPECT_NEAR((*got)[0], 1.0 * kDeg, 0.01 * kDeg);
+  EXPECT_NEAR((*got)[2], -1.0 * kDeg, 0.01 * kDeg);
+  EXPECT_EQ((*got)[1], 0.0);  // a tenth of a degree: left as it is
+  EXPECT_EQ((*got)[3], 0.0);
+  EXPECT_EQ(refiner.total_rad()[0], (*got)[0]);
+}
+
+TEST(ExtrinsicRefiner, NeverTurnsACameraFarOff) {
+  ExtrinsicRefiner::Options o;
+  o.max_total_rad = 4.0 * kDeg;
+  ExtrinsicRefiner refiner(kPoints, Nadirs(), o);
+  const auto r = Measured(Shifts({2.5 * kDeg, 0, 0, 0}));  // the same error seen again and again
+  int answers = 0;
+  for (int i = 0; i < 12; ++i) answers += refiner.Update(r).has_value();
+  EXPECT_EQ(answers, 1);
+  EXPECT_NEAR(refiner.total_rad()[0], 2.5 * kDeg, 0.01 * kDeg);
 }
 
 TEST(ExtrinsicRefiner, TakesAFarErrorInSteps) {

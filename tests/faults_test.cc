@@ -206,6 +206,7 @@ TEST(Faults, CalibrationYawIsRefinedOnline) {
   }
   ASSERT_GE(first, 0) << "never refined";
   EXPECT_LE(first, 30);
+  ASSERT_LT(last + 5, static_cast<int>(run.results.size())) << "too late to see the new tables at work";
   const json& yaw = run.results.back()["calibration"]["yaw_correction_deg"];
   EXPECT_NEAR(yaw["front"].get<double>(), 2.0, 0.3) << yaw;
   for (const char* other : {"rear", "left", "right"}) EXPECT_NEAR(yaw[other].get<double>(), 0.0, 0.2) << yaw;
@@ -219,6 +220,7 @@ TEST(Faults, CalibrationYawIsRefinedOnline) {
   }
   // An exact calibration is left alone.
   for (const json& r : Baseline().results) {
+    EXPECT_TRUE(r["calibration"]["refinement"].get<bool>());
     EXPECT_FALSE(r["calibration"]["refined"].get<bool>()) << "clean run, t = " << r["t_s"];
     for (const auto& [camera, deg] : r["calibration"]["yaw_correction_deg"].items()) EXPECT_EQ(deg.get<double>(), 0.0) << camera;
   }

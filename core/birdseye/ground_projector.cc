@@ -194,29 +194,15 @@ std::optional<double> RigGroundProjector::OffAxis(const Eigen::Vector2d& pixel) 
   return std::hypot((pixel.x() - lens.cx) / lens.fx, (pixel.y() - lens.cy) / lens.fy);
 }
 
-YawCorrectedProjector::YawCorrectedProjector(std::shared_ptr<const GroundProjector> inner, double error_rad)
-    : inner_(std::move(inner)), error_rad_(error_rad) {
-  if (!inner_ || !inner_->Centre()) {
-    throw std::invalid_argument("yaw correction: the calibration does not know where its camera is");
-  }
+std::shared_ptr<const GroundProjector> RigGroundProjector::YawCorrected(double error_rad) const {
   if (!std::isfinite(error_rad)) throw std::invalid_argument("yaw correction: error " + std::to_string(error_rad) + " rad");
-  centre_ = *inner_->Centre();
-  turn_ = Eigen::AngleAxisd(error_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix();
-}
-
-// The calibration's rotation is the real one turned by the error about the
-// vertical through the centre C, so it sees X where the real camera sees
-// C + turn^-1 (X - C): the real camera's view of X is the calibration's of
-// C + turn (X - C).
-Eigen::Vector3d YawCorrectedProjector::Turned(const Eigen::Vector3d& p) const { return centre_ + turn_ * (p - centre_); }
-
-std::optional<Eigen::Vector2d> YawCorrectedProjector::PixelOfGround(const Eigen::Vector2d& g) const {
-  const Eigen::Vector3d q = Turned(Eigen::Vector3d(g.x(), g.y(), 0.0));
-  return inner_->PixelOfGround(q.head<2>());  // (a turn about the vertical keeps z = 0)
-}
-
-std::optional<Eigen::Vector2d> YawCorrectedProjector::PixelOfPoint(const Eigen::Vector3d& p) const {
-  return inner_->PixelOfPoint(Turned(p));
+  // The calibration's rotation is the real one turned by the error about the
+  // vertical (vehicle z) through the centre: turn it back.
+  auto out = std::make_shared<RigGroundProjector>(*this);
+  out->camera_.vehicle_from_camera.linear() =
+      Eigen::AngleAxisd(-error_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix() * camera_.vehicle_from_camera.linear();
+  out->camera_from_vehicle_ = out->camera_.vehicle_from_camera.inverse();
+  return out;
 }
 
 bool BevRig::InBody(const Eigen::Vector2d& g) const {

@@ -48,6 +48,12 @@ class GroundProjector {
   // theta_d [rad]. A lens passes less light away from its axis (vignetting),
   // by a function of this. nullopt when the calibration has no intrinsics.
   virtual std::optional<double> OffAxis(const Eigen::Vector2d& /*pixel*/) const { return std::nullopt; }
+  // The same calibration with a yaw error undone: taken to be turned by
+  // `error_rad` about the vertical through the camera's centre against the
+  // real camera (a knocked mirror, a refitted bumper), as ExtrinsicRefiner
+  // estimates it. nullptr where the calibration cannot be corrected so (it
+  // does not know its camera in 3-D).
+  virtual std::shared_ptr<const GroundProjector> YawCorrected(double /*error_rad*/) const { return nullptr; }
 };
 
 // Our rig: the ray from the camera centre to the ground point, through the lens.
@@ -62,6 +68,10 @@ class RigGroundProjector final : public GroundProjector {
   std::optional<Eigen::Vector2d> PixelOfPoint(const Eigen::Vector3d& point_in_vehicle) const override;
   std::optional<Eigen::Vector3d> Centre() const override { return camera_.vehicle_from_camera.translation(); }
   std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override;
+  // Exact: the camera's rotation turned back by the error, the body's
+  // occlusion tested against the real rays. Throws std::invalid_argument for
+  // an error that is not finite.
+  std::shared_ptr<const GroundProjector> YawCorrected(double error_rad) const override;
 
  private:
   RigCamera camera_;
@@ -87,33 +97,6 @@ class GroundOnlyProjector final : public GroundProjector {
 
  private:
   std::shared_ptr<const GroundProjector> inner_;
-};
-
-// A calibration that knows its camera in 3-D (Centre() answers), corrected by
-// a yaw error: `inner` is taken to be turned by `error_rad` about the vertical
-// through its own centre against the real camera (a knocked mirror, a bumper
-// refitted), so its answers are those of the real camera when every point is
-// first turned by the error about that vertical. For ground points that is a
-// rotation of the camera's ground view about its nadir.
-// (ExtrinsicRefiner estimates the error from the overlaps.)
-class YawCorrectedProjector final : public GroundProjector {
- public:
-  // Throws std::invalid_argument when `inner` does not know its centre, or
-  // for an error that is not finite.
-  YawCorrectedProjector(std::shared_ptr<const GroundProjector> inner, double error_rad);
-  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override;
-  cv::Size image_size() const override { return inner_->image_size(); }
-  std::optional<Eigen::Vector2d> PixelOfPoint(const Eigen::Vector3d& p) const override;
-  std::optional<Eigen::Vector3d> Centre() const override { return centre_; }
-  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override { return inner_->OffAxis(pixel); }
-  double error_rad() const { return error_rad_; }
-
- private:
-  Eigen::Vector3d Turned(const Eigen::Vector3d& p) const;
-  std::shared_ptr<const GroundProjector> inner_;
-  double error_rad_;
-  Eigen::Vector3d centre_;
-  Eigen::Matrix3d turn_;
 };
 
 // The four cameras' projectors and the ego footprint, for the stitcher.

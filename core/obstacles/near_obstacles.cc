@@ -1102,6 +1102,14 @@ void NearObstacleDetector::CheckImages(const std::array<cv::Mat, 4>& images) con
   }
 }
 
+void NearObstacleDetector::TakeStateFrom(const NearObstacleDetector& old) {
+  frame_ = old.frame_;
+  estimated_frame_ = old.estimated_frame_;
+  vignetting_ = old.vignetting_;
+  if (old.applied_.a2 != 0 || old.applied_.a4 != 0) ApplyVignetting(old.applied_, old.applied_widest_rad_);
+  for (size_t c = 0; c < corners_.size(); ++c) corners_[c].present = old.corners_[c].present;
+}
+
 bool NearObstacleDetector::EstimateVignetting(const std::array<cv::Mat, 4>& images,
                                               const std::array<cv::Vec3d, 4>& gains) {
   CheckImages(images);

@@ -243,6 +243,12 @@ class NearObstacleDetector {
   // whose Process never ran, because a stage before it threw, keeps the mark,
   // and the retried frame makes no estimate.)
   bool EstimateVignetting(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains);
+  // After a recalibration (the same cameras, new tables: the pipeline's
+  // online yaw refinement): takes over `old`'s state, so the new tables go on
+  // where the old ones stopped: the frame count (and with it the vignetting's
+  // and the calibration check's schedules), the vignetting estimate and what
+  // it undoes, and each corner's presence (its hysteresis).
+  void TakeStateFrom(const NearObstacleDetector& old);
   // What the detector's views undo now (zero: nothing), and the widest
   // off-axis angle the estimate saw, past which it is held [rad].
   const Vignetting& vignetting() const { return applied_; }

@@ -12,6 +12,8 @@ void ExtrinsicRefinerOptions::Check() const {
   if (!(min_texture >= 0) || !(min_peak >= 0) || !(max_off_fraction >= 0)) {
     throw std::invalid_argument("calibration refinement: min_texture, min_peak and max_off_fraction must be >= 0");
   }
+  if (!(max_total_rad > 0)) throw std::invalid_argument("calibration refinement: max_total_rad must be > 0");
+  if (!(min_follow_up_rad >= 0)) throw std::invalid_argument("calibration refinement: min_follow_up_rad must be >= 0");
   if (window < 1) throw std::invalid_argument("calibration refinement: window must be >= 1");
   if (min_corners < 1 || min_corners > 4) throw std::invalid_argument("calibration refinement: min_corners must be in 1..4");
   if (!(min_error_rad >= 0) || !(max_residual_m > 0) || !(max_residual_ratio > 0) || !(max_step_rad > 0) ||
@@ -119,17 +121,24 @@ std::optional<std::array<double, 4>> ExtrinsicRefiner::Update(const NearObstacle
   last_residual_m_ = residual;
   last_corners_ = corners;
   const double largest = std::max({std::abs(e[0]), std::abs(e[1]), std::abs(e[2]), std::abs(e[3])});
+  // Each camera's gate: the follow-up one once it has been corrected.
+  auto off = [&](int c) { return std::abs(e[c]) >= (total_[c] != 0 ? options_.min_follow_up_rad : options_.min_error_rad); };
   double shift_sq = 0;
   for (const auto& s : shifts) shift_sq += s ? s->squaredNorm() : 0.0;
   const double shift_rms = std::sqrt(shift_sq / (2 * corners));
   if (residual > options_.max_residual_m || residual > options_.max_residual_ratio * shift_rms ||
-      largest < options_.min_error_rad) {
+      !(off(0) || off(1) || off(2) || off(3))) {
     return std::nullopt;
   }
   std::array<double, 4> out = e;
+  for (int c = 0; c < 4; ++c) out[c] = off(c) ? e[c] : 0.0;  // the cameras that are off
   if (largest > options_.max_step_rad) {  // far off: part of the way, measured again from there
     for (double& v : out) v *= options_.max_step_rad / largest;
   }
+  for (int c = 0; c < 4; ++c) {
+    if (std::abs(total_[c] + out[c]) > options_.max_total_rad) return std::nullopt;
+  }
+  for (int c = 0; c < 4; ++c) total_[c] += out[c];
   for (auto& h : history_) h.clear();
   return out;
 }

@@ -43,14 +43,22 @@ struct ExtrinsicRefinerOptions {
   int window = 3;                  // the last this many measurements of a corner, their median ...
   double max_spread_m = 0.03;      // ... all within this of it (per axis): a calibration error holds still
   int min_corners = 3;             // corners with a full window before solving
-  double min_error_rad = 0.25 * 3.14159265358979 / 180;  // smaller errors are left alone
+  double min_error_rad = 0.25 * 3.14159265358979 / 180;  // smaller errors are left alone ...
+  // ... except on a camera corrected before, down to this: what a first
+  // correction left (CI size, nod_calibration_1deg: the left camera's first
+  // step took 0.76 of its degree). A camera never corrected keeps the coarser
+  // gate against the solve's noise (up to about 0.12 degrees on exact ones).
+  double min_follow_up_rad = 0.1 * 3.14159265358979 / 180;
   // The model must explain the shifts: to this RMS, and to this share of
   // the shifts' own RMS (a raised pad's parallax in one corner, which no set
   // of yaw errors gives alone, was fitted to 0.67 of it; two cameras off by a
   // degree to 0.21-0.25).
   double max_residual_m = 0.015;
   double max_residual_ratio = 0.4;
-  double max_step_rad = 3.0 * 3.14159265358979 / 180;    // one correction at most this much
+  double max_step_rad = 3.0 * 3.14159265358979 / 180;    // one correction at most this much ...
+  // ... and no camera corrected past this in all: what is farther off is not
+  // a drift to refine (the calibration check still names it).
+  double max_total_rad = 5.0 * 3.14159265358979 / 180;
   void Check() const;
 };
 
@@ -68,9 +76,14 @@ class ExtrinsicRefiner {
 
   // One frame's corners (those with agreement_measured count). Returns the
   // cameras' yaw errors (per CameraId [rad]: how far the calibration is turned
-  // against the real camera) when they are clear, and forgets its
-  // measurements (they were made with the calibration being corrected).
+  // against the real camera; zero for a camera under its gate) when they
+  // are clear, and forgets its measurements (they were made with the
+  // calibration being corrected).
   std::optional<std::array<double, 4>> Update(const NearObstacleResult& result);
+  // The corrected calibration's measuring points (they move with the tables).
+  void SetPoints(const std::array<Eigen::Vector2d, 4>& points) { points_ = points; }
+  // What it has returned so far, per CameraId [rad].
+  const std::array<double, 4>& total_rad() const { return total_; }
 
   // The last solve's RMS residual [m] and corners used (0: no solve yet).
   double last_residual_m() const { return last_residual_m_; }
@@ -88,6 +101,7 @@ class ExtrinsicRefiner {
   std::array<Eigen::Vector2d, 4> nadirs_;
   bool enabled_ = false;
   std::array<std::vector<Eigen::Vector2d>, 4> history_;  // per Corner, accepted shifts, oldest first
+  std::array<double, 4> total_ = {0, 0, 0, 0};
   double last_residual_m_ = 0;
   int last_corners_ = 0;
 };

@@ -1,5 +1,6 @@
 #include "core/pipeline/pipeline.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -95,35 +96,55 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
       if (camera_centres_[Index(id)]) nadirs[Index(id)] = camera_centres_[Index(id)]->head<2>();
     }
     refiner_.emplace(points, nadirs, options.refine);
-    if (!refiner_->enabled()) refiner_.reset();
+    // (Only a calibration that can undo a yaw error on every camera.)
+    const bool correctable = std::all_of(rig.cameras.begin(), rig.cameras.end(),
+                                         [](const auto& c) { return c && c->YawCorrected(0.0) != nullptr; });
+    if (!refiner_->enabled() || !correctable) refiner_.reset();
   }
-  // Pads as flat objects for the near-obstacle detector (flat_finder_):
-  // searched in each corner's search box (the detector's grid) grown so that a
-  // pad reaching into it is found whole.
+  flat_windows_ = FlatWindows();
+}
+
+// Pads as flat objects for the near-obstacle detector (flat_finder_):
+// searched in each corner's search box (the detector's grid) grown so that a
+// pad reaching into it is found whole.
+std::vector<cv::Rect> Pipeline::FlatWindows() const {
+  std::vector<cv::Rect> windows;
   const BevGeometry& grid = obstacles_.geometry();
-  const double grow = std::max(options.pad.design.light_length_m, options.pad.design.light_width_m) / 2 + options.pad.design.border_m;
+  const double grow = std::max(options_.pad.design.light_length_m, options_.pad.design.light_width_m) / 2 + options_.pad.design.border_m;
   for (Corner c : kAllCorners) {
     const cv::Rect r = obstacles_.search_region(c);
     if (r.empty()) continue;
-    const Eigen::Vector2d a = bev.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.x, r.y)));
-    const Eigen::Vector2d b = bev.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.br().x, r.br().y)));
-    const int g = static_cast<int>(std::ceil(grow / bev.m_per_px));
+    const Eigen::Vector2d a = bev_.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.x, r.y)));
+    const Eigen::Vector2d b = bev_.PixelFromVehicle(grid.VehicleFromPixel(Eigen::Vector2d(r.br().x, r.br().y)));
+    const int g = static_cast<int>(std::ceil(grow / bev_.m_per_px));
     const cv::Point lo(static_cast<int>(std::floor(std::min(a.x(), b.x()))) - g, static_cast<int>(std::floor(std::min(a.y(), b.y()))) - g);
     const cv::Point hi(static_cast<int>(std::ceil(std::max(a.x(), b.x()))) + g, static_cast<int>(std::ceil(std::max(a.y(), b.y()))) + g);
-    flat_windows_.push_back(cv::Rect(lo, hi) & cv::Rect(cv::Point(0, 0), bev.size()));
+    windows.push_back(cv::Rect(lo, hi) & cv::Rect(cv::Point(0, 0), bev_.size()));
   }
+  return windows;
 }
 
-void Pipeline::Recalibrate() {
+void Pipeline::Recalibrate(const std::array<double, 4>& yaw_error_rad) {
   BevRig rig = rig_;
   for (int c = 0; c < 4; ++c) {
-    if (yaw_correction_[c] != 0) rig.cameras[c] = std::make_shared<YawCorrectedProjector>(rig_.cameras[c], yaw_correction_[c]);
+    if (yaw_error_rad[c] != 0) rig.cameras[c] = rig_.cameras[c]->YawCorrected(yaw_error_rad[c]);
   }
-  stitcher_ = BevStitcher(rig, bev_, options_.stitch);
-  obstacles_ = NearObstacleDetector(rig, bev_, options_.obstacles);
-  // The new detector makes its vignetting estimate again (its first frame),
-  // and the new stitcher takes it then; the calibration check starts afresh.
-  offered_vignetting_ = Vignetting{};
+  // Both built before either is replaced: a throw leaves the old pair.
+  BevStitcher stitcher(rig, bev_, options_.stitch);
+  NearObstacleDetector obstacles(rig, bev_, options_.obstacles);
+  obstacles.TakeStateFrom(obstacles_);
+  if (obstacles.vignetting().a2 != 0 || obstacles.vignetting().a4 != 0) {
+    stitcher.SetVignetting(obstacles.vignetting(), obstacles.vignetting_widest_rad());
+  }
+  stitcher_ = std::move(stitcher);
+  obstacles_ = std::move(obstacles);
+  yaw_correction_ = yaw_error_rad;
+  offered_vignetting_ = obstacles_.vignetting();
+  flat_windows_ = FlatWindows();
+  std::array<Eigen::Vector2d, 4> points;
+  for (Corner c : kAllCorners) points[static_cast<int>(c)] = obstacles_.agreement_point(c);
+  refiner_->SetPoints(points);
+  // The calibration check starts afresh: its measurements were of the old tables.
   calibration_ = CalibrationMonitor();
 }
 
@@ -153,6 +174,12 @@ FrameResult Pipeline::Process(const FrameInput& input) {
                                 std::to_string(*last_t_s_) + " s");
   }
   const double dt = last_t_s_ ? input.t_s - *last_t_s_ : 0.0;
+  if (pending_recalibration_) {  // the last frame's correction
+    const auto recalibrate_start = std::chrono::steady_clock::now();
+    Recalibrate(refiner_->total_rad());
+    pending_recalibration_ = false;
+    result.calibration_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - recalibrate_start).count();
+  }
   last_t_s_ = input.t_s;
   result.cameras = monitor_.Check(input.images, moving_, sweep_m_);
   std::array<cv::Mat, 4> images;
@@ -196,7 +223,8 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   have_gains_ = true;
   result.bev.status = missing == 0 ? StageStatus::kOk : missing == 4 ? StageStatus::kUnavailable : StageStatus::kDegraded;
   if (result.bev.status == StageStatus::kOk && !result.bev.reason.empty()) result.bev.status = StageStatus::kDegraded;
-  result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() - vignetting_ms;
+  result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() -
+                  vignetting_ms - result.calibration_ms;
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown, input.t_s);
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
   auto observer = [this](const Eigen::Vector2d& ground_m) { return ObserverOf(ground_m); };
@@ -224,13 +252,15 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.calibration = calibration_.Update(result.obstacles);
   if (refiner_) {
     const auto refine_start = std::chrono::steady_clock::now();
-    if (const auto error = refiner_->Update(result.obstacles)) {
-      for (int c = 0; c < 4; ++c) yaw_correction_[c] += (*error)[c];
-      Recalibrate();
+    // A correction found now takes effect with the next frame, so that this
+    // frame's results and the stitcher and detector that made them agree.
+    if (refiner_->Update(result.obstacles)) {
+      pending_recalibration_ = true;
       result.calibration_refined = true;
     }
-    result.calibration_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - refine_start).count();
+    result.calibration_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - refine_start).count();
   }
+  result.calibration_refinement = refiner_.has_value();
   result.yaw_correction_rad = yaw_correction_;
   for (CameraId id : kAllCameras) {
     if (result.calibration[Index(id)].empty()) continue;

@@ -66,12 +66,15 @@ struct FrameResult {
   PadResult pad;  // unavailable with a reason when the rig names no receiver coil
   NearObstacleResult obstacles;
   Eigen::Isometry3d odometry_from_vehicle = Eigen::Isometry3d::Identity();  // integrated motion, start = identity
-  // The calibration's yaw errors the pipeline has corrected so far, per
-  // CameraId [rad] (PipelineOptions::refine_calibration), and whether this
-  // frame corrected them (the next frame is the first with the new tables).
+  // The online yaw refinement (PipelineOptions::refine_calibration): whether
+  // it runs (not for calibrations that cannot be corrected so), the cameras'
+  // yaw errors undone in this frame's tables, per CameraId [rad], and whether
+  // this frame found new ones (the next frame is the first with the new
+  // tables; yaw_correction_rad changes there).
+  bool calibration_refinement = false;
   std::array<double, 4> yaw_correction_rad = {0, 0, 0, 0};
   bool calibration_refined = false;
-  double calibration_ms = 0;  // wall time of the refinement, the tables' rebuild included [ms]
+  double calibration_ms = 0;  // wall time of the refinement, a rebuild of the tables included [ms]
 };
 
 class Pipeline {
@@ -96,8 +99,14 @@ class Pipeline {
   // from; nullopt where not known.
   std::optional<Eigen::Vector3d> ObserverOf(const Eigen::Vector2d& ground_m) const;
   // The stitcher and the near-obstacle detector from the calibration with
-  // yaw_correction_ undone (the rest of the pipeline needs no camera).
-  void Recalibrate();
+  // these yaw errors undone (the detector's state carried over), and what
+  // follows from their tables (the pad windows, the refiner's measuring
+  // points). The lens monitor keeps the image cells the old tables used
+  // (they move by a pixel's worth), the other stages need no camera.
+  void Recalibrate(const std::array<double, 4>& yaw_error_rad);
+  // Where the pad finder looks for pads as flat objects: the detector's
+  // corner search boxes grown by half a pad (BEV px).
+  std::vector<cv::Rect> FlatWindows() const;
 
   PipelineOptions options_;
   BevRig rig_;    // the calibration as given
@@ -115,7 +124,8 @@ class Pipeline {
   CameraMonitor monitor_;
   CalibrationMonitor calibration_;
   std::optional<ExtrinsicRefiner> refiner_;
-  std::array<double, 4> yaw_correction_ = {0, 0, 0, 0};
+  std::array<double, 4> yaw_correction_ = {0, 0, 0, 0};  // undone in the current tables [rad]
+  bool pending_recalibration_ = false;  // the refiner's last answer, for the next frame
   bool moving_ = false;       // the car moved over the last frame
   double sweep_m_ = 0;        // how far (turning: 2 m per radian) it moved
   Motion2 last_step_;         // the last motion the stage answered ...
