@@ -7,6 +7,7 @@
 
 #include "core/birdseye/ground_projector.h"
 #include "core/pipeline/extrinsic_refiner.h"
+#include "core/pipeline/pipeline.h"
 
 namespace avm {
 namespace {
@@ -223,6 +224,27 @@ TEST(ExtrinsicRefiner, NeedsEveryCamerasNadirAndSaneOptions) {
   o = {};
   o.min_corners = 5;
   EXPECT_THROW(ExtrinsicRefiner(kPoints, Nadirs(), o), std::invalid_argument);
+}
+
+TEST(Pipeline, RefinesOnlyCalibrationsThatCanBeCorrected) {
+  const Rig rig = DefaultRig();
+  BevGeometry bev = DefaultBev(rig);
+  bev.m_per_px = 0.02;
+  FrameInput input;
+  cv::RNG rng(5);
+  for (CameraId id : kAllCameras) {
+    cv::Mat& image = input.images[Index(id)];
+    image.create(rig.camera(id).lens.height, rig.camera(id).lens.width, CV_8UC3);
+    rng.fill(image, cv::RNG::UNIFORM, 0, 255);
+  }
+  PipelineOptions options;
+  EXPECT_TRUE(Pipeline(MakeBevRig(rig), bev, options).Process(input).calibration_refinement);
+  // A ground-only calibration does not know where its cameras are.
+  EXPECT_FALSE(Pipeline(GroundOnly(MakeBevRig(rig)), bev, options).Process(input).calibration_refinement);
+  options.refine_calibration = false;
+  const FrameResult off = Pipeline(MakeBevRig(rig), bev, options).Process(input);
+  EXPECT_FALSE(off.calibration_refinement);
+  for (double e : off.yaw_correction_rad) EXPECT_EQ(e, 0.0);
 }
 
 }  // namespace
