@@ -17,8 +17,9 @@
 // eight equations (four corners) for four unknowns. The refiner solves them
 // by least squares from each corner's recent measurements (their median) once
 // they are clear: textured ground, a clear correlation peak, and an error the
-// model explains. The pipeline then recalibrates (YawCorrectedProjector) and
-// the refiner starts again from the new calibration's measurements.
+// model explains. The pipeline then recalibrates (GroundProjector::
+// YawCorrected, from the next frame on) and the refiner starts again from the
+// new calibration's measurements.
 
 #include <array>
 #include <optional>
@@ -67,7 +68,7 @@ class ExtrinsicRefiner {
   using Options = ExtrinsicRefinerOptions;
 
   // `points`: per Corner, the vehicle-frame point its calibration check
-  // measures at (the centre of its search area); `nadirs`: per CameraId, the
+  // measures at (NearObstacleDetector::agreement_point); `nadirs`: per CameraId, the
   // point under the camera's centre, nullopt where the calibration does not
   // know it (a ground homography): then the refiner never answers.
   ExtrinsicRefiner(const std::array<Eigen::Vector2d, 4>& points,
@@ -75,6 +76,7 @@ class ExtrinsicRefiner {
   bool enabled() const { return enabled_; }
 
   // One frame's corners (those with agreement_measured count). Returns the
+  // errors found now, on top of those returned before (total_rad()): the
   // cameras' yaw errors (per CameraId [rad]: how far the calibration is turned
   // against the real camera; zero for a camera under its gate) when they
   // are clear, and forgets its measurements (they were made with the
