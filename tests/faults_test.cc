@@ -9,6 +9,7 @@
 #include <functional>
 #include <map>
 
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <gtest/gtest.h>
@@ -23,14 +24,16 @@ struct ClipRun {
   std::vector<json> results, evaluation;
 };
 
-ClipRun RunScenario(const std::string& name, const std::string& flags = "") {
+// `want_rc`: what `avmbench run` should exit with (1: the scenario misses a bar).
+ClipRun RunScenario(const std::string& name, const std::string& flags = "", const std::string& folder = "faults",
+                    int want_rc = 0) {
   // One folder per process: CTest runs these tests side by side.
   const fs::path out = fs::temp_directory_path() / ("avm_faults_test_" + std::to_string(::getpid()));
-  const std::string cmd = std::string(AVM_CLI) + " run " + AVM_SOURCE_DIR + "/scenes/faults/" + name +
+  const std::string cmd = std::string(AVM_CLI) + " run " + AVM_SOURCE_DIR + "/scenes/" + folder + "/" + name +
                           ".json --out " + out.string() + " --resolution-scale 0.5 " + flags + " > " + (out / (name + ".log")).string() + " 2>&1";
   fs::create_directories(out);
   const int rc = std::system(cmd.c_str());
-  EXPECT_EQ(rc, 0) << cmd;
+  EXPECT_EQ(WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, want_rc) << cmd;
   ClipRun run;
   std::ifstream results(out / name / "results.jsonl"), evaluation(out / name / "evaluation.jsonl");
   for (std::string line; std::getline(results, line);) run.results.push_back(json::parse(line));
@@ -224,6 +227,37 @@ TEST(Faults, CalibrationYawIsRefinedOnline) {
     EXPECT_FALSE(r["calibration"]["refined"].get<bool>()) << "clean run, t = " << r["t_s"];
     for (const auto& [camera, deg] : r["calibration"]["yaw_correction_deg"].items()) EXPECT_EQ(deg.get<double>(), 0.0) << camera;
   }
+}
+
+// Two cameras off at once (front +1 degree, left -1), on flat markings: after
+// the first correction the near-obstacle corners are right in every frame.
+TEST(Faults, TwoCamerasYawAreRefinedAndTheCornersAreRightAgain) {
+  // (It misses the 0.995 over the whole clip: the frames before the correction.)
+  const ClipRun run = RunScenario("nod_calibration_1deg", "", "nod_stress", 1);
+  ASSERT_EQ(run.results.size(), 51u);
+  int first = -1;
+  for (size_t i = 0; i < run.results.size() && first < 0; ++i) {
+    if (run.results[i]["calibration"]["refined"].get<bool>()) first = static_cast<int>(i);
+  }
+  ASSERT_GE(first, 0) << "never refined";
+  EXPECT_LE(first, 15);
+  const json& yaw = run.results.back()["calibration"]["yaw_correction_deg"];
+  EXPECT_NEAR(yaw["front"].get<double>(), 1.0, 0.15) << yaw;
+  EXPECT_NEAR(yaw["left"].get<double>(), -1.0, 0.15) << yaw;
+  EXPECT_EQ(yaw["rear"].get<double>(), 0.0) << yaw;
+  EXPECT_EQ(yaw["right"].get<double>(), 0.0) << yaw;
+  int wrong_before = 0;
+  for (size_t i = 0; i < run.evaluation.size(); ++i) {
+    for (const json& c : run.evaluation[i]["corners"]) {
+      if (!c["available"].get<bool>() || c["present"] == c["truth_present"]) continue;
+      if (static_cast<int>(i) <= first) {
+        ++wrong_before;
+      } else {
+        ADD_FAILURE() << c["corner"] << " wrong at frame " << i << ", after the correction at " << first;
+      }
+    }
+  }
+  EXPECT_GT(wrong_before, 0);  // (the misregistration was real: the front-left corner sees it first)
 }
 
 // Frames in which a camera's view is reported obstructed (dirt on the lens).
