@@ -46,7 +46,9 @@ TEST(YawCorrected, GivesTheRealCameraBack) {
         const Eigen::Vector3d p(x, y, 0.4);
         const auto want_p = truth.PixelOfPoint(p), got_p = corrected->PixelOfPoint(p);
         ASSERT_EQ(want_p.has_value(), got_p.has_value()) << CameraName(id) << " at " << p.transpose();
-        if (want_p) EXPECT_NEAR((*got_p - *want_p).norm(), 0.0, 1e-6) << CameraName(id);
+        if (want_p) {
+          EXPECT_NEAR((*got_p - *want_p).norm(), 0.0, 1e-6) << CameraName(id);
+        }
         ++compared;
       }
     }
@@ -143,14 +145,14 @@ TEST(ExtrinsicRefiner, AnswersOnceTheMeasurementsAreClear) {
   for (int c = 0; c < 4; ++c) EXPECT_NEAR((*got)[c], e[c], 0.01 * kDeg) << c;
   // It starts again: the next measurements come from the new calibration.
   for (int i = 0; i < 3; ++i) EXPECT_FALSE(refiner.Update(Measured(Shifts({0, 0, 0, 0}))));
-  // What the correction left on a corrected camera is taken down to 0.1
+  // What the correction left on a corrected camera is taken down to 0.15
   // degree; the same on a camera never corrected is not.
-  const NearObstacleResult left_over = Measured(Shifts({0, 0, -0.15 * kDeg, 0}));
+  const NearObstacleResult left_over = Measured(Shifts({0, 0, -0.2 * kDeg, 0}));
   std::optional<std::array<double, 4>> again;
   for (int i = 0; i < 3 && !again; ++i) again = refiner.Update(left_over);
   ASSERT_TRUE(again);
-  EXPECT_NEAR((*again)[2], -0.15 * kDeg, 0.01 * kDeg);
-  EXPECT_NEAR(refiner.total_rad()[2], -1.15 * kDeg, 0.02 * kDeg);
+  EXPECT_NEAR((*again)[2], -0.2 * kDeg, 0.01 * kDeg);
+  EXPECT_NEAR(refiner.total_rad()[2], -1.2 * kDeg, 0.02 * kDeg);
   ExtrinsicRefiner fresh(kPoints, Nadirs());
   for (int i = 0; i < 5; ++i) EXPECT_FALSE(fresh.Update(left_over));
 }
@@ -202,6 +204,13 @@ TEST(ExtrinsicRefiner, NeverTurnsACameraFarOff) {
   for (int i = 0; i < 12; ++i) answers += refiner.Update(r).has_value();
   EXPECT_EQ(answers, 1);
   EXPECT_NEAR(refiner.total_rad()[0], 2.5 * kDeg, 0.01 * kDeg);
+  // The capped camera does not hold the others back.
+  const auto both = Measured(Shifts({2.5 * kDeg, 0, -0.5 * kDeg, 0}));
+  std::optional<std::array<double, 4>> got;
+  for (int i = 0; i < 3 && !got; ++i) got = refiner.Update(both);
+  ASSERT_TRUE(got);
+  EXPECT_EQ((*got)[0], 0.0);
+  EXPECT_NEAR((*got)[2], -0.5 * kDeg, 0.01 * kDeg);
 }
 
 TEST(ExtrinsicRefiner, TakesAFarErrorInSteps) {

@@ -13,6 +13,9 @@ void ExtrinsicRefinerOptions::Check() const {
     throw std::invalid_argument("calibration refinement: min_texture, min_peak and max_off_fraction must be >= 0");
   }
   if (!(max_total_rad > 0)) throw std::invalid_argument("calibration refinement: max_total_rad must be > 0");
+  if (!(min_error_rad <= max_step_rad) || !(min_follow_up_rad <= max_step_rad)) {
+    throw std::invalid_argument("calibration refinement: min_error_rad and min_follow_up_rad must not exceed max_step_rad");
+  }
   if (!(min_follow_up_rad >= 0)) throw std::invalid_argument("calibration refinement: min_follow_up_rad must be >= 0");
   if (window < 1) throw std::invalid_argument("calibration refinement: window must be >= 1");
   if (min_corners < 1 || min_corners > 4) throw std::invalid_argument("calibration refinement: min_corners must be in 1..4");
@@ -120,7 +123,6 @@ std::optional<std::array<double, 4>> ExtrinsicRefiner::Update(const NearObstacle
   const std::array<double, 4> e = Solve(points_, nadirs_, shifts, &residual);
   last_residual_m_ = residual;
   last_corners_ = corners;
-  const double largest = std::max({std::abs(e[0]), std::abs(e[1]), std::abs(e[2]), std::abs(e[3])});
   // Each camera's gate: the follow-up one once it has been corrected.
   auto off = [&](int c) { return std::abs(e[c]) >= (total_[c] != 0 ? options_.min_follow_up_rad : options_.min_error_rad); };
   double shift_sq = 0;
@@ -132,12 +134,16 @@ std::optional<std::array<double, 4>> ExtrinsicRefiner::Update(const NearObstacle
   }
   std::array<double, 4> out = e;
   for (int c = 0; c < 4; ++c) out[c] = off(c) ? e[c] : 0.0;  // the cameras that are off
+  const double largest = std::max({std::abs(out[0]), std::abs(out[1]), std::abs(out[2]), std::abs(out[3])});
   if (largest > options_.max_step_rad) {  // far off: part of the way, measured again from there
     for (double& v : out) v *= options_.max_step_rad / largest;
   }
+  bool any = false;
   for (int c = 0; c < 4; ++c) {
-    if (std::abs(total_[c] + out[c]) > options_.max_total_rad) return std::nullopt;
+    if (std::abs(total_[c] + out[c]) > options_.max_total_rad) out[c] = 0;  // that camera is left as it is
+    any = any || out[c] != 0;
   }
+  if (!any) return std::nullopt;
   for (int c = 0; c < 4; ++c) total_[c] += out[c];
   for (auto& h : history_) h.clear();
   return out;

@@ -47,9 +47,11 @@ struct ExtrinsicRefinerOptions {
   double min_error_rad = 0.25 * 3.14159265358979 / 180;  // smaller errors are left alone ...
   // ... except on a camera corrected before, down to this: what a first
   // correction left (CI size, nod_calibration_1deg: the left camera's first
-  // step took 0.76 of its degree). A camera never corrected keeps the coarser
-  // gate against the solve's noise (up to about 0.12 degrees on exact ones).
-  double min_follow_up_rad = 0.1 * 3.14159265358979 / 180;
+  // step took 0.76 of its degree, 0.23 degrees left). Above the solve's
+  // noise (up to about 0.12 degrees on exact cameras), so that a corrected
+  // camera is not corrected again by noise; a camera never corrected keeps
+  // the coarser gate.
+  double min_follow_up_rad = 0.15 * 3.14159265358979 / 180;
   // The model must explain the shifts: to this RMS, and to this share of
   // the shifts' own RMS (a raised pad's parallax in one corner, which no set
   // of yaw errors gives alone, was fitted to 0.67 of it; two cameras off by a
@@ -58,7 +60,8 @@ struct ExtrinsicRefinerOptions {
   double max_residual_ratio = 0.4;
   double max_step_rad = 3.0 * 3.14159265358979 / 180;    // one correction at most this much ...
   // ... and no camera corrected past this in all: what is farther off is not
-  // a drift to refine (the calibration check still names it).
+  // a drift to refine (the calibration check still names it); the other
+  // cameras go on being refined.
   double max_total_rad = 5.0 * 3.14159265358979 / 180;
   void Check() const;
 };
@@ -84,8 +87,10 @@ class ExtrinsicRefiner {
   std::optional<std::array<double, 4>> Update(const NearObstacleResult& result);
   // The corrected calibration's measuring points (they move with the tables).
   void SetPoints(const std::array<Eigen::Vector2d, 4>& points) { points_ = points; }
-  // What it has returned so far, per CameraId [rad].
+  // What it has returned so far, per CameraId [rad]; set back by the
+  // pipeline when a correction could not be applied.
   const std::array<double, 4>& total_rad() const { return total_; }
+  void SetTotal(const std::array<double, 4>& total_rad) { total_ = total_rad; }
 
   // The last solve's RMS residual [m] and corners used (0: no solve yet).
   double last_residual_m() const { return last_residual_m_; }

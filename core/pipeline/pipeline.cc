@@ -176,8 +176,13 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   const double dt = last_t_s_ ? input.t_s - *last_t_s_ : 0.0;
   if (pending_recalibration_) {  // the last frame's correction
     const auto recalibrate_start = std::chrono::steady_clock::now();
-    Recalibrate(refiner_->total_rad());
     pending_recalibration_ = false;
+    try {
+      Recalibrate(refiner_->total_rad());
+    } catch (...) {  // the tables stay as they were, and the refiner knows it
+      refiner_->SetTotal(yaw_correction_);
+      throw;
+    }
     result.calibration_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - recalibrate_start).count();
   }
   last_t_s_ = input.t_s;
