@@ -194,6 +194,15 @@ TEST(Faults, CalibrationErrorKeepsTheRunGoingAndTheBevFailsItsBars) {
   }
 }
 
+// The frames whose results say the refinement found a correction.
+std::vector<int> RefinedFrames(const ClipRun& run) {
+  std::vector<int> frames;
+  for (size_t i = 0; i < run.results.size(); ++i) {
+    if (run.results[i]["calibration"]["refined"].get<bool>()) frames.push_back(static_cast<int>(i));
+  }
+  return frames;
+}
+
 TEST(Faults, CalibrationYawIsRefinedOnline) {
   const ClipRun run = RunScenario("fault_calibration");
   ExpectSurvives(run, 1e9, 41);
@@ -201,13 +210,9 @@ TEST(Faults, CalibrationYawIsRefinedOnline) {
   // rear ones agree, and corrected once each corner has three clear
   // measurements (one every 5 frames; the cone passing the front-left corner
   // pulls two of its peaks under the refiner's 0.7: frame 25).
-  int first = -1, last = -1;
-  for (size_t i = 0; i < run.results.size(); ++i) {
-    if (!run.results[i]["calibration"]["refined"].get<bool>()) continue;
-    if (first < 0) first = static_cast<int>(i);
-    last = static_cast<int>(i);
-  }
-  ASSERT_GE(first, 0) << "never refined";
+  const std::vector<int> refined = RefinedFrames(run);
+  ASSERT_FALSE(refined.empty()) << "never refined";
+  const int first = refined.front(), last = refined.back();
   EXPECT_LE(first, 30);
   ASSERT_LT(last + 5, static_cast<int>(run.results.size())) << "too late to see the new tables at work";
   const json& yaw = run.results.back()["calibration"]["yaw_correction_deg"];
@@ -235,11 +240,9 @@ TEST(Faults, TwoCamerasYawAreRefinedAndTheCornersAreRightAgain) {
   // (It misses the 0.995 over the whole clip: the frames before the correction.)
   const ClipRun run = RunScenario("nod_calibration_1deg", "", "nod_stress", 1);
   ASSERT_EQ(run.results.size(), 51u);
-  int first = -1;
-  for (size_t i = 0; i < run.results.size() && first < 0; ++i) {
-    if (run.results[i]["calibration"]["refined"].get<bool>()) first = static_cast<int>(i);
-  }
-  ASSERT_GE(first, 0) << "never refined";
+  const std::vector<int> refined = RefinedFrames(run);
+  ASSERT_FALSE(refined.empty()) << "never refined";
+  const int first = refined.front();
   EXPECT_LE(first, 15);
   const json& yaw = run.results.back()["calibration"]["yaw_correction_deg"];
   EXPECT_NEAR(yaw["front"].get<double>(), 1.0, 0.15) << yaw;

@@ -3,26 +3,25 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 #include <Eigen/Dense>
 
 namespace avm {
 
 void ExtrinsicRefinerOptions::Check() const {
+  auto fail = [](const char* what) { throw std::invalid_argument(std::string("calibration refinement: ") + what); };
   if (!(min_texture >= 0) || !(min_peak >= 0) || !(max_off_fraction >= 0)) {
-    throw std::invalid_argument("calibration refinement: min_texture, min_peak and max_off_fraction must be >= 0");
+    fail("min_texture, min_peak and max_off_fraction must be >= 0");
   }
-  if (!(max_total_rad > 0)) throw std::invalid_argument("calibration refinement: max_total_rad must be > 0");
+  if (window < 1) fail("window must be >= 1");
+  if (!(max_spread_m > 0)) fail("max_spread_m must be > 0");
+  if (min_corners < 1 || min_corners > 4) fail("min_corners must be in 1..4");
+  if (!(max_residual_m > 0) || !(max_residual_ratio > 0)) fail("max_residual_m and max_residual_ratio must be > 0");
+  if (!(min_error_rad >= 0) || !(min_follow_up_rad >= 0)) fail("min_error_rad and min_follow_up_rad must be >= 0");
+  if (!(max_step_rad > 0) || !(max_total_rad > 0)) fail("max_step_rad and max_total_rad must be > 0");
   if (!(min_error_rad <= max_step_rad) || !(min_follow_up_rad <= max_step_rad)) {
-    throw std::invalid_argument("calibration refinement: min_error_rad and min_follow_up_rad must not exceed max_step_rad");
-  }
-  if (!(min_follow_up_rad >= 0)) throw std::invalid_argument("calibration refinement: min_follow_up_rad must be >= 0");
-  if (window < 1) throw std::invalid_argument("calibration refinement: window must be >= 1");
-  if (min_corners < 1 || min_corners > 4) throw std::invalid_argument("calibration refinement: min_corners must be in 1..4");
-  if (!(min_error_rad >= 0) || !(max_residual_m > 0) || !(max_residual_ratio > 0) || !(max_step_rad > 0) ||
-      !(max_spread_m > 0)) {
-    throw std::invalid_argument(
-        "calibration refinement: min_error_rad >= 0, max_spread_m, max_residual_m, max_residual_ratio and max_step_rad > 0");
+    fail("min_error_rad and min_follow_up_rad must not exceed max_step_rad");
   }
 }
 
@@ -48,11 +47,13 @@ std::array<double, 4> ExtrinsicRefiner::Solve(const std::array<Eigen::Vector2d, 
   Eigen::Matrix4d normal = Eigen::Matrix4d::Zero();
   Eigen::Vector4d rhs = Eigen::Vector4d::Zero();
   std::vector<std::pair<Eigen::Matrix<double, 2, 4>, Eigen::Vector2d>> rows;
+  std::array<int, 4> seen = {0, 0, 0, 0};  // per camera, its measured corners
   for (Corner corner : kAllCorners) {
     const int k = static_cast<int>(corner);
     if (!shifts[k]) continue;
     const auto cams = CornerCameras(corner);
     const int a = Index(cams[0]), b = Index(cams[1]);
+    ++seen[a], ++seen[b];
     Eigen::Matrix<double, 2, 4> j = Eigen::Matrix<double, 2, 4>::Zero();
     j.col(b) += perp(points[k] - nadirs[b]);
     j.col(a) -= perp(points[k] - nadirs[a]);
@@ -66,11 +67,6 @@ std::array<double, 4> ExtrinsicRefiner::Solve(const std::array<Eigen::Vector2d, 
   // rear camera): a camera measured in fewer than two corners keeps its
   // calibration, held by a stiff prior. A little damping on every camera
   // (1 mm of shift per degree at a 3 m lever is far above it) settles the rest.
-  std::array<int, 4> seen = {0, 0, 0, 0};
-  for (Corner corner : kAllCorners) {
-    if (!shifts[static_cast<int>(corner)]) continue;
-    for (CameraId id : CornerCameras(corner)) ++seen[Index(id)];
-  }
   for (int c = 0; c < 4; ++c) normal(c, c) += seen[c] >= 2 ? 1e-6 : 1e6;
   const Eigen::Vector4d e = normal.ldlt().solve(rhs);
   double sum_sq = 0;

@@ -70,6 +70,13 @@ EgoMotionOptions MotionOptionsFor(const BevRig& rig, EgoMotionOptions options) {
   return options;
 }
 
+// Where each corner's calibration check measures, for the refiner.
+std::array<Eigen::Vector2d, 4> AgreementPoints(const NearObstacleDetector& detector) {
+  std::array<Eigen::Vector2d, 4> points;
+  for (Corner c : kAllCorners) points[static_cast<int>(c)] = detector.agreement_point(c);
+  return points;
+}
+
 }  // namespace
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
@@ -89,13 +96,11 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
   }
   if (rig.receiver_coil_m) pad_.emplace(bev, *rig.receiver_coil_m, BodyCentre(rig), options.pad);
   if (options.refine_calibration) {
-    std::array<Eigen::Vector2d, 4> points;
-    for (Corner c : kAllCorners) points[static_cast<int>(c)] = obstacles_.agreement_point(c);
     std::array<std::optional<Eigen::Vector2d>, 4> nadirs;
     for (CameraId id : kAllCameras) {
       if (camera_centres_[Index(id)]) nadirs[Index(id)] = camera_centres_[Index(id)]->head<2>();
     }
-    refiner_.emplace(points, nadirs, options.refine);
+    refiner_.emplace(AgreementPoints(obstacles_), nadirs, options.refine);
     // (Only a calibration that can undo a yaw error on every camera.)
     const bool correctable = std::all_of(rig.cameras.begin(), rig.cameras.end(),
                                          [](const auto& c) { return c && c->YawCorrected(0.0) != nullptr; });
@@ -133,17 +138,13 @@ void Pipeline::Recalibrate(const std::array<double, 4>& yaw_error_rad) {
   BevStitcher stitcher(rig, bev_, options_.stitch);
   NearObstacleDetector obstacles(rig, bev_, options_.obstacles);
   obstacles.TakeStateFrom(obstacles_);
-  if (obstacles.vignetting().a2 != 0 || obstacles.vignetting().a4 != 0) {
-    stitcher.SetVignetting(obstacles.vignetting(), obstacles.vignetting_widest_rad());
-  }
+  stitcher.SetVignetting(obstacles.vignetting(), obstacles.vignetting_widest_rad());  // (none: it stays off)
   stitcher_ = std::move(stitcher);
   obstacles_ = std::move(obstacles);
   yaw_correction_ = yaw_error_rad;
   offered_vignetting_ = obstacles_.vignetting();
   flat_windows_ = FlatWindows();
-  std::array<Eigen::Vector2d, 4> points;
-  for (Corner c : kAllCorners) points[static_cast<int>(c)] = obstacles_.agreement_point(c);
-  refiner_->SetPoints(points);
+  refiner_->SetPoints(AgreementPoints(obstacles_));
   // The calibration check starts afresh: its measurements were of the old tables.
   calibration_ = CalibrationMonitor();
 }
