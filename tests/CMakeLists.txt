@@ -62,6 +62,13 @@ add_test(NAME closedloop_nod_charging_pad_ground_only
          COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/nod_charging_pad.json --out ${CMAKE_BINARY_DIR}/closedloop_ground_only
                  --resolution-scale 0.5 --pipeline-ground-only)
 set_tests_properties(closedloop_nod_charging_pad_ground_only PROPERTIES LABELS closedloop)
+# The same with a homography rig's calibration whose cameras' centres come from
+# the homographies' decomposition: the height layers and the pad's parallax as
+# with our rig file.
+add_test(NAME closedloop_nod_charging_pad_ground_homography
+         COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/nod_charging_pad.json --out ${CMAKE_BINARY_DIR}/closedloop_ground_homography
+                 --resolution-scale 0.5 --pipeline-ground-homography)
+set_tests_properties(closedloop_nod_charging_pad_ground_homography PROPERTIES LABELS closedloop)
 avm_test(ego_motion_test ego_motion_test.cc)
 avm_test(klt_test klt_test.cc)
 avm_test(underbody_test underbody_test.cc)

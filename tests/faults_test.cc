@@ -236,9 +236,12 @@ TEST(Faults, CalibrationYawIsRefinedOnline) {
 
 // Two cameras off at once (front +1 degree, left -1), on flat markings: after
 // the first correction the near-obstacle corners are right in every frame.
-TEST(Faults, TwoCamerasYawAreRefinedAndTheCornersAreRightAgain) {
+// nod_calibration_1deg (front +1 degree, left -1) with the pipeline's
+// calibration given by `flags`: both corrected, the others untouched, and
+// every corner right after the first correction.
+void ExpectTwoCamerasRefined(const std::string& flags) {
   // (It misses the 0.995 over the whole clip: the frames before the correction.)
-  const ClipRun run = RunScenario("nod_calibration_1deg", "", "nod_stress", 1);
+  const ClipRun run = RunScenario("nod_calibration_1deg", flags, "nod_stress", 1);
   ASSERT_EQ(run.results.size(), 51u);
   const std::vector<int> refined = RefinedFrames(run);
   ASSERT_FALSE(refined.empty()) << "never refined";
@@ -262,6 +265,13 @@ TEST(Faults, TwoCamerasYawAreRefinedAndTheCornersAreRightAgain) {
   }
   EXPECT_GT(wrong_before, 0);  // (the misregistration was real: the front-left corner sees it first)
 }
+
+TEST(Faults, TwoCamerasYawAreRefinedAndTheCornersAreRightAgain) { ExpectTwoCamerasRefined(""); }
+
+// The same through a homography rig's calibration (each camera's lens and
+// ground homography; the centres, and so the yaw correction about them, from
+// the homographies' decomposition).
+TEST(Faults, TwoCamerasYawAreRefinedOnAHomographyRig) { ExpectTwoCamerasRefined("--pipeline-ground-homography"); }
 
 // Frames in which a camera's view is reported obstructed (dirt on the lens).
 int ObstructedFrames(const ClipRun& run, const char* camera) {

@@ -329,5 +329,130 @@ INSTANTIATE_TEST_SUITE_P(
         BadYamlCase{"wrong_size", "front.yaml", "(dist_coeffs: !!opencv-matrix\\n   rows: )4", "$012", "front.yaml: dist_coeffs: 4 data elements for a 2x1 matrix"}),
     [](const testing::TestParamInfo<BadYamlCase>& param_info) { return param_info.param.name; });
 
+// A homography rig's cameras in 3-D: the centre from each ground homography's
+// decomposition. On our rig, calibrated as a homography rig is (lens and a
+// homography fitted to the ground points each camera sees), the centres come
+// back within a millimetre and points above the ground land on the rig's own
+// pixels.
+TEST(GroundHomography, DecompositionFindsTheRigsCameras) {
+  const Rig rig = DefaultRig();
+  const BevRig exact = MakeBevRig(rig);
+  const BevRig fitted = FromGroundHomographies(rig);
+  cv::RNG rng(7);
+  for (CameraId id : kAllCameras) {
+    SCOPED_TRACE(CameraName(id));
+    const auto centre = fitted.cameras[Index(id)]->Centre();
+    ASSERT_TRUE(centre.has_value());
+    EXPECT_LT((*centre - rig.camera(id).vehicle_from_camera.translation()).norm(), 1e-4);  // measured: 2e-8 m
+    int compared = 0;
+    double worst = 0;
+    for (int i = 0; i < 4000; ++i) {
+      const Eigen::Vector3d p(rng.uniform(-4.0, 7.0), rng.uniform(-4.0, 4.0), rng.uniform(0.0, 0.5));
+      const auto want = exact.cameras[Index(id)]->PixelOfPoint(p);
+      const auto got = fitted.cameras[Index(id)]->PixelOfPoint(p);
+      if (!want || !got) continue;
+      // (Within 80 degrees of the axis, where the homography was fitted.)
+      const auto ray = rig.camera(id).lens.Unproject(*want);
+      if (!ray || ray->z() < std::cos(80.0 * M_PI / 180.0)) continue;
+      worst = std::max(worst, (*want - *got).norm());
+      ++compared;
+    }
+    EXPECT_GT(compared, 500);
+    EXPECT_LT(worst, 0.01) << "px";  // measured: about 1e-5
+  }
+}
+
+// The real sample's cameras sit where a car carries them: the front one at the
+// front, the mirrors' beside the car rectangle, all 0.5 to 1.5 m up.
+TEST(GroundHomography, RealSampleCamerasSitWhereACarCarriesThem) {
+  if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
+  std::vector<std::string> notes;
+  const BevRig rig = LoadSurroundViewRig(kSample.string(), &notes);
+  EXPECT_TRUE(notes.empty()) << notes.front();
+  std::array<Eigen::Vector3d, 4> c;
+  for (CameraId id : kAllCameras) {
+    const auto centre = rig.cameras[Index(id)]->Centre();
+    ASSERT_TRUE(centre.has_value()) << CameraName(id);
+    c[Index(id)] = *centre;
+    EXPECT_GT(centre->z(), 0.5) << CameraName(id);
+    EXPECT_LT(centre->z(), 1.5) << CameraName(id);
+    // Points on the ground are where the homography says.
+    const Eigen::Vector2d g = centre->head<2>() * 1.5;
+    const auto on_ground = rig.cameras[Index(id)]->PixelOfPoint(Eigen::Vector3d(g.x(), g.y(), 0));
+    const auto from_h = rig.cameras[Index(id)]->PixelOfGround(g);
+    ASSERT_EQ(on_ground.has_value(), from_h.has_value());
+    if (from_h) EXPECT_LT((*on_ground - *from_h).norm(), 1e-9);
+  }
+  EXPECT_GT(c[Index(CameraId::kFront)].x(), 1.5);
+  EXPECT_LT(c[Index(CameraId::kRear)].x(), -1.5);
+  EXPECT_GT(c[Index(CameraId::kLeft)].y(), 0.7);
+  EXPECT_LT(c[Index(CameraId::kRight)].y(), -0.7);
+}
+
+// A homography no camera over a plane gives (its ground axes stretched
+// differently) has no centre, and says why; a rig folder holding one loads
+// with that camera on the ground only and a note naming the file.
+TEST(GroundHomography, AHomographyNoCameraGivesHasNoCentre) {
+  Eigen::Matrix3d h;
+  h << 1, 0, 0, 0, 1.3, 0, 0, 0, 1;
+  const GroundHomographyPose pose = PoseFromGroundHomography(h);
+  EXPECT_FALSE(pose.centre.has_value());
+  EXPECT_THAT(pose.problem, testing::HasSubstr("not a camera's over a plane"));
+  h(0, 0) = std::nan("");
+  EXPECT_THAT(PoseFromGroundHomography(h).problem, testing::HasSubstr("degenerate"));
+  EXPECT_THAT([] { CentredGroundProjector(GroundOnly(MakeBevRig(DefaultRig())).cameras[0], Eigen::Vector3d(0, 0, -1)); },
+              testing::ThrowsMessage<std::invalid_argument>(testing::HasSubstr("above the ground")));
+
+  if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
+  const fs::path dir = fs::temp_directory_path() / "avm_sv_skewed";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  for (const char* f : {"front.yaml", "back.yaml", "left.yaml", "right.yaml"}) fs::copy_file(kSample / f, dir / f);
+  // The left camera's scale_xy made unequal: its undistorted image is
+  // stretched along x, and the homography, unchanged, no longer fits a camera.
+  std::ifstream in(dir / "left.yaml");
+  const std::string text((std::istreambuf_iterator<char>(in)), {});
+  const std::string bad = std::regex_replace(text, std::regex("4.00000006e-01, 8.00000012e-01"), "4.00000006e-01, 1.2");
+  ASSERT_NE(bad, text);
+  std::ofstream(dir / "left.yaml") << bad;
+  std::vector<std::string> notes;
+  const BevRig rig = LoadSurroundViewRig(dir.string(), &notes);
+  EXPECT_FALSE(rig.cameras[Index(CameraId::kLeft)]->Centre().has_value());
+  EXPECT_TRUE(rig.cameras[Index(CameraId::kFront)]->Centre().has_value());
+  ASSERT_EQ(notes.size(), 1u);
+  EXPECT_THAT(notes[0], testing::HasSubstr("left.yaml: project_matrix: not a camera's over a plane"));
+}
+
+// Corrected for a yaw error, the centred ground calibration sees what the
+// rig's camera corrected the same way sees.
+TEST(GroundHomography, YawCorrectedAsTheRigsCamera) {
+  const Rig rig = DefaultRig();
+  const BevRig exact = MakeBevRig(rig);
+  const BevRig fitted = FromGroundHomographies(rig);
+  const double error = 1.5 * M_PI / 180;
+  for (CameraId id : kAllCameras) {
+    SCOPED_TRACE(CameraName(id));
+    const auto want = exact.cameras[Index(id)]->YawCorrected(error);
+    const auto got = fitted.cameras[Index(id)]->YawCorrected(error);
+    ASSERT_TRUE(got);
+    const auto twice = fitted.cameras[Index(id)]->YawCorrected(error / 2)->YawCorrected(error / 2);
+    int compared = 0;
+    for (double x = -3; x <= 6; x += 0.25) {
+      for (double y = -3; y <= 3; y += 0.25) {
+        const auto a = want->PixelOfGround({x, y});
+        const auto b = got->PixelOfGround({x, y});
+        const auto b2 = twice->PixelOfGround({x, y});
+        if (!a || !b || !b2) continue;
+        const auto ray = rig.camera(id).lens.Unproject(*a);
+        if (!ray || ray->z() < std::cos(75.0 * M_PI / 180.0)) continue;
+        EXPECT_LT((*a - *b).norm(), 0.01) << x << ", " << y;
+        EXPECT_LT((*b - *b2).norm(), 1e-6);
+        ++compared;
+      }
+    }
+    EXPECT_GT(compared, 100);
+  }
+}
+
 }  // namespace
 }  // namespace avm

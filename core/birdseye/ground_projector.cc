@@ -71,6 +71,16 @@ class HomographyGroundProjector final : public GroundProjector {
     k_new_.at<double>(1, 2) += shift.at<double>(1);
     if (!(std::abs(cv::determinant(k_new_)) > 1e-12)) Fail(file, "scale_xy", "gives a singular camera matrix");
     k_new_inv_ = cv::Matx33d(k_new_).inv();
+    ray_from_ground_ = k_new_inv_ * cv::Matx33d(undistorted_from_canvas_) * TileFromGround();
+  }
+
+  // The homography from a vehicle ground point (x, y, 1) [m] to this
+  // camera's normalised undistorted ray.
+  Eigen::Matrix3d RayFromGround() const {
+    Eigen::Matrix3d m;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) m(r, c) = ray_from_ground_(r, c);
+    return m;
   }
 
   std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override {
@@ -98,40 +108,42 @@ class HomographyGroundProjector final : public GroundProjector {
   }
 
  private:
-  // Ground point -> normalised undistorted image coordinates of this camera.
-  std::optional<cv::Point2d> Normalised(const Eigen::Vector2d& g) const {
+  // Vehicle ground point (x, y, 1) -> this camera's tile pixel (homogeneous;
+  // the canvas and the tile are affine in the ground point).
+  cv::Matx33d TileFromGround() const {
     // Vehicle frame (origin at the car rectangle's centre) -> canvas pixel.
+    const double cu0 = (kCarX0 + kCarX1) / 2.0 - 0.5, cv0 = (kCarY0 + kCarY1) / 2.0 - 0.5, s = 1.0 / kCanvasMPerPx;
+    const cv::Matx33d canvas(0, -s, cu0, -s, 0, cv0, 0, 0, 1);
+    // Canvas pixel -> this camera's tile pixel (the project rotates side and back tiles).
+    cv::Matx33d tile = cv::Matx33d::eye();
+    switch (id_) {
+      case CameraId::kFront: break;
+      case CameraId::kRear: tile = cv::Matx33d(-1, 0, kCanvasW - 1, 0, -1, kCanvasH - 1, 0, 0, 1); break;
+      case CameraId::kLeft: tile = cv::Matx33d(0, -1, kCanvasH - 1, 1, 0, 0, 0, 0, 1); break;  // transposed, rows flipped
+      case CameraId::kRight: tile = cv::Matx33d(0, 1, 0, -1, 0, kCanvasW - 1, 0, 0, 1); break;  // transposed, columns flipped
+    }
+    return tile * canvas;
+  }
+
+  // Whether the ground point lies on this camera's tile of the canvas.
+  bool OnTile(const Eigen::Vector2d& g) const {
     const double cu = (kCarX0 + kCarX1) / 2.0 - 0.5 - g.y() / kCanvasMPerPx;
     const double cv_ = (kCarY0 + kCarY1) / 2.0 - 0.5 - g.x() / kCanvasMPerPx;
-    // Canvas pixel -> this camera's tile pixel (the project rotates side and back tiles).
-    double tu = 0, tv = 0;
     switch (id_) {
-      case CameraId::kFront:
-        if (cv_ >= kCarY0) return std::nullopt;
-        tu = cu;
-        tv = cv_;
-        break;
-      case CameraId::kRear:
-        if (cv_ < kCarY1) return std::nullopt;
-        tu = (kCanvasW - 1) - cu;
-        tv = (kCanvasH - 1) - cv_;
-        break;
-      case CameraId::kLeft:  // tile 1600 x 500, transposed then rows flipped
-        if (cu >= kCarX0) return std::nullopt;
-        tu = (kCanvasH - 1) - cv_;
-        tv = cu;
-        break;
-      case CameraId::kRight:  // tile 1600 x 500, transposed then columns flipped
-        if (cu < kCarX1) return std::nullopt;
-        tu = cv_;
-        tv = (kCanvasW - kCarX1 - 1) - (cu - kCarX1);
-        break;
+      case CameraId::kFront: return cv_ < kCarY0;
+      case CameraId::kRear: return cv_ >= kCarY1;
+      case CameraId::kLeft: return cu < kCarX0;
+      case CameraId::kRight: return cu >= kCarX1;
     }
-    const cv::Vec3d q = cv::Matx33d(undistorted_from_canvas_) * cv::Vec3d(tu, tv, 1.0);
-    if (!(std::abs(q[2]) > 1e-12)) return std::nullopt;
-    // Undistorted pixel -> normalised ray (OpenCV fisheye, valid below 90 degrees).
-    const cv::Vec3d n = k_new_inv_ * cv::Vec3d(q[0] / q[2], q[1] / q[2], 1.0);
-    if (!(n[2] > 0)) return std::nullopt;
+    return false;
+  }
+
+  // Ground point -> normalised undistorted image coordinates of this camera.
+  std::optional<cv::Point2d> Normalised(const Eigen::Vector2d& g) const {
+    if (!OnTile(g)) return std::nullopt;
+    // (OpenCV fisheye: rays below 90 degrees.)
+    const cv::Vec3d n = ray_from_ground_ * cv::Vec3d(g.x(), g.y(), 1.0);
+    if (!(std::abs(n[2]) > 1e-12)) return std::nullopt;
     return cv::Point2d(n[0] / n[2], n[1] / n[2]);
   }
 
@@ -141,9 +153,8 @@ class HomographyGroundProjector final : public GroundProjector {
     return std::hypot((pixel.x() - k_.at<double>(0, 2)) / k_.at<double>(0, 0),
                       (pixel.y() - k_.at<double>(1, 2)) / k_.at<double>(1, 1));
   }
-
  private:
-  cv::Matx33d k_new_inv_;
+  cv::Matx33d k_new_inv_, ray_from_ground_;
   CameraId id_;
   cv::Mat k_, d_, k_new_, canvas_from_undistorted_, undistorted_from_canvas_;
   cv::Size size_;
@@ -166,6 +177,46 @@ bool SegmentHitsBox(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Ei
   }
   return true;
 }
+
+// A camera calibrated as a homography rig is: its lens (OpenCV fisheye) and
+// the homography from a ground point to its undistorted ray. Where it sees
+// the ground is `seen`'s say (the body and the lens's edge, which a homography
+// rig's tiles stand for).
+class FittedHomographyProjector final : public GroundProjector {
+ public:
+  FittedHomographyProjector(std::shared_ptr<const GroundProjector> seen, const cv::Matx33d& k, const cv::Vec4d& d,
+                            const Eigen::Matrix3d& ray_from_ground)
+      : seen_(std::move(seen)), k_(k), d_(d), h_(ray_from_ground) {}
+  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override { return PixelsOfGround({g})[0]; }
+  std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const override {
+    std::vector<std::optional<Eigen::Vector2d>> out(ground.size());
+    std::vector<cv::Point2d> rays;
+    std::vector<size_t> index;
+    for (size_t i = 0; i < ground.size(); ++i) {
+      if (!seen_->PixelOfGround(ground[i])) continue;
+      const Eigen::Vector3d n = h_ * ground[i].homogeneous();
+      if (!(std::abs(n.z()) > 1e-12)) continue;
+      rays.emplace_back(n.x() / n.z(), n.y() / n.z());
+      index.push_back(i);
+    }
+    std::vector<cv::Point2d> pixels;
+    if (!rays.empty()) cv::fisheye::distortPoints(rays, pixels, k_, d_);
+    for (size_t j = 0; j < index.size(); ++j) {
+      if (std::isfinite(pixels[j].x) && std::isfinite(pixels[j].y)) out[index[j]] = Eigen::Vector2d(pixels[j].x, pixels[j].y);
+    }
+    return out;
+  }
+  cv::Size image_size() const override { return seen_->image_size(); }
+  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override {
+    return std::hypot((pixel.x() - k_(0, 2)) / k_(0, 0), (pixel.y() - k_(1, 2)) / k_(1, 1));
+  }
+
+ private:
+  std::shared_ptr<const GroundProjector> seen_;
+  cv::Matx33d k_;
+  cv::Vec4d d_;
+  Eigen::Matrix3d h_;
+};
 
 }  // namespace
 
@@ -243,7 +294,135 @@ bool IsSurroundViewRigFolder(const std::string& path) {
   return fs::is_directory(path) && fs::exists(fs::path(path) / "front.yaml");
 }
 
-BevRig LoadSurroundViewRig(const std::string& folder) {
+GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_ground, double max_skew) {
+  GroundHomographyPose out;
+  const Eigen::Vector3d h1 = ray_from_ground.col(0), h2 = ray_from_ground.col(1), h3 = ray_from_ground.col(2);
+  const double n1 = h1.norm(), n2 = h2.norm();
+  if (!ray_from_ground.allFinite() || !(n1 > 0 && n2 > 0)) {
+    out.problem = "degenerate homography";
+    return out;
+  }
+  out.column_ratio = n1 / n2;
+  out.column_cos = h1.dot(h2) / (n1 * n2);
+  if (!(std::abs(out.column_ratio - 1) <= max_skew && std::abs(out.column_cos) <= max_skew)) {
+    out.problem = "not a camera's over a plane: its ground axes map to rays of length ratio " +
+                  std::to_string(out.column_ratio) + " and cosine " + std::to_string(out.column_cos) +
+                  " (a camera gives 1 and 0; at most " + std::to_string(max_skew) + " off)";
+    return out;
+  }
+  for (const double sign : {1.0, -1.0}) {
+    const double lambda = sign * 2.0 / (n1 + n2);
+    Eigen::Matrix3d r0;
+    r0.col(0) = lambda * h1;
+    r0.col(1) = lambda * h2;
+    r0.col(2) = r0.col(0).cross(r0.col(1));
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(r0, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    const Eigen::Matrix3d r = svd.matrixU() * svd.matrixV().transpose();
+    if (r.determinant() < 0) continue;
+    const Eigen::Vector3d centre = -(r.transpose() * (lambda * h3));
+    if (centre.z() > 0) {
+      out.centre = centre;
+      out.camera_from_vehicle = r;
+      return out;
+    }
+  }
+  out.problem = "no camera above the ground gives it";
+  return out;
+}
+
+CentredGroundProjector::CentredGroundProjector(std::shared_ptr<const GroundProjector> inner, const Eigen::Vector3d& centre,
+                                               double yaw_rad)
+    : inner_(std::move(inner)), centre_(centre), yaw_rad_(yaw_rad) {
+  if (!inner_) throw std::invalid_argument("centred ground projector: no calibration");
+  if (!centre.allFinite() || !(centre.z() > 0)) {
+    throw std::invalid_argument("centred ground projector: the camera's centre (" + std::to_string(centre.x()) + ", " +
+                                std::to_string(centre.y()) + ", " + std::to_string(centre.z()) +
+                                ") m must be finite and above the ground");
+  }
+  if (!std::isfinite(yaw_rad)) throw std::invalid_argument("yaw correction: error " + std::to_string(yaw_rad) + " rad");
+  turn_ = Eigen::Rotation2Dd(yaw_rad).toRotationMatrix();
+}
+
+// The calibration's camera is the real one turned by the yaw error about the
+// vertical through the centre: it sees at g what the real one sees at the
+// ground point turned by the error about that vertical.
+Eigen::Vector2d CentredGroundProjector::Turned(const Eigen::Vector2d& g) const {
+  if (yaw_rad_ == 0) return g;
+  const Eigen::Vector2d c = centre_.head<2>();
+  return c + turn_ * (g - c);
+}
+
+std::optional<Eigen::Vector2d> CentredGroundProjector::PixelOfGround(const Eigen::Vector2d& g) const {
+  return inner_->PixelOfGround(Turned(g));
+}
+
+std::vector<std::optional<Eigen::Vector2d>> CentredGroundProjector::PixelsOfGround(
+    const std::vector<Eigen::Vector2d>& ground) const {
+  if (yaw_rad_ == 0) return inner_->PixelsOfGround(ground);
+  std::vector<Eigen::Vector2d> turned;
+  turned.reserve(ground.size());
+  for (const Eigen::Vector2d& g : ground) turned.push_back(Turned(g));
+  return inner_->PixelsOfGround(turned);
+}
+
+std::optional<Eigen::Vector2d> CentredGroundProjector::PixelOfPoint(const Eigen::Vector3d& p) const {
+  const Eigen::Vector3d& c = centre_;
+  if (!p.allFinite() || !(p.z() < c.z())) return std::nullopt;  // at or above the camera: the ray never meets the ground
+  return PixelOfGround(c.head<2>() + (p.head<2>() - c.head<2>()) * (c.z() / (c.z() - p.z())));
+}
+
+std::shared_ptr<const GroundProjector> CentredGroundProjector::YawCorrected(double error_rad) const {
+  if (!std::isfinite(error_rad)) throw std::invalid_argument("yaw correction: error " + std::to_string(error_rad) + " rad");
+  return std::make_shared<CentredGroundProjector>(inner_, centre_, yaw_rad_ + error_rad);
+}
+
+BevRig FromGroundHomographies(const Rig& rig) {
+  BevRig out = MakeBevRig(rig);
+  for (CameraId id : kAllCameras) {
+    const RigCamera& camera = rig.camera(id);
+    const std::shared_ptr<const GroundProjector>& exact = out.cameras[Index(id)];
+    // The ground points this camera sees within 80 degrees of its axis (the
+    // undistorted image's reach), every 10 cm over +-8 m: their pixels
+    // undistorted by the lens, as a ground target's corners would be.
+    const KannalaBrandtCamera& lens = camera.lens;
+    const cv::Matx33d k(lens.fx, 0, lens.cx, 0, lens.fy, lens.cy, 0, 0, 1);
+    const cv::Vec4d d(lens.k1, lens.k2, lens.k3, lens.k4);
+    std::vector<cv::Point2d> ground, pixels;
+    for (double x = -8; x <= 8; x += 0.1) {
+      for (double y = -8; y <= 8; y += 0.1) {
+        const auto p = exact->PixelOfGround({x, y});
+        if (!p || !lens.InImage(*p)) continue;
+        const auto ray = lens.Unproject(*p);
+        if (!ray || !(ray->z() > std::cos(80.0 * M_PI / 180.0))) continue;
+        ground.emplace_back(x, y);
+        pixels.emplace_back(p->x(), p->y());
+      }
+    }
+    std::vector<cv::Point2d> rays;
+    if (!pixels.empty()) cv::fisheye::undistortPoints(pixels, rays, k, d);
+    std::vector<cv::Point2d> g_kept, n_kept;
+    for (size_t i = 0; i < rays.size(); ++i) {
+      if (std::isfinite(rays[i].x) && std::isfinite(rays[i].y)) {
+        g_kept.push_back(ground[i]);
+        n_kept.push_back(rays[i]);
+      }
+    }
+    const std::string name = CameraName(id);
+    if (g_kept.size() < 4) throw std::runtime_error(name + " camera: too few ground points to fit its homography");
+    const cv::Mat h = cv::findHomography(g_kept, n_kept, 0);
+    if (h.empty()) throw std::runtime_error(name + " camera: its ground homography cannot be fitted");
+    Eigen::Matrix3d m;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) m(r, c) = h.at<double>(r, c);
+    const GroundHomographyPose pose = PoseFromGroundHomography(m);
+    if (!pose.centre) throw std::runtime_error(name + " camera: its ground homography " + pose.problem);
+    out.cameras[Index(id)] =
+        std::make_shared<CentredGroundProjector>(std::make_shared<FittedHomographyProjector>(exact, k, d, m), *pose.centre);
+  }
+  return out;
+}
+
+BevRig LoadSurroundViewRig(const std::string& folder, std::vector<std::string>* notes) {
   namespace fs = std::filesystem;
   BevRig out;
   const std::pair<CameraId, const char*> files[] = {
@@ -251,7 +430,14 @@ BevRig LoadSurroundViewRig(const std::string& folder) {
   for (const auto& [id, name] : files) {
     const std::string file = (fs::path(folder) / name).string();
     if (!fs::exists(file)) Fail(file, "(file)", std::string("missing: a surround-view rig needs front, back, left and right yaml"));
-    out.cameras[Index(id)] = std::make_shared<HomographyGroundProjector>(id, file);
+    auto ground = std::make_shared<HomographyGroundProjector>(id, file);
+    const GroundHomographyPose pose = PoseFromGroundHomography(ground->RayFromGround());
+    if (pose.centre) {
+      out.cameras[Index(id)] = std::make_shared<CentredGroundProjector>(ground, *pose.centre);
+    } else {
+      out.cameras[Index(id)] = ground;
+      if (notes) notes->push_back(file + ": project_matrix: " + pose.problem + "; this camera is calibrated on the ground only");
+    }
   }
   // Vehicle frame at the car rectangle's centre; the canvas spans +-8 m, +-6 m.
   out.body_x_min_m = -(kCarY1 - kCarY0) / 2.0 * kCanvasMPerPx;

@@ -99,6 +99,49 @@ class GroundOnlyProjector final : public GroundProjector {
   std::shared_ptr<const GroundProjector> inner_;
 };
 
+// A camera's pose from its ground homography: the 3 x 3 matrix that takes a
+// ground point (x, y, 1) of the vehicle frame [m] to the camera's normalised
+// undistorted ray, which for a camera over the plane z = 0 is [r1 r2 t] up to
+// scale (Zhang's decomposition). The rotation is the one nearest [r1 r2 r1 x r2],
+// the sign the one that puts the camera above the ground.
+struct GroundHomographyPose {
+  // The camera's centre in the vehicle frame [m]; nullopt when the homography
+  // is not one a camera over a plane gives (then `problem` says why).
+  std::optional<Eigen::Vector3d> centre;
+  Eigen::Matrix3d camera_from_vehicle = Eigen::Matrix3d::Identity();
+  double column_ratio = 0;  // |h1| / |h2|: 1 for a camera over a plane
+  double column_cos = 0;    // the cosine between h1 and h2: 0 for one
+  std::string problem;
+};
+// `max_skew`: how far the column ratio may be from 1, and the cosine from 0.
+GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_ground, double max_skew = 0.05);
+
+// A calibration of the ground alone (`inner`: a ground homography) told where
+// its camera is: a point above the ground is seen where the ray from the
+// centre through it meets the ground, so the ground stays exactly as `inner`
+// calibrates it. That gives a homography rig the height layers, the pad's
+// parallax and the online yaw refinement: YawCorrected turns the ground about
+// the vertical through the centre, as RigGroundProjector turns its camera.
+class CentredGroundProjector final : public GroundProjector {
+ public:
+  // Throws std::invalid_argument for a centre that is not finite or not above the ground.
+  CentredGroundProjector(std::shared_ptr<const GroundProjector> inner, const Eigen::Vector3d& centre, double yaw_rad = 0);
+  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override;
+  std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const override;
+  cv::Size image_size() const override { return inner_->image_size(); }
+  std::optional<Eigen::Vector2d> PixelOfPoint(const Eigen::Vector3d& point_in_vehicle) const override;
+  std::optional<Eigen::Vector3d> Centre() const override { return centre_; }
+  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override { return inner_->OffAxis(pixel); }
+  std::shared_ptr<const GroundProjector> YawCorrected(double error_rad) const override;
+
+ private:
+  Eigen::Vector2d Turned(const Eigen::Vector2d& g) const;
+  std::shared_ptr<const GroundProjector> inner_;
+  Eigen::Vector3d centre_;
+  double yaw_rad_ = 0;
+  Eigen::Matrix2d turn_ = Eigen::Matrix2d::Identity();
+};
+
 // The four cameras' projectors and the ego footprint, for the stitcher.
 struct BevRig {
   std::array<std::shared_ptr<const GroundProjector>, 4> cameras;  // indexed by CameraId
@@ -126,13 +169,29 @@ BevRig MakeBevRig(const Rig& rig);
 // ground homography calibration of it would know.
 BevRig GroundOnly(BevRig rig);
 
+// The same rig calibrated as a homography rig is: each camera's lens and the
+// homography from its undistorted image to the ground, fitted (least squares)
+// to the ground points it sees within 80 degrees of its axis every 10 cm, as
+// calibrating on a ground target does. The ground is seen through that
+// homography and lens (where the rig's camera sees it at all: the body, the
+// lens's edge, which a homography rig's tiles stand for); the 3-D (centres,
+// points above the ground) only from the homography's decomposition
+// (CentredGroundProjector). For measuring what a homography rig gives on
+// scenes with truth (`avmbench run --pipeline-ground-homography`). Throws
+// std::runtime_error naming the camera when a homography cannot be fitted or
+// does not decompose.
+BevRig FromGroundHomographies(const Rig& rig);
+
 // Reads a folder of the surround-view project's per-camera yaml files
 // (front.yaml, back.yaml, left.yaml, right.yaml; its back is our rear): keys
 // camera_matrix, dist_coeffs, resolution, project_matrix, scale_xy, shift_xy.
 // Its canvas is 1200 x 1600 px at 1 cm/px, car facing up in x [500, 700),
 // y [550, 1050); the vehicle frame is put at the car rectangle's centre.
+// Each camera's centre comes from its homography's decomposition
+// (CentredGroundProjector); a homography that does not decompose leaves its
+// camera ground-only, and `notes` (when given) says which and why.
 // Throws std::runtime_error naming the file, key and value.
-BevRig LoadSurroundViewRig(const std::string& folder);
+BevRig LoadSurroundViewRig(const std::string& folder, std::vector<std::string>* notes = nullptr);
 
 // True when `path` is a folder holding the surround-view project's yaml files.
 bool IsSurroundViewRigFolder(const std::string& path);

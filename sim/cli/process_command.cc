@@ -248,7 +248,10 @@ class VideoSource {
 };
 
 void RunProcess(const ProcessArgs& args) {
-  const BevRig rig = IsSurroundViewRigFolder(args.rig) ? LoadSurroundViewRig(args.rig) : MakeBevRig(LoadRig(args.rig));
+  std::vector<std::string> notes;
+  const BevRig rig =
+      IsSurroundViewRigFolder(args.rig) ? LoadSurroundViewRig(args.rig, &notes) : MakeBevRig(LoadRig(args.rig));
+  for (const std::string& note : notes) std::fprintf(stderr, "process: %s\n", note.c_str());
   PipelineOptions options;
   if (args.blend == "narrow") options.stitch.blend = SeamBlend::kNarrow;
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");

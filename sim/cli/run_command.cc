@@ -35,6 +35,7 @@ struct RunArgs {
   std::string shard;
   std::string pipeline_rig;
   bool pipeline_ground_only = false;
+  bool pipeline_ground_homography = false;
   int frames = -1;
   double resolution_scale = 0;  // > 0: overrides the scenario's render.resolution_scale
   std::string motion_filter = "motion-field";
@@ -126,7 +127,9 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   FaultInjector faults(scenario.faults, scenario.seed);
   pipeline_rig = faults.PipelineRig(pipeline_rig);
   // As a ground homography calibration would see the cameras, when asked.
-  const BevRig bev_rig = args.pipeline_ground_only ? GroundOnly(MakeBevRig(pipeline_rig)) : MakeBevRig(pipeline_rig);
+  const BevRig bev_rig = args.pipeline_ground_only         ? GroundOnly(MakeBevRig(pipeline_rig))
+                         : args.pipeline_ground_homography ? FromGroundHomographies(pipeline_rig)
+                                                           : MakeBevRig(pipeline_rig);
   // 1 cm/px at full resolution; coarser with the cameras at CI size, so the BEV
   // asks no more of the images than they hold.
   BevGeometry bev = DefaultBev(scenario.rig);
@@ -508,6 +511,12 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_flag("--pipeline-ground-only", args->pipeline_ground_only,
                 "The pipeline's calibration knows the ground alone, as a ground homography calibration (the open "
                 "surround-view project's) does: no height layers, no camera centres");
+  auto* homography = cmd->add_flag(
+      "--pipeline-ground-homography", args->pipeline_ground_homography,
+      "The pipeline's calibration is each camera's lens and ground homography, as the open surround-view project's "
+      "files hold; the cameras' centres (the height layers, the pad's parallax, the yaw refinement) come from the "
+      "homographies' decomposition");
+  homography->excludes("--pipeline-ground-only");
   cmd->add_option("--underbody-state", args->underbody_state,
                   "Under-vehicle view across runs (an ignition cycle): restore it from this file before the first frame "
                   "if the file exists and the car has not moved, save it there after the last frame");
