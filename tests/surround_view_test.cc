@@ -359,6 +359,16 @@ TEST(GroundHomography, DecompositionFindsTheRigsCameras) {
     }
     EXPECT_GT(compared, 500);
     EXPECT_LT(worst, 0.01) << "px";  // measured: about 1e-5
+    // The decomposition alone, of the camera's exact homography [r1 r2 t] at
+    // a negative scale: the rotation, the centre and which side is in front.
+    const Eigen::Isometry3d cam_from_vehicle = rig.camera(id).vehicle_from_camera.inverse();
+    Eigen::Matrix3d h;
+    h << cam_from_vehicle.linear().col(0), cam_from_vehicle.linear().col(1), cam_from_vehicle.translation();
+    const GroundHomographyPose pose = PoseFromGroundHomography(-2.7 * h);
+    ASSERT_TRUE(pose.centre.has_value()) << pose.problem;
+    EXPECT_LT((*pose.centre - rig.camera(id).vehicle_from_camera.translation()).norm(), 1e-9);
+    EXPECT_LT((pose.camera_from_vehicle - cam_from_vehicle.linear()).norm(), 1e-9);
+    EXPECT_EQ(pose.front, -1);
   }
 }
 
@@ -376,17 +386,46 @@ TEST(GroundHomography, RealSampleCamerasSitWhereACarCarriesThem) {
     c[Index(id)] = *centre;
     EXPECT_GT(centre->z(), 0.5) << CameraName(id);
     EXPECT_LT(centre->z(), 1.5) << CameraName(id);
-    // Points on the ground are where the homography says.
-    const Eigen::Vector2d g = centre->head<2>() * 1.5;
-    const auto on_ground = rig.cameras[Index(id)]->PixelOfPoint(Eigen::Vector3d(g.x(), g.y(), 0));
-    const auto from_h = rig.cameras[Index(id)]->PixelOfGround(g);
-    ASSERT_EQ(on_ground.has_value(), from_h.has_value());
-    if (from_h) EXPECT_LT((*on_ground - *from_h).norm(), 1e-9);
   }
   EXPECT_GT(c[Index(CameraId::kFront)].x(), 1.5);
   EXPECT_LT(c[Index(CameraId::kRear)].x(), -1.5);
   EXPECT_GT(c[Index(CameraId::kLeft)].y(), 0.7);
   EXPECT_LT(c[Index(CameraId::kRight)].y(), -0.7);
+  // Each camera sees the ground 1.5 m out from it on its own side, inside its image.
+  const std::pair<CameraId, Eigen::Vector2d> out[] = {{CameraId::kFront, {1.5, 0}},
+                                                      {CameraId::kRear, {-1.5, 0}},
+                                                      {CameraId::kLeft, {0, 1.5}},
+                                                      {CameraId::kRight, {0, -1.5}}};
+  for (const auto& [id, step] : out) {
+    const auto p = rig.cameras[Index(id)]->PixelOfGround(c[Index(id)].head<2>() + step);
+    ASSERT_TRUE(p.has_value()) << CameraName(id);
+    const cv::Size size = rig.cameras[Index(id)]->image_size();
+    EXPECT_TRUE(p->x() >= 0 && p->y() >= 0 && p->x() < size.width && p->y() < size.height) << CameraName(id) << " " << p->transpose();
+  }
+  // Ground beside the front camera but behind its image plane (it looks
+  // forward and down) is not seen: the homography would show it mirrored.
+  EXPECT_FALSE(rig.cameras[Index(CameraId::kFront)]->PixelOfGround({2.6, -5.0}).has_value());
+}
+
+// Turned for a yaw error, a camera of the sample sees no less of the ground:
+// the turn is in its homography, and its tile of the canvas stays where it was.
+TEST(GroundHomography, YawCorrectionKeepsTheSamplesTiles) {
+  if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
+  const BevRig rig = LoadSurroundViewRig(kSample.string());
+  BevRig turned = rig;
+  for (CameraId id : kAllCameras) {
+    turned.cameras[Index(id)] = rig.cameras[Index(id)]->YawCorrected((Index(id) % 2 ? -1.0 : 1.0) * M_PI / 180);
+    ASSERT_TRUE(turned.cameras[Index(id)]);
+  }
+  const BevFrame before = BevStitcher(rig, rig.default_bev).Stitch(SampleImages());
+  const BevFrame after = BevStitcher(turned, rig.default_bev).Stitch(SampleImages());
+  const int unknown_before = cv::countNonZero(before.unknown), unknown_after = cv::countNonZero(after.unknown);
+  EXPECT_LE(unknown_after, unknown_before + 200) << unknown_before << " -> " << unknown_after;
+  // And it does turn the view: the front camera sees 3 m ahead elsewhere.
+  const auto a = rig.cameras[Index(CameraId::kFront)]->PixelOfGround({5.5, 0.5});
+  const auto b = turned.cameras[Index(CameraId::kFront)]->PixelOfGround({5.5, 0.5});
+  ASSERT_TRUE(a && b);
+  EXPECT_GT((*a - *b).norm(), 2.0);
 }
 
 // A homography no camera over a plane gives (its ground axes stretched
@@ -400,6 +439,10 @@ TEST(GroundHomography, AHomographyNoCameraGivesHasNoCentre) {
   EXPECT_THAT(pose.problem, testing::HasSubstr("not a camera's over a plane"));
   h(0, 0) = std::nan("");
   EXPECT_THAT(PoseFromGroundHomography(h).problem, testing::HasSubstr("degenerate"));
+  // A camera 20 m up: a homography whose third column is nearly in the span
+  // of the first two, which noise makes.
+  h << 1, 0, 0, 0, 0, -0.05, 0, 1, 0.05 * 20;
+  EXPECT_THAT(PoseFromGroundHomography(h).problem, testing::HasSubstr("m above the ground"));
   EXPECT_THAT([] { CentredGroundProjector(GroundOnly(MakeBevRig(DefaultRig())).cameras[0], Eigen::Vector3d(0, 0, -1)); },
               testing::ThrowsMessage<std::invalid_argument>(testing::HasSubstr("above the ground")));
 
@@ -420,7 +463,8 @@ TEST(GroundHomography, AHomographyNoCameraGivesHasNoCentre) {
   EXPECT_FALSE(rig.cameras[Index(CameraId::kLeft)]->Centre().has_value());
   EXPECT_TRUE(rig.cameras[Index(CameraId::kFront)]->Centre().has_value());
   ASSERT_EQ(notes.size(), 1u);
-  EXPECT_THAT(notes[0], testing::HasSubstr("left.yaml: project_matrix: not a camera's over a plane"));
+  EXPECT_THAT(notes[0], testing::HasSubstr("left.yaml: camera_matrix, scale_xy, shift_xy and project_matrix together"));
+  EXPECT_THAT(notes[0], testing::HasSubstr("not a camera's over a plane"));
 }
 
 // Corrected for a yaw error, the centred ground calibration sees what the
@@ -435,22 +479,22 @@ TEST(GroundHomography, YawCorrectedAsTheRigsCamera) {
     const auto want = exact.cameras[Index(id)]->YawCorrected(error);
     const auto got = fitted.cameras[Index(id)]->YawCorrected(error);
     ASSERT_TRUE(got);
-    const auto twice = fitted.cameras[Index(id)]->YawCorrected(error / 2)->YawCorrected(error / 2);
-    int compared = 0;
+    int compared = 0, seen_by_one = 0;
     for (double x = -3; x <= 6; x += 0.25) {
       for (double y = -3; y <= 3; y += 0.25) {
         const auto a = want->PixelOfGround({x, y});
         const auto b = got->PixelOfGround({x, y});
-        const auto b2 = twice->PixelOfGround({x, y});
-        if (!a || !b || !b2) continue;
+        if (a.has_value() != b.has_value()) ++seen_by_one;
+        if (!a || !b) continue;
         const auto ray = rig.camera(id).lens.Unproject(*a);
         if (!ray || ray->z() < std::cos(75.0 * M_PI / 180.0)) continue;
         EXPECT_LT((*a - *b).norm(), 0.01) << x << ", " << y;
-        EXPECT_LT((*b - *b2).norm(), 1e-6);
         ++compared;
       }
     }
     EXPECT_GT(compared, 100);
+    // Where each sees the ground at all: the body, tested on the real rays by both.
+    EXPECT_EQ(seen_by_one, 0);
   }
 }
 

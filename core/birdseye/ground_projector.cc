@@ -42,7 +42,7 @@ constexpr int kCanvasW = 1200, kCanvasH = 1600;
 constexpr int kCarX0 = 500, kCarX1 = 700, kCarY0 = 550, kCarY1 = 1050;
 constexpr double kCanvasMPerPx = 0.01;
 
-class HomographyGroundProjector final : public GroundProjector {
+class HomographyGroundProjector final : public GroundHomographyProjector {
  public:
   HomographyGroundProjector(CameraId id, const std::string& file) : id_(id) {
     cv::FileStorage fs;
@@ -71,16 +71,16 @@ class HomographyGroundProjector final : public GroundProjector {
     k_new_.at<double>(1, 2) += shift.at<double>(1);
     if (!(std::abs(cv::determinant(k_new_)) > 1e-12)) Fail(file, "scale_xy", "gives a singular camera matrix");
     k_new_inv_ = cv::Matx33d(k_new_).inv();
-    ray_from_ground_ = k_new_inv_ * cv::Matx33d(undistorted_from_canvas_) * TileFromGround();
+    const cv::Matx33d ray = k_new_inv_ * cv::Matx33d(undistorted_from_canvas_) * TileFromGround();
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) ray_from_ground_(r, c) = ray(r, c);
   }
 
-  // The homography from a vehicle ground point (x, y, 1) [m] to this
-  // camera's normalised undistorted ray.
-  Eigen::Matrix3d RayFromGround() const {
-    Eigen::Matrix3d m;
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) m(r, c) = ray_from_ground_(r, c);
-    return m;
+  std::shared_ptr<GroundHomographyProjector> WithRayFromGround(const Eigen::Matrix3d& h, int front) const override {
+    auto out = std::make_shared<HomographyGroundProjector>(*this);
+    out->ray_from_ground_ = h;
+    out->front_ = front;
+    return out;
   }
 
   std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override {
@@ -91,10 +91,10 @@ class HomographyGroundProjector final : public GroundProjector {
     std::vector<cv::Point2d> normalised;
     std::vector<int> index_of(ground.size(), -1);
     for (size_t i = 0; i < ground.size(); ++i) {
-      const auto n = Normalised(ground[i]);
+      const auto n = OnTileNormalised(ground[i]);
       if (!n) continue;
       index_of[i] = static_cast<int>(normalised.size());
-      normalised.push_back(*n);
+      normalised.emplace_back(n->x(), n->y());
     }
     std::vector<cv::Point2d> distorted;
     if (!normalised.empty()) cv::fisheye::distortPoints(normalised, distorted, k_, d_);
@@ -139,12 +139,9 @@ class HomographyGroundProjector final : public GroundProjector {
   }
 
   // Ground point -> normalised undistorted image coordinates of this camera.
-  std::optional<cv::Point2d> Normalised(const Eigen::Vector2d& g) const {
+  std::optional<Eigen::Vector2d> OnTileNormalised(const Eigen::Vector2d& g) const {
     if (!OnTile(g)) return std::nullopt;
-    // (OpenCV fisheye: rays below 90 degrees.)
-    const cv::Vec3d n = ray_from_ground_ * cv::Vec3d(g.x(), g.y(), 1.0);
-    if (!(std::abs(n[2]) > 1e-12)) return std::nullopt;
-    return cv::Point2d(n[0] / n[2], n[1] / n[2]);
+    return GroundHomographyProjector::Normalised(g);
   }
 
  public:
@@ -154,7 +151,7 @@ class HomographyGroundProjector final : public GroundProjector {
                       (pixel.y() - k_.at<double>(1, 2)) / k_.at<double>(1, 1));
   }
  private:
-  cv::Matx33d k_new_inv_, ray_from_ground_;
+  cv::Matx33d k_new_inv_;
   CameraId id_;
   cv::Mat k_, d_, k_new_, canvas_from_undistorted_, undistorted_from_canvas_;
   cv::Size size_;
@@ -182,11 +179,17 @@ bool SegmentHitsBox(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Ei
 // the homography from a ground point to its undistorted ray. Where it sees
 // the ground is `seen`'s say (the body and the lens's edge, which a homography
 // rig's tiles stand for).
-class FittedHomographyProjector final : public GroundProjector {
+class FittedHomographyProjector final : public GroundHomographyProjector {
  public:
   FittedHomographyProjector(std::shared_ptr<const GroundProjector> seen, const cv::Matx33d& k, const cv::Vec4d& d,
-                            const Eigen::Matrix3d& ray_from_ground)
-      : seen_(std::move(seen)), k_(k), d_(d), h_(ray_from_ground) {}
+                            const Eigen::Matrix3d& ray_from_ground, int front)
+      : seen_(std::move(seen)), k_(k), d_(d) {
+    ray_from_ground_ = ray_from_ground;
+    front_ = front;
+  }
+  std::shared_ptr<GroundHomographyProjector> WithRayFromGround(const Eigen::Matrix3d& h, int front) const override {
+    return std::make_shared<FittedHomographyProjector>(seen_, k_, d_, h, front);
+  }
   std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override { return PixelsOfGround({g})[0]; }
   std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const override {
     std::vector<std::optional<Eigen::Vector2d>> out(ground.size());
@@ -194,9 +197,9 @@ class FittedHomographyProjector final : public GroundProjector {
     std::vector<size_t> index;
     for (size_t i = 0; i < ground.size(); ++i) {
       if (!seen_->PixelOfGround(ground[i])) continue;
-      const Eigen::Vector3d n = h_ * ground[i].homogeneous();
-      if (!(std::abs(n.z()) > 1e-12)) continue;
-      rays.emplace_back(n.x() / n.z(), n.y() / n.z());
+      const auto n = Normalised(ground[i]);
+      if (!n) continue;
+      rays.emplace_back(n->x(), n->y());
       index.push_back(i);
     }
     std::vector<cv::Point2d> pixels;
@@ -215,7 +218,6 @@ class FittedHomographyProjector final : public GroundProjector {
   std::shared_ptr<const GroundProjector> seen_;
   cv::Matx33d k_;
   cv::Vec4d d_;
-  Eigen::Matrix3d h_;
 };
 
 }  // namespace
@@ -320,20 +322,32 @@ GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_gr
     const Eigen::Matrix3d r = svd.matrixU() * svd.matrixV().transpose();
     if (r.determinant() < 0) continue;
     const Eigen::Vector3d centre = -(r.transpose() * (lambda * h3));
-    if (centre.z() > 0) {
-      out.centre = centre;
-      out.camera_from_vehicle = r;
+    if (!(centre.z() > 0)) continue;
+    if (!(centre.z() >= 0.05 && centre.z() <= 10)) {
+      out.problem = "puts its camera " + std::to_string(centre.z()) + " m above the ground (0.05 to 10 m expected)";
       return out;
     }
+    out.centre = centre;
+    out.camera_from_vehicle = r;
+    out.front = sign > 0 ? 1 : -1;
+    return out;
   }
   out.problem = "no camera above the ground gives it";
   return out;
 }
 
+std::optional<Eigen::Vector2d> GroundHomographyProjector::Normalised(const Eigen::Vector2d& g) const {
+  // (OpenCV fisheye: rays below 90 degrees.)
+  const Eigen::Vector3d n = ray_from_ground_ * g.homogeneous();
+  if (!(std::abs(n.z()) > 1e-12)) return std::nullopt;
+  if (front_ != 0 && !(front_ * n.z() > 0)) return std::nullopt;  // behind the camera
+  return Eigen::Vector2d(n.x() / n.z(), n.y() / n.z());
+}
+
 CentredGroundProjector::CentredGroundProjector(std::shared_ptr<const GroundProjector> inner, const Eigen::Vector3d& centre,
                                                double yaw_rad)
-    : inner_(std::move(inner)), centre_(centre), yaw_rad_(yaw_rad) {
-  if (!inner_) throw std::invalid_argument("centred ground projector: no calibration");
+    : base_(std::move(inner)), centre_(centre), yaw_rad_(yaw_rad) {
+  if (!base_) throw std::invalid_argument("centred ground projector: no calibration");
   if (!centre.allFinite() || !(centre.z() > 0)) {
     throw std::invalid_argument("centred ground projector: the camera's centre (" + std::to_string(centre.x()) + ", " +
                                 std::to_string(centre.y()) + ", " + std::to_string(centre.z()) +
@@ -341,13 +355,24 @@ CentredGroundProjector::CentredGroundProjector(std::shared_ptr<const GroundProje
   }
   if (!std::isfinite(yaw_rad)) throw std::invalid_argument("yaw correction: error " + std::to_string(yaw_rad) + " rad");
   turn_ = Eigen::Rotation2Dd(yaw_rad).toRotationMatrix();
+  inner_ = base_;
+  if (yaw_rad == 0) return;
+  if (const auto h = std::dynamic_pointer_cast<const GroundHomographyProjector>(base_)) {
+    // g -> c + turn (g - c), as a homography of (x, y, 1).
+    Eigen::Matrix3d t = Eigen::Matrix3d::Identity();
+    t.topLeftCorner<2, 2>() = turn_;
+    t.topRightCorner<2, 1>() = centre_.head<2>() - turn_ * centre_.head<2>();
+    inner_ = h->WithRayFromGround(h->ray_from_ground() * t, h->front());
+  } else {
+    turn_points_ = true;
+  }
 }
 
 // The calibration's camera is the real one turned by the yaw error about the
 // vertical through the centre: it sees at g what the real one sees at the
 // ground point turned by the error about that vertical.
 Eigen::Vector2d CentredGroundProjector::Turned(const Eigen::Vector2d& g) const {
-  if (yaw_rad_ == 0) return g;
+  if (!turn_points_) return g;
   const Eigen::Vector2d c = centre_.head<2>();
   return c + turn_ * (g - c);
 }
@@ -358,7 +383,7 @@ std::optional<Eigen::Vector2d> CentredGroundProjector::PixelOfGround(const Eigen
 
 std::vector<std::optional<Eigen::Vector2d>> CentredGroundProjector::PixelsOfGround(
     const std::vector<Eigen::Vector2d>& ground) const {
-  if (yaw_rad_ == 0) return inner_->PixelsOfGround(ground);
+  if (!turn_points_) return inner_->PixelsOfGround(ground);
   std::vector<Eigen::Vector2d> turned;
   turned.reserve(ground.size());
   for (const Eigen::Vector2d& g : ground) turned.push_back(Turned(g));
@@ -373,14 +398,14 @@ std::optional<Eigen::Vector2d> CentredGroundProjector::PixelOfPoint(const Eigen:
 
 std::shared_ptr<const GroundProjector> CentredGroundProjector::YawCorrected(double error_rad) const {
   if (!std::isfinite(error_rad)) throw std::invalid_argument("yaw correction: error " + std::to_string(error_rad) + " rad");
-  return std::make_shared<CentredGroundProjector>(inner_, centre_, yaw_rad_ + error_rad);
+  return std::make_shared<CentredGroundProjector>(base_, centre_, yaw_rad_ + error_rad);
 }
 
 BevRig FromGroundHomographies(const Rig& rig) {
   BevRig out = MakeBevRig(rig);
   for (CameraId id : kAllCameras) {
     const RigCamera& camera = rig.camera(id);
-    const std::shared_ptr<const GroundProjector>& exact = out.cameras[Index(id)];
+    const std::shared_ptr<const GroundProjector> exact = out.cameras[Index(id)];
     // The ground points this camera sees within 80 degrees of its axis (the
     // undistorted image's reach), every 10 cm over +-8 m: their pixels
     // undistorted by the lens, as a ground target's corners would be.
@@ -417,7 +442,7 @@ BevRig FromGroundHomographies(const Rig& rig) {
     const GroundHomographyPose pose = PoseFromGroundHomography(m);
     if (!pose.centre) throw std::runtime_error(name + " camera: its ground homography " + pose.problem);
     out.cameras[Index(id)] =
-        std::make_shared<CentredGroundProjector>(std::make_shared<FittedHomographyProjector>(exact, k, d, m), *pose.centre);
+        std::make_shared<CentredGroundProjector>(std::make_shared<FittedHomographyProjector>(exact, k, d, m, pose.front), *pose.centre);
   }
   return out;
 }
@@ -430,13 +455,19 @@ BevRig LoadSurroundViewRig(const std::string& folder, std::vector<std::string>* 
   for (const auto& [id, name] : files) {
     const std::string file = (fs::path(folder) / name).string();
     if (!fs::exists(file)) Fail(file, "(file)", std::string("missing: a surround-view rig needs front, back, left and right yaml"));
-    auto ground = std::make_shared<HomographyGroundProjector>(id, file);
-    const GroundHomographyPose pose = PoseFromGroundHomography(ground->RayFromGround());
+    const auto ground = std::make_shared<HomographyGroundProjector>(id, file);
+    const GroundHomographyPose pose = PoseFromGroundHomography(ground->ray_from_ground());
     if (pose.centre) {
-      out.cameras[Index(id)] = std::make_shared<CentredGroundProjector>(ground, *pose.centre);
+      // (Ground points behind the camera, which the homography would show
+      // mirrored, are not seen.)
+      out.cameras[Index(id)] = std::make_shared<CentredGroundProjector>(
+          ground->WithRayFromGround(ground->ray_from_ground(), pose.front), *pose.centre);
     } else {
       out.cameras[Index(id)] = ground;
-      if (notes) notes->push_back(file + ": project_matrix: " + pose.problem + "; this camera is calibrated on the ground only");
+      if (notes) {
+        notes->push_back(file + ": camera_matrix, scale_xy, shift_xy and project_matrix together: the ground homography " +
+                         pose.problem + "; this camera is calibrated on the ground only");
+      }
     }
   }
   // Vehicle frame at the car rectangle's centre; the canvas spans +-8 m, +-6 m.

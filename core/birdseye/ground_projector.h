@@ -109,19 +109,48 @@ struct GroundHomographyPose {
   // is not one a camera over a plane gives (then `problem` says why).
   std::optional<Eigen::Vector3d> centre;
   Eigen::Matrix3d camera_from_vehicle = Eigen::Matrix3d::Identity();
+  // The sign of a seen ray's z under the homography: +1 or -1 (a ground point
+  // whose ray has the other sign lies behind the camera); 0 without a centre.
+  int front = 0;
   double column_ratio = 0;  // |h1| / |h2|: 1 for a camera over a plane
   double column_cos = 0;    // the cosine between h1 and h2: 0 for one
   std::string problem;
 };
 // `max_skew`: how far the column ratio may be from 1, and the cosine from 0.
+// A centre under 5 cm or over 10 m above the ground is taken for a degenerate
+// homography (its third column nearly in the span of the first two).
 GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_ground, double max_skew = 0.05);
+
+// A calibration of the ground by a homography (the surround-view project's
+// files; FromGroundHomographies): a ground point is seen along the normalised
+// undistorted ray H (x, y, 1), through the lens, where a separate test (a
+// canvas tile, the body) says the camera sees the ground at all.
+class GroundHomographyProjector : public GroundProjector {
+ public:
+  const Eigen::Matrix3d& ray_from_ground() const { return ray_from_ground_; }
+  int front() const { return front_; }
+  // A copy that sees along H' with the same test of where it sees the ground;
+  // `front` as GroundHomographyPose::front (0: every ray is taken).
+  virtual std::shared_ptr<GroundHomographyProjector> WithRayFromGround(const Eigen::Matrix3d& h, int front) const = 0;
+
+ protected:
+  // The ray of a ground point as (x / z, y / z); nullopt at infinity or behind
+  // the camera.
+  std::optional<Eigen::Vector2d> Normalised(const Eigen::Vector2d& g) const;
+  Eigen::Matrix3d ray_from_ground_ = Eigen::Matrix3d::Identity();
+  int front_ = 0;
+};
 
 // A calibration of the ground alone (`inner`: a ground homography) told where
 // its camera is: a point above the ground is seen where the ray from the
 // centre through it meets the ground, so the ground stays exactly as `inner`
 // calibrates it. That gives a homography rig the height layers, the pad's
-// parallax and the online yaw refinement: YawCorrected turns the ground about
-// the vertical through the centre, as RigGroundProjector turns its camera.
+// parallax and the online yaw refinement: YawCorrected turns the camera about
+// the vertical through the centre, as RigGroundProjector does, so that it sees
+// at g what it saw at the ground point turned about that vertical. For a
+// GroundHomographyProjector the turn goes into its homography, and where it
+// sees the ground (its tile, the body) stays where it was; any other `inner`
+// has its ground points turned, and its test of where it sees with them.
 class CentredGroundProjector final : public GroundProjector {
  public:
   // Throws std::invalid_argument for a centre that is not finite or not above the ground.
@@ -136,7 +165,9 @@ class CentredGroundProjector final : public GroundProjector {
 
  private:
   Eigen::Vector2d Turned(const Eigen::Vector2d& g) const;
-  std::shared_ptr<const GroundProjector> inner_;
+  std::shared_ptr<const GroundProjector> base_;   // as given (yaw 0)
+  std::shared_ptr<const GroundProjector> inner_;  // the turned homography, or base_
+  bool turn_points_ = false;                      // base_ is no homography: turn the ground points
   Eigen::Vector3d centre_;
   double yaw_rad_ = 0;
   Eigen::Matrix2d turn_ = Eigen::Matrix2d::Identity();
