@@ -252,6 +252,22 @@ void RunProcess(const ProcessArgs& args) {
   const BevRig rig =
       IsSurroundViewRigFolder(args.rig) ? LoadSurroundViewRig(args.rig, &notes) : MakeBevRig(LoadRig(args.rig));
   for (const std::string& note : notes) std::fprintf(stderr, "process: %s\n", note.c_str());
+  if (IsSurroundViewRigFolder(args.rig)) {
+    // Where the homographies put the cameras: a check of the calibration a
+    // person can read (the vehicle frame at the car rectangle's centre).
+    std::string where;
+    for (CameraId id : kAllCameras) {
+      const auto c = rig.cameras[Index(id)]->Centre();
+      char text[96];
+      if (c) {
+        std::snprintf(text, sizeof text, "%s (%.2f, %.2f, %.2f)", CameraName(id), c->x(), c->y(), c->z());
+      } else {
+        std::snprintf(text, sizeof text, "%s (ground only)", CameraName(id));
+      }
+      where += (where.empty() ? "" : ", ") + std::string(text);
+    }
+    std::fprintf(stderr, "process: camera centres from the homographies [m, x forward, y left, z up]: %s\n", where.c_str());
+  }
   PipelineOptions options;
   if (args.blend == "narrow") options.stitch.blend = SeamBlend::kNarrow;
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");
