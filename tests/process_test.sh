@@ -93,7 +93,11 @@ grep -q "no numbered frame folders, no camera videos" "$OUT/err" || { echo "the 
 # calibration) through every stage, where the sample is present.
 REAL="$SHARED/real/surround-view-sample"
 if [[ -n "$SHARED" && -d "$REAL" ]]; then
-  "$BIN" process --rig "$REAL" --frames "$REAL" --out "$OUT/real" --overlay > /dev/null
+  "$BIN" process --rig "$REAL" --frames "$REAL" --out "$OUT/real" --overlay > /dev/null 2> "$OUT/real.err"
+  # Where the homographies put the cameras: every one of them, none ground-only.
+  grep -q 'camera centres from the homographies.*front (.*rear (.*left (.*right (' "$OUT/real.err" ||
+    { echo "real sample: no camera centres"; cat "$OUT/real.err"; exit 1; }
+  ! grep -q 'ground only' "$OUT/real.err" || { echo "real sample: a camera left ground-only"; cat "$OUT/real.err"; exit 1; }
   [[ -s "$OUT/real/overlay/000000.png" ]] || { echo "real sample: no overlay"; exit 1; }
   [[ $(wc -l < "$OUT/real/results.jsonl") -eq 1 ]] || { echo "real sample: not one result"; exit 1; }
   grep -q '"bev":{[^}]*"status":"ok"' "$OUT/real/results.jsonl" || { echo "real sample: BEV not ok"; exit 1; }

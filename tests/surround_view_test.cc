@@ -3,6 +3,7 @@
 #include <fstream>
 #include <regex>
 #include <cstdlib>
+#include <unistd.h>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -447,7 +448,7 @@ TEST(GroundHomography, AHomographyNoCameraGivesHasNoCentre) {
               testing::ThrowsMessage<std::invalid_argument>(testing::HasSubstr("above the ground")));
 
   if (!fs::exists(kSample / "front.yaml")) GTEST_SKIP() << "real sample not found at " << kSample;
-  const fs::path dir = fs::temp_directory_path() / "avm_sv_skewed";
+  const fs::path dir = fs::temp_directory_path() / ("avm_sv_skewed_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   for (const char* f : {"front.yaml", "back.yaml", "left.yaml", "right.yaml"}) fs::copy_file(kSample / f, dir / f);

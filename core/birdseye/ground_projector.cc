@@ -301,13 +301,13 @@ GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_gr
   const Eigen::Vector3d h1 = ray_from_ground.col(0), h2 = ray_from_ground.col(1), h3 = ray_from_ground.col(2);
   const double n1 = h1.norm(), n2 = h2.norm();
   if (!ray_from_ground.allFinite() || !(n1 > 0 && n2 > 0)) {
-    out.problem = "degenerate homography";
+    out.problem = "is degenerate";
     return out;
   }
   out.column_ratio = n1 / n2;
   out.column_cos = h1.dot(h2) / (n1 * n2);
   if (!(std::abs(out.column_ratio - 1) <= max_skew && std::abs(out.column_cos) <= max_skew)) {
-    out.problem = "not a camera's over a plane: its ground axes map to rays of length ratio " +
+    out.problem = "is not a camera's over a plane: its ground axes map to rays of length ratio " +
                   std::to_string(out.column_ratio) + " and cosine " + std::to_string(out.column_cos) +
                   " (a camera gives 1 and 0; at most " + std::to_string(max_skew) + " off)";
     return out;
@@ -319,12 +319,17 @@ GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_gr
     r0.col(1) = lambda * h2;
     r0.col(2) = r0.col(0).cross(r0.col(1));
     const Eigen::JacobiSVD<Eigen::Matrix3d> svd(r0, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    // ([a b a x b] is never a reflection; the other sign mirrors the centre
+    // through the ground.)
     const Eigen::Matrix3d r = svd.matrixU() * svd.matrixV().transpose();
-    if (r.determinant() < 0) continue;
     const Eigen::Vector3d centre = -(r.transpose() * (lambda * h3));
     if (!(centre.z() > 0)) continue;
     if (!(centre.z() >= 0.05 && centre.z() <= 10)) {
       out.problem = "puts its camera " + std::to_string(centre.z()) + " m above the ground (0.05 to 10 m expected)";
+      return out;
+    }
+    if (!(centre.head<2>().norm() <= 20)) {
+      out.problem = "puts its camera " + std::to_string(centre.head<2>().norm()) + " m from the vehicle's origin (20 m at most)";
       return out;
     }
     out.centre = centre;
@@ -332,7 +337,7 @@ GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_gr
     out.front = sign > 0 ? 1 : -1;
     return out;
   }
-  out.problem = "no camera above the ground gives it";
+  out.problem = "is one no camera above the ground gives";
   return out;
 }
 
@@ -434,11 +439,20 @@ BevRig FromGroundHomographies(const Rig& rig) {
     }
     const std::string name = CameraName(id);
     if (g_kept.size() < 4) throw std::runtime_error(name + " camera: too few ground points to fit its homography");
+    // Fitted about the points' centroid: findHomography scales its result to
+    // h33 = 1, and h33 is the ray's z at the origin of the points given, which
+    // is near 0 where that origin lies in the camera's principal plane.
+    cv::Point2d mean(0, 0);
+    for (const cv::Point2d& g : g_kept) mean += g;
+    mean *= 1.0 / static_cast<double>(g_kept.size());
+    for (cv::Point2d& g : g_kept) g -= mean;
     const cv::Mat h = cv::findHomography(g_kept, n_kept, 0);
     if (h.empty()) throw std::runtime_error(name + " camera: its ground homography cannot be fitted");
-    Eigen::Matrix3d m;
+    Eigen::Matrix3d hc, to_centroid;
     for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) m(r, c) = h.at<double>(r, c);
+      for (int c = 0; c < 3; ++c) hc(r, c) = h.at<double>(r, c);
+    to_centroid << 1, 0, -mean.x, 0, 1, -mean.y, 0, 0, 1;
+    const Eigen::Matrix3d m = hc * to_centroid;
     const GroundHomographyPose pose = PoseFromGroundHomography(m);
     if (!pose.centre) throw std::runtime_error(name + " camera: its ground homography " + pose.problem);
     out.cameras[Index(id)] =

@@ -34,7 +34,8 @@ class GroundProjector {
     return out;
   }
   virtual cv::Size image_size() const = 0;
-  // Calibrations that know the camera in 3-D (our rig; not a ground homography)
+  // Calibrations that know the camera in 3-D (our rig; a ground homography told
+  // its camera's centre, CentredGroundProjector; not a ground-only one)
   // also answer for points above the ground, and say where the camera is.
   // Image pixel showing the point of the vehicle frame; nullopt when not seen
   // or when the calibration cannot tell.
@@ -81,8 +82,9 @@ class RigGroundProjector final : public GroundProjector {
 
 // A calibration seen as the ground alone: `inner`'s ground points, without its
 // 3-D (PixelOfPoint and Centre say nothing), which is all a ground homography
-// calibration such as the open surround-view project's knows. For measuring
-// what such a calibration gives on scenes with truth (`avmbench run
+// calibration such as the open surround-view project's knew until its cameras'
+// centres were taken from the homographies (CentredGroundProjector). For
+// measuring what such a calibration gives on scenes with truth (`avmbench run
 // --pipeline-ground-only`).
 class GroundOnlyProjector final : public GroundProjector {
  public:
@@ -116,10 +118,12 @@ struct GroundHomographyPose {
   double column_cos = 0;    // the cosine between h1 and h2: 0 for one
   std::string problem;
 };
-// `max_skew`: how far the column ratio may be from 1, and the cosine from 0.
-// A centre under 5 cm or over 10 m above the ground is taken for a degenerate
-// homography (its third column nearly in the span of the first two).
-GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_ground, double max_skew = 0.05);
+// `max_skew`: how far the column ratio may be from 1, and the cosine from 0
+// (the real sample's are 0.04 and 0.03 off: its calibration is a few percent
+// off a camera's). A centre under 5 cm or over 10 m above the ground, or more
+// than 20 m from the vehicle's origin, is taken for a degenerate homography
+// (its third column nearly in the span of the first two).
+GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_ground, double max_skew = 0.1);
 
 // A calibration of the ground by a homography (the surround-view project's
 // files; FromGroundHomographies): a ground point is seen along the normalised
@@ -201,7 +205,7 @@ BevRig MakeBevRig(const Rig& rig);
 BevRig GroundOnly(BevRig rig);
 
 // The same rig calibrated as a homography rig is: each camera's lens and the
-// homography from its undistorted image to the ground, fitted (least squares)
+// homography from the ground to its undistorted rays, fitted (least squares)
 // to the ground points it sees within 80 degrees of its axis every 10 cm, as
 // calibrating on a ground target does. The ground is seen through that
 // homography and lens (where the rig's camera sees it at all: the body, the

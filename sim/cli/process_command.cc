@@ -249,10 +249,10 @@ class VideoSource {
 
 void RunProcess(const ProcessArgs& args) {
   std::vector<std::string> notes;
-  const BevRig rig =
-      IsSurroundViewRigFolder(args.rig) ? LoadSurroundViewRig(args.rig, &notes) : MakeBevRig(LoadRig(args.rig));
+  const bool surround_view = IsSurroundViewRigFolder(args.rig);
+  const BevRig rig = surround_view ? LoadSurroundViewRig(args.rig, &notes) : MakeBevRig(LoadRig(args.rig));
   for (const std::string& note : notes) std::fprintf(stderr, "process: %s\n", note.c_str());
-  if (IsSurroundViewRigFolder(args.rig)) {
+  if (surround_view) {
     // Where the homographies put the cameras: a check of the calibration a
     // person can read (the vehicle frame at the car rectangle's centre).
     std::string where;
