@@ -2,6 +2,7 @@
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <tuple>
 #include <cstdlib>
 #include <unistd.h>
 
@@ -452,20 +453,31 @@ TEST(GroundHomography, AHomographyNoCameraGivesHasNoCentre) {
   fs::remove_all(dir);
   fs::create_directories(dir);
   for (const char* f : {"front.yaml", "back.yaml", "left.yaml", "right.yaml"}) fs::copy_file(kSample / f, dir / f);
-  // The left camera's scale_xy made unequal: its undistorted image is
-  // stretched along x, and the homography, unchanged, no longer fits a camera.
-  std::ifstream in(dir / "left.yaml");
-  const std::string text((std::istreambuf_iterator<char>(in)), {});
-  const std::string bad = std::regex_replace(text, std::regex("4.00000006e-01, 8.00000012e-01"), "4.00000006e-01, 1.2");
-  ASSERT_NE(bad, text);
-  std::ofstream(dir / "left.yaml") << bad;
+  // The left and front cameras' scale_xy made unequal: each undistorted image
+  // is stretched along one axis, and the homography, unchanged, no longer
+  // fits a camera.
+  for (const auto& [file, from, to] : {std::tuple{"left.yaml", "4.00000006e-01, 8.00000012e-01", "4.00000006e-01, 1.2"},
+                                       std::tuple{"front.yaml", "6.99999988e-01, 8.00000012e-01", "1.2, 8.00000012e-01"}}) {
+    std::ifstream in(dir / file);
+    const std::string text((std::istreambuf_iterator<char>(in)), {});
+    const std::string bad = std::regex_replace(text, std::regex(from), to);
+    ASSERT_NE(bad, text) << file;
+    in.close();
+    std::ofstream(dir / file) << bad;
+  }
   std::vector<std::string> notes;
   const BevRig rig = LoadSurroundViewRig(dir.string(), &notes);
   EXPECT_FALSE(rig.cameras[Index(CameraId::kLeft)]->Centre().has_value());
-  EXPECT_TRUE(rig.cameras[Index(CameraId::kFront)]->Centre().has_value());
-  ASSERT_EQ(notes.size(), 1u);
-  EXPECT_THAT(notes[0], testing::HasSubstr("left.yaml: camera_matrix, scale_xy, shift_xy and project_matrix together"));
-  EXPECT_THAT(notes[0], testing::HasSubstr("not a camera's over a plane"));
+  EXPECT_FALSE(rig.cameras[Index(CameraId::kFront)]->Centre().has_value());
+  EXPECT_TRUE(rig.cameras[Index(CameraId::kRight)]->Centre().has_value());
+  ASSERT_EQ(notes.size(), 2u);
+  EXPECT_THAT(notes[0], testing::HasSubstr("front.yaml: camera_matrix, scale_xy, shift_xy and project_matrix together"));
+  EXPECT_THAT(notes[1], testing::HasSubstr("left.yaml: camera_matrix, scale_xy, shift_xy and project_matrix together"));
+  EXPECT_THAT(notes[1], testing::HasSubstr("not a camera's over a plane"));
+  // Ground-only, the front camera still tells front from back: the ground
+  // beside it, behind its image plane, is not taken mirrored.
+  EXPECT_TRUE(rig.cameras[Index(CameraId::kFront)]->PixelOfGround({3.5, 0.0}).has_value());
+  EXPECT_FALSE(rig.cameras[Index(CameraId::kFront)]->PixelOfGround({2.6, -5.0}).has_value());
 }
 
 // Corrected for a yaw error, the centred ground calibration sees what the

@@ -477,7 +477,16 @@ BevRig LoadSurroundViewRig(const std::string& folder, std::vector<std::string>* 
       out.cameras[Index(id)] = std::make_shared<CentredGroundProjector>(
           ground->WithRayFromGround(ground->ray_from_ground(), pose.front), *pose.centre);
     } else {
-      out.cameras[Index(id)] = ground;
+      // Without a pose, which side is in front from a ground point this
+      // camera must see: 1 m out from the car rectangle, straight ahead of
+      // its side (so points behind it are still not taken mirrored).
+      const double half_x = (kCarY1 - kCarY0) / 2.0 * kCanvasMPerPx, half_y = (kCarX1 - kCarX0) / 2.0 * kCanvasMPerPx;
+      const Eigen::Vector2d ahead = id == CameraId::kFront  ? Eigen::Vector2d(half_x + 1, 0)
+                                    : id == CameraId::kRear ? Eigen::Vector2d(-half_x - 1, 0)
+                                    : id == CameraId::kLeft ? Eigen::Vector2d(0, half_y + 1)
+                                                            : Eigen::Vector2d(0, -half_y - 1);
+      const double z = (ground->ray_from_ground() * ahead.homogeneous()).z();
+      out.cameras[Index(id)] = z != 0 ? ground->WithRayFromGround(ground->ray_from_ground(), z > 0 ? 1 : -1) : ground;
       if (notes) {
         notes->push_back(file + ": camera_matrix, scale_xy, shift_xy and project_matrix together: the ground homography " +
                          pose.problem + "; this camera is calibrated on the ground only");
