@@ -41,6 +41,8 @@ cv::Mat ReadMat(const cv::FileStorage& fs, const std::string& file, const std::s
 constexpr int kCanvasW = 1200, kCanvasH = 1600;
 constexpr int kCarX0 = 500, kCarX1 = 700, kCarY0 = 550, kCarY1 = 1050;
 constexpr double kCanvasMPerPx = 0.01;
+// The canvas pixel of the vehicle frame's origin (the car rectangle's centre).
+constexpr double kCanvasU0 = (kCarX0 + kCarX1) / 2.0 - 0.5, kCanvasV0 = (kCarY0 + kCarY1) / 2.0 - 0.5;
 
 class HomographyGroundProjector final : public GroundHomographyProjector {
  public:
@@ -51,60 +53,43 @@ class HomographyGroundProjector final : public GroundHomographyProjector {
     } catch (const cv::Exception& e) {
       Fail(file, "(file)", std::string("not valid OpenCV YAML: ") + e.what());
     }
-    k_ = ReadMat(fs, file, "camera_matrix", 3, 3);
-    d_ = ReadMat(fs, file, "dist_coeffs", 4, 1);
+    const cv::Mat k = ReadMat(fs, file, "camera_matrix", 3, 3);
+    const cv::Mat d = ReadMat(fs, file, "dist_coeffs", 4, 1);
     const cv::Mat res = ReadMat(fs, file, "resolution", 2, 1);
     const cv::Mat h = ReadMat(fs, file, "project_matrix", 3, 3);
     const cv::Mat scale = ReadMat(fs, file, "scale_xy", 2, 1);
     const cv::Mat shift = ReadMat(fs, file, "shift_xy", 2, 1);
     size_ = cv::Size(static_cast<int>(res.at<double>(0)), static_cast<int>(res.at<double>(1)));
     if (size_.width <= 0 || size_.height <= 0) Fail(file, "resolution", "must be positive");
-    if (!(k_.at<double>(0, 0) > 0) || !(k_.at<double>(1, 1) > 0)) Fail(file, "camera_matrix", "fx and fy must be > 0");
+    if (!(k.at<double>(0, 0) > 0) || !(k.at<double>(1, 1) > 0)) Fail(file, "camera_matrix", "fx and fy must be > 0");
     const double det = cv::determinant(h);
     if (!(std::abs(det) > 1e-12)) Fail(file, "project_matrix", "not invertible (determinant " + std::to_string(det) + ")");
-    canvas_from_undistorted_ = h;
-    undistorted_from_canvas_ = h.inv();
-    k_new_ = k_.clone();
-    k_new_.at<double>(0, 0) *= scale.at<double>(0);
-    k_new_.at<double>(1, 1) *= scale.at<double>(1);
-    k_new_.at<double>(0, 2) += shift.at<double>(0);
-    k_new_.at<double>(1, 2) += shift.at<double>(1);
-    if (!(std::abs(cv::determinant(k_new_)) > 1e-12)) Fail(file, "scale_xy", "gives a singular camera matrix");
-    k_new_inv_ = cv::Matx33d(k_new_).inv();
-    const cv::Matx33d ray = k_new_inv_ * cv::Matx33d(undistorted_from_canvas_) * TileFromGround();
+    cv::Matx33d k_new(k);
+    k_new(0, 0) *= scale.at<double>(0);
+    k_new(1, 1) *= scale.at<double>(1);
+    k_new(0, 2) += shift.at<double>(0);
+    k_new(1, 2) += shift.at<double>(1);
+    if (!(std::abs(cv::determinant(k_new)) > 1e-12)) Fail(file, "scale_xy", "gives a singular camera matrix");
+    k_ = cv::Matx33d(k);
+    d_ = cv::Vec4d(d.at<double>(0), d.at<double>(1), d.at<double>(2), d.at<double>(3));
+    const cv::Matx33d ray = k_new.inv() * cv::Matx33d(cv::Mat(h.inv())) * TileFromGround();
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) ray_from_ground_(r, c) = ray(r, c);
   }
 
-  std::shared_ptr<GroundHomographyProjector> WithRayFromGround(const Eigen::Matrix3d& h, int front) const override {
-    auto out = std::make_shared<HomographyGroundProjector>(*this);
-    out->ray_from_ground_ = h;
-    out->front_ = front;
-    return out;
-  }
+ protected:
+  std::shared_ptr<GroundHomographyProjector> Copy() const override { return std::make_shared<HomographyGroundProjector>(*this); }
 
-  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override {
-    return PixelsOfGround({g})[0];
-  }
-
-  std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const override {
-    std::vector<cv::Point2d> normalised;
-    std::vector<int> index_of(ground.size(), -1);
-    for (size_t i = 0; i < ground.size(); ++i) {
-      const auto n = OnTileNormalised(ground[i]);
-      if (!n) continue;
-      index_of[i] = static_cast<int>(normalised.size());
-      normalised.emplace_back(n->x(), n->y());
+  // Whether the ground point lies on this camera's tile of the canvas.
+  bool Sees(const Eigen::Vector2d& g) const override {
+    const double cu = kCanvasU0 - g.y() / kCanvasMPerPx, cv_ = kCanvasV0 - g.x() / kCanvasMPerPx;
+    switch (id_) {
+      case CameraId::kFront: return cv_ < kCarY0;
+      case CameraId::kRear: return cv_ >= kCarY1;
+      case CameraId::kLeft: return cu < kCarX0;
+      case CameraId::kRight: return cu >= kCarX1;
     }
-    std::vector<cv::Point2d> distorted;
-    if (!normalised.empty()) cv::fisheye::distortPoints(normalised, distorted, k_, d_);
-    std::vector<std::optional<Eigen::Vector2d>> out(ground.size());
-    for (size_t i = 0; i < ground.size(); ++i) {
-      if (index_of[i] < 0) continue;
-      const cv::Point2d& p = distorted[static_cast<size_t>(index_of[i])];
-      if (std::isfinite(p.x) && std::isfinite(p.y)) out[i] = Eigen::Vector2d(p.x, p.y);
-    }
-    return out;
+    return false;
   }
 
  private:
@@ -112,8 +97,8 @@ class HomographyGroundProjector final : public GroundHomographyProjector {
   // the canvas and the tile are affine in the ground point).
   cv::Matx33d TileFromGround() const {
     // Vehicle frame (origin at the car rectangle's centre) -> canvas pixel.
-    const double cu0 = (kCarX0 + kCarX1) / 2.0 - 0.5, cv0 = (kCarY0 + kCarY1) / 2.0 - 0.5, s = 1.0 / kCanvasMPerPx;
-    const cv::Matx33d canvas(0, -s, cu0, -s, 0, cv0, 0, 0, 1);
+    const double s = 1.0 / kCanvasMPerPx;
+    const cv::Matx33d canvas(0, -s, kCanvasU0, -s, 0, kCanvasV0, 0, 0, 1);
     // Canvas pixel -> this camera's tile pixel (the project rotates side and back tiles).
     cv::Matx33d tile = cv::Matx33d::eye();
     switch (id_) {
@@ -125,36 +110,7 @@ class HomographyGroundProjector final : public GroundHomographyProjector {
     return tile * canvas;
   }
 
-  // Whether the ground point lies on this camera's tile of the canvas.
-  bool OnTile(const Eigen::Vector2d& g) const {
-    const double cu = (kCarX0 + kCarX1) / 2.0 - 0.5 - g.y() / kCanvasMPerPx;
-    const double cv_ = (kCarY0 + kCarY1) / 2.0 - 0.5 - g.x() / kCanvasMPerPx;
-    switch (id_) {
-      case CameraId::kFront: return cv_ < kCarY0;
-      case CameraId::kRear: return cv_ >= kCarY1;
-      case CameraId::kLeft: return cu < kCarX0;
-      case CameraId::kRight: return cu >= kCarX1;
-    }
-    return false;
-  }
-
-  // Ground point -> normalised undistorted image coordinates of this camera.
-  std::optional<Eigen::Vector2d> OnTileNormalised(const Eigen::Vector2d& g) const {
-    if (!OnTile(g)) return std::nullopt;
-    return GroundHomographyProjector::Normalised(g);
-  }
-
- public:
-  cv::Size image_size() const override { return size_; }
-  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override {
-    return std::hypot((pixel.x() - k_.at<double>(0, 2)) / k_.at<double>(0, 0),
-                      (pixel.y() - k_.at<double>(1, 2)) / k_.at<double>(1, 1));
-  }
- private:
-  cv::Matx33d k_new_inv_;
   CameraId id_;
-  cv::Mat k_, d_, k_new_, canvas_from_undistorted_, undistorted_from_canvas_;
-  cv::Size size_;
 };
 
 // True when the open segment from a to b passes through the box (slab test).
@@ -183,41 +139,20 @@ class FittedHomographyProjector final : public GroundHomographyProjector {
  public:
   FittedHomographyProjector(std::shared_ptr<const GroundProjector> seen, const cv::Matx33d& k, const cv::Vec4d& d,
                             const Eigen::Matrix3d& ray_from_ground, int front)
-      : seen_(std::move(seen)), k_(k), d_(d) {
+      : seen_(std::move(seen)) {
+    k_ = k;
+    d_ = d;
+    size_ = seen_->image_size();
     ray_from_ground_ = ray_from_ground;
     front_ = front;
   }
-  std::shared_ptr<GroundHomographyProjector> WithRayFromGround(const Eigen::Matrix3d& h, int front) const override {
-    return std::make_shared<FittedHomographyProjector>(seen_, k_, d_, h, front);
-  }
-  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override { return PixelsOfGround({g})[0]; }
-  std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const override {
-    std::vector<std::optional<Eigen::Vector2d>> out(ground.size());
-    std::vector<cv::Point2d> rays;
-    std::vector<size_t> index;
-    for (size_t i = 0; i < ground.size(); ++i) {
-      if (!seen_->PixelOfGround(ground[i])) continue;
-      const auto n = Normalised(ground[i]);
-      if (!n) continue;
-      rays.emplace_back(n->x(), n->y());
-      index.push_back(i);
-    }
-    std::vector<cv::Point2d> pixels;
-    if (!rays.empty()) cv::fisheye::distortPoints(rays, pixels, k_, d_);
-    for (size_t j = 0; j < index.size(); ++j) {
-      if (std::isfinite(pixels[j].x) && std::isfinite(pixels[j].y)) out[index[j]] = Eigen::Vector2d(pixels[j].x, pixels[j].y);
-    }
-    return out;
-  }
-  cv::Size image_size() const override { return seen_->image_size(); }
-  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override {
-    return std::hypot((pixel.x() - k_(0, 2)) / k_(0, 0), (pixel.y() - k_(1, 2)) / k_(1, 1));
-  }
+
+ protected:
+  std::shared_ptr<GroundHomographyProjector> Copy() const override { return std::make_shared<FittedHomographyProjector>(*this); }
+  bool Sees(const Eigen::Vector2d& g) const override { return seen_->PixelOfGround(g).has_value(); }
 
  private:
   std::shared_ptr<const GroundProjector> seen_;
-  cv::Matx33d k_;
-  cv::Vec4d d_;
 };
 
 }  // namespace
@@ -341,12 +276,39 @@ GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_gr
   return out;
 }
 
-std::optional<Eigen::Vector2d> GroundHomographyProjector::Normalised(const Eigen::Vector2d& g) const {
-  // (OpenCV fisheye: rays below 90 degrees.)
-  const Eigen::Vector3d n = ray_from_ground_ * g.homogeneous();
-  if (!(std::abs(n.z()) > 1e-12)) return std::nullopt;
-  if (front_ != 0 && !(front_ * n.z() > 0)) return std::nullopt;  // behind the camera
-  return Eigen::Vector2d(n.x() / n.z(), n.y() / n.z());
+std::vector<std::optional<Eigen::Vector2d>> GroundHomographyProjector::PixelsOfGround(
+    const std::vector<Eigen::Vector2d>& ground) const {
+  // The rays of the ground points seen, normalised, then through the lens at once
+  // (OpenCV fisheye: rays below 90 degrees).
+  std::vector<cv::Point2d> rays;
+  std::vector<size_t> index;
+  for (size_t i = 0; i < ground.size(); ++i) {
+    if (!Sees(ground[i])) continue;
+    const Eigen::Vector3d n = ray_from_ground_ * ground[i].homogeneous();
+    if (!(std::abs(n.z()) > 1e-12)) continue;
+    if (front_ != 0 && !(front_ * n.z() > 0)) continue;  // behind the camera
+    rays.emplace_back(n.x() / n.z(), n.y() / n.z());
+    index.push_back(i);
+  }
+  std::vector<cv::Point2d> pixels;
+  if (!rays.empty()) cv::fisheye::distortPoints(rays, pixels, k_, d_);
+  std::vector<std::optional<Eigen::Vector2d>> out(ground.size());
+  for (size_t j = 0; j < index.size(); ++j) {
+    if (std::isfinite(pixels[j].x) && std::isfinite(pixels[j].y)) out[index[j]] = Eigen::Vector2d(pixels[j].x, pixels[j].y);
+  }
+  return out;
+}
+
+std::optional<double> GroundHomographyProjector::OffAxis(const Eigen::Vector2d& pixel) const {
+  return std::hypot((pixel.x() - k_(0, 2)) / k_(0, 0), (pixel.y() - k_(1, 2)) / k_(1, 1));
+}
+
+std::shared_ptr<GroundHomographyProjector> GroundHomographyProjector::WithRayFromGround(const Eigen::Matrix3d& h,
+                                                                                        int front) const {
+  std::shared_ptr<GroundHomographyProjector> out = Copy();
+  out->ray_from_ground_ = h;
+  out->front_ = front;
+  return out;
 }
 
 CentredGroundProjector::CentredGroundProjector(std::shared_ptr<const GroundProjector> inner, const Eigen::Vector3d& centre,
@@ -464,35 +426,6 @@ BevRig FromGroundHomographies(const Rig& rig) {
 BevRig LoadSurroundViewRig(const std::string& folder, std::vector<std::string>* notes) {
   namespace fs = std::filesystem;
   BevRig out;
-  const std::pair<CameraId, const char*> files[] = {
-      {CameraId::kFront, "front.yaml"}, {CameraId::kRear, "back.yaml"}, {CameraId::kLeft, "left.yaml"}, {CameraId::kRight, "right.yaml"}};
-  for (const auto& [id, name] : files) {
-    const std::string file = (fs::path(folder) / name).string();
-    if (!fs::exists(file)) Fail(file, "(file)", std::string("missing: a surround-view rig needs front, back, left and right yaml"));
-    const auto ground = std::make_shared<HomographyGroundProjector>(id, file);
-    const GroundHomographyPose pose = PoseFromGroundHomography(ground->ray_from_ground());
-    if (pose.centre) {
-      // (Ground points behind the camera, which the homography would show
-      // mirrored, are not seen.)
-      out.cameras[Index(id)] = std::make_shared<CentredGroundProjector>(
-          ground->WithRayFromGround(ground->ray_from_ground(), pose.front), *pose.centre);
-    } else {
-      // Without a pose, which side is in front from a ground point this
-      // camera must see: 1 m out from the car rectangle, straight ahead of
-      // its side (so points behind it are still not taken mirrored).
-      const double half_x = (kCarY1 - kCarY0) / 2.0 * kCanvasMPerPx, half_y = (kCarX1 - kCarX0) / 2.0 * kCanvasMPerPx;
-      const Eigen::Vector2d ahead = id == CameraId::kFront  ? Eigen::Vector2d(half_x + 1, 0)
-                                    : id == CameraId::kRear ? Eigen::Vector2d(-half_x - 1, 0)
-                                    : id == CameraId::kLeft ? Eigen::Vector2d(0, half_y + 1)
-                                                            : Eigen::Vector2d(0, -half_y - 1);
-      const double z = (ground->ray_from_ground() * ahead.homogeneous()).z();
-      out.cameras[Index(id)] = z != 0 ? ground->WithRayFromGround(ground->ray_from_ground(), z > 0 ? 1 : -1) : ground;
-      if (notes) {
-        notes->push_back(file + ": camera_matrix, scale_xy, shift_xy and project_matrix together: the ground homography " +
-                         pose.problem + "; this camera is calibrated on the ground only");
-      }
-    }
-  }
   // Vehicle frame at the car rectangle's centre; the canvas spans +-8 m, +-6 m.
   out.body_x_min_m = -(kCarY1 - kCarY0) / 2.0 * kCanvasMPerPx;
   out.body_x_max_m = (kCarY1 - kCarY0) / 2.0 * kCanvasMPerPx;
@@ -503,6 +436,33 @@ BevRig LoadSurroundViewRig(const std::string& folder, std::vector<std::string>* 
   out.default_bev.y_min_m = -kCanvasW / 2.0 * kCanvasMPerPx;
   out.default_bev.y_max_m = kCanvasW / 2.0 * kCanvasMPerPx;
   out.default_bev.m_per_px = kCanvasMPerPx;
+  const std::pair<CameraId, const char*> files[] = {
+      {CameraId::kFront, "front.yaml"}, {CameraId::kRear, "back.yaml"}, {CameraId::kLeft, "left.yaml"}, {CameraId::kRight, "right.yaml"}};
+  for (const auto& [id, name] : files) {
+    const std::string file = (fs::path(folder) / name).string();
+    if (!fs::exists(file)) Fail(file, "(file)", std::string("missing: a surround-view rig needs front, back, left and right yaml"));
+    const auto ground = std::make_shared<HomographyGroundProjector>(id, file);
+    const GroundHomographyPose pose = PoseFromGroundHomography(ground->ray_from_ground());
+    // Ground points behind the camera, which the homography would show
+    // mirrored, are not seen. Which side is in front: the decomposition's;
+    // without one, that of a ground point the camera must see, 1 m out from
+    // the car rectangle straight ahead of its side.
+    int front = pose.front;
+    if (!pose.centre) {
+      const Eigen::Vector2d ahead = id == CameraId::kFront  ? Eigen::Vector2d(out.body_x_max_m + 1, 0)
+                                    : id == CameraId::kRear ? Eigen::Vector2d(out.body_x_min_m - 1, 0)
+                                    : id == CameraId::kLeft ? Eigen::Vector2d(0, out.body_y_max_m + 1)
+                                                            : Eigen::Vector2d(0, out.body_y_min_m - 1);
+      const double z = (ground->ray_from_ground() * ahead.homogeneous()).z();
+      front = z > 0 ? 1 : z < 0 ? -1 : 0;
+      if (notes) {
+        notes->push_back(file + ": camera_matrix, scale_xy, shift_xy and project_matrix together: the ground homography " +
+                         pose.problem + "; this camera is calibrated on the ground only");
+      }
+    }
+    const std::shared_ptr<const GroundProjector> seen = ground->WithRayFromGround(ground->ray_from_ground(), front);
+    out.cameras[Index(id)] = pose.centre ? std::make_shared<CentredGroundProjector>(seen, *pose.centre) : seen;
+  }
   return out;
 }
 

@@ -131,16 +131,23 @@ GroundHomographyPose PoseFromGroundHomography(const Eigen::Matrix3d& ray_from_gr
 // canvas tile, the body) says the camera sees the ground at all.
 class GroundHomographyProjector : public GroundProjector {
  public:
+  std::optional<Eigen::Vector2d> PixelOfGround(const Eigen::Vector2d& g) const override { return PixelsOfGround({g})[0]; }
+  std::vector<std::optional<Eigen::Vector2d>> PixelsOfGround(const std::vector<Eigen::Vector2d>& ground) const override;
+  cv::Size image_size() const override { return size_; }
+  std::optional<double> OffAxis(const Eigen::Vector2d& pixel) const override;
   const Eigen::Matrix3d& ray_from_ground() const { return ray_from_ground_; }
   int front() const { return front_; }
   // A copy that sees along H' with the same test of where it sees the ground;
   // `front` as GroundHomographyPose::front (0: every ray is taken).
-  virtual std::shared_ptr<GroundHomographyProjector> WithRayFromGround(const Eigen::Matrix3d& h, int front) const = 0;
+  std::shared_ptr<GroundHomographyProjector> WithRayFromGround(const Eigen::Matrix3d& h, int front) const;
 
  protected:
-  // The ray of a ground point as (x / z, y / z); nullopt at infinity or behind
-  // the camera.
-  std::optional<Eigen::Vector2d> Normalised(const Eigen::Vector2d& g) const;
+  // Whether the camera sees the ground point at all (its tile, the body).
+  virtual bool Sees(const Eigen::Vector2d& g) const = 0;
+  virtual std::shared_ptr<GroundHomographyProjector> Copy() const = 0;
+  cv::Matx33d k_ = cv::Matx33d::eye();  // the lens (OpenCV fisheye)
+  cv::Vec4d d_ = cv::Vec4d::all(0);
+  cv::Size size_;
   Eigen::Matrix3d ray_from_ground_ = Eigen::Matrix3d::Identity();
   int front_ = 0;
 };

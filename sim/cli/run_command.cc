@@ -126,7 +126,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   if (!args.pipeline_rig.empty()) pipeline_rig = LoadRig(args.pipeline_rig);
   FaultInjector faults(scenario.faults, scenario.seed);
   pipeline_rig = faults.PipelineRig(pipeline_rig);
-  // As a ground homography calibration would see the cameras, when asked.
+  // As a calibration of the ground alone, or a homography rig's, would see the cameras, when asked.
   const BevRig bev_rig = args.pipeline_ground_only         ? GroundOnly(MakeBevRig(pipeline_rig))
                          : args.pipeline_ground_homography ? FromGroundHomographies(pipeline_rig)
                                                            : MakeBevRig(pipeline_rig);
@@ -509,8 +509,7 @@ void RegisterRunCommand(CLI::App& app) {
                "Keep the calibration as given: no online refinement of the cameras' yaw from the overlaps");
   cmd->add_option("--pipeline-rig", args->pipeline_rig, "Calibration the pipeline uses instead of the scenario's rig");
   cmd->add_flag("--pipeline-ground-only", args->pipeline_ground_only,
-                "The pipeline's calibration knows the ground alone, as a ground homography calibration (the open "
-                "surround-view project's) does: no height layers, no camera centres");
+                "The pipeline's calibration knows the ground alone: no height layers, no camera centres");
   auto* homography = cmd->add_flag(
       "--pipeline-ground-homography", args->pipeline_ground_homography,
       "The pipeline's calibration is each camera's lens and ground homography, as the open surround-view project's "
