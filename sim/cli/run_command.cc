@@ -42,6 +42,7 @@ struct RunArgs {
   bool motion_end_rois = false;
   bool motion_no_slip_prior = false;
   bool save_bev = false;
+  bool save_overlay = false;
   bool bev_point_sampling = false;
   bool bev_keep_vignetting = false;
   bool no_calibration_refinement = false;
@@ -171,6 +172,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   double travelled_m = 0;
   Eigen::Isometry3d estimate = Eigen::Isometry3d::Identity();  // the last frame's, placed at the first truth pose
   if (args.save_bev) fs::create_directories(dir / "bev");
+  if (args.save_overlay) fs::create_directories(dir / "overlay");
   cv::VideoWriter video((dir / "bev.mp4").string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), scenario.frame_rate_hz,
                         bev.size());
   if (!video.isOpened()) throw std::runtime_error((dir / "bev.mp4").string() + ": cannot open video writer");
@@ -335,12 +337,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     truth_file << ToJson(MakeFrameTruth(scenario, world, f)).dump() << "\n";
     tum_file << TumLine(t, world_from_vehicle) << "\n";
     video.write(result.underbody.composite);
-    if (args.save_bev) {
-      char name[32];
-      std::snprintf(name, sizeof(name), "%06d.png", f);
-      cv::imwrite((dir / "bev" / name).string(), result.underbody.composite);
-    }
-    if (snapshot_frames.count(f)) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "%06d.png", f);
+    if (args.save_bev) cv::imwrite((dir / "bev" / name).string(), result.underbody.composite);
+    if (snapshot_frames.count(f) || args.save_overlay) {
       ReportSnapshot snap{t, result.underbody.composite.clone(), objects.bgr.clone(), ""};
       // Near obstacles (sim/eval/overlay.h), and truth's closest points magenta.
       DrawObstacles(snap.bev, bev, detector, result.obstacles, truth_body);
@@ -352,7 +352,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       }
       if (pad_eval.is_object()) snap.caption = DrawPad(snap.bev, bev, result.pad, pad_truth_centre, pad_truth_yaw,
                                                        scenario.rig.vehicle.receiver_coil_in_vehicle.head<2>());
-      report.snapshots.push_back(std::move(snap));
+      if (args.save_overlay) cv::imwrite((dir / "overlay" / name).string(), snap.bev);
+      if (snapshot_frames.count(f)) report.snapshots.push_back(std::move(snap));
     }
     bar.Update(f + 1);
   }
@@ -491,6 +492,8 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_option("scenarios", args->scenarios, "Scenario JSON files")->required();
   cmd->add_option("--out", args->out, "Output folder (one sub-folder per scenario)")->required();
   cmd->add_flag("--save-bev", args->save_bev, "Also write every BEV frame as PNG");
+  cmd->add_flag("--save-overlay", args->save_overlay,
+                "Also write every frame's report overlay as PNG (OUT/SCENARIO/overlay/: near-obstacle regions, detections and truth, the pad)");
   cmd->add_option("--shard", args->shard, "Run only shard K of N (K/N, by position in the list)");
   cmd->add_option("--frames", args->frames, "Only the first N frames")->check(CLI::NonNegativeNumber);
   cmd->add_option("--resolution-scale", args->resolution_scale, "Override the scenarios' camera resolution scale (CI size: 0.5)")
