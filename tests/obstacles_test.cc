@@ -35,11 +35,13 @@ struct Views {
   BevGeometry bev;
 };
 
-// `effects`: the scenario's camera_effects (null: none), applied as `run` does.
+// `effects`: the scenario's camera_effects (null: none), applied as `run` does;
+// `lighting`: the scenario's lighting (null: the default).
 Views Render(const std::string& name, const nlohmann::json& objects, const nlohmann::json& effects = nullptr,
-             const std::string& ground = "asphalt") {
+             const std::string& ground = "asphalt", const nlohmann::json& lighting = nullptr) {
   nlohmann::json j = {{"render", {{"resolution_scale", 0.5}}}, {"ground", {{"material", ground}}}, {"objects", objects}};
   if (!effects.is_null()) j["camera_effects"] = effects;
+  if (!lighting.is_null()) j["lighting"] = lighting;
   const fs::path path = fs::temp_directory_path() / ("avm_nod_" + name + ".json");
   std::ofstream(path) << j.dump();
   Views v{sim::LoadScenario(path.string()), {}, {}, {}, {}};
@@ -242,6 +244,34 @@ TEST(NearObstacles, PostBesideTheCarDoesNotCountInTheCorner) {
   EXPECT_FALSE(fl.present) << fl.pixels << " px, foot " << fl.distance_m << " m";
   // The smear is there, marked as not counting.
   EXPECT_GT(cv::countNonZero(detector.off_ground(Corner::kFrontLeft) == 128), 50);
+}
+
+// nod_parked_cars at frame 33 (CI size): a red car parked 0.6 m beside the
+// left flank, its front wheel just behind the rear-left corner's region edge.
+// Its windows differ far more between the two views than its plain paint, so
+// Otsu's threshold rises to 52 grey levels and nothing of the car in the region
+// passes it. The layers look wherever the ground views differ by the
+// threshold's floor, and 35 cells stand there (none did when the layers looked
+// only near Otsu's cells).
+TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
+  sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/nod_parked_cars.json");
+  scenario.SetResolutionScale(0.5);
+  const sim::World world = sim::BuildWorld(scenario);
+  sim::Renderer renderer(Context(), world, scenario.rig, scenario.lighting, sim::RendererOptions::From(scenario.render));
+  const sim::CameraEffects effects(scenario.rig, scenario.camera_effects, scenario.seed);
+  const auto cams = sim::RenderSensorFrame(renderer, effects, scenario, 33);
+  std::array<cv::Mat, 4> images;
+  for (int c = 0; c < 4; ++c) images[c] = cams[c].bgr;
+  const BevRig rig = MakeBevRig(scenario.rig);
+  BevGeometry bev = DefaultBev(scenario.rig);
+  bev.m_per_px = 0.02;
+  const BevStitcher stitcher(rig, bev);
+  NearObstacleDetector detector(rig, bev);
+  const CornerResult rl =
+      detector.Process(images, stitcher.Stitch(images).gains).corners[static_cast<int>(Corner::kRearLeft)];
+  ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
+  EXPECT_GT(rl.threshold, 40);
+  EXPECT_TRUE(rl.present) << rl.pixels << " standing cells, threshold " << rl.threshold;
 }
 
 // A white stop line across the rear corners: the side cameras see it at a

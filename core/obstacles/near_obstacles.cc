@@ -1299,8 +1299,19 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // ground (the off-ground pixels only show where to look; their blobs,
     // which show what smears, are marked only when an overlay asks).
     // Only near what the ground view already finds off the ground: an object
-    // in the region shows there, and the layers cost more than the rest.
-    const cv::Rect off_box = cv::boundingRect(off);
+    // in the region shows there, and the layers cost more than the rest. Off
+    // the ground by the threshold's floor, not by Otsu's threshold: something
+    // bright elsewhere in the search box (a parked car's windows) lifts that
+    // above what a plain dark object in the region differs by, and the layers
+    // then never looked at it (CI size: 67 -> 63 wrong corner-frames of the
+    // issue's 11 scenarios; full size 73 -> 70; the time within the noise).
+    cv::Mat look = off;
+    if (r.threshold > options_.threshold_floor) {
+      cv::threshold(diff8, look, options_.threshold_floor, 255, cv::THRESH_BINARY);
+      MinMax3x3(look, &eroded, nullptr);
+      MinMax3x3(eroded, nullptr, &look);
+    }
+    const cv::Rect off_box = cv::boundingRect(look);
     const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
     const cv::Rect zone = off_box.empty() ? cv::Rect()
                                           : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,

@@ -127,7 +127,7 @@ struct NearObstacleOptions {
   int layer_agree = 16;      // the two views agree at a point: mean colour difference over 3 x 3 at most this ...
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
   int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
-  double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground [m]
+  double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground (by threshold_floor) [m]
   // A layer also answers for edges a few centimetres below it (the lowest, 6
   // cm, for a cone's 3 cm base plate or a bump's flank), so the views are
   // also compared on a plane this high, under the 5 cm an obstacle must stand.
