@@ -17,6 +17,7 @@ add_test(NAME cli_render COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.sh $<TARGE
 add_test(NAME cli_process COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/process_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR}
          ${AVM_SHARED_DIR})
 add_test(NAME underbody_state COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/underbody_state_test.sh $<TARGET_FILE:avmbench>)
+add_test(NAME run_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_outputs_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
 avm_test(bilinear_taps_test bilinear_taps_test.cc)
 avm_test(extrinsic_refiner_test extrinsic_refiner_test.cc)
 avm_test(birdseye_test birdseye_test.cc)

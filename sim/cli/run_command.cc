@@ -8,6 +8,7 @@
 #include <set>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 #include "core/pipeline/pipeline.h"
@@ -43,6 +44,7 @@ struct RunArgs {
   bool motion_no_slip_prior = false;
   bool save_bev = false;
   bool save_overlay = false;
+  bool feature_truth = false;
   bool bev_point_sampling = false;
   bool bev_keep_vignetting = false;
   bool no_calibration_refinement = false;
@@ -173,6 +175,12 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   Eigen::Isometry3d estimate = Eigen::Isometry3d::Identity();  // the last frame's, placed at the first truth pose
   if (args.save_bev) fs::create_directories(dir / "bev");
   if (args.save_overlay) fs::create_directories(dir / "overlay");
+  std::ofstream feature_file;
+  if (args.feature_truth) {
+    feature_file.open(dir / "features.csv");
+    if (!feature_file) throw std::runtime_error((dir / "features.csv").string() + ": cannot write");
+    feature_file << "frame,x_px,y_px,truth_height_m,removed,rotating,ego_shadow_edge_px,obstacle_px\n";
+  }
   cv::VideoWriter video((dir / "bev.mp4").string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), scenario.frame_rate_hz,
                         bev.size());
   if (!video.isOpened()) throw std::runtime_error((dir / "bev.mp4").string() + ": cannot open video writer");
@@ -234,8 +242,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     // The under-vehicle view against the ground as it looks without the car on
     // it, lit as it was when the view saw it.
     TopView under_truth = ground;
+    cv::Mat unshadowed_bgr;  // the ground without the ego car's shadow (when it casts one)
     if (ego_shadow) {
       const TopView unshadowed = renderer.RenderTopView(bev, world_from_vehicle, t, false, /*ego_shadow=*/false);
+      unshadowed_bgr = unshadowed.bgr;
       lighting.Add(t, world_from_vehicle, ground.bgr, unshadowed.bgr);
       under_truth.bgr = lighting.LitTruth(t, world_from_vehicle, unshadowed.bgr, result.underbody.observed, result.underbody.age_s);
     }
@@ -310,6 +320,27 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       for (int c = 0; c < 4; ++c) distances[c] = cams[c].distance_m;
       const cv::Mat heights = height_truth.Heights(distances);
       const bool rotating = std::abs(motion_eval["truth_dyaw_rad"].get<double>()) >= 0.5 * M_PI / 180;
+      // With --feature-truth: how far each pixel lies from the edge of the ego
+      // car's own shadow (the ground's top views with and without it differ
+      // inside the shadow) and from an obstacle's surface, against the half of
+      // the tracker's window.
+      cv::Mat shadow_px, obstacle_px;
+      if (args.feature_truth) {
+        cv::Mat edge(heights.size(), CV_8U, cv::Scalar(0));
+        if (!unshadowed_bgr.empty()) {
+          cv::Mat diff, grey, inside, grown;
+          cv::absdiff(ground.bgr, unshadowed_bgr, diff);
+          cv::cvtColor(diff, grey, cv::COLOR_BGR2GRAY);
+          inside = grey > 8;
+          cv::dilate(inside, grown, cv::Mat());
+          cv::erode(inside, inside, cv::Mat());
+          edge = grown & ~inside;
+        }
+        cv::distanceTransform(~edge, shadow_px, cv::DIST_L2, 3);
+        const cv::Mat off_ground = heights > 0.05f;  // (NaN: no)
+        cv::distanceTransform(~off_ground, obstacle_px, cv::DIST_L2, 3);
+      }
+      const float window_half = static_cast<float>(pipeline_options.motion.klt_window_px / 2);
       for (const TrackedFeature& feature : result.motion.features) {
         const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));
         if (p.x < 0 || p.y < 0 || p.x >= heights.cols || p.y >= heights.rows) continue;
@@ -317,6 +348,16 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
         if (!std::isfinite(h)) continue;
         const bool removed = histogram ? feature.removed_by_filter : !feature.inlier;
         metrics.AddFilterOutcome(h > 0.05f, removed, rotating);
+        if (!args.feature_truth) continue;
+        const float to_shadow = shadow_px.at<float>(p), to_obstacle = obstacle_px.at<float>(p);
+        if (h <= 0.05f) {
+          metrics.AddGroundFeature(to_shadow <= window_half    ? ScenarioMetrics::GroundFeature::kEgoShadowEdge
+                                   : to_obstacle <= window_half ? ScenarioMetrics::GroundFeature::kBesideObstacle
+                                                                : ScenarioMetrics::GroundFeature::kOpen,
+                                   removed);
+        }
+        feature_file << f << "," << feature.current_px.x << "," << feature.current_px.y << "," << h << "," << removed << ","
+                     << rotating << "," << to_shadow << "," << to_obstacle << "\n";
       }
     }
     estimate = first_truth * result.odometry_from_vehicle;
@@ -494,6 +535,10 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_flag("--save-bev", args->save_bev, "Also write every BEV frame as PNG");
   cmd->add_flag("--save-overlay", args->save_overlay,
                 "Also write every frame's report overlay as PNG (OUT/SCENARIO/overlay/: near-obstacle regions, detections and truth, the pad)");
+  cmd->add_flag("--feature-truth", args->feature_truth,
+                "Also write features.csv (every tracked ego-motion feature: its truth height, the filter's verdict, how far "
+                "it lies from the ego car's shadow edge and from an obstacle's surface [BEV px]) and count the removed ground "
+                "features by where they lie in metrics.json");
   cmd->add_option("--shard", args->shard, "Run only shard K of N (K/N, by position in the list)");
   cmd->add_option("--frames", args->frames, "Only the first N frames")->check(CLI::NonNegativeNumber);
   cmd->add_option("--resolution-scale", args->resolution_scale, "Override the scenarios' camera resolution scale (CI size: 0.5)")

@@ -31,6 +31,12 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"motion_filter_precision_rotating", "", "the same over frames turning 0.5 deg or more"},
       {"motion_obstacle_features", "", "tracked features that sat on an obstacle (truth), all frames"},
       {"motion_removed_features", "", "tracked features the filter removed, all frames"},
+      {"motion_ground_features_ego_shadow_edge", "", "run --feature-truth: ground features whose tracking window reaches the edge of the ego car's own shadow, all frames"},
+      {"motion_removed_ground_ego_shadow_edge", "", "run --feature-truth: of those, the ones the filter removed"},
+      {"motion_ground_features_beside_obstacle", "", "run --feature-truth: other ground features whose window reaches an obstacle's surface (over 5 cm) in the BEV"},
+      {"motion_removed_ground_beside_obstacle", "", "run --feature-truth: of those, the ones the filter removed"},
+      {"motion_ground_features_open", "", "run --feature-truth: the other ground features (open ground)"},
+      {"motion_removed_ground_open", "", "run --feature-truth: of those, the ones the filter removed"},
       {"underbody_fill_fraction", "", "worst frame after one car length: fraction of the ground under the car observed"},
       {"underbody_seen_fraction", "", "worst frame after one car length: fraction of the ground under the car that some camera had seen (truth poses: the most the view can fill)"},
       {"underbody_missed_fraction", "", "worst frame after one car length: seen fraction minus filled fraction (ground seen but not shown; about 0, or a little under from the grid's rounding)"},
@@ -124,6 +130,11 @@ void ScenarioMetrics::AddFilterOutcome(bool on_obstacle, bool removed, bool rota
   if (on_obstacle && !removed) ++c.kept_on_obstacle;
 }
 
+void ScenarioMetrics::AddGroundFeature(GroundFeature where, bool removed) {
+  ++ground_seen_[static_cast<size_t>(where)];
+  ground_removed_[static_cast<size_t>(where)] += removed;
+}
+
 void ScenarioMetrics::SetDrift(double end_error_m, double distance_m) {
   drift_error_m_ = end_error_m;
   drift_distance_m_ = distance_m;
@@ -211,6 +222,13 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
   if (motion_frames_ > 0) {
     v["motion_obstacle_features"] = static_cast<double>(all.removed_on_obstacle + all.kept_on_obstacle);
     v["motion_removed_features"] = static_cast<double>(all.removed_on_obstacle + all.removed_on_ground);
+  }
+  if (ground_seen_[0] + ground_seen_[1] + ground_seen_[2] > 0) {
+    static constexpr const char* kWhere[] = {"ego_shadow_edge", "beside_obstacle", "open"};
+    for (size_t k = 0; k < 3; ++k) {
+      v[std::string("motion_ground_features_") + kWhere[k]] = static_cast<double>(ground_seen_[k]);
+      v[std::string("motion_removed_ground_") + kWhere[k]] = static_cast<double>(ground_removed_[k]);
+    }
   }
   filter_figures(all, "");
   filter_figures(filter_[0], "_translating");

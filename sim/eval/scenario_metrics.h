@@ -45,6 +45,11 @@ class ScenarioMetrics {
   // cone's foot moves with the ground); `rotating`: the frame turned 0.5 deg or
   // more (the paper's Table II keeps translation and rotation apart).
   void AddFilterOutcome(bool on_obstacle, bool removed, bool rotating);
+  // Where a ground feature (not on an obstacle) lies, for `run --feature-truth`:
+  // its tracking window reaches the edge of the ego car's own shadow, or an
+  // obstacle's surface in the BEV, or neither (open ground).
+  enum class GroundFeature { kEgoShadowEdge, kBesideObstacle, kOpen };
+  void AddGroundFeature(GroundFeature where, bool removed);
   // The under-vehicle view of one frame, with the distance the car has driven
   // so far and its length (fill and fidelity count once it moved one length).
   void AddUnderbody(const UnderbodyFrameMetrics& m, double travelled_m, double car_length_m, double m_per_px, double ms);
@@ -87,6 +92,7 @@ class ScenarioMetrics {
     long removed_on_obstacle = 0, removed_on_ground = 0, kept_on_obstacle = 0;
   };
   std::array<FilterCounts, 2> filter_;  // translating, rotating
+  std::array<long, 3> ground_removed_{}, ground_seen_{};  // by GroundFeature
 };
 
 double Median(std::vector<double> values);
