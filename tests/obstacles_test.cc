@@ -35,13 +35,11 @@ struct Views {
   BevGeometry bev;
 };
 
-// `effects`: the scenario's camera_effects (null: none), applied as `run` does;
-// `lighting`: the scenario's lighting (null: the default).
+// `effects`: the scenario's camera_effects (null: none), applied as `run` does.
 Views Render(const std::string& name, const nlohmann::json& objects, const nlohmann::json& effects = nullptr,
-             const std::string& ground = "asphalt", const nlohmann::json& lighting = nullptr) {
+             const std::string& ground = "asphalt") {
   nlohmann::json j = {{"render", {{"resolution_scale", 0.5}}}, {"ground", {{"material", ground}}}, {"objects", objects}};
   if (!effects.is_null()) j["camera_effects"] = effects;
-  if (!lighting.is_null()) j["lighting"] = lighting;
   const fs::path path = fs::temp_directory_path() / ("avm_nod_" + name + ".json");
   std::ofstream(path) << j.dump();
   Views v{sim::LoadScenario(path.string()), {}, {}, {}, {}};
@@ -249,10 +247,10 @@ TEST(NearObstacles, PostBesideTheCarDoesNotCountInTheCorner) {
 // nod_parked_cars at frame 33 (CI size): a red car parked 0.6 m beside the
 // left flank, its front wheel just behind the rear-left corner's region edge.
 // Its windows differ far more between the two views than its plain paint, so
-// Otsu's threshold rises to 52 grey levels and nothing of the car in the region
+// Otsu's threshold rises to 73 grey levels and nothing of the car in the region
 // passes it. The layers look wherever the ground views differ by the
-// threshold's floor, and 35 cells stand there (none did when the layers looked
-// only near Otsu's cells).
+// threshold's floor: 15 cells stand, the nearest on the car's side (none did
+// when the layers looked only near Otsu's cells).
 TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
   sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/nod_parked_cars.json");
   scenario.SetResolutionScale(0.5);
@@ -265,13 +263,27 @@ TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
   const BevRig rig = MakeBevRig(scenario.rig);
   BevGeometry bev = DefaultBev(scenario.rig);
   bev.m_per_px = 0.02;
-  const BevStitcher stitcher(rig, bev);
+  // The scene has no camera effects: every camera's gain is 1. (One frame's
+  // gain solve, which the pipeline carries over frames, takes the red car's
+  // colour in the overlaps for a tint: red gains 0.58-0.81.)
+  const std::array<cv::Vec3d, 4> gains = {cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1)};
   NearObstacleDetector detector(rig, bev);
-  const CornerResult rl =
-      detector.Process(images, stitcher.Stitch(images).gains).corners[static_cast<int>(Corner::kRearLeft)];
+  const CornerResult rl = detector.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
   ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
   EXPECT_GT(rl.threshold, 40);
   EXPECT_TRUE(rl.present) << rl.pixels << " standing cells, threshold " << rl.threshold;
+  // On the car: its side is 0.62 m out from ours (y = 1.55 m), its front wheel
+  // just behind the region's edge (x = -0.94 m).
+  EXPECT_NEAR(rl.closest_m.y(), 1.55, 0.1) << rl.closest_m.transpose();
+  EXPECT_LT(rl.closest_m.x(), -0.9) << rl.closest_m.transpose();
+  // With the floor at Otsu's threshold the layers look where they used to, and
+  // find nothing.
+  NearObstacleOptions old_zone;
+  old_zone.threshold_floor = rl.threshold;
+  NearObstacleDetector before(rig, bev, old_zone);
+  const CornerResult missed = before.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
+  EXPECT_EQ(missed.threshold, rl.threshold);
+  EXPECT_FALSE(missed.present) << missed.pixels << " standing cells";
 }
 
 // A white stop line across the rear corners: the side cameras see it at a

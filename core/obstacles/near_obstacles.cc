@@ -1305,11 +1305,14 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // above what a plain dark object in the region differs by, and the layers
     // then never looked at it (CI size: 67 -> 63 wrong corner-frames of the
     // issue's 11 scenarios; full size 73 -> 70; the time within the noise).
-    cv::Mat look = off;
+    cv::Mat look;  // (its own buffer: off is the blobs' raw_off)
     if (r.threshold > options_.threshold_floor) {
-      cv::threshold(diff8, look, options_.threshold_floor, 255, cv::THRESH_BINARY);
-      MinMax3x3(look, &eroded, nullptr);
-      MinMax3x3(eroded, nullptr, &look);
+      cv::Mat floor_off, floor_eroded;
+      cv::threshold(diff8, floor_off, options_.threshold_floor, 255, cv::THRESH_BINARY);
+      MinMax3x3(floor_off, &floor_eroded, nullptr);
+      MinMax3x3(floor_eroded, nullptr, &look);
+    } else {
+      look = off;
     }
     const cv::Rect off_box = cv::boundingRect(look);
     const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));

@@ -3,8 +3,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <regex>
+#include <iomanip>
+#include <limits>
 #include <optional>
+#include <regex>
 #include <set>
 
 #include <opencv2/imgcodecs.hpp>
@@ -113,6 +115,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   fs::create_directories(dir, ec);
   if (ec) throw std::runtime_error(dir.string() + ": cannot create output folder (" + ec.message() + ")");
   fs::remove(dir / "metrics.json", ec);  // never leave an old verdict beside new frames
+  fs::remove(dir / "features.csv", ec);  // nor an earlier run's optional outputs
+  fs::remove_all(dir / "overlay", ec);
   {
     std::ofstream probe(dir / ".write_test");
     if (!probe) throw std::runtime_error(dir.string() + ": output folder is not writable");
@@ -179,7 +183,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   if (args.feature_truth) {
     feature_file.open(dir / "features.csv");
     if (!feature_file) throw std::runtime_error((dir / "features.csv").string() + ": cannot write");
-    feature_file << "frame,x_px,y_px,truth_height_m,removed,rotating,ego_shadow_edge_px,obstacle_px\n";
+    feature_file << "frame,x_px,y_px,truth_height_m,removed,rotating,ego_shadow_edge_px,obstacle_px\n"
+                 << std::setprecision(9);  // (a height just over 5 cm reads as such)
   }
   cv::VideoWriter video((dir / "bev.mp4").string(), cv::VideoWriter::fourcc('m', 'p', '4', 'v'), scenario.frame_rate_hz,
                         bev.size());
@@ -336,9 +341,16 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
           cv::erode(inside, inside, cv::Mat());
           edge = grown & ~inside;
         }
-        cv::distanceTransform(~edge, shadow_px, cv::DIST_L2, 3);
-        const cv::Mat off_ground = heights > 0.05f;  // (NaN: no)
-        cv::distanceTransform(~off_ground, obstacle_px, cv::DIST_L2, 3);
+        // (Nothing to be near: infinitely far, not the transform's stand-in.)
+        auto distance_to = [](const cv::Mat& mask, cv::Mat& px) {
+          if (cv::countNonZero(mask) == 0) {
+            px = cv::Mat(mask.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::infinity()));
+          } else {
+            cv::distanceTransform(~mask, px, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+          }
+        };
+        distance_to(edge, shadow_px);
+        distance_to(heights > 0.05f, obstacle_px);  // (NaN: not over)
       }
       const float window_half = static_cast<float>(pipeline_options.motion.klt_window_px / 2);
       for (const TrackedFeature& feature : result.motion.features) {
