@@ -8,6 +8,8 @@
 #include <optional>
 #include <regex>
 #include <set>
+#include <tuple>
+#include <utility>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -102,6 +104,33 @@ void WriteAtomically(const fs::path& path, const std::string& text) {
     if (!out) throw std::runtime_error(tmp.string() + ": write failed");
   }
   fs::rename(tmp, path);
+}
+
+// For --feature-truth: per BEV pixel, how far [px] it lies from the edge of
+// the ego car's own shadow (the ground's top views with and without it,
+// `unshadowed` empty when it casts none, differ inside the shadow) and from a
+// surface over 5 cm (`heights`, NaN: none); infinitely far where there is none.
+std::pair<cv::Mat, cv::Mat> FeatureTruthDistances(const cv::Mat& ground, const cv::Mat& unshadowed, const cv::Mat& heights) {
+  auto distance_to = [](const cv::Mat& mask) {
+    cv::Mat px;
+    if (cv::countNonZero(mask) == 0) {
+      px = cv::Mat(mask.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::infinity()));
+    } else {
+      cv::distanceTransform(~mask, px, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+    }
+    return px;
+  };
+  cv::Mat edge(heights.size(), CV_8U, cv::Scalar(0));
+  if (!unshadowed.empty()) {
+    cv::Mat diff, grey, inside, grown;
+    cv::absdiff(ground, unshadowed, diff);
+    cv::cvtColor(diff, grey, cv::COLOR_BGR2GRAY);
+    inside = grey > 8;
+    cv::dilate(inside, grown, cv::Mat());
+    cv::erode(inside, inside, cv::Mat());
+    edge = grown & ~inside;
+  }
+  return {distance_to(edge), distance_to(heights > 0.05f)};
 }
 
 Verdict RunScenario(const std::string& file, const RunArgs& args) {
@@ -325,33 +354,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       for (int c = 0; c < 4; ++c) distances[c] = cams[c].distance_m;
       const cv::Mat heights = height_truth.Heights(distances);
       const bool rotating = std::abs(motion_eval["truth_dyaw_rad"].get<double>()) >= 0.5 * M_PI / 180;
-      // With --feature-truth: how far each pixel lies from the edge of the ego
-      // car's own shadow (the ground's top views with and without it differ
-      // inside the shadow) and from an obstacle's surface, against the half of
-      // the tracker's window.
       cv::Mat shadow_px, obstacle_px;
-      if (args.feature_truth) {
-        cv::Mat edge(heights.size(), CV_8U, cv::Scalar(0));
-        if (!unshadowed_bgr.empty()) {
-          cv::Mat diff, grey, inside, grown;
-          cv::absdiff(ground.bgr, unshadowed_bgr, diff);
-          cv::cvtColor(diff, grey, cv::COLOR_BGR2GRAY);
-          inside = grey > 8;
-          cv::dilate(inside, grown, cv::Mat());
-          cv::erode(inside, inside, cv::Mat());
-          edge = grown & ~inside;
-        }
-        // (Nothing to be near: infinitely far, not the transform's stand-in.)
-        auto distance_to = [](const cv::Mat& mask, cv::Mat& px) {
-          if (cv::countNonZero(mask) == 0) {
-            px = cv::Mat(mask.size(), CV_32F, cv::Scalar(std::numeric_limits<float>::infinity()));
-          } else {
-            cv::distanceTransform(~mask, px, cv::DIST_L2, cv::DIST_MASK_PRECISE);
-          }
-        };
-        distance_to(edge, shadow_px);
-        distance_to(heights > 0.05f, obstacle_px);  // (NaN: not over)
-      }
+      if (args.feature_truth) std::tie(shadow_px, obstacle_px) = FeatureTruthDistances(ground.bgr, unshadowed_bgr, heights);
       const float window_half = static_cast<float>(pipeline_options.motion.klt_window_px / 2);
       for (const TrackedFeature& feature : result.motion.features) {
         const cv::Point p(cvRound(feature.current_px.x), cvRound(feature.current_px.y));

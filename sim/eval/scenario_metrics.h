@@ -46,8 +46,8 @@ class ScenarioMetrics {
   // more (the paper's Table II keeps translation and rotation apart).
   void AddFilterOutcome(bool on_obstacle, bool removed, bool rotating);
   // Where a ground feature (not on an obstacle) lies, for `run --feature-truth`:
-  // its tracking window reaches the edge of the ego car's own shadow, or an
-  // obstacle's surface in the BEV, or neither (open ground).
+  // within half its tracking window of the edge of the ego car's own shadow,
+  // else of an obstacle's surface in the BEV, else neither (open ground).
   enum class GroundFeature { kEgoShadowEdge, kBesideObstacle, kOpen };
   void AddGroundFeature(GroundFeature where, bool removed);
   // The under-vehicle view of one frame, with the distance the car has driven
