@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
 
 namespace avm {
 namespace {
@@ -72,9 +73,7 @@ class HomographyGroundProjector final : public GroundHomographyProjector {
     if (!(std::abs(cv::determinant(k_new)) > 1e-12)) Fail(file, "scale_xy", "gives a singular camera matrix");
     k_ = cv::Matx33d(k);
     d_ = cv::Vec4d(d.at<double>(0), d.at<double>(1), d.at<double>(2), d.at<double>(3));
-    const cv::Matx33d ray = k_new.inv() * cv::Matx33d(cv::Mat(h.inv())) * TileFromGround();
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) ray_from_ground_(r, c) = ray(r, c);
+    cv::cv2eigen(k_new.inv() * cv::Matx33d(cv::Mat(h.inv())) * TileFromGround(), ray_from_ground_);
   }
 
  protected:
@@ -411,8 +410,7 @@ BevRig FromGroundHomographies(const Rig& rig) {
     const cv::Mat h = cv::findHomography(g_kept, n_kept, 0);
     if (h.empty()) throw std::runtime_error(name + " camera: its ground homography cannot be fitted");
     Eigen::Matrix3d hc, to_centroid;
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) hc(r, c) = h.at<double>(r, c);
+    cv::cv2eigen(h, hc);
     to_centroid << 1, 0, -mean.x, 0, 1, -mean.y, 0, 0, 1;
     const Eigen::Matrix3d m = hc * to_centroid;
     const GroundHomographyPose pose = PoseFromGroundHomography(m);

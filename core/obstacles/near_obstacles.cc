@@ -1253,11 +1253,15 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     }
     cv::bitwise_and(diff8, t.search_mask, diff8);  // (the mask is 0 or 255)
     r.threshold = std::max(OtsuThreshold(diff8, t.search_cells), options_.threshold_floor);
-    cv::Mat off;
-    cv::threshold(diff8, off, r.threshold, 255, cv::THRESH_BINARY);
-    cv::Mat eroded;  // a 3 x 3 opening
-    MinMax3x3(off, &eroded, nullptr);
-    MinMax3x3(eroded, nullptr, &off);
+    // The cells over a threshold, opened 3 x 3 (a buffer of their own).
+    auto off_ground = [&](int threshold) {
+      cv::Mat cells, eroded;
+      cv::threshold(diff8, cells, threshold, 255, cv::THRESH_BINARY);
+      MinMax3x3(cells, &eroded, nullptr);
+      MinMax3x3(eroded, nullptr, &cells);
+      return cells;
+    };
+    const cv::Mat off = off_ground(r.threshold);
     r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, t.search_cells);
     t.raw_off = off;
     t.off_marked = false;
@@ -1305,16 +1309,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // above what a plain dark object in the region differs by, and the layers
     // then never looked at it (CI size: 67 -> 63 wrong corner-frames of the
     // issue's 11 scenarios; full size 73 -> 70; the time within the noise).
-    cv::Mat look;  // (its own buffer: off is the blobs' raw_off)
-    if (r.threshold > options_.threshold_floor) {
-      cv::Mat floor_off, floor_eroded;
-      cv::threshold(diff8, floor_off, options_.threshold_floor, 255, cv::THRESH_BINARY);
-      MinMax3x3(floor_off, &floor_eroded, nullptr);
-      MinMax3x3(floor_eroded, nullptr, &look);
-    } else {
-      look = off;
-    }
-    const cv::Rect off_box = cv::boundingRect(look);
+    const cv::Rect off_box =
+        cv::boundingRect(r.threshold > options_.threshold_floor ? off_ground(options_.threshold_floor) : off);
     const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
     const cv::Rect zone = off_box.empty() ? cv::Rect()
                                           : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
