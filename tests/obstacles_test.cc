@@ -244,6 +244,32 @@ TEST(NearObstacles, PostBesideTheCarDoesNotCountInTheCorner) {
   EXPECT_GT(cv::countNonZero(detector.off_ground(Corner::kFrontLeft) == 128), 50);
 }
 
+// One frame of nod_parked_cars at CI size, as the detector sees it on its 2 cm
+// grid. The scene has no camera effects: every camera's gain is 1. (One
+// frame's gain solve, which the pipeline carries over frames, takes the red
+// car's colour in the overlaps for a tint at frame 33: red gains 0.58-0.81.)
+struct ParkedCarsFrame {
+  std::array<cv::Mat, 4> images;
+  BevRig rig;
+  BevGeometry bev;
+  std::array<cv::Vec3d, 4> gains = {cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1)};
+};
+
+ParkedCarsFrame RenderParkedCars(int frame) {
+  sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/nod_parked_cars.json");
+  scenario.SetResolutionScale(0.5);
+  const sim::World world = sim::BuildWorld(scenario);
+  sim::Renderer renderer(Context(), world, scenario.rig, scenario.lighting, sim::RendererOptions::From(scenario.render));
+  const sim::CameraEffects effects(scenario.rig, scenario.camera_effects, scenario.seed);
+  const auto cams = sim::RenderSensorFrame(renderer, effects, scenario, frame);
+  ParkedCarsFrame out;
+  for (int c = 0; c < 4; ++c) out.images[c] = cams[c].bgr;
+  out.rig = MakeBevRig(scenario.rig);
+  out.bev = DefaultBev(scenario.rig);
+  out.bev.m_per_px = 0.02;
+  return out;
+}
+
 // nod_parked_cars at frame 33 (CI size): a red car parked 0.6 m beside the
 // left flank, its front wheel just behind the rear-left corner's region edge.
 // Its windows differ far more between the two views than its plain paint, so
@@ -252,21 +278,7 @@ TEST(NearObstacles, PostBesideTheCarDoesNotCountInTheCorner) {
 // threshold's floor: 15 cells stand, the nearest on the car's side (none did
 // when the layers looked only near Otsu's cells).
 TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
-  sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/nod_parked_cars.json");
-  scenario.SetResolutionScale(0.5);
-  const sim::World world = sim::BuildWorld(scenario);
-  sim::Renderer renderer(Context(), world, scenario.rig, scenario.lighting, sim::RendererOptions::From(scenario.render));
-  const sim::CameraEffects effects(scenario.rig, scenario.camera_effects, scenario.seed);
-  const auto cams = sim::RenderSensorFrame(renderer, effects, scenario, 33);
-  std::array<cv::Mat, 4> images;
-  for (int c = 0; c < 4; ++c) images[c] = cams[c].bgr;
-  const BevRig rig = MakeBevRig(scenario.rig);
-  BevGeometry bev = DefaultBev(scenario.rig);
-  bev.m_per_px = 0.02;
-  // The scene has no camera effects: every camera's gain is 1. (One frame's
-  // gain solve, which the pipeline carries over frames, takes the red car's
-  // colour in the overlaps for a tint: red gains 0.58-0.81.)
-  const std::array<cv::Vec3d, 4> gains = {cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1)};
+  const auto [images, rig, bev, gains] = RenderParkedCars(33);
   NearObstacleDetector detector(rig, bev);
   const CornerResult rl = detector.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
   ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
@@ -277,12 +289,43 @@ TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
   EXPECT_NEAR(rl.closest_m.y(), 1.55, 0.1) << rl.closest_m.transpose();
   EXPECT_LT(rl.closest_m.x(), -0.9) << rl.closest_m.transpose();
   // With the floor at Otsu's threshold the layers look where they used to, and
-  // find nothing.
+  // nothing stands (decided by the standing cells alone: the plain paint's
+  // occluding cells, which the old zone reaches, would make it present).
   NearObstacleOptions old_zone;
   old_zone.threshold_floor = rl.threshold;
+  old_zone.occluding_on_m2 = old_zone.occluding_off_m2 = 1e9;
   NearObstacleDetector before(rig, bev, old_zone);
   const CornerResult missed = before.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
   EXPECT_EQ(missed.threshold, rl.threshold);
+  EXPECT_FALSE(missed.present) << missed.pixels << " standing cells";
+}
+
+// nod_parked_cars at frame 9 (CI size): the plain side of a dark blue car
+// parked 0.6 m beside the right flank runs through the front-right region. Next to nothing
+// stands (both views show plain paint, no structure), but the two views agree
+// over a wide area and hide the ground past it: the corner is present by its
+// occluding cells, and located by them on the car's side.
+TEST(NearObstacles, PlainSideOfAParkedCarIsFoundByWhatItHides) {
+  const auto [images, rig, bev, gains] = RenderParkedCars(9);
+  const NearObstacleOptions options;
+  NearObstacleDetector detector(rig, bev, options);
+  const CornerResult fr = detector.Process(images, gains).corners[static_cast<int>(Corner::kFrontRight)];
+  ASSERT_EQ(fr.status, StageStatus::kOk) << fr.reason;
+  const double cell_m2 = bev.m_per_px * bev.m_per_px;
+  EXPECT_LT(fr.pixels * cell_m2, options.standing_on_m2) << fr.pixels << " standing cells";
+  EXPECT_GE(fr.occluding_pixels * cell_m2, options.occluding_on_m2) << fr.occluding_pixels << " occluding cells";
+  EXPECT_TRUE(fr.present);
+  // The car's side is 0.62 m out from ours (y = -1.55 m). What hides the
+  // ground lies in front of a plain face too, so the point may come nearer
+  // than the side, here by at most 15 cm.
+  EXPECT_LT(fr.closest_m.y(), -1.55 + 0.15) << fr.closest_m.transpose();
+  EXPECT_GT(fr.closest_m.y(), -1.55 - 0.03) << fr.closest_m.transpose();
+  // By its standing cells alone the corner is absent.
+  NearObstacleOptions standing_only;
+  standing_only.occluding_on_m2 = standing_only.occluding_off_m2 = 1e9;
+  NearObstacleDetector before(rig, bev, standing_only);
+  const CornerResult missed = before.Process(images, gains).corners[static_cast<int>(Corner::kFrontRight)];
+  EXPECT_EQ(missed.occluding_pixels, fr.occluding_pixels);
   EXPECT_FALSE(missed.present) << missed.pixels << " standing cells";
 }
 
@@ -646,26 +689,31 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
     for (const uint8_t* on_flat : {static_cast<const uint8_t*>(nullptr), static_cast<const uint8_t*>(flat.data())}) {
       std::vector<uint8_t> out(n, 0), above(n, 0);
       out[3] = 255;  // kept whatever the cell says
+      std::vector<uint8_t> occluding(n, 0);
+      occluding[5] = 255;  // kept whatever the cell says
       MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, out.data(),
-                   reference.data(), above.data());
+                   reference.data(), above.data(), occluding.data());
       std::vector<uint8_t> without(n, 0);  // no reference plane: the same cells
       without[3] = 255;
       MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, without.data());
       EXPECT_EQ(out, without);
-      int standing = 0, above_count = 0;
+      int standing = 0, above_count = 0, hiding = 0;
       for (int x = 0; x < n; ++x) {
         const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
-        const bool stands = valid[x] && !(on_flat && on_flat[x]) && d_ab <= 16 && std::min(d_a, d_b) - d_ab >= contrast &&
-                            std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]) >= 8;
+        const bool hides = valid[x] && !(on_flat && on_flat[x]) && d_ab <= 16 && std::min(d_a, d_b) - d_ab >= contrast;
+        const bool stands = hides && std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]) >= 8;
         EXPECT_EQ(out[x], stands || x == 3 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
         EXPECT_EQ(above[x], stands && d_ab < reference[x] ? 255 : 0) << "cell " << x << ", contrast " << contrast;
+        EXPECT_EQ(occluding[x], hides || x == 5 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
         standing += stands;
         above_count += above[x] != 0;
+        hiding += hides;
       }
       EXPECT_GT(standing, 3);      // the case holds cells of both kinds
       EXPECT_LT(standing, n - 3);
       EXPECT_GT(above_count, 0);
       EXPECT_LT(above_count, standing);
+      EXPECT_GT(hiding, standing);  // and plain cells that hide the ground
     }
   }
 }

@@ -210,7 +210,8 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 }
 
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
-                  int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference, uint8_t* above) {
+                  int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference, uint8_t* above,
+                  uint8_t* occluding) {
   int x = 0;
 #if CV_SIMD128
   // 16 cells at a time where the thresholds fit the bytes' saturating
@@ -225,10 +226,11 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
       cv::v_load_deinterleave(diffs + 3 * x, d_ab, d_a, d_b);
       cv::v_load_deinterleave(lo + 2 * x, l0, l1);
       cv::v_load_deinterleave(hi + 2 * x, h0, h1);
-      cv::v_uint8x16 keep = VAnd(VAnd(VNe(cv::v_load(valid + x), zero), VLe(d_ab, a)),
-                                 VAnd(VGe(VSub(cv::v_min(d_a, d_b), d_ab), c), VGe(cv::v_min(VSub(h0, l0), VSub(h1, l1)), s)));
-      if (on_flat) keep = VAnd(keep, VEq(cv::v_load(on_flat + x), zero));
+      cv::v_uint8x16 hides = VAnd(VAnd(VNe(cv::v_load(valid + x), zero), VLe(d_ab, a)), VGe(VSub(cv::v_min(d_a, d_b), d_ab), c));
+      if (on_flat) hides = VAnd(hides, VEq(cv::v_load(on_flat + x), zero));
+      const cv::v_uint8x16 keep = VAnd(hides, VGe(cv::v_min(VSub(h0, l0), VSub(h1, l1)), s));
       cv::v_store(out + x, VOr(cv::v_load(out + x), keep));
+      if (occluding) cv::v_store(occluding + x, VOr(cv::v_load(occluding + x), hides));
       if (reference) cv::v_store(above + x, VOr(cv::v_load(above + x), VAnd(keep, VLt(d_ab, cv::v_load(reference + x)))));
     }
   }
@@ -236,8 +238,9 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
   for (; x < n; ++x) {
     const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
     const int texture = std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]);
-    if (valid[x] && !(on_flat && on_flat[x]) && d_ab <= agree && std::min(d_a, d_b) - d_ab >= contrast &&
-        texture >= structure) {
+    if (!valid[x] || (on_flat && on_flat[x]) || d_ab > agree || std::min(d_a, d_b) - d_ab < contrast) continue;
+    if (occluding) occluding[x] = 255;
+    if (texture >= structure) {
       out[x] = 255;
       if (reference && d_ab < reference[x]) above[x] = 255;
     }
@@ -561,6 +564,9 @@ void NearObstacleOptions::Check() const {
   if (!(standing_off_m2 > 0 && standing_off_m2 <= standing_on_m2)) {
     throw std::invalid_argument("obstacles: need 0 < standing_off_m2 <= standing_on_m2");
   }
+  if (!(occluding_off_m2 > 0 && occluding_off_m2 <= occluding_on_m2)) {
+    throw std::invalid_argument("obstacles: need 0 < occluding_off_m2 <= occluding_on_m2");
+  }
   if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
   if (vignetting_every < 0) throw std::invalid_argument("obstacles.vignetting_every must be >= 0");
@@ -657,6 +663,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     t.standing = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     t.above_reference = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+    t.occluding = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     BuildLayers(cams, t);
     const std::array<cv::Mat, 2> blur = {ViewBlur(map_x[0], map_y[0]), ViewBlur(map_x[1], map_y[1])};
     for (int k = 0; k < 2; ++k) {
@@ -984,8 +991,9 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
                                         CornerTable& t) const {
   t.standing.setTo(0);
   t.above_reference.setTo(0);
+  t.occluding.setTo(0);
   if (t.layers.empty() || zone.empty()) return;
-  cv::Mat standing = t.standing(zone), above = t.above_reference(zone);
+  cv::Mat standing = t.standing(zone), above = t.above_reference(zone), occluding = t.occluding(zone);
   // The BEV's gains, applied as the views are sampled (the stitcher's fixed point).
   const GainQ gain_a = QuantizeGain(gains[Index(cams[0])]), gain_b = QuantizeGain(gains[Index(cams[1])]);
   const cv::Mat& image_a = images[Index(cams[0])];
@@ -1036,7 +1044,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
       MarkStanding(d, l, h, valid, on_flat, zone.width, options_.layer_agree, options_.layer_contrast,
                    options_.layer_structure, standing.ptr<uint8_t>(y), reference.empty() ? nullptr : reference.ptr<uint8_t>(y),
-                   above.ptr<uint8_t>(y));
+                   above.ptr<uint8_t>(y), occluding.ptr<uint8_t>(y));
     }
   }
 }
@@ -1205,6 +1213,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       t.off_marked = true;
       t.standing.setTo(0);
       t.above_reference.setTo(0);
+      t.occluding.setTo(0);
       continue;
     }
     // A difference that forgives a one-pixel shift and the two lenses' different
@@ -1322,12 +1331,19 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     for (int k = 0; k < 2; ++k) corner_gains[Index(cams[k])] = view_gain[k];
     FindStanding(images, corner_gains, cams, zone, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
-    const double area_m2 = r.pixels * px_area;
-    t.present = t.present ? area_m2 >= options_.standing_off_m2 : area_m2 >= options_.standing_on_m2;
+    r.occluding_pixels = cv::countNonZero(t.occluding);
+    const double area_m2 = r.pixels * px_area, occluding_m2 = r.occluding_pixels * px_area;
+    t.present = t.present ? area_m2 >= options_.standing_off_m2 || occluding_m2 >= options_.occluding_off_m2
+                          : area_m2 >= options_.standing_on_m2 || occluding_m2 >= options_.occluding_on_m2;
     r.present = t.present;
     if (r.present) {
-      // Located by the cells above the reference plane when there are any.
-      const cv::Mat& locate = cv::countNonZero(t.above_reference) > 0 ? t.above_reference : t.standing;
+      // Located by the occluding cells when fewer stand than would decide
+      // alone (a plain surface: the few that stand were stray cells, 0.3-0.8 m
+      // off in nod_parked_cars, CI size); else by the standing cells above the
+      // reference plane when there are any, else by all standing cells.
+      const cv::Mat& locate = area_m2 < options_.standing_on_m2         ? t.occluding
+                              : cv::countNonZero(t.above_reference) > 0 ? t.above_reference
+                                                                        : t.standing;
       float nearest = 1e9f;
       cv::Point at;
       for (int y = zone.y; y < zone.y + zone.height; ++y) {

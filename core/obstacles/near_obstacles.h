@@ -52,10 +52,13 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 // With `reference` (the box-filtered d_ab on the reference plane; may be null,
 // and then `above` is not touched; otherwise `above` is required) such a cell
 // is also set to 255 in `above` where d_ab < reference, that is where the
-// views agree better on the layer than on that plane.
+// views agree better on the layer than on that plane. With `occluding` (may
+// be null) every cell that passes all but the structure test is also set to
+// 255 there: something at the point hides the ground from both cameras, a
+// plain surface too.
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
                   int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference = nullptr,
-                  uint8_t* above = nullptr);
+                  uint8_t* above = nullptr, uint8_t* occluding = nullptr);
 
 // The detector's 3 x 3 filters, without the library's cost per call (on a
 // corner's few thousand cells it outweighed the arithmetic), the same bytes as
@@ -147,6 +150,20 @@ struct NearObstacleOptions {
   double flat_layer_max_m = 0.14;
   double standing_on_m2 = 0.0048;  // present from this much standing area in the region (12 cells of 2 cm) ...
   double standing_off_m2 = 0.0024; // ... until less than this (hysteresis)
+  // The structure test keeps a plain surface out of the standing cells, since
+  // the free space in front of a plain wall agrees as well as the wall. But
+  // wide agreement that hides the ground past it is something standing there
+  // all the same: the plain side of a parked car beside ours, where 0-10
+  // cells stand. The corner is also present from this much occluding area
+  // (cells passing every test of the standing ones but the structure; 100
+  // cells of 2 cm) until less than half of it, and located by those cells
+  // when fewer stand than would decide alone (the few are often stray). The
+  // issue's 11 scenarios: 63 -> 40 wrong corner-frames at CI size, 70 -> 36
+  // at full size, the same false positives (7 and 3); occluding cells on a
+  // negative 113 at most (beside the passing car), on the plain sides mostly
+  // 280-1300 [m^2].
+  double occluding_on_m2 = 0.04;
+  double occluding_off_m2 = 0.02;
   // A long object beside the car (a curb, a fence, a parked car's side along
   // the flank) or across its front or rear has no single closest point: every
   // point of its near edge is about as close. When the standing cells nearest
@@ -179,9 +196,13 @@ struct CornerResult {
   std::string reason;
   bool present = false;
   // The cells behind the decision: with a 3-D calibration those of the region
-  // where something stands above the ground, otherwise the off-ground pixels of
-  // the blobs whose foot is in the region.
+  // where something stands above the ground (the decision counts
+  // occluding_pixels too), otherwise the off-ground pixels of the blobs whose
+  // foot is in the region.
   int pixels = 0;
+  // With a 3-D calibration, the cells where the two views agree and hide the
+  // ground past the point, plain surfaces included (a superset of `pixels`).
+  int occluding_pixels = 0;
   int threshold = 0;                               // the threshold used (8 bit)
   Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest standing (or off-ground) point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
@@ -273,6 +294,9 @@ class NearObstacleDetector {
   // The last frame's points found standing above the ground in the region
   // (CV_8U over search_region(), 255; zero where not looked for).
   const cv::Mat& standing(Corner c) const { return corners_[static_cast<int>(c)].standing; }
+  // Those where the two views agree and hide the ground past the point, plain
+  // surfaces included (a superset of standing(); the same layout).
+  const cv::Mat& occluding(Corner c) const { return corners_[static_cast<int>(c)].occluding; }
 
  private:
   // Where each cell of a grid is seen in a camera image, as bilinear taps
@@ -362,6 +386,8 @@ class NearObstacleDetector {
     // The last frame's standing points that agree better on their layer than on
     // the reference plane (CV_8U over search, 255): where they are located.
     cv::Mat above_reference;
+    // The last frame's occluding points (MarkStanding; CV_8U over search, 255).
+    cv::Mat occluding;
     bool present = false;
   };
   // The blobs of t.raw_off whose foot is in the region: their pixel count (0:

@@ -33,7 +33,9 @@ void DrawObstacles(cv::Mat& image, const BevGeometry& bev, const NearObstacleDet
     const cv::Mat off = scaled(detector.off_ground(c), search.size());
     image(search).setTo(cv::Scalar(0, 140, 255), off == 128);
     image(search).setTo(cv::Scalar(0, 0, 255), off == 255);
-    // Where the height layers find something standing (yellow).
+    // Where the height layers find the ground hidden from both cameras (dark
+    // yellow), and something with structure standing there (yellow).
+    image(search).setTo(cv::Scalar(0, 128, 160), scaled(detector.occluding(c), search.size()));
     image(search).setTo(cv::Scalar(0, 255, 255), scaled(detector.standing(c), search.size()));
     auto mark = [&](const Eigen::Vector2d& g, int radius, const cv::Scalar& colour) {
       const Eigen::Vector2d p = bev.PixelFromVehicle(g);
