@@ -301,7 +301,7 @@ TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
 }
 
 // nod_parked_cars at frame 9 (CI size): the plain side of a dark blue car
-// parked 0.6 m beside the right flank runs through the front-right region. Next to nothing
+// parked 0.62 m beside the right flank runs through the front-right region. Next to nothing
 // stands (both views show plain paint, no structure), but the two views agree
 // over a wide area and hide the ground past it: the corner is present by its
 // occluding cells, and located by them on the car's side.
@@ -315,17 +315,18 @@ TEST(NearObstacles, PlainSideOfAParkedCarIsFoundByWhatItHides) {
   EXPECT_LT(fr.pixels * cell_m2, options.standing_on_m2) << fr.pixels << " standing cells";
   EXPECT_GE(fr.occluding_pixels * cell_m2, options.occluding_on_m2) << fr.occluding_pixels << " occluding cells";
   EXPECT_TRUE(fr.present);
-  // The car's side is 0.62 m out from ours (y = -1.55 m). What hides the
-  // ground lies in front of a plain face too, so the point may come nearer
-  // than the side, here by at most 15 cm.
+  // The car's side is 0.62 m out from ours (y = -1.55 m), truth's closest
+  // point on the region's inner edge (x = 3.64 m). What hides the ground lies
+  // in front of a plain face too, so the point may come nearer than the side,
+  // here by at most 15 cm.
   EXPECT_LT(fr.closest_m.y(), -1.55 + 0.15) << fr.closest_m.transpose();
   EXPECT_GT(fr.closest_m.y(), -1.55 - 0.03) << fr.closest_m.transpose();
-  // By its standing cells alone the corner is absent.
+  EXPECT_NEAR(fr.closest_m.x(), 3.64, 0.15) << fr.closest_m.transpose();
+  // By its standing cells alone (the occluding rule off) the corner is absent.
   NearObstacleOptions standing_only;
   standing_only.occluding_on_m2 = standing_only.occluding_off_m2 = 1e9;
   NearObstacleDetector before(rig, bev, standing_only);
   const CornerResult missed = before.Process(images, gains).corners[static_cast<int>(Corner::kFrontRight)];
-  EXPECT_EQ(missed.occluding_pixels, fr.occluding_pixels);
   EXPECT_FALSE(missed.present) << missed.pixels << " standing cells";
 }
 

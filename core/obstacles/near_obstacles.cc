@@ -1337,10 +1337,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
                           : area_m2 >= options_.standing_on_m2 || occluding_m2 >= options_.occluding_on_m2;
     r.present = t.present;
     if (r.present) {
-      // Located by the occluding cells when fewer stand than would decide
-      // alone (a plain surface: the few that stand were stray cells, 0.3-0.8 m
-      // off in nod_parked_cars, CI size); else by the standing cells above the
-      // reference plane when there are any, else by all standing cells.
+      // Located by the occluding cells when fewer stand than would switch the
+      // corner on (whatever the hysteresis: a plain surface, where the few
+      // that stand were stray cells, 0.3-0.8 m off in nod_parked_cars at CI
+      // size); else by the standing cells above the reference plane when
+      // there are any, else by all standing cells.
       const cv::Mat& locate = area_m2 < options_.standing_on_m2         ? t.occluding
                               : cv::countNonZero(t.above_reference) > 0 ? t.above_reference
                                                                         : t.standing;
@@ -1355,10 +1356,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       }
       r.distance_m = nearest;
       r.closest_m = bev_.VehicleFromPixel(Eigen::Vector2d(at.x + t.search.x, at.y + t.search.y));
-      // A long object: the nearest standing cell of each grid row (rows run
+      // A long object: the nearest located cell of each grid row (rows run
       // along x: offsets out from the side) and of each column (offsets out
-      // from the bumper); by the cells above the reference plane where they
-      // make an edge, else by all (a face down to the ground, like a curb's,
+      // from the bumper); by the cells that locate the point where they make
+      // an edge (the occluding ones, else those above the reference plane),
+      // else by all standing cells (a face down to the ground, like a curb's,
       // agrees as well on the reference plane as on the layers).
       const int lines = static_cast<int>(std::ceil(options_.long_min_m / bev_.m_per_px - 1e-9));
       const int run = std::max(1, static_cast<int>(std::lround(options_.long_run_m / bev_.m_per_px)));

@@ -159,9 +159,9 @@ struct NearObstacleOptions {
   // cells of 2 cm) until less than half of it, and located by those cells
   // when fewer stand than would decide alone (the few are often stray). The
   // issue's 11 scenarios: 63 -> 40 wrong corner-frames at CI size, 70 -> 36
-  // at full size, the same false positives (7 and 3); occluding cells on a
-  // negative 113 at most (beside the passing car), on the plain sides mostly
-  // 280-1300 [m^2].
+  // at full size, the same false positives (7 and 3). At CI size a negative
+  // had 113 occluding cells at most (beside the passing car, where 27 cells
+  // stood: false already), the next 75; the plain sides mostly 280-1300 [m^2].
   double occluding_on_m2 = 0.04;
   double occluding_off_m2 = 0.02;
   // A long object beside the car (a curb, a fence, a parked car's side along
@@ -204,7 +204,7 @@ struct CornerResult {
   // ground past the point, plain surfaces included (a superset of `pixels`).
   int occluding_pixels = 0;
   int threshold = 0;                               // the threshold used (8 bit)
-  Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest standing (or off-ground) point to the body, vehicle frame
+  Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest standing, occluding (or off-ground) point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
   // For a long object along the flank (NearObstacleOptions::long_min_m): how
   // far its near edge lies out from the body's side (negative: inside the
