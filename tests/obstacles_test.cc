@@ -301,10 +301,10 @@ TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
 }
 
 // nod_parked_cars at frame 9 (CI size): the plain side of a dark blue car
-// parked 0.62 m beside the right flank runs through the front-right region. Next to nothing
-// stands (both views show plain paint, no structure), but the two views agree
-// over a wide area and hide the ground past it: the corner is present by its
-// occluding cells, and located by them on the car's side.
+// parked 0.62 m beside the right flank runs through the front-right region.
+// Next to nothing stands (both views show plain paint, no structure), but the
+// two views agree over a wide area and hide the ground past it: the corner is
+// present by its occluding cells, and located by them on the car's side.
 TEST(NearObstacles, PlainSideOfAParkedCarIsFoundByWhatItHides) {
   const auto [images, rig, bev, gains] = RenderParkedCars(9);
   const NearObstacleOptions options;
