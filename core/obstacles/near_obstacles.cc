@@ -989,9 +989,7 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                                         const std::array<CameraId, 2>& cams, const cv::Rect& zone, const cv::Mat& flat,
                                         CornerTable& t) const {
-  t.standing.setTo(0);
-  t.above_reference.setTo(0);
-  t.occluding.setTo(0);
+  t.ClearLayerCells();
   if (t.layers.empty() || zone.empty()) return;
   cv::Mat standing = t.standing(zone), above = t.above_reference(zone), occluding = t.occluding(zone);
   // The BEV's gains, applied as the views are sampled (the stitcher's fixed point).
@@ -1211,9 +1209,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       t.raw_off.release();
       t.off.setTo(0);
       t.off_marked = true;
-      t.standing.setTo(0);
-      t.above_reference.setTo(0);
-      t.occluding.setTo(0);
+      t.ClearLayerCells();
       continue;
     }
     // A difference that forgives a one-pixel shift and the two lenses' different

@@ -388,6 +388,12 @@ class NearObstacleDetector {
     cv::Mat above_reference;
     // The last frame's occluding points (MarkStanding; CV_8U over search, 255).
     cv::Mat occluding;
+    // Clears what the layers marked (standing, above_reference, occluding).
+    void ClearLayerCells() {
+      standing.setTo(0);
+      above_reference.setTo(0);
+      occluding.setTo(0);
+    }
     bool present = false;
   };
   // The blobs of t.raw_off whose foot is in the region: their pixel count (0:
