@@ -118,6 +118,32 @@ TEST(NearObstacles, CurbAlongTheFlankGivesItsLateralDistance) {
   EXPECT_TRUE(std::isnan(fr.longitudinal_m)) << fr.longitudinal_m;
 }
 
+// A fence along the left flank, its near face 0.725 m out, from beside the car
+// to 1.35 m past the front bumper (nod_fence's first panel). The corner reports its edge out from
+// the side and no edge across the bumper: its cells fill each column of the
+// region from the region's near border, which made one there until the edges
+// had to reach along the body (NearObstacleOptions::long_reach_m).
+TEST(NearObstacles, FenceAlongTheFlankGivesNoEdgeAcrossTheBumper) {
+  const double half_w = 0.925, out = 0.725;
+  const std::string fence = std::string(AVM_SOURCE_DIR) + "/scenes/assets/fence.gltf";
+  const Views v = Render("fence", {{{"asset", fence}, {"pose", {{"x_m", 3.75}, {"y_m", 1.7}}}}});
+  ASSERT_NEAR(v.rig.body_y_max_m, half_w, 1e-9);
+  NearObstacleDetector detector(v.rig, v.bev);
+  const CornerResult fl = detector.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
+  ASSERT_EQ(fl.status, StageStatus::kOk) << fl.reason;
+  ASSERT_TRUE(fl.present) << fl.pixels << " cells";
+  std::printf("fence %.2f m out: lateral %.3f m, longitudinal %.3f m, closest point (%.2f, %.2f) m\n", out, fl.lateral_m,
+              fl.longitudinal_m, fl.closest_m.x(), fl.closest_m.y());
+  EXPECT_NEAR(fl.lateral_m, out, 0.1) << "closest point " << fl.closest_m.transpose();
+  EXPECT_TRUE(std::isnan(fl.longitudinal_m)) << fl.longitudinal_m;
+  // Without the rule the same cells make an edge across the bumper.
+  NearObstacleOptions anywhere;
+  anywhere.long_reach_m = 1e9;
+  NearObstacleDetector before(v.rig, v.bev, anywhere);
+  const CornerResult old = before.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
+  EXPECT_TRUE(std::isfinite(old.longitudinal_m)) << old.longitudinal_m;
+}
+
 // The bench's truth: a curb along the flank is a long object located by its
 // near edge's distance from the side; a cone is compact.
 TEST(NearObstacleTruth, LongObjectsByTheirNearEdgeCompactOnesByTheirPoint) {

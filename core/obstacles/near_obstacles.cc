@@ -569,6 +569,7 @@ void NearObstacleOptions::Check() const {
   }
   if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
+  if (!(long_reach_m >= 0 && std::isfinite(long_reach_m))) throw std::invalid_argument("obstacles.long_reach_m must be >= 0");
   if (vignetting_every < 0) throw std::invalid_argument("obstacles.vignetting_every must be >= 0");
   vignetting.Check();
 }
@@ -1373,7 +1374,18 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
             col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], LongitudinalOffset(rig_, corner, g));
           }
         }
-        return std::pair{LongEdge(row_nearest, lines, run), LongEdge(col_nearest, lines, run)};
+        // Only an edge that reaches along the body (NearObstacleOptions::long_reach_m).
+        bool beside = false, ahead = false;
+        for (int i = 0; i < zone.height && !beside; ++i) {
+          const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(zone.x + t.search.x, zone.y + i + t.search.y));
+          beside = std::isfinite(row_nearest[i]) && LongitudinalOffset(rig_, corner, g) <= options_.long_reach_m;
+        }
+        for (int i = 0; i < zone.width && !ahead; ++i) {
+          const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(zone.x + i + t.search.x, zone.y + t.search.y));
+          ahead = std::isfinite(col_nearest[i]) && LateralOffset(rig_, corner, g) <= options_.long_reach_m;
+        }
+        constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+        return std::pair{beside ? LongEdge(row_nearest, lines, run) : kNaN, ahead ? LongEdge(col_nearest, lines, run) : kNaN};
       };
       std::tie(r.lateral_m, r.longitudinal_m) = edges(locate);
       if (&locate != &t.standing && !(std::isfinite(r.lateral_m) && std::isfinite(r.longitudinal_m))) {

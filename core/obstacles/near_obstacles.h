@@ -174,6 +174,19 @@ struct NearObstacleOptions {
   // cell nearer than the object does not decide [m].
   double long_min_m = 0.5;
   double long_run_m = 0.06;
+  // And only an edge that reaches along the body: one out from the side when
+  // some of its rows lie beside the body or at most long_reach_m ahead of
+  // the bumper's line (behind the rear one), one out from the bumper when
+  // some of its columns lie within the body's width or at most long_reach_m
+  // out from its side. (The regions reach about to those lines, not the
+  // 0.3 m past them that their boxes allow: the front and rear cameras do not
+  // see beside the car.) Cells wholly in the diagonal beyond the body's
+  // corner, such as the rear face of a car parked beside or a row of cones,
+  // are located by their closest point alone. Without this a fence along the
+  // flank, whose cells fill each column of a front corner from the region's
+  // near border, also made an edge across the bumper that is not there (CI
+  // size: in all 74 of its detected corner-frames) [m].
+  double long_reach_m = 0.1;
   // Vignetting (core/birdseye/vignetting.h): in a corner both cameras see the
   // ground far off their axes, each at its own angle, so the same ground looks
   // darker in one view than in the other by a ratio that varies over the

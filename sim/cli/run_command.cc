@@ -338,14 +338,17 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
         }
         ratio = error / std::max(0.01 * truth.distance_m, 0.03);
       }
-      metrics.AddCorner(available, cr.present, truth.present, ratio, error, point_error);
+      const bool wrong_edge = (truth.shape == TruthShape::kAlongSide && std::isfinite(cr.longitudinal_m)) ||
+                              (truth.shape == TruthShape::kAcross && std::isfinite(cr.lateral_m));
+      metrics.AddCorner(available, cr.present, truth.present, ratio, error, point_error, wrong_edge);
       if (detector.region(c).empty()) continue;
       static constexpr const char* kShapeNames[] = {"compact", "along_side", "across"};
       corner_eval.push_back({{"corner", CornerName(c)}, {"available", available}, {"present", cr.present},
                              {"truth_present", truth.present}, {"truth_distance_m", truth.distance_m},
                              {"truth_x_m", truth.closest_m.x()}, {"truth_y_m", truth.closest_m.y()},
                              {"truth_shape", kShapeNames[static_cast<int>(truth.shape)]}, {"truth_edge_m", truth.edge_m},
-                             {"error_m", error}, {"point_error_m", point_error}});
+                             {"error_m", error}, {"point_error_m", point_error},
+                             {"wrong_edge", available && cr.present && truth.present && wrong_edge}});
     }
     // Per-feature truth for the obstacle filter: the height of the surface
     // under each feature, translation and rotation apart.
@@ -462,17 +465,19 @@ void PrintTable(const std::vector<Verdict>& verdicts) {
     }
   }
   // Near-obstacle detection pooled over the scenarios (issue 8 counts all frames of a set together).
-  double frames = 0, wrong = 0, negatives = 0, false_positives = 0;
+  double frames = 0, wrong = 0, negatives = 0, false_positives = 0, wrong_edges = 0;
   for (const Verdict& v : verdicts) {
     auto get = [&](const char* name) { const auto it = v.values.find(name); return it == v.values.end() ? 0.0 : it->second; };
     frames += get("nod_corner_frames");
     wrong += get("nod_wrong_frames");
     negatives += get("nod_negative_frames");
     false_positives += get("nod_false_positive_frames");
+    wrong_edges += get("nod_wrong_edge_frames");
   }
   if (verdicts.size() > 1 && frames > 0) {
-    std::printf("near obstacles, all scenarios: accuracy %.4f over %.0f corner-frames, false positives %.4f of %.0f negatives\n",
-                1 - wrong / frames, frames, negatives > 0 ? false_positives / negatives : 0.0, negatives);
+    std::printf("near obstacles, all scenarios: accuracy %.4f over %.0f corner-frames, false positives %.4f of %.0f negatives, "
+                "%.0f long edges of the wrong kind\n",
+                1 - wrong / frames, frames, negatives > 0 ? false_positives / negatives : 0.0, negatives, wrong_edges);
   }
   int pass = 0;
   for (const Verdict& v : verdicts) pass += v.pass;

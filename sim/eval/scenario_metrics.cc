@@ -59,6 +59,7 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"nod_wrong_frames", "", "corner-frames whose present / absent is wrong"},
       {"nod_negative_frames", "", "corner-frames with nothing taller than 5 cm in the region"},
       {"nod_false_positive_frames", "", "of those, the ones said present"},
+      {"nod_wrong_edge_frames", "", "true positives whose long edge is of the other kind than the object's: one across the bumper for an object along the side, or one out from the side for an object across"},
       {"pad_found_fraction", "", "frames with a truth pad within reach where the pad was found"},
       {"pad_centre_error_mm", "mm", "last frame with the pad within reach (the stopped pose): pad centre against truth"},
       {"pad_yaw_error_deg", "deg", "the same frame: pad yaw against truth"},
@@ -166,7 +167,7 @@ void ScenarioMetrics::AddPad(bool found, double centre_error_m, double yaw_error
 }
 
 void ScenarioMetrics::AddCorner(bool available, bool present, bool truth_present, double loc_ratio, double loc_error_m,
-                                double point_error_m) {
+                                double point_error_m, bool wrong_edge) {
   if (!available) {
     ++nod_unavailable_;
     return;
@@ -180,6 +181,7 @@ void ScenarioMetrics::AddCorner(bool available, bool present, bool truth_present
     ++nod_negatives_;
     nod_false_positives_ += present;
   }
+  nod_wrong_edges_ += present && truth_present && wrong_edge;
   if (present && truth_present && loc_ratio >= 0) {
     nod_ratio_.push_back(loc_ratio);
     nod_error_.push_back(loc_error_m);
@@ -257,6 +259,7 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
     v["nod_wrong_frames"] = static_cast<double>(nod_evaluated_ - nod_correct_);
     v["nod_negative_frames"] = static_cast<double>(nod_negatives_);
     v["nod_false_positive_frames"] = static_cast<double>(nod_false_positives_);
+    v["nod_wrong_edge_frames"] = static_cast<double>(nod_wrong_edges_);
     if (nod_negatives_ > 0) v["nod_false_positive_rate"] = static_cast<double>(nod_false_positives_) / nod_negatives_;
     if (nod_positives_ > 0) v["nod_recall"] = static_cast<double>(nod_true_positives_) / nod_positives_;
     if (!nod_ratio_.empty()) {

@@ -62,9 +62,11 @@ class ScenarioMetrics {
   // max(1 % of the distance, 3 cm), for true positives (else negative).
   // loc_error_m: the closest point's error, or a long object's near-edge
   // distance error (see CornerTruth); point_error_m: the closest point's error
-  // whatever the shape.
+  // whatever the shape. `wrong_edge`: a true positive whose long edge is of
+  // the other kind than the truth's object (one across the bumper for an
+  // object along the side, one out from the side for an object across).
   void AddCorner(bool available, bool present, bool truth_present, double loc_ratio, double loc_error_m,
-                 double point_error_m);
+                 double point_error_m, bool wrong_edge = false);
   void AddObstacleTime(double ms) { nod_ms_.push_back(ms); }
   // Metric name -> value, for every known metric that has data.
   std::map<std::string, double> Values() const;
@@ -82,7 +84,7 @@ class ScenarioMetrics {
   std::optional<double> under_psnr_5m_, under_psnr_20m_;
   double under_m_per_px_ = 0.01;
   long nod_evaluated_ = 0, nod_correct_ = 0, nod_negatives_ = 0, nod_false_positives_ = 0, nod_positives_ = 0,
-       nod_true_positives_ = 0, nod_unavailable_ = 0;
+       nod_true_positives_ = 0, nod_unavailable_ = 0, nod_wrong_edges_ = 0;
   std::vector<double> nod_ratio_, nod_error_, nod_point_error_, nod_ms_;
   int pad_frames_ = 0, pad_found_ = 0;
   std::vector<double> pad_ms_;
