@@ -328,15 +328,19 @@ void BilinearTaps::Push(int32_t offset, uint32_t weight) {
   if (end > image_step() * static_cast<size_t>(size_.height)) wide_ = false;
 }
 
-std::vector<int32_t> BilinearTaps::CacheLines() const {
-  std::vector<int32_t> lines;
+void BilinearTaps::AppendCacheLines(size_t first, size_t n, std::vector<int32_t>* lines) const {
   const auto step = static_cast<int32_t>(image_step());
-  for (size_t k = 0; k < size(); ++k) {
+  for (size_t k = first; k < first + n; ++k) {
     for (const int32_t row : {offset_[k], offset_[k] + step}) {
-      lines.push_back(row & ~63);
-      lines.push_back((row + 7) & ~63);
+      lines->push_back(row & ~63);
+      lines->push_back((row + 7) & ~63);
     }
   }
+}
+
+std::vector<int32_t> BilinearTaps::CacheLines() const {
+  std::vector<int32_t> lines;
+  AppendCacheLines(0, size(), &lines);
   std::sort(lines.begin(), lines.end());
   lines.erase(std::unique(lines.begin(), lines.end()), lines.end());
   return lines;

@@ -63,6 +63,8 @@ class BilinearTaps {
   // the taps read (8 bytes from each top-left neighbour in its row and the
   // next), sorted: what to prefetch before sampling an image that arrives cold.
   std::vector<int32_t> CacheLines() const;
+  // The same blocks for taps first .. first + n - 1, appended unsorted (with repeats).
+  void AppendCacheLines(size_t first, size_t n, std::vector<int32_t>* lines) const;
 
   // Taps made on the fly, for images and points that change every frame (the
   // under-vehicle view's): dst[3k .. 3k+2] = gain * bilinear sample of the

@@ -14,6 +14,17 @@
 
 namespace avm {
 
+namespace {
+
+// The prefetch schedule (StitchInto): the work in blocks of this many BEV
+// pixels, and each block's lines asked for this many pixels ahead.
+// bench_stitch's cold frames (session 28, alternating runs): 2.52 -> 1.99-2.13 ms;
+// blocks of 2048-16384 pixels read alike, 1024 slower.
+constexpr int64_t kPrefetchBlockPx = 4096;
+constexpr int64_t kPrefetchLeadPx = 8192;
+
+}  // namespace
+
 void StitchOptions::Check() const {
   if (!(narrow_band_px > 0)) throw std::invalid_argument("stitch narrow_band_px must be > 0");
   if (!(border_margin_px >= 0)) throw std::invalid_argument("stitch border_margin_px must be >= 0");
@@ -247,6 +258,46 @@ BevStitcher::BevStitcher(const BevRig& rig, const BevGeometry& bev, const Stitch
     }
   }
   overlap_weight_.resize(overlap_weight_.size() + BilinearTaps::kPad, 0);  // the vector path reads past a run
+  BuildPrefetch();
+}
+
+void BevStitcher::BuildPrefetch() {
+  prefetch_lines_.clear();
+  prefetch_begin_.assign(1, 0);
+  prefetch_at_.assign(1, 0);
+  int64_t done = 0;
+  std::array<std::vector<int32_t>, 4> lines;
+  auto close = [&] {
+    for (uint32_t c = 0; c < 4; ++c) {
+      std::sort(lines[c].begin(), lines[c].end());
+      lines[c].erase(std::unique(lines[c].begin(), lines[c].end()), lines[c].end());
+      for (const int32_t line : lines[c]) {
+        // (A hint: a line past 1 GB into an image is not asked for.)
+        if (line < (1 << 30)) prefetch_lines_.push_back(c << 30 | static_cast<uint32_t>(line));
+      }
+      lines[c].clear();
+    }
+    prefetch_begin_.push_back(prefetch_lines_.size());
+    prefetch_at_.push_back(done);
+  };
+  auto add = [&](int src, int32_t first, int32_t n) {
+    if (src != Source(CameraOf(src), 0)) return;  // a mip level: made just before, in the cache
+    taps_[static_cast<size_t>(src)].AppendCacheLines(static_cast<size_t>(first), static_cast<size_t>(n), &lines[CameraOf(src)]);
+  };
+  for (int src = 0; src < static_cast<int>(taps_.size()); ++src) {
+    for (const Run& r : exclusive_[static_cast<size_t>(src)]) {
+      add(src, r.sample, r.length);
+      done += r.length;
+      if (done >= prefetch_at_.back() + kPrefetchBlockPx) close();
+    }
+  }
+  for (const OverlapRun& r : overlaps_) {
+    add(r.src_a, r.sample_a, r.length);
+    add(r.src_b, r.sample_b, r.length);
+    done += r.length;
+    if (done >= prefetch_at_.back() + kPrefetchBlockPx) close();
+  }
+  close();
 }
 
 namespace {
@@ -429,6 +480,21 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     continuous[c] = image.isContinuous() ? image : image.clone();
     data[c] = continuous[c].data;
   }
+  // The images arrive cold: the lines each block of the sampling reads are
+  // asked for while the block before it is worked on (the first blocks' now,
+  // before the mip levels and the gain solve).
+  size_t next_block = 0;
+  int64_t done = 0;
+  auto prefetch = [&](int32_t length) {
+    for (; next_block + 1 < prefetch_begin_.size() && prefetch_at_[next_block] <= done + kPrefetchLeadPx; ++next_block) {
+      for (size_t i = prefetch_begin_[next_block]; i < prefetch_begin_[next_block + 1]; ++i) {
+        const uint8_t* image = data[prefetch_lines_[i] >> 30];
+        if (image) __builtin_prefetch(image + (prefetch_lines_[i] & ((1u << 30) - 1)), 0, 3);
+      }
+    }
+    done += length;
+  };
+  prefetch(0);
   // Every source's image: the full ones, and the mip levels where their taps read.
   std::vector<const uint8_t*> source_data(taps_.size(), nullptr);
   levels_scratch_.resize(taps_.size());
@@ -478,6 +544,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
   };
   for (int src = 0; src < static_cast<int>(taps_.size()); ++src) {
     for (const Run& r : exclusive_[static_cast<size_t>(src)]) {
+      prefetch(r.length);
       if (available[CameraOf(src)]) {
         sample(src, r.sample, r.bev, r.length);
       } else {
@@ -486,6 +553,7 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
   }
   for (const OverlapRun& r : overlaps_) {
+    prefetch(r.length);
     const int cam_a = CameraOf(r.src_a), cam_b = CameraOf(r.src_b);
     if (!available[cam_a] || !available[cam_b]) {
       if (available[cam_a]) {

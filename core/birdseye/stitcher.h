@@ -135,6 +135,8 @@ class BevStitcher {
     mutable std::array<std::vector<float>, 6> planes;
   };
 
+  // Fills prefetch_lines_, prefetch_begin_ and prefetch_at_ from the runs.
+  void BuildPrefetch();
   void SolveGains(const std::array<const uint8_t*, 4>& images, const std::array<bool, 4>& available,
                   const std::array<cv::Vec3d, 4>* prior, std::array<cv::Vec3d, 4>* gains) const;
 
@@ -164,6 +166,14 @@ class BevStitcher {
   std::array<cv::Mat, 4> full_map_x_, full_map_y_;  // per camera over the whole BEV, -1 where unseen
   std::array<cv::Size, 4> image_size_;
   std::vector<cv::Size> level_size_;  // per source, its image size
+  // The full images' 64-byte blocks the sampling reads, block by block of its
+  // work in the order StitchInto does it (exclusive runs source by source,
+  // then the overlaps): block k's lines are prefetch_lines_[prefetch_begin_[k]
+  // .. prefetch_begin_[k + 1]), each camera << 30 | byte offset of the block,
+  // and it starts prefetch_at_[k] BEV pixels into the work.
+  std::vector<uint32_t> prefetch_lines_;
+  std::vector<size_t> prefetch_begin_;
+  std::vector<int64_t> prefetch_at_;
   mutable std::vector<cv::Mat> levels_scratch_;  // this frame's mip levels, per source (level 0 unused)
   std::vector<cv::Rect> level_rows_;  // per source at level > 0, the part of the level the taps read
 };
