@@ -18,10 +18,25 @@ namespace {
 
 // The prefetch schedule (StitchInto): the work in blocks of this many BEV
 // pixels, and each block's lines asked for this many pixels ahead.
-// bench_stitch's cold frames (session 28, alternating runs): 2.52 -> 1.99-2.13 ms;
-// blocks of 2048-16384 pixels read alike, 1024 slower.
+// bench_stitch's cold frames (session 28, alternating runs): 2.53-2.94 ->
+// 2.00-2.05 ms; blocks of 2048-16384 pixels read alike, 1024 slower. The
+// gain solve's lines asked for first: 2.02-2.29 -> 1.95-2.05 ms (ten pairs).
 constexpr int64_t kPrefetchBlockPx = 4096;
 constexpr int64_t kPrefetchLeadPx = 8192;
+
+// Appends each camera's distinct lines, as camera << 30 | byte offset, and
+// empties the lists. (A hint: a line past 1 GB into an image is not asked for.)
+void AppendTagged(std::array<std::vector<int32_t>, 4>& by_camera, std::vector<uint32_t>* out) {
+  for (uint32_t c = 0; c < 4; ++c) {
+    std::vector<int32_t>& lines = by_camera[c];
+    std::sort(lines.begin(), lines.end());
+    lines.erase(std::unique(lines.begin(), lines.end()), lines.end());
+    for (const int32_t line : lines) {
+      if (line < (1 << 30)) out->push_back(c << 30 | static_cast<uint32_t>(line));
+    }
+    lines.clear();
+  }
+}
 
 }  // namespace
 
@@ -268,15 +283,7 @@ void BevStitcher::BuildPrefetch() {
   int64_t done = 0;
   std::array<std::vector<int32_t>, 4> lines;
   auto close = [&] {
-    for (uint32_t c = 0; c < 4; ++c) {
-      std::sort(lines[c].begin(), lines[c].end());
-      lines[c].erase(std::unique(lines[c].begin(), lines[c].end()), lines[c].end());
-      for (const int32_t line : lines[c]) {
-        // (A hint: a line past 1 GB into an image is not asked for.)
-        if (line < (1 << 30)) prefetch_lines_.push_back(c << 30 | static_cast<uint32_t>(line));
-      }
-      lines[c].clear();
-    }
+    AppendTagged(lines, &prefetch_lines_);
     prefetch_begin_.push_back(prefetch_lines_.size());
     prefetch_at_.push_back(done);
   };
@@ -298,6 +305,13 @@ void BevStitcher::BuildPrefetch() {
     if (done >= prefetch_at_.back() + kPrefetchBlockPx) close();
   }
   close();
+  // The gain solve's samples, first of all.
+  gain_lines_.clear();
+  for (const GainPair& p : gain_pairs_) {
+    p.taps_a.AppendCacheLines(0, p.taps_a.size(), &lines[p.cam_a]);
+    p.taps_b.AppendCacheLines(0, p.taps_b.size(), &lines[p.cam_b]);
+  }
+  AppendTagged(lines, &gain_lines_);
 }
 
 namespace {
@@ -481,20 +495,28 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     data[c] = continuous[c].data;
   }
   // The images arrive cold: the lines each block of the sampling reads are
-  // asked for while the block before it is worked on (the first blocks' now,
-  // before the mip levels and the gain solve).
+  // asked for while the block before it is worked on, and the gain solve's
+  // before the mip levels are made (the sampling's first blocks' then after
+  // the solve, or now without one).
+  auto ask = [&](const uint32_t* lines, size_t n) {
+    for (size_t i = 0; i < n; ++i) {
+      const uint8_t* image = data[lines[i] >> 30];
+      if (image) __builtin_prefetch(image + (lines[i] & ((1u << 30) - 1)), 0, 3);
+    }
+  };
   size_t next_block = 0;
   int64_t done = 0;
   auto prefetch = [&](int32_t length) {
     for (; next_block + 1 < prefetch_begin_.size() && prefetch_at_[next_block] <= done + kPrefetchLeadPx; ++next_block) {
-      for (size_t i = prefetch_begin_[next_block]; i < prefetch_begin_[next_block + 1]; ++i) {
-        const uint8_t* image = data[prefetch_lines_[i] >> 30];
-        if (image) __builtin_prefetch(image + (prefetch_lines_[i] & ((1u << 30) - 1)), 0, 3);
-      }
+      ask(prefetch_lines_.data() + prefetch_begin_[next_block], prefetch_begin_[next_block + 1] - prefetch_begin_[next_block]);
     }
     done += length;
   };
-  prefetch(0);
+  if (options_.equalize) {
+    ask(gain_lines_.data(), gain_lines_.size());
+  } else {
+    prefetch(0);
+  }
   // Every source's image: the full ones, and the mip levels where their taps read.
   std::vector<const uint8_t*> source_data(taps_.size(), nullptr);
   levels_scratch_.resize(taps_.size());
@@ -514,7 +536,10 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
   }
   for (auto& g : out->gains) g = cv::Vec3d(1, 1, 1);
-  if (options_.equalize) SolveGains(data, available, prior_gains, &out->gains);
+  if (options_.equalize) {
+    SolveGains(data, available, prior_gains, &out->gains);
+    prefetch(0);
+  }
   std::array<GainQ, 4> gain;
   for (int c = 0; c < 4; ++c) gain[c] = QuantizeGain(out->gains[c]);
   out->bgr.create(bev_.height_px(), bev_.width_px(), CV_8UC3);

@@ -135,7 +135,8 @@ class BevStitcher {
     mutable std::array<std::vector<float>, 6> planes;
   };
 
-  // Fills prefetch_lines_, prefetch_begin_ and prefetch_at_ from the runs.
+  // Fills prefetch_lines_, prefetch_begin_ and prefetch_at_ from the runs, and
+  // gain_lines_ from the gain pairs.
   void BuildPrefetch();
   void SolveGains(const std::array<const uint8_t*, 4>& images, const std::array<bool, 4>& available,
                   const std::array<cv::Vec3d, 4>* prior, std::array<cv::Vec3d, 4>* gains) const;
@@ -174,6 +175,7 @@ class BevStitcher {
   std::vector<uint32_t> prefetch_lines_;
   std::vector<size_t> prefetch_begin_;
   std::vector<int64_t> prefetch_at_;
+  std::vector<uint32_t> gain_lines_;  // the same for the gain solve's samples, all in one
   mutable std::vector<cv::Mat> levels_scratch_;  // this frame's mip levels, per source (level 0 unused)
   std::vector<cv::Rect> level_rows_;  // per source at level > 0, the part of the level the taps read
 };
