@@ -18,6 +18,7 @@ namespace {
 
 // The prefetch schedule (StitchInto): the work in blocks of this many BEV
 // pixels, and each block's lines asked for this many pixels ahead.
+// (StitchInto walks the runs in BuildPrefetch's order: keep the two in step.)
 // bench_stitch's cold frames (session 28, alternating runs): 2.53-2.94 ->
 // 2.00-2.05 ms; blocks of 2048-16384 pixels read alike, 1024 slower. The
 // gain solve's lines asked for first: 2.02-2.29 -> 1.95-2.05 ms (ten pairs).
@@ -288,7 +289,7 @@ void BevStitcher::BuildPrefetch() {
     prefetch_at_.push_back(done);
   };
   auto add = [&](int src, int32_t first, int32_t n) {
-    if (src != Source(CameraOf(src), 0)) return;  // a mip level: made just before, in the cache
+    if (src != Source(CameraOf(src), 0)) return;  // a mip level: made this frame, before the solve, so in the cache
     taps_[static_cast<size_t>(src)].AppendCacheLines(static_cast<size_t>(first), static_cast<size_t>(n), &lines[CameraOf(src)]);
   };
   for (int src = 0; src < static_cast<int>(taps_.size()); ++src) {
@@ -304,9 +305,10 @@ void BevStitcher::BuildPrefetch() {
     done += r.length;
     if (done >= prefetch_at_.back() + kPrefetchBlockPx) close();
   }
-  close();
+  if (done > prefetch_at_.back()) close();
   // The gain solve's samples, first of all.
   gain_lines_.clear();
+  if (!options_.equalize) return;
   for (const GainPair& p : gain_pairs_) {
     p.taps_a.AppendCacheLines(0, p.taps_a.size(), &lines[p.cam_a]);
     p.taps_b.AppendCacheLines(0, p.taps_b.size(), &lines[p.cam_b]);
@@ -495,9 +497,16 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     data[c] = continuous[c].data;
   }
   // The images arrive cold: the lines each block of the sampling reads are
-  // asked for while the block before it is worked on, and the gain solve's
-  // before the mip levels are made (the sampling's first blocks' then after
-  // the solve, or now without one).
+  // asked for 8192 pixels (about two blocks) ahead of the work, and the gain
+  // solve's before the mip levels are made (the sampling's first blocks' then
+  // after the solve, or now without one). The walk over the runs below must
+  // keep BuildPrefetch's order.
+  // (The lines are 64-byte blocks from each image's start: cache lines for
+  // images aligned to 64 bytes, as cv::Mat allocates them. A helper that also
+  // asked for each block's second line in an unaligned image, as the
+  // near-obstacle detector does, made the cold stitch 2.0 -> 2.5-2.8 ms with
+  // aligned images, for a cause not found; an unaligned image only loses
+  // some of the prefetch.)
   auto ask = [&](const uint32_t* lines, size_t n) {
     for (size_t i = 0; i < n; ++i) {
       const uint8_t* image = data[lines[i] >> 30];
@@ -505,12 +514,12 @@ void BevStitcher::StitchInto(const std::array<cv::Mat, 4>& images, BevFrame* out
     }
   };
   size_t next_block = 0;
-  int64_t done = 0;
+  int64_t worked = 0;  // BEV pixels sampled so far
   auto prefetch = [&](int32_t length) {
-    for (; next_block + 1 < prefetch_begin_.size() && prefetch_at_[next_block] <= done + kPrefetchLeadPx; ++next_block) {
+    for (; next_block + 1 < prefetch_begin_.size() && prefetch_at_[next_block] <= worked + kPrefetchLeadPx; ++next_block) {
       ask(prefetch_lines_.data() + prefetch_begin_[next_block], prefetch_begin_[next_block + 1] - prefetch_begin_[next_block]);
     }
-    done += length;
+    worked += length;
   };
   if (options_.equalize) {
     ask(gain_lines_.data(), gain_lines_.size());

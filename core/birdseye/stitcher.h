@@ -169,13 +169,13 @@ class BevStitcher {
   std::vector<cv::Size> level_size_;  // per source, its image size
   // The full images' 64-byte blocks the sampling reads, block by block of its
   // work in the order StitchInto does it (exclusive runs source by source,
-  // then the overlaps): block k's lines are prefetch_lines_[prefetch_begin_[k]
+  // then the overlaps; the two must stay in step): block k's lines are prefetch_lines_[prefetch_begin_[k]
   // .. prefetch_begin_[k + 1]), each camera << 30 | byte offset of the block,
   // and it starts prefetch_at_[k] BEV pixels into the work.
   std::vector<uint32_t> prefetch_lines_;
   std::vector<size_t> prefetch_begin_;
   std::vector<int64_t> prefetch_at_;
-  std::vector<uint32_t> gain_lines_;  // the same for the gain solve's samples, all in one
+  std::vector<uint32_t> gain_lines_;  // the same for the gain solve's samples, all in one (none without equalize)
   mutable std::vector<cv::Mat> levels_scratch_;  // this frame's mip levels, per source (level 0 unused)
   std::vector<cv::Rect> level_rows_;  // per source at level > 0, the part of the level the taps read
 };

@@ -569,7 +569,7 @@ void NearObstacleOptions::Check() const {
   }
   if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
-  if (!(long_reach_m >= 0 && std::isfinite(long_reach_m))) throw std::invalid_argument("obstacles.long_reach_m must be >= 0");
+  if (!(long_reach_m >= 0 && std::isfinite(long_reach_m))) throw std::invalid_argument("obstacles.long_reach_m must be finite and >= 0");
   if (vignetting_every < 0) throw std::invalid_argument("obstacles.vignetting_every must be >= 0");
   vignetting.Check();
 }
@@ -1364,25 +1364,20 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       auto edges = [&](const cv::Mat& cells) {
         constexpr double kNone = std::numeric_limits<double>::infinity();
         std::vector<double> row_nearest(zone.height, kNone), col_nearest(zone.width, kNone);
+        bool beside = false, ahead = false;
         for (int y = zone.y; y < zone.y + zone.height; ++y) {
           const uint8_t* s = cells.ptr<uint8_t>(y);
           const uint8_t* in = t.in_region.ptr<uint8_t>(y);
           for (int x = zone.x; x < zone.x + zone.width; ++x) {
             if (!s[x] || !in[x]) continue;
             const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y));
-            row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], LateralOffset(rig_, corner, g));
-            col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], LongitudinalOffset(rig_, corner, g));
+            const double lateral = LateralOffset(rig_, corner, g), longitudinal = LongitudinalOffset(rig_, corner, g);
+            row_nearest[y - zone.y] = std::min(row_nearest[y - zone.y], lateral);
+            col_nearest[x - zone.x] = std::min(col_nearest[x - zone.x], longitudinal);
+            // Only an edge that reaches along the body (NearObstacleOptions::long_reach_m).
+            beside = beside || longitudinal <= options_.long_reach_m;
+            ahead = ahead || lateral <= options_.long_reach_m;
           }
-        }
-        // Only an edge that reaches along the body (NearObstacleOptions::long_reach_m).
-        bool beside = false, ahead = false;
-        for (int i = 0; i < zone.height && !beside; ++i) {
-          const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(zone.x + t.search.x, zone.y + i + t.search.y));
-          beside = std::isfinite(row_nearest[i]) && LongitudinalOffset(rig_, corner, g) <= options_.long_reach_m;
-        }
-        for (int i = 0; i < zone.width && !ahead; ++i) {
-          const Eigen::Vector2d g = bev_.VehicleFromPixel(Eigen::Vector2d(zone.x + i + t.search.x, zone.y + t.search.y));
-          ahead = std::isfinite(col_nearest[i]) && LateralOffset(rig_, corner, g) <= options_.long_reach_m;
         }
         constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
         return std::pair{beside ? LongEdge(row_nearest, lines, run) : kNaN, ahead ? LongEdge(col_nearest, lines, run) : kNaN};

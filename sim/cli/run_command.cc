@@ -338,8 +338,10 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
         }
         ratio = error / std::max(0.01 * truth.distance_m, 0.03);
       }
-      const bool wrong_edge = (truth.shape == TruthShape::kAlongSide && std::isfinite(cr.longitudinal_m)) ||
-                              (truth.shape == TruthShape::kAcross && std::isfinite(cr.lateral_m));
+      // A true positive whose long edge is of the other kind than the object's.
+      const bool wrong_edge = available && cr.present && truth.present &&
+                              ((truth.shape == TruthShape::kAlongSide && std::isfinite(cr.longitudinal_m)) ||
+                               (truth.shape == TruthShape::kAcross && std::isfinite(cr.lateral_m)));
       metrics.AddCorner(available, cr.present, truth.present, ratio, error, point_error, wrong_edge);
       if (detector.region(c).empty()) continue;
       static constexpr const char* kShapeNames[] = {"compact", "along_side", "across"};
@@ -348,7 +350,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                              {"truth_x_m", truth.closest_m.x()}, {"truth_y_m", truth.closest_m.y()},
                              {"truth_shape", kShapeNames[static_cast<int>(truth.shape)]}, {"truth_edge_m", truth.edge_m},
                              {"error_m", error}, {"point_error_m", point_error},
-                             {"wrong_edge", available && cr.present && truth.present && wrong_edge}});
+                             {"wrong_edge", wrong_edge}});
     }
     // Per-feature truth for the obstacle filter: the height of the surface
     // under each feature, translation and rotation apart.
