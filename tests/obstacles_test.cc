@@ -119,10 +119,11 @@ TEST(NearObstacles, CurbAlongTheFlankGivesItsLateralDistance) {
 }
 
 // A fence along the left flank, its near face 0.735 m out (y = 1.66 m), from
-// beside the car to 1.35 m past the front bumper (nod_fence's first panel). The corner reports its edge out from
-// the side and no edge across the bumper: its cells fill each column of the
-// region from the region's near border, which made one there until the edges
-// had to reach along the body (NearObstacleOptions::long_reach_m).
+// beside the car to 1.35 m past the front bumper (nod_fence's first panel).
+// The corner reports its edge out from the side and no edge across the
+// bumper: its cells fill each column of the region from the region's near
+// border, which made one there until the edges had to reach along the body
+// (NearObstacleOptions::long_reach_m).
 TEST(NearObstacles, FenceAlongTheFlankGivesNoEdgeAcrossTheBumper) {
   const double half_w = 0.925, out = 0.735;
   const std::string fence = std::string(AVM_SOURCE_DIR) + "/scenes/assets/fence.gltf";

@@ -290,20 +290,23 @@ void BevStitcher::BuildPrefetch() {
   };
   auto add = [&](int src, int32_t first, int32_t n) {
     if (src != Source(CameraOf(src), 0)) return;  // a mip level: made this frame, before the solve, so in the cache
-    taps_[static_cast<size_t>(src)].AppendCacheLines(static_cast<size_t>(first), static_cast<size_t>(n), &lines[CameraOf(src)]);
+    taps_[static_cast<size_t>(src)].AppendCacheLines(static_cast<size_t>(first), static_cast<size_t>(n),
+                                                     &lines[CameraOf(src)]);
+  };
+  auto advance = [&](int32_t length) {
+    done += length;
+    if (done >= prefetch_at_.back() + kPrefetchBlockPx) close();
   };
   for (int src = 0; src < static_cast<int>(taps_.size()); ++src) {
     for (const Run& r : exclusive_[static_cast<size_t>(src)]) {
       add(src, r.sample, r.length);
-      done += r.length;
-      if (done >= prefetch_at_.back() + kPrefetchBlockPx) close();
+      advance(r.length);
     }
   }
   for (const OverlapRun& r : overlaps_) {
     add(r.src_a, r.sample_a, r.length);
     add(r.src_b, r.sample_b, r.length);
-    done += r.length;
-    if (done >= prefetch_at_.back() + kPrefetchBlockPx) close();
+    advance(r.length);
   }
   if (done > prefetch_at_.back()) close();
   // The gain solve's samples, first of all.

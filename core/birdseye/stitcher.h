@@ -169,9 +169,10 @@ class BevStitcher {
   std::vector<cv::Size> level_size_;  // per source, its image size
   // The full images' 64-byte blocks the sampling reads, block by block of its
   // work in the order StitchInto does it (exclusive runs source by source,
-  // then the overlaps; the two must stay in step): block k's lines are prefetch_lines_[prefetch_begin_[k]
-  // .. prefetch_begin_[k + 1]), each camera << 30 | byte offset of the block,
-  // and it starts prefetch_at_[k] BEV pixels into the work.
+  // then the overlaps; the two must stay in step): block k's lines are
+  // prefetch_lines_[prefetch_begin_[k] .. prefetch_begin_[k + 1]), each
+  // camera << 30 | byte offset of the block, and it starts prefetch_at_[k]
+  // BEV pixels into the work.
   std::vector<uint32_t> prefetch_lines_;
   std::vector<size_t> prefetch_begin_;
   std::vector<int64_t> prefetch_at_;
