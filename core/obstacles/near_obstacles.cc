@@ -571,6 +571,7 @@ void NearObstacleOptions::Check() const {
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
   if (!(long_reach_m >= 0 && std::isfinite(long_reach_m))) throw std::invalid_argument("obstacles.long_reach_m must be finite and >= 0");
   if (vignetting_every < 0) throw std::invalid_argument("obstacles.vignetting_every must be >= 0");
+  if (ground_step < 1 || ground_step > 8) throw std::invalid_argument("obstacles.ground_step must be in [1, 8]");
   vignetting.Check();
 }
 
@@ -666,31 +667,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.above_reference = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     t.occluding = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     BuildLayers(cams, t);
-    const std::array<cv::Mat, 2> blur = {ViewBlur(map_x[0], map_y[0]), ViewBlur(map_x[1], map_y[1])};
-    for (int k = 0; k < 2; ++k) {
-      t.smooth_level[k] = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
-      for (int y = 0; y < t.search.height; ++y) {
-        for (int x = 0; x < t.search.width; ++x) {
-          if (!t.search_mask.at<uint8_t>(y, x)) continue;  // unseen: no view to smooth (level 0)
-          const double self = blur[k].at<float>(y, x), other = blur[1 - k].at<float>(y, x);
-          const double extra = std::sqrt(std::max(0.0, other * other - self * self));
-          int level = 0;
-          for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
-            if (std::abs(kSmoothSigmas[i] - extra) < std::abs(kSmoothSigmas[level] - extra)) level = i;
-          }
-          t.smooth_level[k].at<uint8_t>(y, x) = static_cast<uint8_t>(level);
-        }
-      }
-      for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
-        const cv::Mat at = t.smooth_level[k] == i;
-        const cv::Rect box = cv::boundingRect(at);
-        if (box.empty()) continue;
-        const int reach = static_cast<int>(std::ceil(3 * kSmoothSigmas[i]));
-        t.smooth_rect[k][i] = cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) &
-                              cv::Rect(0, 0, t.search.width, t.search.height);
-        t.smooth_mask[k][i] = at(t.smooth_rect[k][i]).clone();
-      }
-    }
+    BuildGroundGrid(map_x, map_y, cams, t.layers.empty() ? 1 : options_.ground_step, t);
     // The edge of the search area where one camera stops seeing (the body or the
     // lens hides the ground), not where it ends by distance: a blob whose foot
     // lies there may go on into ground only one camera sees, so its foot is
@@ -728,6 +705,7 @@ void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_ra
   for (CornerTable& t : corners_) {
     if (t.rect.empty()) continue;
     for (CellTaps& g : t.ground) g.SetFalloff(table);
+    for (CellTaps& g : t.grid.views) g.SetFalloff(table);
     for (CornerTable::Layer& layer : t.layers) {
       for (CellTaps& c : layer.at) c.SetFalloff(table);
       for (CellTaps& c : layer.past) c.SetFalloff(table);
@@ -987,6 +965,56 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
   }
 }
 
+void NearObstacleDetector::BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, const std::array<cv::Mat, 2>& map_y,
+                                           const std::array<CameraId, 2>& cams, int step, CornerTable& t) const {
+  CornerTable::GroundGrid& g = t.grid;
+  g.step = step;
+  const cv::Size size((t.search.width + step - 1) / step, (t.search.height + step - 1) / step);
+  // Every step-th cell each way, from the first.
+  auto pick = [&](const cv::Mat& fine) {
+    cv::Mat coarse(size, fine.type());
+    for (int y = 0; y < size.height; ++y) {
+      for (int x = 0; x < size.width; ++x) {
+        std::memcpy(coarse.ptr(y, x), fine.ptr(step * y, step * x), fine.elemSize());
+      }
+    }
+    return coarse;
+  };
+  g.mask = pick(t.search_mask);
+  g.cells = cv::countNonZero(g.mask);
+  std::array<cv::Mat, 2> gx, gy;
+  for (int k = 0; k < 2; ++k) {
+    gx[k] = pick(map_x[k]);
+    gy[k] = pick(map_y[k]);
+    g.views[k] = step == 1 ? t.ground[k] : CellTaps::From(gx[k], gy[k], *rig_.cameras[Index(cams[k])], true);
+  }
+  const std::array<cv::Mat, 2> blur = {ViewBlur(gx[0], gy[0]), ViewBlur(gx[1], gy[1])};
+  for (int k = 0; k < 2; ++k) {
+    g.smooth_level[k] = cv::Mat(size, CV_8U, cv::Scalar(0));
+    for (int y = 0; y < size.height; ++y) {
+      for (int x = 0; x < size.width; ++x) {
+        if (!g.mask.at<uint8_t>(y, x)) continue;  // unseen: no view to smooth (level 0)
+        const double self = blur[k].at<float>(y, x), other = blur[1 - k].at<float>(y, x);
+        const double extra = std::sqrt(std::max(0.0, other * other - self * self));
+        int level = 0;
+        for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
+          if (std::abs(kSmoothSigmas[i] - extra) < std::abs(kSmoothSigmas[level] - extra)) level = i;
+        }
+        g.smooth_level[k].at<uint8_t>(y, x) = static_cast<uint8_t>(level);
+      }
+    }
+    for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
+      const cv::Mat at = g.smooth_level[k] == i;
+      const cv::Rect box = cv::boundingRect(at);
+      if (box.empty()) continue;
+      const int reach = static_cast<int>(std::ceil(3 * kSmoothSigmas[i]));
+      g.smooth_rect[k][i] = cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) &
+                            cv::Rect(cv::Point(0, 0), size);
+      g.smooth_mask[k][i] = at(g.smooth_rect[k][i]).clone();
+    }
+  }
+}
+
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                                         const std::array<CameraId, 2>& cams, const cv::Rect& zone, const cv::Mat& flat,
                                         CornerTable& t) const {
@@ -1055,7 +1083,15 @@ NearObstacleDetector::Blobs NearObstacleDetector::MarkBlobs(const CornerTable& t
   // be (about) as near as its nearest pixel overall. A smear of something
   // beside the car comes nearest at the edge; a curb along the flank is as near
   // everywhere.
-  const cv::Mat& off = t.raw_off;
+  cv::Mat off = t.raw_off;
+  if (t.grid.step > 1) {  // each ground grid cell over the cells it stands for
+    off = cv::Mat(t.search.size(), CV_8U);
+    for (int y = 0; y < off.rows; ++y) {
+      const uint8_t* coarse = t.raw_off.ptr<uint8_t>(y / t.grid.step);
+      uint8_t* o = off.ptr<uint8_t>(y);
+      for (int x = 0; x < off.cols; ++x) o[x] = coarse[x / t.grid.step];
+    }
+  }
   cv::Mat labels;
   const int n = cv::connectedComponents(off, labels, 8, CV_32S);
   std::vector<float> near_d(n, 1e9f), foot_d(n, 1e9f);
@@ -1139,7 +1175,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   auto prefetch_ground = [&](int c) {
     if (c >= static_cast<int>(corners_.size()) || corners_[c].rect.empty()) return;
     const auto cams = CornerCameras(static_cast<Corner>(c));
-    for (int k = 0; k < 2; ++k) corners_[c].ground[k].Prefetch(images[Index(cams[k])]);
+    for (int k = 0; k < 2; ++k) corners_[c].grid.views[k].Prefetch(images[Index(cams[k])]);
   };
   EstimateVignetting(images, gains);  // (and the images' check: an error before anything changes)
   out.vignetting_at_90 = applied_.At90();
@@ -1153,7 +1189,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       continue;
     }
     const auto cams = CornerCameras(corner);
-    std::array<cv::Mat, 2> z, grey;  // gain-corrected grey views; z lightly smoothed
+    const CornerTable::GroundGrid& grid = t.grid;
+    std::array<cv::Mat, 2> z, grey;  // gain-corrected grey views over the ground grid; z lightly smoothed
     // The BEV's gains, and after the normalisation below this corner's.
     std::array<cv::Vec3d, 2> view_gain = {gains[Index(cams[0])], gains[Index(cams[1])]};
     std::array<cv::Mat, 2> colour;
@@ -1161,11 +1198,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // luma); returns the grey's standard deviation over the cells both cameras
     // see (as cv::meanStdDev forms it).
     auto grey_view = [&](int k) {
-      grey[k].create(t.search.size(), CV_8U);
+      grey[k].create(grid.mask.size(), CV_8U);
       int64_t sum = 0, sum_sq = 0;
       GainedGrey(colour[k].ptr<uint8_t>(), static_cast<int>(colour[k].total()), LumaWeights(view_gain[k]).data(),
-                 grey[k].ptr<uint8_t>(), t.search_mask.ptr<uint8_t>(), sum, sum_sq);
-      return GreySd(sum, sum_sq, t.search_cells);
+                 grey[k].ptr<uint8_t>(), grid.mask.ptr<uint8_t>(), sum, sum_sq);
+      return GreySd(sum, sum_sq, grid.cells);
     };
     bool usable = true;
     for (int k = 0; k < 2 && usable; ++k) {
@@ -1175,7 +1212,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         usable = false;
         break;
       }
-      t.ground[k].Sample(image, cv::Rect(cv::Point(0, 0), t.search.size()), colour[k]);
+      grid.views[k].Sample(image, cv::Rect(cv::Point(0, 0), grid.mask.size()), colour[k]);
       if (grey_view(k) < kFlatViewSd) {
         // A dead (black, flat) camera: nothing to compare; not "absent".
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
@@ -1186,7 +1223,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     if (usable && options_.normalise_views) {
       // The two views' intensities normalised over the corner's ground: the
       // BEV's gains match the cameras over all four overlaps at once.
-      const double offset = GroundRatio(grey[0], grey[1], t.search_mask);
+      const double offset = GroundRatio(grey[0], grey[1], grid.mask);
       r.view_ratio = std::exp(offset);
       if (offset != 0) {
         view_gain[0] *= std::exp(-offset / 2);
@@ -1198,11 +1235,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       // As soft as the other view, level by level.
       Gauss3x3(grey[k], z[k]);
       for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
-        const cv::Rect& box = t.smooth_rect[k][i];
+        const cv::Rect& box = grid.smooth_rect[k][i];
         if (box.empty()) continue;
         cv::Mat soft;
         cv::GaussianBlur(z[k](box), soft, {0, 0}, kSmoothSigmas[i]);
-        soft.copyTo(z[k](box), t.smooth_mask[k][i]);
+        soft.copyTo(z[k](box), grid.smooth_mask[k][i]);
       }
     }
     if (!usable) {
@@ -1237,38 +1274,50 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       for (int k = 0; k < 2; ++k) {
         z[k].convertTo(f[k], CV_32F);
         cv::Scalar mean, sd;
-        cv::meanStdDev(f[k], mean, sd, t.search_mask);
+        cv::meanStdDev(f[k], mean, sd, grid.mask);
         r.agreement_texture = std::min(r.agreement_texture, sd[0]);
         f[k] -= mean;
-        f[k].setTo(0, ~t.search_mask);
+        f[k].setTo(0, ~grid.mask);
       }
-      // Correlated at half the grid's resolution (means of 2 x 2 cells): a
-      // calibration's shift spans centimetres, and the transforms cost a
-      // twentieth of those over the whole grid here (0.06 against 1.2-1.9 ms a
-      // corner for 61 x 58 against 123 x 117, one core).
-      const cv::Rect even(0, 0, f[0].cols & ~1, f[0].rows & ~1);
-      std::array<cv::Mat, 2> half;
-      for (int k = 0; k < 2; ++k) cv::resize(f[k](even), half[k], {even.width / 2, even.height / 2}, 0, 0, cv::INTER_AREA);
+      // Correlated at half the grid's resolution (the ground grid when it is
+      // that coarse, else means of 2 x 2 cells): a calibration's shift spans
+      // centimetres, and the transforms cost a twentieth of those over the
+      // whole grid here (0.06 against 1.2-1.9 ms a corner for 61 x 58 against
+      // 123 x 117, one core).
+      std::array<cv::Mat, 2> half = f;
+      int pitch = grid.step;  // of `half`, in cells of the grid
+      if (pitch == 1) {
+        const cv::Rect even(0, 0, f[0].cols & ~1, f[0].rows & ~1);
+        for (int k = 0; k < 2; ++k) cv::resize(f[k](even), half[k], {even.width / 2, even.height / 2}, 0, 0, cv::INTER_AREA);
+        pitch = 2;
+      }
       double peak = 0;
-      if (t.window.empty()) cv::createHanningWindow(t.window, half[0].size(), CV_32F);
-      const cv::Point2d shift = cv::phaseCorrelate(half[0], half[1], t.window, &peak) * 2.0;
+      if (t.grid.window.empty()) cv::createHanningWindow(t.grid.window, half[0].size(), CV_32F);
+      const cv::Point2d shift = cv::phaseCorrelate(half[0], half[1], t.grid.window, &peak) * pitch;
       // Grid rows run against vehicle x, columns against vehicle y.
       r.agreement_shift_m = Eigen::Vector2d(-shift.y, -shift.x) * bev_.m_per_px;
       r.agreement_peak = std::isfinite(peak) ? peak : 0.0;
       r.agreement_measured = true;
     }
-    cv::bitwise_and(diff8, t.search_mask, diff8);  // (the mask is 0 or 255)
-    r.threshold = std::max(OtsuThreshold(diff8, t.search_cells), options_.threshold_floor);
-    // The cells over a threshold, opened 3 x 3 (a buffer of their own).
-    auto off_ground = [&](int threshold) {
+    cv::bitwise_and(diff8, grid.mask, diff8);  // (the mask is 0 or 255)
+    r.threshold = std::max(OtsuThreshold(diff8, grid.cells), options_.threshold_floor);
+    // The cells over a threshold (a buffer of their own), opened over 3 x 3
+    // cells of the grid (6 cm), or on a coarser ground grid over as many of
+    // its cells as span that (2 x 2 at 4 cm).
+    auto off_ground = [&](int threshold, bool opened) {
       cv::Mat cells, eroded;
       cv::threshold(diff8, cells, threshold, 255, cv::THRESH_BINARY);
-      MinMax3x3(cells, &eroded, nullptr);
-      MinMax3x3(eroded, nullptr, &cells);
+      if (!opened) return cells;
+      if (grid.step == 1) {
+        MinMax3x3(cells, &eroded, nullptr);
+        MinMax3x3(eroded, nullptr, &cells);
+      } else if (const int span = (3 + grid.step - 1) / grid.step; span > 1) {
+        cv::morphologyEx(cells, cells, cv::MORPH_OPEN, cv::Mat::ones(span, span, CV_8U));
+      }
       return cells;
     };
-    const cv::Mat off = off_ground(r.threshold);
-    r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, t.search_cells);
+    const cv::Mat off = off_ground(r.threshold, true);
+    r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, grid.cells);
     t.raw_off = off;
     t.off_marked = false;
     r.status = StageStatus::kOk;
@@ -1315,8 +1364,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // above what a plain dark object in the region differs by, and the layers
     // then never looked at it (CI size: 67 -> 63 wrong corner-frames of the
     // issue's 11 scenarios; full size 73 -> 70; the time within the noise).
-    const cv::Rect off_box =
-        cv::boundingRect(r.threshold > options_.threshold_floor ? off_ground(options_.threshold_floor) : off);
+    // On a coarser ground grid the cells are not opened: where to look, not
+    // what counts (see NearObstacleOptions::ground_step).
+    const bool open_zone = grid.step == 1;
+    const cv::Rect off_box = grid.InSearch(cv::boundingRect(
+        r.threshold > options_.threshold_floor || !open_zone ? off_ground(options_.threshold_floor, open_zone) : off));
     const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
     const cv::Rect zone = off_box.empty() ? cv::Rect()
                                           : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,

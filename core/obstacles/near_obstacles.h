@@ -131,6 +131,13 @@ struct NearObstacleOptions {
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
   int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
   double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground (by threshold_floor) [m]
+  // With layers the ground views only say where to look (and normalise the
+  // two views, and check the calibration), so they are compared on a coarser
+  // grid: every ground_step-th cell of the grid each way, without the 3 x 3
+  // opening (which at 4 cm would take a pedestrian's leg). The layers stay on
+  // the grid. A ground-only calibration, which decides by the ground views'
+  // blobs, compares them on the grid itself. 1: the grid.
+  int ground_step = 2;
   // A layer also answers for edges a few centimetres below it (the lowest, 6
   // cm, for a cone's 3 cm base plate or a bump's flank), so the views are
   // also compared on a plane this high, under the 5 cm an obstacle must stand.
@@ -302,7 +309,9 @@ class NearObstacleDetector {
   // The last frame's off-ground pixels of a corner (CV_8U over search_region()):
   // 255 for blobs whose foot is in the region, 128 for the others; for overlays
   // (with a 3-D calibration the blobs are found on this call, not every frame,
-  // and kept: not safe to call from two threads at once).
+  // and kept: not safe to call from two threads at once; and the cells come
+  // from the coarser ground grid, NearObstacleOptions::ground_step, each over
+  // the cells it stands for).
   const cv::Mat& off_ground(Corner c) const;
   // The last frame's points found standing above the ground in the region
   // (CV_8U over search_region(), 255; zero where not looked for).
@@ -359,22 +368,35 @@ class NearObstacleDetector {
     cv::Mat in_region;                 // CV_8U over search: the detection region
     cv::Mat cut;                       // CV_8U over search: where the search ends because a camera stops seeing
     cv::Mat from_cut;                  // CV_32F over search: distance to the nearest cut pixel [m]
-    std::array<CellTaps, 2> ground;    // per camera, its view of the ground over search
-    // Per camera, which extra smoothing (an index into kSmoothSigmas) makes its
-    // view as soft as the other camera's there: a camera that sees the ground at
-    // a grazing angle spreads one pixel over several BEV pixels (CV_8U over search).
-    std::array<cv::Mat, 2> smooth_level;
-    // Per camera and level: the bounding box of its pixels grown by the kernel
-    // and the level's mask there (empty box: the level is not used).
-    std::array<std::array<cv::Rect, 4>, 2> smooth_rect;
-    std::array<std::array<cv::Mat, 4>, 2> smooth_mask;
+    std::array<CellTaps, 2> ground;    // per camera, its view of the ground over search (the vignetting's pairs)
+    // Where the two ground views are differenced: search's cells every `step`
+    // each way from its first (NearObstacleOptions::ground_step with layers,
+    // else 1); grid cell (x, y) is search's (step x, step y) and stands for the
+    // step x step cells from there.
+    struct GroundGrid {
+      int step = 1;
+      cv::Mat mask;                    // CV_8U over the grid: both cameras see
+      int cells = 0;                   // its non-zero count
+      std::array<CellTaps, 2> views;   // per camera, its view of the ground
+      // Per camera, which extra smoothing (an index into kSmoothSigmas) makes its
+      // view as soft as the other camera's there: a camera that sees the ground at
+      // a grazing angle spreads one pixel over several cells (CV_8U over the grid).
+      std::array<cv::Mat, 2> smooth_level;
+      // Per camera and level: the bounding box of its cells grown by the kernel
+      // and the level's mask there (empty box: the level is not used).
+      std::array<std::array<cv::Rect, 4>, 2> smooth_rect;
+      std::array<std::array<cv::Mat, 4>, 2> smooth_mask;
+      cv::Mat window;                  // Hann window for the agreement check
+      // A rectangle of the grid as the rectangle of search's cells it stands for.
+      cv::Rect InSearch(const cv::Rect& r) const { return {r.x * step, r.y * step, r.width * step, r.height * step}; }
+    };
+    GroundGrid grid;
     cv::Mat distance;                  // CV_32F distance from the body [m] over search
-    cv::Mat raw_off;                   // last off-ground pixels (CV_8U over search, 255), unmarked
-    // The same marked by blob (see off_ground()); filled from raw_off when asked.
+    cv::Mat raw_off;                   // last off-ground cells (CV_8U over grid, 255), unmarked
+    // The same over search, marked by blob (see off_ground()); filled from raw_off when asked.
     mutable cv::Mat off;
     mutable bool off_marked = false;
     cv::Mat standing;                  // last standing points (see standing())
-    cv::Mat window;                    // Hann window for the agreement check
     Eigen::Vector2d agreement_point = Eigen::Vector2d::Zero();  // see agreement_point()
     // Per height layer (options.layer_heights_m; none without a 3-D calibration),
     // fixed-point lookups over search (filled inside the region's box): each
@@ -419,6 +441,10 @@ class NearObstacleDetector {
   Blobs MarkBlobs(const CornerTable& t) const;
   // The height layers' lookups of a corner (none for a ground-only calibration).
   void BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const;
+  // t.grid at `step` from the ground's per-cell image coordinates over search
+  // (CV_32F, -1: not seen), per camera.
+  void BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, const std::array<cv::Mat, 2>& map_y,
+                       const std::array<CameraId, 2>& cams, int step, CornerTable& t) const;
   // Marks t.standing over the zone (a rectangle of search inside the region's
   // box) where some layer finds a point standing above the ground, in the region.
   // `flat`: CV_8U over search, 255 inside known flat objects (may be empty).
