@@ -49,6 +49,19 @@ AVM_V_OP(VGe, v_ge, >=)
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
 constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [BEV px]
 
+// Every step-th element of a matrix each way, from the first.
+cv::Mat EveryNth(const cv::Mat& m, int step) {
+  cv::Mat out((m.rows + step - 1) / step, (m.cols + step - 1) / step, m.type());
+  for (int y = 0; y < out.rows; ++y) {
+    for (int x = 0; x < out.cols; ++x) std::memcpy(out.ptr(y, x), m.ptr(step * y, step * x), m.elemSize());
+  }
+  return out;
+}
+
+// The vignetting's pairs are taken at every this many cells of a corner's
+// search area each way: neighbours say the same.
+constexpr int kVignettingStep = 3;
+
 // A projection that landed inside the image (bilinear sampling needs x <= width - 1).
 bool InImage(const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
   return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
@@ -655,11 +668,13 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
       if (sum > 0) t.agreement_point = bev_.VehicleFromPixel(Eigen::Vector2d(t.search.x + su / sum, t.search.y + sv / sum));
     }
     t.in_region = region(t.search).clone();
+    t.sparse_mask = EveryNth(t.search_mask, kVignettingStep);
     std::array<cv::Mat, 2> map_x, map_y;
     for (int k = 0; k < 2; ++k) {
       map_x[k] = mx[k](t.search).clone();
       map_y[k] = my[k](t.search).clone();
-      t.ground[k] = CellTaps::From(map_x[k], map_y[k], *rig_.cameras[Index(cams[k])], true);
+      t.sparse[k] = CellTaps::From(EveryNth(map_x[k], kVignettingStep), EveryNth(map_y[k], kVignettingStep),
+                                   *rig_.cameras[Index(cams[k])]);
     }
     t.distance = dist(t.search).clone();
     t.off = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
@@ -691,7 +706,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
   for (const CornerTable& t : corners_) {
     if (t.rect.empty()) continue;
     any = true;
-    for (const CellTaps& g : t.ground) has_intrinsics_ = has_intrinsics_ && !g.off_axis.empty();
+    for (const CellTaps& g : t.sparse) has_intrinsics_ = has_intrinsics_ && !g.off_axis.empty();
   }
   has_intrinsics_ = has_intrinsics_ && any;
 }
@@ -704,7 +719,7 @@ void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_ra
   const std::vector<uint16_t> table = UndoFactors(v, widest_rad);
   for (CornerTable& t : corners_) {
     if (t.rect.empty()) continue;
-    for (CellTaps& g : t.ground) g.SetFalloff(table);
+    for (CellTaps& g : t.sparse) g.SetFalloff(table);
     for (CellTaps& g : t.grid.views) g.SetFalloff(table);
     for (CornerTable::Layer& layer : t.layers) {
       for (CellTaps& c : layer.at) c.SetFalloff(table);
@@ -730,44 +745,31 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
     const auto cams = CornerCameras(corner);
     // (EstimateVignetting has checked the images' size and type.)
     if (images[Index(cams[0])].empty() || images[Index(cams[1])].empty()) continue;
-    std::array<cv::Mat, 2> view;  // (continuous, once: Sample would copy per row)
-    for (int k = 0; k < 2; ++k) {
-      const cv::Mat& image = images[Index(cams[k])];
-      view[k] = image.isContinuous() ? image : image.clone();
-    }
     std::vector<VignettingPair> pairs;
     std::array<int64_t, 2> sum{}, sum_sq{};
-    int64_t counted = 0;
-    const int width = t.search.width;
-    // Every third cell each way: neighbours say the same.
-    constexpr int kStep = 3;
+    const cv::Mat& mask = t.sparse_mask;
     std::array<cv::Mat, 2> colour, grey;
-    for (int y = 0; y < t.search.height; y += kStep) {
-      const cv::Rect row(0, y, width, 1);
-      const uint8_t* mask = t.search_mask.ptr<uint8_t>(y);
-      for (int k = 0; k < 2; ++k) {
-        t.ground[k].Sample(view[k], row, colour[k]);
-        grey[k].create(1, width, CV_8U);
-        GainedGrey(colour[k].ptr<uint8_t>(), width, LumaWeights(gains[Index(cams[k])]).data(), grey[k].ptr<uint8_t>(),
-                   mask, sum[k], sum_sq[k]);
+    for (int k = 0; k < 2; ++k) {
+      t.sparse[k].Sample(images[Index(cams[k])], cv::Rect(cv::Point(0, 0), mask.size()), colour[k]);
+      grey[k].create(mask.size(), CV_8U);
+      GainedGrey(colour[k].ptr<uint8_t>(), static_cast<int>(mask.total()), LumaWeights(gains[Index(cams[k])]).data(),
+                 grey[k].ptr<uint8_t>(), mask.ptr<uint8_t>(), sum[k], sum_sq[k]);
+    }
+    const int64_t counted = cv::countNonZero(mask);
+    const uint8_t *ga = grey[0].ptr<uint8_t>(), *gb = grey[1].ptr<uint8_t>(), *seen = mask.ptr<uint8_t>();
+    for (size_t i = 0; i < mask.total(); ++i) {
+      if (!seen[i] || ga[i] < 20 || gb[i] < 20 || ga[i] > 250 || gb[i] > 250) continue;
+      VignettingPair p;
+      p.off_axis_a = static_cast<float>(t.sparse[0].off_axis[i] * kOffAxisUnitRad);
+      p.off_axis_b = static_cast<float>(t.sparse[1].off_axis[i] * kOffAxisUnitRad);
+      // The views as sampled carry the falloff undone so far: put it back.
+      p.log_ratio = kLog[ga[i]] - kLog[gb[i]];
+      if (!applied_log_.empty()) {
+        p.log_ratio += applied_log_[t.sparse[0].off_axis[i] >> kUndoShift] -
+                       applied_log_[t.sparse[1].off_axis[i] >> kUndoShift];
       }
-      counted += cv::countNonZero(t.search_mask.row(y));
-      const uint8_t *ga = grey[0].ptr<uint8_t>(), *gb = grey[1].ptr<uint8_t>();
-      for (int x = 0; x < width; x += kStep) {
-        if (!mask[x] || ga[x] < 20 || gb[x] < 20 || ga[x] > 250 || gb[x] > 250) continue;
-        const size_t i = static_cast<size_t>(y) * width + x;
-        VignettingPair p;
-        p.off_axis_a = static_cast<float>(t.ground[0].off_axis[i] * kOffAxisUnitRad);
-        p.off_axis_b = static_cast<float>(t.ground[1].off_axis[i] * kOffAxisUnitRad);
-        // The views as sampled carry the falloff undone so far: put it back.
-        p.log_ratio = kLog[ga[x]] - kLog[gb[x]];
-        if (!applied_log_.empty()) {
-          p.log_ratio += applied_log_[t.ground[0].off_axis[i] >> kUndoShift] -
-                         applied_log_[t.ground[1].off_axis[i] >> kUndoShift];
-        }
-        widest = std::max<double>(widest, std::max(p.off_axis_a, p.off_axis_b));
-        pairs.push_back(p);
-      }
+      widest = std::max<double>(widest, std::max(p.off_axis_a, p.off_axis_b));
+      pairs.push_back(p);
     }
     // A dead (black, flat) view says nothing about the lens: as Process
     // judges it, by the grey's standard deviation over the cells sampled.
@@ -969,24 +971,14 @@ void NearObstacleDetector::BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, 
                                            const std::array<CameraId, 2>& cams, int step, CornerTable& t) const {
   CornerTable::GroundGrid& g = t.grid;
   g.step = step;
-  const cv::Size size((t.search.width + step - 1) / step, (t.search.height + step - 1) / step);
-  // Every step-th cell each way, from the first.
-  auto pick = [&](const cv::Mat& fine) {
-    cv::Mat coarse(size, fine.type());
-    for (int y = 0; y < size.height; ++y) {
-      for (int x = 0; x < size.width; ++x) {
-        std::memcpy(coarse.ptr(y, x), fine.ptr(step * y, step * x), fine.elemSize());
-      }
-    }
-    return coarse;
-  };
-  g.mask = pick(t.search_mask);
+  g.mask = EveryNth(t.search_mask, step);
   g.cells = cv::countNonZero(g.mask);
+  const cv::Size size = g.mask.size();
   std::array<cv::Mat, 2> gx, gy;
   for (int k = 0; k < 2; ++k) {
-    gx[k] = pick(map_x[k]);
-    gy[k] = pick(map_y[k]);
-    g.views[k] = step == 1 ? t.ground[k] : CellTaps::From(gx[k], gy[k], *rig_.cameras[Index(cams[k])], true);
+    gx[k] = EveryNth(map_x[k], step);
+    gy[k] = EveryNth(map_y[k], step);
+    g.views[k] = CellTaps::From(gx[k], gy[k], *rig_.cameras[Index(cams[k])], true);
   }
   const std::array<cv::Mat, 2> blur = {ViewBlur(gx[0], gy[0]), ViewBlur(gx[1], gy[1])};
   for (int k = 0; k < 2; ++k) {

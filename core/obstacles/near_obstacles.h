@@ -368,7 +368,10 @@ class NearObstacleDetector {
     cv::Mat in_region;                 // CV_8U over search: the detection region
     cv::Mat cut;                       // CV_8U over search: where the search ends because a camera stops seeing
     cv::Mat from_cut;                  // CV_32F over search: distance to the nearest cut pixel [m]
-    std::array<CellTaps, 2> ground;    // per camera, its view of the ground over search (the vignetting's pairs)
+    // The vignetting's pairs: per camera, its view of the ground at every
+    // third cell of search each way, and where both cameras see there (CV_8U).
+    std::array<CellTaps, 2> sparse;
+    cv::Mat sparse_mask;
     // Where the two ground views are differenced: search's cells every `step`
     // each way from its first (NearObstacleOptions::ground_step with layers,
     // else 1); grid cell (x, y) is search's (step x, step y) and stands for the
