@@ -338,14 +338,6 @@ void BilinearTaps::AppendCacheLines(size_t first, size_t n, std::vector<int32_t>
   }
 }
 
-std::vector<int32_t> BilinearTaps::CacheLines() const {
-  std::vector<int32_t> lines;
-  AppendCacheLines(0, size(), &lines);
-  std::sort(lines.begin(), lines.end());
-  lines.erase(std::unique(lines.begin(), lines.end()), lines.end());
-  return lines;
-}
-
 void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst,
                           const uint16_t* factor) const {
 #ifdef AVM_HAVE_X86

@@ -59,11 +59,10 @@ class BilinearTaps {
   // bottom-right corner, which a border margin of a pixel or more keeps out):
   // the vector path needs it, and tables without it take the scalar path.
   bool wide() const { return wide_; }
-  // The byte offsets, from the image's start, of the distinct 64-byte blocks
-  // the taps read (8 bytes from each top-left neighbour in its row and the
-  // next), sorted: what to prefetch before sampling an image that arrives cold.
-  std::vector<int32_t> CacheLines() const;
-  // The same blocks for taps first .. first + n - 1, appended unsorted (with repeats).
+  // The byte offsets, from the image's start, of the 64-byte blocks that taps
+  // first .. first + n - 1 read (8 bytes from each top-left neighbour in its
+  // row and the next), appended unsorted (with repeats): what to prefetch
+  // before sampling an image that arrives cold.
   void AppendCacheLines(size_t first, size_t n, std::vector<int32_t>* lines) const;
 
   // Taps made on the fly, for images and points that change every frame (the

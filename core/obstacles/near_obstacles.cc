@@ -790,7 +790,7 @@ void NearObstacleDetector::UpdateVignetting(const std::array<cv::Mat, 4>& images
 }
 
 NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Mat& map_x, const cv::Mat& map_y,
-                                                                   const GroundProjector& camera, bool with_lines) {
+                                                                   const GroundProjector& camera) {
   CellTaps c;
   c.taps = BilinearTaps(camera.image_size());
   const bool intrinsics = camera.OffAxis(Eigen::Vector2d(0, 0)).has_value();
@@ -827,7 +827,6 @@ NearObstacleDetector::CellTaps NearObstacleDetector::CellTaps::From(const cv::Ma
       span[1] = x;
     }
   }
-  if (with_lines) c.lines = c.taps.CacheLines();
   return c;
 }
 
@@ -837,18 +836,6 @@ void NearObstacleDetector::CellTaps::SetFalloff(const std::vector<uint16_t>& tab
   for (size_t i = 0; i < off_axis.size(); ++i) {
     const uint16_t f = table[off_axis[i] >> kUndoShift];
     falloff[3 * i] = falloff[3 * i + 1] = falloff[3 * i + 2] = f;
-  }
-}
-
-void NearObstacleDetector::CellTaps::Prefetch(const cv::Mat& image) const {
-  if (image.type() != CV_8UC3 || image.size() != taps.image_size() || !image.isContinuous()) return;
-  const uint8_t* data = image.data;
-  // The lines are 64-byte blocks from the image's start (cv::Mat aligns it to
-  // 64); from a buffer that is not aligned each block spans two lines.
-  const bool aligned = (reinterpret_cast<uintptr_t>(data) & 63) == 0;
-  for (const int32_t line : lines) {
-    __builtin_prefetch(data + line, 0, 2);
-    if (!aligned) __builtin_prefetch(data + line + 63, 0, 2);
   }
 }
 
@@ -978,7 +965,7 @@ void NearObstacleDetector::BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, 
   for (int k = 0; k < 2; ++k) {
     gx[k] = EveryNth(map_x[k], step);
     gy[k] = EveryNth(map_y[k], step);
-    g.views[k] = CellTaps::From(gx[k], gy[k], *rig_.cameras[Index(cams[k])], true);
+    g.views[k] = CellTaps::From(gx[k], gy[k], *rig_.cameras[Index(cams[k])]);
   }
   const std::array<cv::Mat, 2> blur = {ViewBlur(gx[0], gy[0]), ViewBlur(gx[1], gy[1])};
   for (int k = 0; k < 2; ++k) {
@@ -1161,21 +1148,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   const auto start = std::chrono::steady_clock::now();
   NearObstacleResult out;
   const double px_area = bev_.m_per_px * bev_.m_per_px;
-  // The images arrive cold: the lines a corner's ground views read are asked
-  // for while the corner before it is worked on (the first corner's now).
-  // bench_obstacles: 20 % less time (median of six runs 1.76 against 2.2 ms).
-  auto prefetch_ground = [&](int c) {
-    if (c >= static_cast<int>(corners_.size()) || corners_[c].rect.empty()) return;
-    const auto cams = CornerCameras(static_cast<Corner>(c));
-    for (int k = 0; k < 2; ++k) corners_[c].grid.views[k].Prefetch(images[Index(cams[k])]);
-  };
   EstimateVignetting(images, gains);  // (and the images' check: an error before anything changes)
   out.vignetting_at_90 = applied_.At90();
-  prefetch_ground(0);
   for (Corner corner : kAllCorners) {
     CornerTable& t = corners_[static_cast<int>(corner)];
     CornerResult& r = out.corners[static_cast<int>(corner)];
-    prefetch_ground(static_cast<int>(corner) + 1);
     if (t.rect.empty()) {
       r.reason = "the two cameras do not overlap here";
       continue;

@@ -332,9 +332,6 @@ class NearObstacleDetector {
     // none), the only ones sampled, and of the unseen cells between those,
     // blacked out after sampling.
     std::vector<cv::Vec2i> seen_span, unseen_span;
-    // BilinearTaps::CacheLines of the taps, for Prefetch (only when made
-    // `with_lines`).
-    std::vector<int32_t> lines;
     // Per cell, its pixel's off-axis angle (GroundProjector::OffAxis) as an
     // OffAxisCode, 0 where unseen; empty without intrinsics.
     std::vector<uint16_t> off_axis;
@@ -342,17 +339,9 @@ class NearObstacleDetector {
     // channel (ScaleBytes' form); empty: none applied.
     std::vector<uint16_t> falloff;
     // From per-cell image coordinates (CV_32F, -1: not seen) of `camera`.
-    static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, const GroundProjector& camera,
-                         bool with_lines = false);
+    static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, const GroundProjector& camera);
     // falloff from a table of UndoFactors.
     void SetFalloff(const std::vector<uint16_t>& table);
-    // Asks the CPU to bring every line the taps read into its second-level
-    // cache, without waiting: issued a corner ahead, the lines arrive while the
-    // corner before is worked on, instead of one miss at a time as the taps
-    // meet them (the images arrive cold). An image the taps cannot read (not
-    // continuous CV_8UC3 of their size) is left alone: the frame's checks
-    // report it.
-    void Prefetch(const cv::Mat& image) const;
     // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size),
     // scaled by `gain`; with `within` (per grid row, the columns [first, last]
     // wanted), only those, the others black.
