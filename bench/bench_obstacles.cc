@@ -1,6 +1,9 @@
 // Near-obstacle detection, all four corners per frame, on one core, on the
 // full-size camera frames of scenes/nod/nod_cones.json (cones passing the
 // corners) with the BEV's photometric gains.
+#include <algorithm>
+#include <vector>
+
 #include <benchmark/benchmark.h>
 #include <opencv2/core.hpp>
 
@@ -36,15 +39,24 @@ const Clip& Frames() {
   return clip;
 }
 
+// The time is the mean over a repetition's frames; `frame_median_ms` is the
+// median of the frames' own times (NearObstacleResult::ms), which leaves out
+// the calibration check and the vignetting estimate that every 5th frame
+// makes (NearObstacleOptions::agreement_every, vignetting_every).
 void BM_NearObstacles(benchmark::State& state) {
   cv::setNumThreads(1);
   const Clip& c = Frames();
   NearObstacleDetector detector(c.rig, c.geometry);
+  std::vector<double> frame_ms;
   size_t i = 0;
   for (auto _ : state) {
-    benchmark::DoNotOptimize(detector.Process(c.images[i % c.images.size()], c.gains[i % c.images.size()]));
+    const NearObstacleResult r = detector.Process(c.images[i % c.images.size()], c.gains[i % c.images.size()]);
+    benchmark::DoNotOptimize(r);
+    frame_ms.push_back(r.ms);
     ++i;
   }
+  std::nth_element(frame_ms.begin(), frame_ms.begin() + frame_ms.size() / 2, frame_ms.end());
+  state.counters["frame_median_ms"] = frame_ms.empty() ? 0.0 : frame_ms[frame_ms.size() / 2];
 }
 BENCHMARK(BM_NearObstacles)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
 
