@@ -267,8 +267,19 @@ TEST(NearObstacles, PostBesideTheCarDoesNotCountInTheCorner) {
   const CornerResult& fl = r.corners[static_cast<int>(Corner::kFrontLeft)];
   ASSERT_EQ(fl.status, StageStatus::kOk) << fl.reason;
   EXPECT_FALSE(fl.present) << fl.pixels << " px, foot " << fl.distance_m << " m";
-  // The smear is there, marked as not counting.
-  EXPECT_GT(cv::countNonZero(detector.off_ground(Corner::kFrontLeft) == 128), 50);
+  // The smear is there.
+  EXPECT_GT(cv::countNonZero(detector.off_ground(Corner::kFrontLeft)), 50);
+  // A ground-only calibration, which decides by the blobs, marks it as not
+  // counting: its nearest cell lies where the front camera stops seeing. (With
+  // layers the overlay's blobs come from the 4 cm cells of
+  // NearObstacleOptions::ground_step, which lose that cell, 4 cm nearer than
+  // the next: they draw this smear as counting, and the layers decide.)
+  NearObstacleDetector ground_only(GroundOnly(v.rig), v.bev);
+  const CornerResult g = ground_only.Process(v.images, v.gains).corners[static_cast<int>(Corner::kFrontLeft)];
+  ASSERT_EQ(g.status, StageStatus::kOk) << g.reason;
+  EXPECT_FALSE(g.present) << g.pixels << " px, foot " << g.distance_m << " m";
+  EXPECT_GT(cv::countNonZero(ground_only.off_ground(Corner::kFrontLeft) == 128), 50);
+  EXPECT_EQ(cv::countNonZero(ground_only.off_ground(Corner::kFrontLeft) == 255), 0);
 }
 
 // One frame of nod_parked_cars at CI size, as the detector sees it on its 2 cm

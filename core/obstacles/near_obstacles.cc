@@ -47,7 +47,7 @@ AVM_V_OP(VGe, v_ge, >=)
 #endif
 
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
-constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [BEV px]
+constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [cells of the ground views]
 
 // Every step-th element of a matrix each way, from the first.
 cv::Mat EveryNth(const cv::Mat& m, int step) {
@@ -67,9 +67,9 @@ bool InImage(const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
   return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
 }
 
-// The blur of a camera's view at each BEV pixel [BEV px]: a camera pixel spans
-// 1 / sigma_min(J) BEV pixels along its longest direction, J the Jacobian of the
-// lookup (camera px per BEV px); its bilinear footprint has about 0.4 of that as
+// The blur of a camera's view at each cell of a lookup [cells]: a camera pixel
+// spans 1 / sigma_min(J) cells along its longest direction, J the Jacobian of
+// the lookup (camera px per cell); its bilinear footprint has about 0.4 of that as
 // standard deviation. Where the 3 x 3 derivative reaches an unseen cell (map
 // -1) the Jacobian is meaningless: those cells take the blur of the nearest
 // cell whose neighbours are all seen.
@@ -584,7 +584,7 @@ void NearObstacleOptions::Check() const {
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
   if (!(long_reach_m >= 0 && std::isfinite(long_reach_m))) throw std::invalid_argument("obstacles.long_reach_m must be finite and >= 0");
   if (vignetting_every < 0) throw std::invalid_argument("obstacles.vignetting_every must be >= 0");
-  if (ground_step < 1 || ground_step > 8) throw std::invalid_argument("obstacles.ground_step must be in [1, 8]");
+  if (ground_step < 1 || ground_step > 4) throw std::invalid_argument("obstacles.ground_step must be in [1, 4]");
   vignetting.Check();
 }
 
@@ -653,8 +653,8 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.mask = region(t.rect).clone();
     t.search = cv::boundingRect(search) | t.rect;
     t.search_mask = search(t.search).clone();
-    t.search_cells = cv::countNonZero(t.search_mask);
-    {  // Where the calibration check measures: its Hann window over the cells both cameras see.
+    {  // Where the calibration check measures: a Hann window over the search box (the same
+       // shape at whatever pitch the check correlates) over the cells both cameras see.
       double sum = 0, su = 0, sv = 0;
       const int w = t.search.width, h = t.search.height;
       for (int v = 0; v < h; ++v) {
@@ -682,7 +682,7 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.above_reference = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     t.occluding = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     BuildLayers(cams, t);
-    BuildGroundGrid(map_x, map_y, cams, t.layers.empty() ? 1 : options_.ground_step, t);
+    BuildGroundViews(map_x, map_y, cams, t.layers.empty() ? 1 : options_.ground_step, t);
     // The edge of the search area where one camera stops seeing (the body or the
     // lens hides the ground), not where it ends by distance: a blob whose foot
     // lies there may go on into ground only one camera sees, so its foot is
@@ -720,7 +720,7 @@ void NearObstacleDetector::ApplyVignetting(const Vignetting& v, double widest_ra
   for (CornerTable& t : corners_) {
     if (t.rect.empty()) continue;
     for (CellTaps& g : t.sparse) g.SetFalloff(table);
-    for (CellTaps& g : t.grid.views) g.SetFalloff(table);
+    for (CellTaps& g : t.ground.views) g.SetFalloff(table);
     for (CornerTable::Layer& layer : t.layers) {
       for (CellTaps& c : layer.at) c.SetFalloff(table);
       for (CellTaps& c : layer.past) c.SetFalloff(table);
@@ -954,9 +954,9 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
   }
 }
 
-void NearObstacleDetector::BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, const std::array<cv::Mat, 2>& map_y,
-                                           const std::array<CameraId, 2>& cams, int step, CornerTable& t) const {
-  CornerTable::GroundGrid& g = t.grid;
+void NearObstacleDetector::BuildGroundViews(const std::array<cv::Mat, 2>& map_x, const std::array<cv::Mat, 2>& map_y,
+                                            const std::array<CameraId, 2>& cams, int step, CornerTable& t) const {
+  CornerTable::GroundViews& g = t.ground;
   g.step = step;
   g.mask = EveryNth(t.search_mask, step);
   g.cells = cv::countNonZero(g.mask);
@@ -969,21 +969,21 @@ void NearObstacleDetector::BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, 
   }
   const std::array<cv::Mat, 2> blur = {ViewBlur(gx[0], gy[0]), ViewBlur(gx[1], gy[1])};
   for (int k = 0; k < 2; ++k) {
-    g.smooth_level[k] = cv::Mat(size, CV_8U, cv::Scalar(0));
+    cv::Mat level(size, CV_8U, cv::Scalar(0));  // per cell, the index of the level that does it
     for (int y = 0; y < size.height; ++y) {
       for (int x = 0; x < size.width; ++x) {
         if (!g.mask.at<uint8_t>(y, x)) continue;  // unseen: no view to smooth (level 0)
         const double self = blur[k].at<float>(y, x), other = blur[1 - k].at<float>(y, x);
         const double extra = std::sqrt(std::max(0.0, other * other - self * self));
-        int level = 0;
+        int best = 0;
         for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
-          if (std::abs(kSmoothSigmas[i] - extra) < std::abs(kSmoothSigmas[level] - extra)) level = i;
+          if (std::abs(kSmoothSigmas[i] - extra) < std::abs(kSmoothSigmas[best] - extra)) best = i;
         }
-        g.smooth_level[k].at<uint8_t>(y, x) = static_cast<uint8_t>(level);
+        level.at<uint8_t>(y, x) = static_cast<uint8_t>(best);
       }
     }
     for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
-      const cv::Mat at = g.smooth_level[k] == i;
+      const cv::Mat at = level == i;
       const cv::Rect box = cv::boundingRect(at);
       if (box.empty()) continue;
       const int reach = static_cast<int>(std::ceil(3 * kSmoothSigmas[i]));
@@ -992,6 +992,11 @@ void NearObstacleDetector::BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, 
       g.smooth_mask[k][i] = at(g.smooth_rect[k][i]).clone();
     }
   }
+  // The calibration check correlates the views at 2 cells of the grid: these
+  // cells when they are that coarse, else means of 2 x 2 of them. Under 4
+  // each way says nothing about the calibration.
+  const cv::Size correlated = step == 1 ? cv::Size(size.width / 2, size.height / 2) : size;
+  if (correlated.width >= 4 && correlated.height >= 4) cv::createHanningWindow(g.window, correlated, CV_32F);
 }
 
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
@@ -1063,13 +1068,14 @@ NearObstacleDetector::Blobs NearObstacleDetector::MarkBlobs(const CornerTable& t
   // beside the car comes nearest at the edge; a curb along the flank is as near
   // everywhere.
   cv::Mat off = t.raw_off;
-  if (t.grid.step > 1) {  // each ground grid cell over the cells it stands for
+  if (t.ground.step > 1) {  // each coarse cell over the cells it stands for
     off = cv::Mat(t.search.size(), CV_8U);
     for (int y = 0; y < off.rows; ++y) {
-      const uint8_t* coarse = t.raw_off.ptr<uint8_t>(y / t.grid.step);
+      const uint8_t* coarse = t.raw_off.ptr<uint8_t>(y / t.ground.step);
       uint8_t* o = off.ptr<uint8_t>(y);
-      for (int x = 0; x < off.cols; ++x) o[x] = coarse[x / t.grid.step];
+      for (int x = 0; x < off.cols; ++x) o[x] = coarse[x / t.ground.step];
     }
+    off &= t.search_mask;  // (a cell's block may reach past what both cameras see)
   }
   cv::Mat labels;
   const int n = cv::connectedComponents(off, labels, 8, CV_32S);
@@ -1158,8 +1164,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       continue;
     }
     const auto cams = CornerCameras(corner);
-    const CornerTable::GroundGrid& grid = t.grid;
-    std::array<cv::Mat, 2> z, grey;  // gain-corrected grey views over the ground grid; z lightly smoothed
+    const CornerTable::GroundViews& ground = t.ground;
+    std::array<cv::Mat, 2> z, grey;  // gain-corrected grey views over ground's cells; z lightly smoothed
     // The BEV's gains, and after the normalisation below this corner's.
     std::array<cv::Vec3d, 2> view_gain = {gains[Index(cams[0])], gains[Index(cams[1])]};
     std::array<cv::Mat, 2> colour;
@@ -1167,11 +1173,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // luma); returns the grey's standard deviation over the cells both cameras
     // see (as cv::meanStdDev forms it).
     auto grey_view = [&](int k) {
-      grey[k].create(grid.mask.size(), CV_8U);
+      grey[k].create(ground.mask.size(), CV_8U);
       int64_t sum = 0, sum_sq = 0;
       GainedGrey(colour[k].ptr<uint8_t>(), static_cast<int>(colour[k].total()), LumaWeights(view_gain[k]).data(),
-                 grey[k].ptr<uint8_t>(), grid.mask.ptr<uint8_t>(), sum, sum_sq);
-      return GreySd(sum, sum_sq, grid.cells);
+                 grey[k].ptr<uint8_t>(), ground.mask.ptr<uint8_t>(), sum, sum_sq);
+      return GreySd(sum, sum_sq, ground.cells);
     };
     bool usable = true;
     for (int k = 0; k < 2 && usable; ++k) {
@@ -1181,7 +1187,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         usable = false;
         break;
       }
-      grid.views[k].Sample(image, cv::Rect(cv::Point(0, 0), grid.mask.size()), colour[k]);
+      ground.views[k].Sample(image, cv::Rect(cv::Point(0, 0), ground.mask.size()), colour[k]);
       if (grey_view(k) < kFlatViewSd) {
         // A dead (black, flat) camera: nothing to compare; not "absent".
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
@@ -1192,7 +1198,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     if (usable && options_.normalise_views) {
       // The two views' intensities normalised over the corner's ground: the
       // BEV's gains match the cameras over all four overlaps at once.
-      const double offset = GroundRatio(grey[0], grey[1], grid.mask);
+      const double offset = GroundRatio(grey[0], grey[1], ground.mask);
       r.view_ratio = std::exp(offset);
       if (offset != 0) {
         view_gain[0] *= std::exp(-offset / 2);
@@ -1204,11 +1210,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       // As soft as the other view, level by level.
       Gauss3x3(grey[k], z[k]);
       for (int i = 1; i < static_cast<int>(kSmoothSigmas.size()); ++i) {
-        const cv::Rect& box = grid.smooth_rect[k][i];
+        const cv::Rect& box = ground.smooth_rect[k][i];
         if (box.empty()) continue;
         cv::Mat soft;
         cv::GaussianBlur(z[k](box), soft, {0, 0}, kSmoothSigmas[i]);
-        soft.copyTo(z[k](box), grid.smooth_mask[k][i]);
+        soft.copyTo(z[k](box), ground.smooth_mask[k][i]);
       }
     }
     if (!usable) {
@@ -1219,9 +1225,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       t.ClearLayerCells();
       continue;
     }
-    // A difference that forgives a one-pixel shift and the two lenses' different
-    // sharpness: how far each view lies outside the other's 3 x 3 range, the
-    // smaller of the two.
+    // A difference that forgives a shift of one cell (of ground's) and the two
+    // lenses' different sharpness: how far each view lies outside the other's
+    // 3 x 3 range, the smaller of the two.
     std::array<cv::Mat, 2> lo, hi;
     for (int k = 0; k < 2; ++k) {
       MinMax3x3(z[k], &lo[k], &hi[k]);
@@ -1234,59 +1240,61 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     cv::subtract(lo[0], z[1], below);
     cv::max(above, below, d10);
     cv::min(d01, d10, diff8);
-    // (A search area too small to halve says nothing about the calibration.)
-    if (options_.agreement_every > 0 && frame_ % options_.agreement_every == 0 && t.search.width >= 8 &&
-        t.search.height >= 8) {
+    // (A search area too small to correlate has no window.)
+    if (options_.agreement_every > 0 && frame_ % options_.agreement_every == 0 && !ground.window.empty()) {
       // The ground's texture lines up when both calibrations are right.
       std::array<cv::Mat, 2> f;
       r.agreement_texture = 1e9;
       for (int k = 0; k < 2; ++k) {
         z[k].convertTo(f[k], CV_32F);
         cv::Scalar mean, sd;
-        cv::meanStdDev(f[k], mean, sd, grid.mask);
+        cv::meanStdDev(f[k], mean, sd, ground.mask);
         r.agreement_texture = std::min(r.agreement_texture, sd[0]);
         f[k] -= mean;
-        f[k].setTo(0, ~grid.mask);
+        f[k].setTo(0, ~ground.mask);
       }
-      // Correlated at half the grid's resolution (the ground grid when it is
-      // that coarse, else means of 2 x 2 cells): a calibration's shift spans
+      // Correlated at 2 cells of the grid or coarser (ground's cells when
+      // they are, else means of 2 x 2 of them): a calibration's shift spans
       // centimetres, and the transforms cost a twentieth of those over the
-      // whole grid here (0.06 against 1.2-1.9 ms a corner for 61 x 58 against
-      // 123 x 117, one core).
-      std::array<cv::Mat, 2> half = f;
-      int pitch = grid.step;  // of `half`, in cells of the grid
+      // whole 2 cm grid here (session 19: 0.06 against 1.2-1.9 ms a corner
+      // for 61 x 58 against 123 x 117, one core).
+      std::array<cv::Mat, 2> coarse = f;
+      int pitch = ground.step;  // of `coarse`, in cells of the grid
       if (pitch == 1) {
         const cv::Rect even(0, 0, f[0].cols & ~1, f[0].rows & ~1);
-        for (int k = 0; k < 2; ++k) cv::resize(f[k](even), half[k], {even.width / 2, even.height / 2}, 0, 0, cv::INTER_AREA);
+        for (int k = 0; k < 2; ++k) cv::resize(f[k](even), coarse[k], {even.width / 2, even.height / 2}, 0, 0, cv::INTER_AREA);
         pitch = 2;
       }
       double peak = 0;
-      if (t.grid.window.empty()) cv::createHanningWindow(t.grid.window, half[0].size(), CV_32F);
-      const cv::Point2d shift = cv::phaseCorrelate(half[0], half[1], t.grid.window, &peak) * pitch;
+      const cv::Point2d shift = cv::phaseCorrelate(coarse[0], coarse[1], ground.window, &peak) * pitch;
       // Grid rows run against vehicle x, columns against vehicle y.
       r.agreement_shift_m = Eigen::Vector2d(-shift.y, -shift.x) * bev_.m_per_px;
       r.agreement_peak = std::isfinite(peak) ? peak : 0.0;
       r.agreement_measured = true;
     }
-    cv::bitwise_and(diff8, grid.mask, diff8);  // (the mask is 0 or 255)
-    r.threshold = std::max(OtsuThreshold(diff8, grid.cells), options_.threshold_floor);
+    cv::bitwise_and(diff8, ground.mask, diff8);  // (the mask is 0 or 255)
+    r.threshold = std::max(OtsuThreshold(diff8, ground.cells), options_.threshold_floor);
     // The cells over a threshold (a buffer of their own), opened over 3 x 3
-    // cells of the grid (6 cm), or on a coarser ground grid over as many of
-    // its cells as span that (2 x 2 at 4 cm).
+    // cells of the grid (6 cm), or on ground's coarser cells over as many of
+    // them as span that (2 x 2 at 4 cm).
     auto off_ground = [&](int threshold, bool opened) {
       cv::Mat cells, eroded;
       cv::threshold(diff8, cells, threshold, 255, cv::THRESH_BINARY);
       if (!opened) return cells;
-      if (grid.step == 1) {
+      if (ground.step == 1) {
         MinMax3x3(cells, &eroded, nullptr);
         MinMax3x3(eroded, nullptr, &cells);
-      } else if (const int span = (3 + grid.step - 1) / grid.step; span > 1) {
-        cv::morphologyEx(cells, cells, cv::MORPH_OPEN, cv::Mat::ones(span, span, CV_8U));
+      } else if (const int span = (3 + ground.step - 1) / ground.step; span > 1) {
+        // (Anchored at opposite corners: cv::morphologyEx's opening with an even
+        // kernel moves the result a cell towards +x, +y.)
+        const cv::Mat square = cv::Mat::ones(span, span, CV_8U);
+        cv::erode(cells, eroded, square, {0, 0});
+        cv::dilate(eroded, cells, square, {span - 1, span - 1});
       }
       return cells;
     };
     const cv::Mat off = off_ground(r.threshold, true);
-    r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, grid.cells);
+    r.off_fraction = static_cast<double>(cv::countNonZero(off)) / std::max(1, ground.cells);
     t.raw_off = off;
     t.off_marked = false;
     r.status = StageStatus::kOk;
@@ -1331,13 +1339,15 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // the ground by the threshold's floor, not by Otsu's threshold: something
     // bright elsewhere in the search box (a parked car's windows) lifts that
     // above what a plain dark object in the region differs by, and the layers
-    // then never looked at it (CI size: 67 -> 63 wrong corner-frames of the
-    // issue's 11 scenarios; full size 73 -> 70; the time within the noise).
-    // On a coarser ground grid the cells are not opened: where to look, not
-    // what counts (see NearObstacleOptions::ground_step).
-    const bool open_zone = grid.step == 1;
-    const cv::Rect off_box = grid.InSearch(cv::boundingRect(
-        r.threshold > options_.threshold_floor || !open_zone ? off_ground(options_.threshold_floor, open_zone) : off));
+    // then never looked at it (session 26, on the 2 cm grid with the opening;
+    // CI size: 67 -> 63 wrong corner-frames of the 11 scenarios; full
+    // size 73 -> 70; the time within the noise). On ground's coarser cells
+    // they are not opened: where to look, not what counts (see
+    // NearObstacleOptions::ground_step).
+    const bool open_zone = ground.step == 1;
+    const bool reuse = open_zone && r.threshold == options_.threshold_floor;  // `off` is those cells
+    const cv::Rect off_box =
+        ground.InSearch(cv::boundingRect(reuse ? off : off_ground(options_.threshold_floor, open_zone)));
     const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
     const cv::Rect zone = off_box.empty() ? cv::Rect()
                                           : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,

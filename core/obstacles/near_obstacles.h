@@ -133,10 +133,12 @@ struct NearObstacleOptions {
   double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground (by threshold_floor) [m]
   // With layers the ground views only say where to look (and normalise the
   // two views, and check the calibration), so they are compared on a coarser
-  // grid: every ground_step-th cell of the grid each way, without the 3 x 3
-  // opening (which at 4 cm would take a pedestrian's leg). The layers stay on
-  // the grid. A ground-only calibration, which decides by the ground views'
-  // blobs, compares them on the grid itself. 1: the grid.
+  // grid: every ground_step-th cell of the grid each way (1 to 4). Where
+  // they say where to look their cells are not opened (a 3 x 3 opening at 4
+  // cm would take a pedestrian's leg); elsewhere (off_fraction, Otsu's cells,
+  // the overlay's blobs) over as many cells as span the grid's 3 x 3. The
+  // layers stay on the grid. A ground-only calibration, which decides by the
+  // ground views' blobs, compares them on the grid itself. 1: the grid.
   int ground_step = 2;
   // A layer also answers for edges a few centimetres below it (the lowest, 6
   // cm, for a cone's 3 cm base plate or a bump's flank), so the views are
@@ -309,9 +311,9 @@ class NearObstacleDetector {
   // The last frame's off-ground pixels of a corner (CV_8U over search_region()):
   // 255 for blobs whose foot is in the region, 128 for the others; for overlays
   // (with a 3-D calibration the blobs are found on this call, not every frame,
-  // and kept: not safe to call from two threads at once; and the cells come
-  // from the coarser ground grid, NearObstacleOptions::ground_step, each over
-  // the cells it stands for).
+  // and kept: not safe to call from two threads at once; and they come from
+  // the coarser cells of NearObstacleOptions::ground_step, each over the
+  // cells it stands for).
   const cv::Mat& off_ground(Corner c) const;
   // The last frame's points found standing above the ground in the region
   // (CV_8U over search_region(), 255; zero where not looked for).
@@ -353,7 +355,6 @@ class NearObstacleDetector {
     cv::Mat mask;                      // CV_8U over rect
     cv::Rect search;                   // the grown region's bounding box (contains rect)
     cv::Mat search_mask;               // CV_8U over search: both cameras see
-    int search_cells = 0;              // its non-zero count
     cv::Mat in_region;                 // CV_8U over search: the detection region
     cv::Mat cut;                       // CV_8U over search: where the search ends because a camera stops seeing
     cv::Mat from_cut;                  // CV_32F over search: distance to the nearest cut pixel [m]
@@ -361,30 +362,29 @@ class NearObstacleDetector {
     // third cell of search each way, and where both cameras see there (CV_8U).
     std::array<CellTaps, 2> sparse;
     cv::Mat sparse_mask;
-    // Where the two ground views are differenced: search's cells every `step`
-    // each way from its first (NearObstacleOptions::ground_step with layers,
-    // else 1); grid cell (x, y) is search's (step x, step y) and stands for the
-    // step x step cells from there.
-    struct GroundGrid {
+    // The two ground views, where they are differenced: search's cells every
+    // `step` each way from its first (NearObstacleOptions::ground_step with
+    // layers, else 1); its cell (x, y) is search's (step x, step y) and stands
+    // for the step x step cells from there.
+    struct GroundViews {
       int step = 1;
-      cv::Mat mask;                    // CV_8U over the grid: both cameras see
+      cv::Mat mask;                    // CV_8U over these cells: both cameras see
       int cells = 0;                   // its non-zero count
       std::array<CellTaps, 2> views;   // per camera, its view of the ground
-      // Per camera, which extra smoothing (an index into kSmoothSigmas) makes its
-      // view as soft as the other camera's there: a camera that sees the ground at
-      // a grazing angle spreads one pixel over several cells (CV_8U over the grid).
-      std::array<cv::Mat, 2> smooth_level;
-      // Per camera and level: the bounding box of its cells grown by the kernel
-      // and the level's mask there (empty box: the level is not used).
+      // Per camera and extra smoothing level (an index into kSmoothSigmas):
+      // the bounding box of the cells where that level makes the camera's view
+      // as soft as the other camera's, grown by the kernel, and the level's
+      // mask there (empty box: the level is not used). A camera that sees the
+      // ground at a grazing angle spreads one pixel over several cells.
       std::array<std::array<cv::Rect, 4>, 2> smooth_rect;
       std::array<std::array<cv::Mat, 4>, 2> smooth_mask;
-      cv::Mat window;                  // Hann window for the agreement check
-      // A rectangle of the grid as the rectangle of search's cells it stands for.
+      cv::Mat window;                  // Hann window for the agreement check (empty: too small to measure)
+      // A rectangle of these cells as the rectangle of search's cells it stands for.
       cv::Rect InSearch(const cv::Rect& r) const { return {r.x * step, r.y * step, r.width * step, r.height * step}; }
     };
-    GroundGrid grid;
+    GroundViews ground;
     cv::Mat distance;                  // CV_32F distance from the body [m] over search
-    cv::Mat raw_off;                   // last off-ground cells (CV_8U over grid, 255), unmarked
+    cv::Mat raw_off;                   // last off-ground cells (CV_8U over ground's cells, 255), unmarked
     // The same over search, marked by blob (see off_ground()); filled from raw_off when asked.
     mutable cv::Mat off;
     mutable bool off_marked = false;
@@ -433,9 +433,9 @@ class NearObstacleDetector {
   Blobs MarkBlobs(const CornerTable& t) const;
   // The height layers' lookups of a corner (none for a ground-only calibration).
   void BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const;
-  // t.grid at `step` from the ground's per-cell image coordinates over search
-  // (CV_32F, -1: not seen), per camera.
-  void BuildGroundGrid(const std::array<cv::Mat, 2>& map_x, const std::array<cv::Mat, 2>& map_y,
+  // t.ground at `step` from the ground's per-cell image coordinates over
+  // search (CV_32F, -1: not seen), per camera.
+  void BuildGroundViews(const std::array<cv::Mat, 2>& map_x, const std::array<cv::Mat, 2>& map_y,
                        const std::array<CameraId, 2>& cams, int step, CornerTable& t) const;
   // Marks t.standing over the zone (a rectangle of search inside the region's
   // box) where some layer finds a point standing above the ground, in the region.
