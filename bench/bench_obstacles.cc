@@ -40,9 +40,9 @@ const Clip& Frames() {
 }
 
 // The time is the mean over a repetition's frames; `frame_median_ms` is the
-// median of the frames' own times (NearObstacleResult::ms), which leaves out
-// the calibration check and the vignetting estimate that every 5th frame
-// makes (NearObstacleOptions::agreement_every, vignetting_every).
+// median of the frames' own times (NearObstacleResult::ms), which the
+// calibration check and the vignetting estimate of every 5th frame
+// (NearObstacleOptions::agreement_every, vignetting_every) hardly move.
 void BM_NearObstacles(benchmark::State& state) {
   cv::setNumThreads(1);
   const Clip& c = Frames();

@@ -992,8 +992,8 @@ void NearObstacleDetector::BuildGroundViews(const std::array<cv::Mat, 2>& map_x,
       g.smooth_mask[k][i] = at(g.smooth_rect[k][i]).clone();
     }
   }
-  // The calibration check correlates the views at 2 cells of the grid: these
-  // cells when they are that coarse, else means of 2 x 2 of them. Under 4
+  // The calibration check correlates the views at 2 cells of the grid or
+  // coarser: these cells when they are, else means of 2 x 2 of them. Under 4
   // each way says nothing about the calibration.
   const cv::Size correlated = step == 1 ? cv::Size(size.width / 2, size.height / 2) : size;
   if (correlated.width >= 4 && correlated.height >= 4) cv::createHanningWindow(g.window, correlated, CV_32F);
