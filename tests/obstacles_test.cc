@@ -707,11 +707,10 @@ TEST(GainedGrey, EveryColourByTheDefinitionAndAsTheLibrarysTransform) {
 TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
   // 16-cell vector blocks and a scalar tail (n = 45), with and without known
   // flat cells, and a zero contrast (the scalar path alone), against the
-  // definition; with a reference plane, the cells that agree better on the
-  // layer than there.
+  // definition; with best_agree, each standing cell's least d_ab so far.
   constexpr int n = 45;
   cv::RNG rng(11);
-  std::vector<uint8_t> diffs(3 * n), lo(2 * n), hi(2 * n), valid(n), flat(n), reference(n);
+  std::vector<uint8_t> diffs(3 * n), lo(2 * n), hi(2 * n), valid(n), flat(n), before(n);
   for (int x = 0; x < n; ++x) {
     diffs[3 * x] = static_cast<uint8_t>(rng.uniform(0, 24));
     diffs[3 * x + 1] = static_cast<uint8_t>(rng.uniform(10, 90));
@@ -722,36 +721,36 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
     }
     valid[x] = rng.uniform(0, 4) ? 255 : 0;
     flat[x] = rng.uniform(0, 4) ? 0 : 255;
-    reference[x] = static_cast<uint8_t>(rng.uniform(0, 30));
+    before[x] = rng.uniform(0, 2) ? 255 : static_cast<uint8_t>(rng.uniform(0, 20));  // an earlier layer's, or none
   }
   for (const int contrast : {16, 0}) {
     for (const uint8_t* on_flat : {static_cast<const uint8_t*>(nullptr), static_cast<const uint8_t*>(flat.data())}) {
-      std::vector<uint8_t> out(n, 0), above(n, 0);
+      std::vector<uint8_t> out(n, 0), best = before;
       out[3] = 255;  // kept whatever the cell says
       std::vector<uint8_t> occluding(n, 0);
       occluding[5] = 255;  // kept whatever the cell says
       MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, out.data(),
-                   reference.data(), above.data(), occluding.data());
-      std::vector<uint8_t> without(n, 0);  // no reference plane: the same cells
+                   best.data(), occluding.data());
+      std::vector<uint8_t> without(n, 0);  // no best_agree: the same cells
       without[3] = 255;
       MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, without.data());
       EXPECT_EQ(out, without);
-      int standing = 0, above_count = 0, hiding = 0;
+      int standing = 0, lowered = 0, hiding = 0;
       for (int x = 0; x < n; ++x) {
         const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
         const bool hides = valid[x] && !(on_flat && on_flat[x]) && d_ab <= 16 && std::min(d_a, d_b) - d_ab >= contrast;
         const bool stands = hides && std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]) >= 8;
         EXPECT_EQ(out[x], stands || x == 3 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
-        EXPECT_EQ(above[x], stands && d_ab < reference[x] ? 255 : 0) << "cell " << x << ", contrast " << contrast;
+        EXPECT_EQ(best[x], stands ? std::min<int>(before[x], d_ab) : before[x]) << "cell " << x << ", contrast " << contrast;
         EXPECT_EQ(occluding[x], hides || x == 5 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
         standing += stands;
-        above_count += above[x] != 0;
+        lowered += best[x] < before[x];
         hiding += hides;
       }
       EXPECT_GT(standing, 3);      // the case holds cells of both kinds
       EXPECT_LT(standing, n - 3);
-      EXPECT_GT(above_count, 0);
-      EXPECT_LT(above_count, standing);
+      EXPECT_GT(lowered, 0);       // some standing cells lower an earlier value, some do not
+      EXPECT_LT(lowered, standing);
       EXPECT_GT(hiding, standing);  // and plain cells that hide the ground
     }
   }

@@ -223,8 +223,7 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 }
 
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
-                  int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference, uint8_t* above,
-                  uint8_t* occluding) {
+                  int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree, uint8_t* occluding) {
   int x = 0;
 #if CV_SIMD128
   // 16 cells at a time where the thresholds fit the bytes' saturating
@@ -244,7 +243,8 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
       const cv::v_uint8x16 keep = VAnd(hides, VGe(cv::v_min(VSub(h0, l0), VSub(h1, l1)), s));
       cv::v_store(out + x, VOr(cv::v_load(out + x), keep));
       if (occluding) cv::v_store(occluding + x, VOr(cv::v_load(occluding + x), hides));
-      if (reference) cv::v_store(above + x, VOr(cv::v_load(above + x), VAnd(keep, VLt(d_ab, cv::v_load(reference + x)))));
+      // (keep ? d_ab : 255: the cells that do not stand leave the value as it is)
+      if (best_agree) cv::v_store(best_agree + x, cv::v_min(cv::v_load(best_agree + x), VOr(d_ab, VEq(keep, zero))));
     }
   }
 #endif
@@ -255,7 +255,7 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
     if (occluding) occluding[x] = 255;
     if (texture >= structure) {
       out[x] = 255;
-      if (reference && d_ab < reference[x]) above[x] = 255;
+      if (best_agree) best_agree[x] = static_cast<uint8_t>(std::min<int>(best_agree[x], d_ab));
     }
   }
 }
@@ -1013,22 +1013,10 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   // Per cell: the views' difference and each view's difference from the ground
   // past the point (three channels), each view's grey (two channels).
   cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), box, lo, hi;
-  // The views' difference on the reference plane, box-filtered as on the layers.
-  cv::Mat reference;
-  if (!t.reference.valid.empty()) {
-    t.reference.at[0].Sample(image_a, zone, a, gain_a, &t.layer_span);
-    t.reference.at[1].Sample(image_b, zone, b, gain_b, &t.layer_span);
-    // (Each view as its own ground: only the views' difference is used. The
-    // buffers are continuous: one run over the zone's cells.)
-    CellDifferences(a.ptr<uint8_t>(), b.ptr<uint8_t>(), a.ptr<uint8_t>(), b.ptr<uint8_t>(), zone.area(),
-                    diffs.ptr<uint8_t>(), greys.ptr<uint8_t>());
-    cv::Mat views;
-    cv::extractChannel(diffs, views, 0);
-    BoxFilter3x3(views, reference);
-    // Where the plane cannot be compared (at the cell or a neighbour, whose
-    // black samples the box filter took in), nothing is taken out of the location.
-    reference.setTo(255, ~t.reference_comparable(zone));
-  }
+  // Per cell, with a reference plane: the views' least box-filtered
+  // difference over the layers where the cell stands (255: none).
+  const bool reference = !t.reference.valid.empty();
+  cv::Mat best_agree = reference ? cv::Mat(zone.size(), CV_8U, cv::Scalar(255)) : cv::Mat();
   for (const CornerTable::Layer& layer : t.layers) {
     const bool low = layer.height_m <= options_.flat_layer_max_m;
     layer.at[0].Sample(image_a, zone, a, gain_a, &t.layer_span);
@@ -1054,8 +1042,40 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
       const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
       MarkStanding(d, l, h, valid, on_flat, zone.width, options_.layer_agree, options_.layer_contrast,
-                   options_.layer_structure, standing.ptr<uint8_t>(y), reference.empty() ? nullptr : reference.ptr<uint8_t>(y),
-                   above.ptr<uint8_t>(y), occluding.ptr<uint8_t>(y));
+                   options_.layer_structure, standing.ptr<uint8_t>(y), reference ? best_agree.ptr<uint8_t>(y) : nullptr,
+                   occluding.ptr<uint8_t>(y));
+    }
+  }
+  if (!reference) return;
+  // The standing cells whose views agree better on some layer than on the
+  // reference plane. The plane's difference is box-filtered as on the
+  // layers, and only around the standing cells (their 3 x 3 neighbourhoods;
+  // at the zone's edges the filter reflects as over the whole zone): most
+  // zones have none.
+  const cv::Rect stands = cv::boundingRect(standing);
+  if (stands.empty()) return;
+  const cv::Rect around =
+      cv::Rect(stands.x - 1, stands.y - 1, stands.width + 2, stands.height + 2) & cv::Rect(cv::Point(0, 0), zone.size());
+  const cv::Rect plane = around + zone.tl();
+  t.reference.at[0].Sample(image_a, plane, a, gain_a, &t.layer_span);
+  t.reference.at[1].Sample(image_b, plane, b, gain_b, &t.layer_span);
+  // (Each view as its own ground: only the views' difference is used. The
+  // buffers are continuous: one run over the cells.)
+  cv::Mat plane_diffs(plane.size(), CV_8UC3), plane_greys(plane.size(), CV_8UC2), views, on_plane;
+  CellDifferences(a.ptr<uint8_t>(), b.ptr<uint8_t>(), a.ptr<uint8_t>(), b.ptr<uint8_t>(), plane.area(),
+                  plane_diffs.ptr<uint8_t>(), plane_greys.ptr<uint8_t>());
+  cv::extractChannel(plane_diffs, views, 0);
+  BoxFilter3x3(views, on_plane);
+  // Where the plane cannot be compared (at the cell or a neighbour, whose
+  // black samples the box filter took in), nothing is taken out of the location.
+  on_plane.setTo(255, ~t.reference_comparable(plane));
+  for (int y = 0; y < around.height; ++y) {
+    const uint8_t* s = standing.ptr<uint8_t>(around.y + y) + around.x;
+    const uint8_t* best = best_agree.ptr<uint8_t>(around.y + y) + around.x;
+    const uint8_t* p = on_plane.ptr<uint8_t>(y);
+    uint8_t* u = above.ptr<uint8_t>(around.y + y) + around.x;
+    for (int x = 0; x < around.width; ++x) {
+      if (s[x] && best[x] < p[x]) u[x] = 255;
     }
   }
 }

@@ -49,16 +49,15 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 // (`on_flat` zero; may be null), the views agree (d_ab <= agree), each differs
 // from its ground past the point by `contrast` more (min(d_a, d_b) - d_ab >=
 // contrast) and both show `structure` of grey range; other cells keep their value.
-// With `reference` (the box-filtered d_ab on the reference plane; may be null,
-// and then `above` is not touched; otherwise `above` is required) such a cell
-// is also set to 255 in `above` where d_ab < reference, that is where the
-// views agree better on the layer than on that plane. With `occluding` (may
-// be null) every cell that passes all but the structure test is also set to
-// 255 there: something at the point hides the ground from both cameras, a
-// plain surface too.
+// With `best_agree` (may be null) such a cell's value there becomes the
+// smaller of it and d_ab: over the layers, how well the views agree where the
+// cell stands (the caller compares it with the reference plane's). With
+// `occluding` (may be null) every cell that passes all but the structure test
+// is also set to 255 there: something at the point hides the ground from both
+// cameras, a plain surface too.
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
-                  int n, int agree, int contrast, int structure, uint8_t* out, const uint8_t* reference = nullptr,
-                  uint8_t* above = nullptr, uint8_t* occluding = nullptr);
+                  int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree = nullptr,
+                  uint8_t* occluding = nullptr);
 
 // The detector's 3 x 3 filters, without the library's cost per call (on a
 // corner's few thousand cells it outweighed the arithmetic), the same bytes as
