@@ -735,6 +735,11 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
       without[3] = 255;
       MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, without.data());
       EXPECT_EQ(out, without);
+      // A presence layer's mark, or-ed in: 1 where the cell stands (hides), 255 kept.
+      std::vector<uint8_t> marked(n, 0), marked_occluding(n, 0);
+      marked[3] = 255;
+      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, marked.data(),
+                   nullptr, marked_occluding.data(), 1);
       int standing = 0, lowered = 0, hiding = 0;
       for (int x = 0; x < n; ++x) {
         const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
@@ -743,6 +748,8 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
         EXPECT_EQ(out[x], stands || x == 3 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
         EXPECT_EQ(best[x], stands ? std::min<int>(before[x], d_ab) : before[x]) << "cell " << x << ", contrast " << contrast;
         EXPECT_EQ(occluding[x], hides || x == 5 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
+        EXPECT_EQ(marked[x], x == 3 ? 255 : (stands ? 1 : 0)) << "cell " << x << ", contrast " << contrast;
+        EXPECT_EQ(marked_occluding[x], hides ? 1 : 0) << "cell " << x << ", contrast " << contrast;
         standing += stands;
         lowered += best[x] < before[x];
         hiding += hides;

@@ -46,6 +46,9 @@ AVM_V_OP(VGe, v_ge, >=)
 #undef AVM_V_OP
 #endif
 
+// The layers' marks in a corner's standing and occluding cells (or-ed).
+constexpr uint8_t kLocated = 255, kPresenceOnly = 1;
+
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
 constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [cells of the ground views]
 
@@ -223,7 +226,8 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 }
 
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
-                  int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree, uint8_t* occluding) {
+                  int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree, uint8_t* occluding,
+                  uint8_t mark) {
   int x = 0;
 #if CV_SIMD128
   // 16 cells at a time where the thresholds fit the bytes' saturating
@@ -232,7 +236,7 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
     const cv::v_uint8x16 a = cv::v_setall_u8(static_cast<uint8_t>(agree));
     const cv::v_uint8x16 c = cv::v_setall_u8(static_cast<uint8_t>(contrast));
     const cv::v_uint8x16 s = cv::v_setall_u8(static_cast<uint8_t>(structure));
-    const cv::v_uint8x16 zero = cv::v_setzero_u8();
+    const cv::v_uint8x16 zero = cv::v_setzero_u8(), m = cv::v_setall_u8(mark);
     for (; x + 16 <= n; x += 16) {
       cv::v_uint8x16 d_ab, d_a, d_b, l0, l1, h0, h1;
       cv::v_load_deinterleave(diffs + 3 * x, d_ab, d_a, d_b);
@@ -241,8 +245,8 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
       cv::v_uint8x16 hides = VAnd(VAnd(VNe(cv::v_load(valid + x), zero), VLe(d_ab, a)), VGe(VSub(cv::v_min(d_a, d_b), d_ab), c));
       if (on_flat) hides = VAnd(hides, VEq(cv::v_load(on_flat + x), zero));
       const cv::v_uint8x16 keep = VAnd(hides, VGe(cv::v_min(VSub(h0, l0), VSub(h1, l1)), s));
-      cv::v_store(out + x, VOr(cv::v_load(out + x), keep));
-      if (occluding) cv::v_store(occluding + x, VOr(cv::v_load(occluding + x), hides));
+      cv::v_store(out + x, VOr(cv::v_load(out + x), VAnd(keep, m)));
+      if (occluding) cv::v_store(occluding + x, VOr(cv::v_load(occluding + x), VAnd(hides, m)));
       // (keep ? d_ab : 255: the cells that do not stand leave the value as it is)
       if (best_agree) cv::v_store(best_agree + x, cv::v_min(cv::v_load(best_agree + x), VOr(d_ab, VEq(keep, zero))));
     }
@@ -252,9 +256,9 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
     const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
     const int texture = std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]);
     if (!valid[x] || (on_flat && on_flat[x]) || d_ab > agree || std::min(d_a, d_b) - d_ab < contrast) continue;
-    if (occluding) occluding[x] = 255;
+    if (occluding) occluding[x] |= mark;
     if (texture >= structure) {
-      out[x] = 255;
+      out[x] |= mark;
       if (best_agree) best_agree[x] = static_cast<uint8_t>(std::min<int>(best_agree[x], d_ab));
     }
   }
@@ -566,6 +570,9 @@ void NearObstacleOptions::Check() const {
   if (agreement_every < 0) throw std::invalid_argument("obstacles.agreement_every must be >= 0");
   for (double h : layer_heights_m) {
     if (!(h > 0 && h < 5)) throw std::invalid_argument("obstacles.layer_heights_m: each must be in (0, 5) m");
+  }
+  for (double h : presence_layer_heights_m) {
+    if (!(h > 0 && h < 5)) throw std::invalid_argument("obstacles.presence_layer_heights_m: each must be in (0, 5) m");
   }
   if (layer_agree < 0 || layer_contrast < 0 || layer_structure < 0) {
     throw std::invalid_argument("obstacles: layer_agree, layer_contrast and layer_structure must be >= 0");
@@ -884,11 +891,13 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
   }
   // Only over the region's box: FindStanding's zones never leave it.
   const cv::Rect box = t.rect - t.search.tl();
-  std::vector<double> heights = options_.layer_heights_m;
+  std::vector<std::pair<double, bool>> heights;  // and whether the layer locates
   const bool reference = options_.reference_height_m > 0;
-  if (reference) heights.insert(heights.begin(), options_.reference_height_m);
+  if (reference) heights.emplace_back(options_.reference_height_m, true);
+  for (double h : options_.layer_heights_m) heights.emplace_back(h, true);
+  for (double h : options_.presence_layer_heights_m) heights.emplace_back(h, false);
   for (size_t i = 0; i < heights.size(); ++i) {
-    const double h = heights[i];
+    const double h = heights[i].first;
     if (!(h > 0 && h < 0.9 * std::min(centre[0].z(), centre[1].z()))) continue;
     std::array<cv::Mat, 2> ax, ay, px, py;
     for (int k = 0; k < 2; ++k) {
@@ -899,6 +908,7 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
     }
     CornerTable::Layer layer;
     layer.height_m = h;
+    layer.locates = heights[i].second;
     layer.valid = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     for (int y = box.y; y < box.y + box.height; ++y) {
       for (int x = box.x; x < box.x + box.width; ++x) {
@@ -1018,6 +1028,13 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   const bool reference = !t.reference.valid.empty();
   cv::Mat best_agree = reference ? cv::Mat(zone.size(), CV_8U, cv::Scalar(255)) : cv::Mat();
   for (const CornerTable::Layer& layer : t.layers) {
+    // (The locating layers come first.) The presence layers only where the
+    // locating ones found something hiding the ground, and only while the
+    // corner is absent: once it is present, they would locate nothing.
+    if (!layer.locates) {
+      const int hiding = cv::countNonZero(occluding);
+      if (hiding == 0 || Present(t, cv::countNonZero(standing), hiding)) break;
+    }
     const bool low = layer.height_m <= options_.flat_layer_max_m;
     layer.at[0].Sample(image_a, zone, a, gain_a, &t.layer_span);
     layer.at[1].Sample(image_b, zone, b, gain_b, &t.layer_span);
@@ -1042,13 +1059,14 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
       const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
       MarkStanding(d, l, h, valid, on_flat, zone.width, options_.layer_agree, options_.layer_contrast,
-                   options_.layer_structure, standing.ptr<uint8_t>(y), reference ? best_agree.ptr<uint8_t>(y) : nullptr,
-                   occluding.ptr<uint8_t>(y));
+                   options_.layer_structure, standing.ptr<uint8_t>(y),
+                   reference && layer.locates ? best_agree.ptr<uint8_t>(y) : nullptr, occluding.ptr<uint8_t>(y),
+                   layer.locates ? kLocated : kPresenceOnly);
     }
   }
   if (!reference) return;
-  // The standing cells whose views agree better on some layer than on the
-  // reference plane. The plane's difference is box-filtered as on the
+  // The located standing cells whose views agree better on some layer than
+  // on the reference plane. The plane's difference is box-filtered as on the
   // layers, and only around the standing cells (their 3 x 3 neighbourhoods;
   // at the zone's edges the filter reflects as over the whole zone): most
   // zones have none.
@@ -1075,9 +1093,16 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     const uint8_t* p = on_plane.ptr<uint8_t>(y);
     uint8_t* u = above.ptr<uint8_t>(around.y + y) + around.x;
     for (int x = 0; x < around.width; ++x) {
-      if (s[x] && best[x] < p[x]) u[x] = 255;
+      if (s[x] == kLocated && best[x] < p[x]) u[x] = 255;
     }
   }
+}
+
+bool NearObstacleDetector::Present(const CornerTable& t, int standing, int occluding) const {
+  const double cell_m2 = bev_.m_per_px * bev_.m_per_px;
+  const double area_m2 = standing * cell_m2, occluding_m2 = occluding * cell_m2;
+  return t.present ? area_m2 >= options_.standing_off_m2 || occluding_m2 >= options_.occluding_off_m2
+                   : area_m2 >= options_.standing_on_m2 || occluding_m2 >= options_.occluding_on_m2;
 }
 
 NearObstacleDetector::Blobs NearObstacleDetector::MarkBlobs(const CornerTable& t) const {
@@ -1380,19 +1405,24 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     FindStanding(images, corner_gains, cams, zone, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
     r.occluding_pixels = cv::countNonZero(t.occluding);
-    const double area_m2 = r.pixels * px_area, occluding_m2 = r.occluding_pixels * px_area;
-    t.present = t.present ? area_m2 >= options_.standing_off_m2 || occluding_m2 >= options_.occluding_off_m2
-                          : area_m2 >= options_.standing_on_m2 || occluding_m2 >= options_.occluding_on_m2;
+    t.present = Present(t, r.pixels, r.occluding_pixels);
     r.present = t.present;
     if (r.present) {
-      // Located by the occluding cells when fewer stand than would switch the
-      // corner on (whatever the hysteresis: a plain surface, where the few
-      // that stand were stray cells, 0.3-0.8 m off in nod_parked_cars at CI
-      // size); else by the standing cells above the reference plane when
+      // Located by the locating layers' cells when they marked any, else by
+      // the presence layers' (NearObstacleOptions::presence_layer_heights_m).
+      // Of those, by the occluding cells when fewer stand than would switch
+      // the corner on (whatever the hysteresis: a plain surface, where the
+      // few that stand were stray cells, 0.3-0.8 m off in nod_parked_cars at
+      // CI size); else by the standing cells above the reference plane when
       // there are any, else by all standing cells.
-      const cv::Mat& locate = area_m2 < options_.standing_on_m2         ? t.occluding
-                              : cv::countNonZero(t.above_reference) > 0 ? t.above_reference
-                                                                        : t.standing;
+      cv::Mat standing = t.standing, occluding = t.occluding;
+      if (cv::Mat located; cv::compare(t.occluding, kLocated, located, cv::CMP_EQ), cv::countNonZero(located) > 0) {
+        occluding = located;
+        cv::compare(t.standing, kLocated, standing, cv::CMP_EQ);
+      }
+      const cv::Mat& locate = cv::countNonZero(standing) * px_area < options_.standing_on_m2 ? occluding
+                              : cv::countNonZero(t.above_reference) > 0                      ? t.above_reference
+                                                                                             : standing;
       float nearest = 1e9f;
       cv::Point at;
       for (int y = zone.y; y < zone.y + zone.height; ++y) {
@@ -1434,8 +1464,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         return std::pair{beside ? LongEdge(row_nearest, lines, run) : kNaN, ahead ? LongEdge(col_nearest, lines, run) : kNaN};
       };
       std::tie(r.lateral_m, r.longitudinal_m) = edges(locate);
-      if (&locate != &t.standing && !(std::isfinite(r.lateral_m) && std::isfinite(r.longitudinal_m))) {
-        const auto [lateral, longitudinal] = edges(t.standing);
+      if (&locate != &standing && !(std::isfinite(r.lateral_m) && std::isfinite(r.longitudinal_m))) {
+        const auto [lateral, longitudinal] = edges(standing);
         if (!std::isfinite(r.lateral_m)) r.lateral_m = lateral;
         if (!std::isfinite(r.longitudinal_m)) r.longitudinal_m = longitudinal;
       }

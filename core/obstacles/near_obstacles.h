@@ -45,19 +45,21 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 
 // Per cell of a row of n, after the 3 x 3 box filter of CellDifferences'
 // `diffs` and the 3 x 3 erosion (`lo`) and dilation (`hi`) of its `greys`:
-// out = 255 where the cell is valid (non-zero), not on a known flat object
-// (`on_flat` zero; may be null), the views agree (d_ab <= agree), each differs
-// from its ground past the point by `contrast` more (min(d_a, d_b) - d_ab >=
-// contrast) and both show `structure` of grey range; other cells keep their value.
-// With `best_agree` (may be null) such a cell's value there becomes the
-// smaller of it and d_ab: over the layers, how well the views agree where the
-// cell stands (the caller compares it with the reference plane's). With
-// `occluding` (may be null) every cell that passes all but the structure test
-// is also set to 255 there: something at the point hides the ground from both
-// cameras, a plain surface too.
+// `mark` is or-ed into `out` where the cell is valid (non-zero), not on a known
+// flat object (`on_flat` zero; may be null), the views agree (d_ab <= agree),
+// each differs from its ground past the point by `contrast` more (min(d_a,
+// d_b) - d_ab >= contrast) and both show `structure` of grey range; other
+// cells keep their value. (The detector marks 1 for its presence layers, so
+// that 255 says some locating layer marked the cell.) With `best_agree` (may
+// be null) such a cell's value there becomes the smaller of it and d_ab: over
+// the layers, how well the views agree where the cell stands (the caller
+// compares it with the reference plane's). With `occluding` (may be null)
+// `mark` is also or-ed in there at every cell that passes all but the
+// structure test: something at the point hides the ground from both cameras,
+// a plain surface too.
 void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
                   int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree = nullptr,
-                  uint8_t* occluding = nullptr);
+                  uint8_t* occluding = nullptr, uint8_t mark = 255);
 
 // The detector's 3 x 3 filters, without the library's cost per call (on a
 // corner's few thousand cells it outweighed the arithmetic), the same bytes as
@@ -126,6 +128,19 @@ struct NearObstacleOptions {
   // corner-frames, 5 now; pooled accuracy 0.9590 -> 0.9656, false positives
   // the same 2 frames; 3 % more time [m].
   std::vector<double> layer_heights_m = {0.06, 0.09, 0.13, 0.18, 0.24, 0.31, 0.40, 0.50};
+  // Layers higher up that count towards presence but locate nothing while a
+  // layer above locates something; as every layer, each only where it is
+  // under 0.9 of both cameras' heights (on our rig the front camera's 0.65 m
+  // leaves the front corners 0.58 m, the rear's 0.95 m the rear corners all
+  // four). They see what the lower ones miss on a car's plain flanks and
+  // ends, whose parts past the point hide under the car itself (its window
+  // line, its lights, its mirrors), but they also stand in front of such a
+  // flank where its horizontal lines run along the two cameras' baseline,
+  // 0.2 m nearer than the car: located by them, `nod_parked_cars` at CI size
+  // reads 80 mm against 20 (session 30). CI size, the 11 scenarios:
+  // 39 -> 22 wrong corner-frames (parked cars 16 -> 4, the passing car 15 -> 11),
+  // the same false positives [m].
+  std::vector<double> presence_layer_heights_m = {0.58, 0.66, 0.75, 0.84};
   int layer_agree = 16;      // the two views agree at a point: mean colour difference over 3 x 3 at most this ...
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
   int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
@@ -396,6 +411,7 @@ class NearObstacleDetector {
     // where all four exist (CV_8U).
     struct Layer {
       double height_m = 0;
+      bool locates = true;  // false: a presence layer (options.presence_layer_heights_m)
       std::array<CellTaps, 2> at, past;
       cv::Mat valid;
     };
@@ -430,6 +446,9 @@ class NearObstacleDetector {
     cv::Point foot;
   };
   Blobs MarkBlobs(const CornerTable& t) const;
+  // Whether a 3-D calibration's corner is present with this many standing and
+  // occluding cells, given whether it was (t.present: the hysteresis).
+  bool Present(const CornerTable& t, int standing, int occluding) const;
   // The height layers' lookups of a corner (none for a ground-only calibration).
   void BuildLayers(const std::array<CameraId, 2>& cams, CornerTable& t) const;
   // t.ground at `step` from the ground's per-cell image coordinates over
