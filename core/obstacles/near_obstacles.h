@@ -128,18 +128,22 @@ struct NearObstacleOptions {
   // corner-frames, 5 now; pooled accuracy 0.9590 -> 0.9656, false positives
   // the same 2 frames; 3 % more time [m].
   std::vector<double> layer_heights_m = {0.06, 0.09, 0.13, 0.18, 0.24, 0.31, 0.40, 0.50};
-  // Layers higher up that count towards presence but locate nothing while a
-  // layer above locates something; as every layer, each only where it is
-  // under 0.9 of both cameras' heights (on our rig the front camera's 0.65 m
-  // leaves the front corners 0.58 m, the rear's 0.95 m the rear corners all
-  // four). They see what the lower ones miss on a car's plain flanks and
-  // ends, whose parts past the point hide under the car itself (its window
-  // line, its lights, its mirrors), but they also stand in front of such a
-  // flank where its horizontal lines run along the two cameras' baseline,
-  // 0.2 m nearer than the car: located by them, `nod_parked_cars` at CI size
-  // reads 80 mm against 20 (session 30). CI size, the 11 scenarios:
-  // 39 -> 22 wrong corner-frames (parked cars 16 -> 4, the passing car 15 -> 11),
-  // the same false positives [m].
+  // Layers higher up that count towards presence and locate only where no
+  // layer above (layer_heights_m) marked a cell; as every layer, each only
+  // where it is under 0.9 of both cameras' heights (on our rig the front
+  // camera's 0.65 m leaves the front corners 0.58 m, the rear's 0.95 m the
+  // rear corners all four). On a car's plain flank the ground past each
+  // point lies under the car itself, so the layers above see it agree and
+  // hide nothing; higher up these see its lights, trim and mirrors. They run
+  // only where those layers found some cell hiding the ground and the corner
+  // is still absent (so most frames skip them). They also stand in front of
+  // such a flank where its horizontal lines run along the two cameras'
+  // baseline, 0.2 m nearer than the car: located by them, `nod_parked_cars`
+  // at CI size reads 80 mm against 20. Session 30, CI size, the 11
+  // scenarios: 39 -> 25 wrong corner-frames (parked cars 16 -> 4), the same
+  // false positives and localisation medians; run wherever the corner is
+  // absent, 22 wrong but 0.15 ms more a frame; on the ground views' 4 cm
+  // grid, 26 and a false positive more [m].
   std::vector<double> presence_layer_heights_m = {0.58, 0.66, 0.75, 0.84};
   int layer_agree = 16;      // the two views agree at a point: mean colour difference over 3 x 3 at most this ...
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
