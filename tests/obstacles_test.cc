@@ -368,6 +368,37 @@ TEST(NearObstacles, PlainSideOfAParkedCarIsFoundByWhatItHides) {
   EXPECT_FALSE(missed.present) << missed.pixels << " standing cells";
 }
 
+// nod_parked_cars at frame 10 (CI size): the red car parked beside the left
+// flank has just brought its rear end into the rear-left region (truth's
+// closest point 0.66 m out from ours, y = 1.59 m, on the region's edge at x =
+// -0.94 m). Its flank there is plain paint, and the ground past each of its
+// points lies under the car itself, so the locating layers (up to 0.5 m) see
+// few cells hide the ground. The presence layers (0.58-0.84 m, under the rear
+// camera) see the car's lights and trim: present. It is located by the
+// locating layers' cells, on the car.
+TEST(NearObstacles, RearOfAParkedCarEnteringTheRegionStandsOnThePresenceLayers) {
+  const auto [images, rig, bev, gains] = RenderParkedCars(10);
+  NearObstacleDetector detector(rig, bev);
+  const CornerResult rl = detector.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
+  ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
+  EXPECT_TRUE(rl.present) << rl.pixels << " standing, " << rl.occluding_pixels << " occluding cells";
+  EXPECT_LT(rl.closest_m.x(), -0.9) << rl.closest_m.transpose();
+  EXPECT_NEAR(rl.closest_m.y(), 1.59, 0.2) << rl.closest_m.transpose();
+  // The presence layers' cells are kept (marked 1) beside the others (255).
+  const cv::Mat& standing = detector.standing(Corner::kRearLeft);
+  const cv::Mat& occluding = detector.occluding(Corner::kRearLeft);
+  EXPECT_EQ(cv::countNonZero(standing), rl.pixels);
+  EXPECT_EQ(cv::countNonZero(occluding), rl.occluding_pixels);
+  EXPECT_GT(cv::countNonZero(occluding == 1), 0);
+  EXPECT_GT(cv::countNonZero(occluding == 255), 0);
+  // Without them the corner is absent.
+  NearObstacleOptions no_presence;
+  no_presence.presence_layer_heights_m.clear();
+  NearObstacleDetector before(rig, bev, no_presence);
+  const CornerResult missed = before.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
+  EXPECT_FALSE(missed.present) << missed.pixels << " standing, " << missed.occluding_pixels << " occluding cells";
+}
+
 // A white stop line across the rear corners: the side cameras see it at a
 // grazing angle and blurred, the rear camera sharp; the views are matched in
 // sharpness before they are compared.

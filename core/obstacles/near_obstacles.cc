@@ -950,16 +950,22 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
   // neighbours (over the whole search area, so that a zone's edge cells see
   // their neighbours outside it).
   if (!t.reference.valid.empty()) MinMax3x3(t.reference.valid, &t.reference_comparable, nullptr);
-  cv::Mat valid(t.search.size(), CV_8U, cv::Scalar(0)), reached;
-  for (const CornerTable::Layer& layer : t.layers) valid |= layer.valid;
-  MinMax3x3(valid, nullptr, &reached);
-  t.layer_span.assign(static_cast<size_t>(reached.rows), cv::Vec2i(reached.cols, -1));
-  for (int y = 0; y < reached.rows; ++y) {
-    const uint8_t* r = reached.ptr<uint8_t>(y);
-    for (int x = 0; x < reached.cols; ++x) {
-      if (!r[x]) continue;
-      t.layer_span[static_cast<size_t>(y)][0] = std::min(t.layer_span[static_cast<size_t>(y)][0], x);
-      t.layer_span[static_cast<size_t>(y)][1] = x;
+  // The spans the locating layers' cells reach, and the presence layers'.
+  for (const bool locating : {true, false}) {
+    cv::Mat valid(t.search.size(), CV_8U, cv::Scalar(0)), reached;
+    for (const CornerTable::Layer& layer : t.layers) {
+      if (layer.locates == locating) valid |= layer.valid;
+    }
+    MinMax3x3(valid, nullptr, &reached);
+    std::vector<cv::Vec2i>& span = locating ? t.layer_span : t.presence_span;
+    span.assign(static_cast<size_t>(reached.rows), cv::Vec2i(reached.cols, -1));
+    for (int y = 0; y < reached.rows; ++y) {
+      const uint8_t* r = reached.ptr<uint8_t>(y);
+      for (int x = 0; x < reached.cols; ++x) {
+        if (!r[x]) continue;
+        span[static_cast<size_t>(y)][0] = std::min(span[static_cast<size_t>(y)][0], x);
+        span[static_cast<size_t>(y)][1] = x;
+      }
     }
   }
 }
@@ -1030,16 +1036,18 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   for (const CornerTable::Layer& layer : t.layers) {
     // (The locating layers come first.) The presence layers only where the
     // locating ones found something hiding the ground, and only while the
-    // corner is absent: once it is present, they would locate nothing.
+    // corner is absent: they locate nothing, so once it is present they
+    // would add nothing.
     if (!layer.locates) {
       const int hiding = cv::countNonZero(occluding);
       if (hiding == 0 || Present(t, cv::countNonZero(standing), hiding)) break;
     }
     const bool low = layer.height_m <= options_.flat_layer_max_m;
-    layer.at[0].Sample(image_a, zone, a, gain_a, &t.layer_span);
-    layer.at[1].Sample(image_b, zone, b, gain_b, &t.layer_span);
-    layer.past[0].Sample(image_a, zone, a_past, gain_a, &t.layer_span);
-    layer.past[1].Sample(image_b, zone, b_past, gain_b, &t.layer_span);
+    const std::vector<cv::Vec2i>* span = layer.locates ? &t.layer_span : &t.presence_span;
+    layer.at[0].Sample(image_a, zone, a, gain_a, span);
+    layer.at[1].Sample(image_b, zone, b, gain_b, span);
+    layer.past[0].Sample(image_a, zone, a_past, gain_a, span);
+    layer.past[1].Sample(image_b, zone, b_past, gain_b, span);
     // Per cell: how unlike the two views are (mean absolute colour difference of
     // the three channels), how unlike each view is to its own view of the
     // ground past the point, and each view's grey (the channels' mean); the
@@ -1408,18 +1416,16 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     t.present = Present(t, r.pixels, r.occluding_pixels);
     r.present = t.present;
     if (r.present) {
-      // Located by the locating layers' cells when they marked any, else by
-      // the presence layers' (NearObstacleOptions::presence_layer_heights_m).
-      // Of those, by the occluding cells when fewer stand than would switch
-      // the corner on (whatever the hysteresis: a plain surface, where the
-      // few that stand were stray cells, 0.3-0.8 m off in nod_parked_cars at
-      // CI size); else by the standing cells above the reference plane when
-      // there are any, else by all standing cells.
-      cv::Mat standing = t.standing, occluding = t.occluding;
-      if (cv::Mat located; cv::compare(t.occluding, kLocated, located, cv::CMP_EQ), cv::countNonZero(located) > 0) {
-        occluding = located;
-        cv::compare(t.standing, kLocated, standing, cv::CMP_EQ);
-      }
+      // Located by the locating layers' cells alone (the presence layers run
+      // only where some of those occlude, so there is always one). Of those,
+      // by the occluding cells when fewer stand than would switch the corner
+      // on (whatever the hysteresis: a plain surface, where the few that
+      // stand were stray cells, 0.3-0.8 m off in nod_parked_cars at CI size);
+      // else by the standing cells above the reference plane when there are
+      // any, else by all standing cells.
+      cv::Mat standing, occluding;
+      cv::compare(t.standing, kLocated, standing, cv::CMP_EQ);
+      cv::compare(t.occluding, kLocated, occluding, cv::CMP_EQ);
       const cv::Mat& locate = cv::countNonZero(standing) * px_area < options_.standing_on_m2 ? occluding
                               : cv::countNonZero(t.above_reference) > 0                      ? t.above_reference
                                                                                              : standing;

@@ -128,22 +128,22 @@ struct NearObstacleOptions {
   // corner-frames, 5 now; pooled accuracy 0.9590 -> 0.9656, false positives
   // the same 2 frames; 3 % more time [m].
   std::vector<double> layer_heights_m = {0.06, 0.09, 0.13, 0.18, 0.24, 0.31, 0.40, 0.50};
-  // Layers higher up that count towards presence and locate only where no
-  // layer above (layer_heights_m) marked a cell; as every layer, each only
-  // where it is under 0.9 of both cameras' heights (on our rig the front
+  // Layers higher up that count towards presence but locate nothing (the
+  // corner is located by the cells of layer_heights_m); as every layer, each
+  // only where it is under 0.9 of both cameras' heights (on our rig the front
   // camera's 0.65 m leaves the front corners 0.58 m, the rear's 0.95 m the
-  // rear corners all four). On a car's plain flank the ground past each
-  // point lies under the car itself, so the layers above see it agree and
-  // hide nothing; higher up these see its lights, trim and mirrors. They run
-  // only where those layers found some cell hiding the ground and the corner
-  // is still absent (so most frames skip them). They also stand in front of
-  // such a flank where its horizontal lines run along the two cameras'
-  // baseline, 0.2 m nearer than the car: located by them, `nod_parked_cars`
-  // at CI size reads 80 mm against 20. Session 30, CI size, the 11
-  // scenarios: 39 -> 25 wrong corner-frames (parked cars 16 -> 4), the same
-  // false positives and localisation medians; run wherever the corner is
-  // absent, 22 wrong but 0.15 ms more a frame; on the ground views' 4 cm
-  // grid, 26 and a false positive more [m].
+  // rear corners all four). On a car's plain flank the ground past each point
+  // lies under the car itself, so the lower layers see the views agree there
+  // and hide nothing; higher up these see its lights, trim and mirrors. They
+  // run only where the lower layers found some cell hiding the ground and the
+  // corner is still absent (so most frames skip them). They also stand in
+  // front of such a flank where its horizontal lines run along the two
+  // cameras' baseline, 0.2 m nearer than the car: as locating layers,
+  // `nod_parked_cars` at CI size is located at 80 mm against 20. Session 30,
+  // CI size, the 11 scenarios: 39 -> 25 wrong corner-frames (parked
+  // cars 16 -> 4), the same false positives and localisation medians; run
+  // wherever the corner is absent, 22 wrong but 0.15 ms more a frame; on the
+  // ground views' 4 cm grid, 26 and a false positive more [m].
   std::vector<double> presence_layer_heights_m = {0.58, 0.66, 0.75, 0.84};
   int layer_agree = 16;      // the two views agree at a point: mean colour difference over 3 x 3 at most this ...
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
@@ -334,7 +334,9 @@ class NearObstacleDetector {
   // cells it stands for).
   const cv::Mat& off_ground(Corner c) const;
   // The last frame's points found standing above the ground in the region
-  // (CV_8U over search_region(), 255; zero where not looked for).
+  // (CV_8U over search_region(): 255, or 1 where only presence layers found
+  // them, NearObstacleOptions::presence_layer_heights_m; zero where not
+  // looked for).
   const cv::Mat& standing(Corner c) const { return corners_[static_cast<int>(c)].standing; }
   // Those where the two views agree and hide the ground past the point, plain
   // surfaces included (a superset of standing(); the same layout).
@@ -408,7 +410,8 @@ class NearObstacleDetector {
     mutable bool off_marked = false;
     cv::Mat standing;                  // last standing points (see standing())
     Eigen::Vector2d agreement_point = Eigen::Vector2d::Zero();  // see agreement_point()
-    // Per height layer (options.layer_heights_m; none without a 3-D calibration),
+    // Per height layer (options.layer_heights_m, then the presence layers of
+    // options.presence_layer_heights_m; none without a 3-D calibration),
     // fixed-point lookups over search (filled inside the region's box): each
     // camera at the point (x, y, h), and each camera at the ground point where
     // the other camera's ray through that point lands; and the region's cells
@@ -420,10 +423,11 @@ class NearObstacleDetector {
       cv::Mat valid;
     };
     std::vector<Layer> layers;
-    // Per search row, the columns [first, last] that some layer's valid cell
-    // or its 3 x 3 neighbourhood reaches: the only cells the layers' filters and
-    // decisions read, so the only ones sampled (first > last: none).
-    std::vector<cv::Vec2i> layer_span;
+    // Per search row, the columns [first, last] that some locating layer's
+    // valid cell or its 3 x 3 neighbourhood reaches: the only cells the
+    // layers' filters and decisions read, so the only ones sampled (first >
+    // last: none); and the same for the presence layers.
+    std::vector<cv::Vec2i> layer_span, presence_span;
     // The plane under the 5 cm (options.reference_height_m; `at` taps only);
     // valid empty: none. Where it can be compared: the 3 x 3 erosion of its
     // valid cells (CV_8U over search).
@@ -432,7 +436,8 @@ class NearObstacleDetector {
     // The last frame's standing points that agree better on their layer than on
     // the reference plane (CV_8U over search, 255): where they are located.
     cv::Mat above_reference;
-    // The last frame's occluding points (MarkStanding; CV_8U over search, 255).
+    // The last frame's occluding points (MarkStanding; CV_8U over search, 255
+    // or 1 as standing).
     cv::Mat occluding;
     // Clears what the layers marked (standing, above_reference, occluding).
     void ClearLayerCells() {
