@@ -61,6 +61,11 @@ cv::Mat EveryNth(const cv::Mat& m, int step) {
   return out;
 }
 
+// `r` grown by `by` on every side, clipped to `bounds`.
+cv::Rect GrownWithin(const cv::Rect& r, int by, const cv::Rect& bounds) {
+  return cv::Rect(r.x - by, r.y - by, r.width + 2 * by, r.height + 2 * by) & bounds;
+}
+
 // The vignetting's pairs are taken at every this many cells of a corner's
 // search area each way: neighbours say the same.
 constexpr int kVignettingStep = 3;
@@ -1003,8 +1008,7 @@ void NearObstacleDetector::BuildGroundViews(const std::array<cv::Mat, 2>& map_x,
       const cv::Rect box = cv::boundingRect(at);
       if (box.empty()) continue;
       const int reach = static_cast<int>(std::ceil(3 * kSmoothSigmas[i]));
-      g.smooth_rect[k][i] = cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) &
-                            cv::Rect(cv::Point(0, 0), size);
+      g.smooth_rect[k][i] = GrownWithin(box, reach, cv::Rect(cv::Point(0, 0), size));
       g.smooth_mask[k][i] = at(g.smooth_rect[k][i]).clone();
     }
   }
@@ -1080,8 +1084,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   // zones have none.
   const cv::Rect stands = cv::boundingRect(standing);
   if (stands.empty()) return;
-  const cv::Rect around =
-      cv::Rect(stands.x - 1, stands.y - 1, stands.width + 2, stands.height + 2) & cv::Rect(cv::Point(0, 0), zone.size());
+  const cv::Rect around = GrownWithin(stands, 1, cv::Rect(cv::Point(0, 0), zone.size()));
   const cv::Rect plane = around + zone.tl();
   t.reference.at[0].Sample(image_a, plane, a, gain_a, &t.layer_span);
   t.reference.at[1].Sample(image_b, plane, b, gain_b, &t.layer_span);
@@ -1402,10 +1405,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     const cv::Rect off_box =
         ground.InSearch(cv::boundingRect(reuse ? off : off_ground(options_.threshold_floor, open_zone)));
     const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
-    const cv::Rect zone = off_box.empty() ? cv::Rect()
-                                          : cv::Rect(off_box.x - reach, off_box.y - reach, off_box.width + 2 * reach,
-                                                     off_box.height + 2 * reach) &
-                                                (t.rect - t.search.tl());
+    const cv::Rect zone = off_box.empty() ? cv::Rect() : GrownWithin(off_box, reach, t.rect - t.search.tl());
     // Known flat objects over the search box (only where layers are looked at).
     const cv::Mat flat_mask = zone.empty() ? cv::Mat() : flat_cells();
     std::array<cv::Vec3d, 4> corner_gains = gains;
