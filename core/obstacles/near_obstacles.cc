@@ -695,6 +695,20 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     t.occluding = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
     BuildLayers(cams, t);
     BuildGroundViews(map_x, map_y, cams, t.layers.empty() ? 1 : options_.ground_step, t);
+    {
+      // The ground views are read whole; the layers over a zone, so their
+      // lines by tiles of 16 x 16 cells (32 cm; against tiles of 8 or 32
+      // cells, or groups of 4-32 whole rows: the same within the noise).
+      std::vector<const CellTaps*> layer_taps[2];
+      for (const CornerTable::Layer& layer : t.layers) {
+        if (!layer.locates) continue;
+        for (int k = 0; k < 2; ++k) layer_taps[k].insert(layer_taps[k].end(), {&layer.at[k], &layer.past[k]});
+      }
+      for (int k = 0; k < 2; ++k) {
+        t.ground_lines[k] = CacheLines::Of({&t.ground.views[k]}, std::max(t.ground.mask.rows, t.ground.mask.cols));
+        t.layer_lines[k] = CacheLines::Of(layer_taps[k], 16);
+      }
+    }
     // The edge of the search area where one camera stops seeing (the body or the
     // lens hides the ground), not where it ends by distance: a blob whose foot
     // lies there may go on into ground only one camera sees, so its foot is
@@ -882,6 +896,46 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
     for (int x = first; x <= last; ++x) {
       if (u[x]) std::memset(row + 3 * (x - zone.x), 0, 3);
     }
+  }
+}
+
+NearObstacleDetector::CacheLines NearObstacleDetector::CacheLines::Of(const std::vector<const CellTaps*>& taps, int tile) {
+  CacheLines c;
+  if (taps.empty()) return c;
+  const cv::Size grid = taps.front()->grid;
+  c.tile = std::max(1, tile);
+  c.tiles_x = (grid.width + c.tile - 1) / c.tile;
+  c.tiles_y = (grid.height + c.tile - 1) / c.tile;
+  c.begin.assign(1, 0);
+  std::vector<int32_t> group;
+  for (int ty = 0; ty < c.tiles_y; ++ty) {
+    for (int tx = 0; tx < c.tiles_x; ++tx) {
+      group.clear();
+      const int x0 = tx * c.tile, x1 = std::min(x0 + c.tile, grid.width) - 1;
+      for (int y = ty * c.tile; y < std::min((ty + 1) * c.tile, grid.height); ++y) {
+        for (const CellTaps* t : taps) {
+          const cv::Vec2i& seen = t->seen_span[static_cast<size_t>(y)];
+          const int from = std::max(seen[0], x0), to = std::min(seen[1], x1);
+          if (from > to) continue;
+          t->taps.AppendCacheLines(static_cast<size_t>(y) * grid.width + from, to - from + 1, &group);
+        }
+      }
+      std::sort(group.begin(), group.end());
+      group.erase(std::unique(group.begin(), group.end()), group.end());
+      c.lines.insert(c.lines.end(), group.begin(), group.end());
+      c.begin.push_back(c.lines.size());
+    }
+  }
+  return c;
+}
+
+void NearObstacleDetector::CacheLines::Ask(const cv::Mat& image, const cv::Rect& zone) const {
+  if (image.empty() || !image.isContinuous() || zone.empty() || tiles_x == 0) return;
+  const int x0 = std::max(0, zone.x / tile), x1 = std::min(tiles_x - 1, (zone.x + zone.width - 1) / tile);
+  const int y0 = std::max(0, zone.y / tile), y1 = std::min(tiles_y - 1, (zone.y + zone.height - 1) / tile);
+  for (int ty = y0; ty <= y1; ++ty) {
+    const size_t row = static_cast<size_t>(ty) * tiles_x;
+    for (size_t i = begin[row + x0]; i < begin[row + x1 + 1]; ++i) __builtin_prefetch(image.data + lines[i], 0, 3);
   }
 }
 
@@ -1212,7 +1266,21 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   const double px_area = bev_.m_per_px * bev_.m_per_px;
   EstimateVignetting(images, gains);  // (and the images' check: an error before anything changes)
   out.vignetting_at_90 = applied_.At90();
+  // The frames arrive cold: each corner's ground views' image lines are asked
+  // for a corner ahead (the first corner's now), and the layers' over their
+  // zone as soon as it is known. (See CacheLines; bench_obstacles: about
+  // 0.89-0.92 of the time without, in runs alternating the two, session 31.)
+  auto ask_ground = [&](int c) {
+    if (c >= static_cast<int>(corners_.size()) || corners_[static_cast<size_t>(c)].rect.empty()) return;
+    const auto cams = CornerCameras(static_cast<Corner>(c));
+    for (int k = 0; k < 2; ++k) {
+      const CornerTable& t = corners_[static_cast<size_t>(c)];
+      t.ground_lines[k].Ask(images[Index(cams[k])], cv::Rect(cv::Point(0, 0), t.ground.mask.size()));
+    }
+  };
+  ask_ground(0);
   for (Corner corner : kAllCorners) {
+    ask_ground(static_cast<int>(corner) + 1);
     CornerTable& t = corners_[static_cast<int>(corner)];
     CornerResult& r = out.corners[static_cast<int>(corner)];
     if (t.rect.empty()) {
@@ -1410,6 +1478,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     const cv::Mat flat_mask = zone.empty() ? cv::Mat() : flat_cells();
     std::array<cv::Vec3d, 4> corner_gains = gains;
     for (int k = 0; k < 2; ++k) corner_gains[Index(cams[k])] = view_gain[k];
+    if (!zone.empty()) {
+      for (int k = 0; k < 2; ++k) t.layer_lines[k].Ask(images[Index(cams[k])], zone);
+    }
     FindStanding(images, corner_gains, cams, zone, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
     r.occluding_pixels = cv::countNonZero(t.occluding);

@@ -370,6 +370,21 @@ class NearObstacleDetector {
     void Sample(const cv::Mat& image, const cv::Rect& zone, cv::Mat& out, const GainQ& gain = {},
                 const std::vector<cv::Vec2i>* within = nullptr) const;
   };
+  // The 64-byte blocks of a camera's image (offsets from its start: its cache
+  // lines, as cv::Mat aligns its buffers) that some taps read, by tiles of
+  // the grid, each once per tile: asked for ahead of the sampling. The frames
+  // arrive cold, and a tap's first read of a line waits on memory.
+  struct CacheLines {
+    int tile = 1;                 // grid cells each way of a tile
+    int tiles_x = 0, tiles_y = 0;
+    std::vector<int32_t> lines;
+    std::vector<size_t> begin;    // per tile (row-major), its first line, then the end of the last
+    // Of the seen cells of `taps` (over grids of the same size), in tiles of `tile` x `tile` cells.
+    static CacheLines Of(const std::vector<const CellTaps*>& taps, int tile);
+    // Asks for (prefetches) the lines of the tiles `zone` (of the grid)
+    // touches; an image CellTaps::Sample would copy (not continuous) is left alone.
+    void Ask(const cv::Mat& image, const cv::Rect& zone) const;
+  };
   struct CornerTable {
     cv::Rect rect;                     // the detection region's bounding box
     cv::Mat mask;                      // CV_8U over rect
@@ -403,6 +418,9 @@ class NearObstacleDetector {
       cv::Rect InSearch(const cv::Rect& r) const { return {r.x * step, r.y * step, r.width * step, r.height * step}; }
     };
     GroundViews ground;
+    // Per camera, the lines its ground view reads, and its locating layers
+    // (at and past the points).
+    std::array<CacheLines, 2> ground_lines, layer_lines;
     cv::Mat distance;                  // CV_32F distance from the body [m] over search
     cv::Mat raw_off;                   // last off-ground cells (CV_8U over ground's cells, 255), unmarked
     // The same over search, marked by blob (see off_ground()); filled from raw_off when asked.
