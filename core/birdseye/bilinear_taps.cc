@@ -338,6 +338,16 @@ void BilinearTaps::AppendCacheLines(size_t first, size_t n, std::vector<int32_t>
   }
 }
 
+void BilinearTaps::PrefetchTable(size_t first, size_t n) const {
+  if (n == 0) return;
+  const auto* o = reinterpret_cast<const char*>(offset_.data() + first);
+  const auto* w = reinterpret_cast<const char*>(weight_.data() + first);
+  for (size_t b = 0; b < n * sizeof(int32_t) + 64; b += 64) {
+    __builtin_prefetch(o + b, 0, 3);
+    __builtin_prefetch(w + b, 0, 3);
+  }
+}
+
 void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst,
                           const uint16_t* factor) const {
 #ifdef AVM_HAVE_X86

@@ -64,6 +64,10 @@ class BilinearTaps {
   // row and the next), appended unsorted (with repeats): what to prefetch
   // before sampling an image that arrives cold.
   void AppendCacheLines(size_t first, size_t n, std::vector<int32_t>* lines) const;
+  // Asks for (prefetches) the table entries of taps first .. first + n - 1,
+  // a row or two before they are sampled: after other work has pushed the
+  // table out of the caches, its short runs wait on memory.
+  void PrefetchTable(size_t first, size_t n) const;
 
   // Taps made on the fly, for images and points that change every frame (the
   // under-vehicle view's): dst[3k .. 3k+2] = gain * bilinear sample of the

@@ -869,18 +869,35 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
                                            const GainQ& gain, const std::vector<cv::Vec2i>* within) const {
   const cv::Mat src = image.isContinuous() ? image : image.clone();
   out.create(zone.size(), CV_8UC3);
+  auto row_span = [&](int y) {  // of grid row y, the columns [first, last] sampled
+    const cv::Vec2i& seen = seen_span[static_cast<size_t>(y)];
+    cv::Vec2i span(std::max(seen[0], zone.x), std::min(seen[1], zone.x + zone.width - 1));
+    if (within) {
+      const cv::Vec2i& wanted = (*within)[static_cast<size_t>(y)];
+      span = {std::max(span[0], wanted[0]), std::min(span[1], wanted[1])};
+    }
+    return span;
+  };
+  auto ask = [&](int y) {
+    if (y >= zone.y + zone.height) return;
+    const cv::Vec2i span = row_span(y);
+    if (span[0] <= span[1]) taps.PrefetchTable(static_cast<size_t>(y) * grid.width + span[0], span[1] - span[0] + 1);
+  };
+  // The table's rows asked for 4 rows ahead (bench_obstacles, runs
+  // alternating with and without in one process, session 31: after the
+  // stitcher, which pushes the tables out of the caches, 0.92-0.93 of the
+  // time without; cold images alone 0.97-0.99; 2 or 8 rows ahead the same
+  // within the noise).
+  constexpr int kAhead = 4;
+  for (int i = 0; i < kAhead; ++i) ask(zone.y + i);
   for (int y = 0; y < zone.height; ++y) {
+    ask(zone.y + y + kAhead);
     uint8_t* row = out.ptr<uint8_t>(y);
     // Unseen cells black, as cv::remap's constant border gave them: those
     // before the first and after the last seen cell of the row without
     // sampling, those between after it.
-    const cv::Vec2i& seen = seen_span[static_cast<size_t>(zone.y + y)];
-    int from = std::max(seen[0], zone.x), to = std::min(seen[1], zone.x + zone.width - 1);
-    if (within) {
-      const cv::Vec2i& wanted = (*within)[static_cast<size_t>(zone.y + y)];
-      from = std::max(from, wanted[0]);
-      to = std::min(to, wanted[1]);
-    }
+    const cv::Vec2i sampled = row_span(zone.y + y);
+    const int from = sampled[0], to = sampled[1];
     if (from > to) {
       std::memset(row, 0, 3 * static_cast<size_t>(zone.width));
       continue;
@@ -908,8 +925,10 @@ NearObstacleDetector::CacheLines NearObstacleDetector::CacheLines::Of(const std:
   c.tiles_y = (grid.height + c.tile - 1) / c.tile;
   c.begin.assign(1, 0);
   std::vector<int32_t> group;
+  std::vector<int> last_tile;  // per line (offset / 64), the last tile that took it
+  int tile_index = 0;
   for (int ty = 0; ty < c.tiles_y; ++ty) {
-    for (int tx = 0; tx < c.tiles_x; ++tx) {
+    for (int tx = 0; tx < c.tiles_x; ++tx, ++tile_index) {
       group.clear();
       const int x0 = tx * c.tile, x1 = std::min(x0 + c.tile, grid.width) - 1;
       for (int y = ty * c.tile; y < std::min((ty + 1) * c.tile, grid.height); ++y) {
@@ -920,9 +939,15 @@ NearObstacleDetector::CacheLines NearObstacleDetector::CacheLines::Of(const std:
           t->taps.AppendCacheLines(static_cast<size_t>(y) * grid.width + from, to - from + 1, &group);
         }
       }
-      std::sort(group.begin(), group.end());
-      group.erase(std::unique(group.begin(), group.end()), group.end());
-      c.lines.insert(c.lines.end(), group.begin(), group.end());
+      // Each line once (in the order first read; a sort per tile made the
+      // detector's construction 0.15 -> 0.21 s).
+      for (const int32_t line : group) {
+        const size_t i = static_cast<size_t>(line) / 64;
+        if (i >= last_tile.size()) last_tile.resize(2 * i + 1, -1);
+        if (last_tile[i] == tile_index) continue;
+        last_tile[i] = tile_index;
+        c.lines.push_back(line);
+      }
       c.begin.push_back(c.lines.size());
     }
   }
