@@ -339,13 +339,16 @@ void BilinearTaps::AppendCacheLines(size_t first, size_t n, std::vector<int32_t>
 }
 
 void BilinearTaps::PrefetchTable(size_t first, size_t n) const {
-  if (n == 0) return;
-  const auto* o = reinterpret_cast<const char*>(offset_.data() + first);
-  const auto* w = reinterpret_cast<const char*>(weight_.data() + first);
-  for (size_t b = 0; b < n * sizeof(int32_t) + 64; b += 64) {
-    __builtin_prefetch(o + b, 0, 3);
-    __builtin_prefetch(w + b, 0, 3);
-  }
+  if (n == 0 || first + n > size()) return;
+  // The 64-byte lines that hold entries first .. first + n - 1 of each array.
+  auto ask = [n](const void* start) {
+    const auto from = reinterpret_cast<uintptr_t>(start);
+    for (uintptr_t line = from & ~uintptr_t{63}; line < from + n * sizeof(int32_t); line += 64) {
+      __builtin_prefetch(reinterpret_cast<const void*>(line), 0, 3);
+    }
+  };
+  ask(offset_.data() + first);
+  ask(weight_.data() + first);
 }
 
 void BilinearTaps::Sample(const uint8_t* image, size_t first, int n, const GainQ& gain, uint8_t* dst,
