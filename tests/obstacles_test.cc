@@ -282,25 +282,26 @@ TEST(NearObstacles, PostBesideTheCarDoesNotCountInTheCorner) {
   EXPECT_EQ(cv::countNonZero(ground_only.off_ground(Corner::kFrontLeft) == 255), 0);
 }
 
-// One frame of nod_parked_cars at CI size, as the detector sees it on its 2 cm
-// grid. The scene has no camera effects: every camera's gain is 1. (One
-// frame's gain solve, which the pipeline carries over frames, takes the red
-// car's colour in the overlaps for a tint at frame 33: red gains 0.58-0.81.)
-struct ParkedCarsFrame {
+// One frame of a scene of scenes/nod/ at CI size, as the detector sees it on
+// its 2 cm grid. These scenes have no camera effects: every camera's gain is
+// 1. (One frame's gain solve, which the pipeline carries over frames, takes
+// nod_parked_cars' red car's colour in the overlaps for a tint at frame 33:
+// red gains 0.58-0.81.)
+struct NodFrame {
   std::array<cv::Mat, 4> images;
   BevRig rig;
   BevGeometry bev;
   std::array<cv::Vec3d, 4> gains = {cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1)};
 };
 
-ParkedCarsFrame RenderParkedCars(int frame) {
-  sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/nod_parked_cars.json");
+NodFrame RenderNodFrame(const std::string& scene, int frame) {
+  sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/" + scene + ".json");
   scenario.SetResolutionScale(0.5);
   const sim::World world = sim::BuildWorld(scenario);
   sim::Renderer renderer(Context(), world, scenario.rig, scenario.lighting, sim::RendererOptions::From(scenario.render));
   const sim::CameraEffects effects(scenario.rig, scenario.camera_effects, scenario.seed);
   const auto cams = sim::RenderSensorFrame(renderer, effects, scenario, frame);
-  ParkedCarsFrame out;
+  NodFrame out;
   for (int c = 0; c < 4; ++c) out.images[c] = cams[c].bgr;
   out.rig = MakeBevRig(scenario.rig);
   out.bev = DefaultBev(scenario.rig);
@@ -316,7 +317,7 @@ ParkedCarsFrame RenderParkedCars(int frame) {
 // threshold's floor: 15 cells stand, the nearest on the car's side (none did
 // when the layers looked only near Otsu's cells).
 TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
-  const auto [images, rig, bev, gains] = RenderParkedCars(33);
+  const auto [images, rig, bev, gains] = RenderNodFrame("nod_parked_cars", 33);
   NearObstacleDetector detector(rig, bev);
   const CornerResult rl = detector.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
   ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
@@ -344,7 +345,7 @@ TEST(NearObstacles, PlainCarBesideTheRearIsLookedAtThoughItsWindowsDifferMore) {
 // two views agree over a wide area and hide the ground past it: the corner is
 // present by its occluding cells, and located by them on the car's side.
 TEST(NearObstacles, PlainSideOfAParkedCarIsFoundByWhatItHides) {
-  const auto [images, rig, bev, gains] = RenderParkedCars(9);
+  const auto [images, rig, bev, gains] = RenderNodFrame("nod_parked_cars", 9);
   const NearObstacleOptions options;
   NearObstacleDetector detector(rig, bev, options);
   const CornerResult fr = detector.Process(images, gains).corners[static_cast<int>(Corner::kFrontRight)];
@@ -377,7 +378,7 @@ TEST(NearObstacles, PlainSideOfAParkedCarIsFoundByWhatItHides) {
 // camera) see the car's lights and trim: present. It is located by the
 // locating layers' cells, on the car.
 TEST(NearObstacles, RearOfAParkedCarEnteringTheRegionStandsOnThePresenceLayers) {
-  const auto [images, rig, bev, gains] = RenderParkedCars(10);
+  const auto [images, rig, bev, gains] = RenderNodFrame("nod_parked_cars", 10);
   NearObstacleDetector detector(rig, bev);
   const CornerResult rl = detector.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
   ASSERT_EQ(rl.status, StageStatus::kOk) << rl.reason;
@@ -397,6 +398,49 @@ TEST(NearObstacles, RearOfAParkedCarEnteringTheRegionStandsOnThePresenceLayers) 
   NearObstacleDetector before(rig, bev, no_presence);
   const CornerResult missed = before.Process(images, gains).corners[static_cast<int>(Corner::kRearLeft)];
   EXPECT_FALSE(missed.present) << missed.pixels << " standing, " << missed.occluding_pixels << " occluding cells";
+}
+
+// nod_cones at frames 37 and 38 (CI size): a cone leaving the front-left
+// region past the bumper line (x = 3.64 m), part of its foot still inside at
+// frame 38. Present at 37; at 38 a few cells still hide the ground but too few
+// stand or occlude to keep the corner present, and the last frame's located
+// cells, carried by the car's motion (the script's, 0.15 m ahead), still lie
+// in the region.
+TEST(NearObstacles, ConeLeavingPastTheBumperIsCarriedByTheMotion) {
+  const sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/nod_cones.json");
+  const sim::PlanarPose before = scenario.trajectory.PoseAt(scenario.FrameTime(37));
+  const sim::PlanarPose now = scenario.trajectory.PoseAt(scenario.FrameTime(38));
+  const Eigen::Vector2d step =
+      Eigen::Rotation2Dd(-before.yaw_rad) * Eigen::Vector2d(now.x_m - before.x_m, now.y_m - before.y_m);
+  const Motion2 motion{step.x(), step.y(), now.yaw_rad - before.yaw_rad};
+  ASSERT_NEAR(motion.dx_m, 0.15, 0.01);
+  const NodFrame f37 = RenderNodFrame("nod_cones", 37), f38 = RenderNodFrame("nod_cones", 38);
+  const int fl = static_cast<int>(Corner::kFrontLeft);
+  NearObstacleDetector detector(f37.rig, f37.bev);
+  const CornerResult first = detector.Process(f37.images, f37.gains).corners[fl];
+  ASSERT_TRUE(first.present) << first.pixels << " standing cells";
+  const CornerResult next = detector.Process(f38.images, f38.gains, {}, motion).corners[fl];
+  EXPECT_TRUE(next.present) << next.pixels << " standing, " << next.occluding_pixels << " occluding cells";
+  EXPECT_TRUE(next.carried);
+  EXPECT_GT(next.occluding_pixels, 0);
+  EXPECT_GT(next.closest_m.x(), 3.5) << next.closest_m.transpose();
+  // Without the motion (or with carrying off) it is let go.
+  for (const bool with_motion : {false, true}) {
+    NearObstacleOptions no_carry;
+    if (with_motion) no_carry.carry_min_cells = 0;
+    NearObstacleDetector plain(f37.rig, f37.bev, no_carry);
+    ASSERT_TRUE(plain.Process(f37.images, f37.gains).corners[fl].present);
+    const std::optional<Motion2> m = with_motion ? std::optional<Motion2>(motion) : std::nullopt;
+    const CornerResult missed = plain.Process(f38.images, f38.gains, {}, m).corners[fl];
+    EXPECT_FALSE(missed.present) << missed.pixels << " standing cells";
+    EXPECT_FALSE(missed.carried);
+  }
+  // Carried as if the car had moved 1.5 m, the cells lie behind the bumper
+  // line, out of the region: let go.
+  NearObstacleDetector reversed(f37.rig, f37.bev);
+  ASSERT_TRUE(reversed.Process(f37.images, f37.gains).corners[fl].present);
+  const CornerResult away = reversed.Process(f38.images, f38.gains, {}, Motion2{1.5, 0, 0}).corners[fl];
+  EXPECT_FALSE(away.present);
 }
 
 // A white stop line across the rear corners: the side cameras see it at a

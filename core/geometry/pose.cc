@@ -27,6 +27,10 @@ Pose6 ToPose6(const Eigen::Isometry3d& t) {
   return p;
 }
 
+Eigen::Vector2d IntoCurrentFrame(const Motion2& motion, const Eigen::Vector2d& p) {
+  return Eigen::Rotation2Dd(-motion.dyaw_rad) * (p - Eigen::Vector2d(motion.dx_m, motion.dy_m));
+}
+
 double WrapAngle(double a) {
   a = std::remainder(a, 2.0 * M_PI);
   return a <= -M_PI ? a + 2.0 * M_PI : a;

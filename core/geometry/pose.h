@@ -20,6 +20,10 @@ struct Motion2 {
   double dx_m = 0, dy_m = 0, dyaw_rad = 0;
 };
 
+// A point p [m] of the last vehicle frame in the current one, given the
+// motion between them as the current pose in the last frame's: R(-dyaw) (p - t).
+Eigen::Vector2d IntoCurrentFrame(const Motion2& motion, const Eigen::Vector2d& p);
+
 // The planar part (x, y, yaw) of a pose, on z = 0: a car's ground frame when
 // its body pitches and rolls.
 Eigen::Isometry3d PlanarPart(const Eigen::Isometry3d& transform);

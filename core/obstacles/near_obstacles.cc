@@ -592,6 +592,7 @@ void NearObstacleOptions::Check() const {
   if (!(occluding_off_m2 > 0 && occluding_off_m2 <= occluding_on_m2)) {
     throw std::invalid_argument("obstacles: need 0 < occluding_off_m2 <= occluding_on_m2");
   }
+  if (carry_min_cells < 0) throw std::invalid_argument("obstacles: need carry_min_cells >= 0");
   if (!(long_min_m > 0)) throw std::invalid_argument("obstacles.long_min_m must be > 0");
   if (!(long_run_m > 0)) throw std::invalid_argument("obstacles.long_run_m must be > 0");
   if (!(long_reach_m >= 0 && std::isfinite(long_reach_m))) throw std::invalid_argument("obstacles.long_reach_m must be finite and >= 0");
@@ -1270,7 +1271,10 @@ void NearObstacleDetector::TakeStateFrom(const NearObstacleDetector& old) {
   estimated_frame_ = old.estimated_frame_;
   vignetting_ = old.vignetting_;
   if (old.applied_.a2 != 0 || old.applied_.a4 != 0) ApplyVignetting(old.applied_, old.applied_widest_rad_);
-  for (size_t c = 0; c < corners_.size(); ++c) corners_[c].present = old.corners_[c].present;
+  for (size_t c = 0; c < corners_.size(); ++c) {
+    corners_[c].present = old.corners_[c].present;
+    corners_[c].last_located = old.corners_[c].last_located;  // (vehicle frame: whatever the rig)
+  }
 }
 
 bool NearObstacleDetector::EstimateVignetting(const std::array<cv::Mat, 4>& images,
@@ -1285,7 +1289,8 @@ bool NearObstacleDetector::EstimateVignetting(const std::array<cv::Mat, 4>& imag
 
 NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& images,
                                                  const std::array<cv::Vec3d, 4>& gains,
-                                                 const std::vector<std::vector<Eigen::Vector2d>>& flat) {
+                                                 const std::vector<std::vector<Eigen::Vector2d>>& flat,
+                                                 const std::optional<Motion2>& motion) {
   const auto start = std::chrono::steady_clock::now();
   NearObstacleResult out;
   const double px_area = bev_.m_per_px * bev_.m_per_px;
@@ -1368,6 +1373,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     }
     if (!usable) {
       t.present = false;
+      t.last_located.clear();
       t.raw_off.release();
       t.off.setTo(0);
       t.off_marked = true;
@@ -1509,7 +1515,30 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     FindStanding(images, corner_gains, cams, zone, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
     r.occluding_pixels = cv::countNonZero(t.occluding);
+    const bool was_present = t.present;
     t.present = Present(t, r.pixels, r.occluding_pixels);
+    if (!t.present && was_present && r.occluding_pixels > 0 && motion && options_.carry_min_cells > 0) {
+      // Still present where enough of the last frame's located cells, carried
+      // by the motion, lie in the region (NearObstacleOptions::carry_min_cells).
+      int inside = 0;
+      for (const Eigen::Vector2d& g : t.last_located) {
+        const Eigen::Vector2d p = bev_.PixelFromVehicle(IntoCurrentFrame(*motion, g));
+        const cv::Point cell(static_cast<int>(std::lround(p.x())) - t.search.x,
+                             static_cast<int>(std::lround(p.y())) - t.search.y);
+        if (cell.inside(cv::Rect(cv::Point(0, 0), t.in_region.size())) && t.in_region.at<uint8_t>(cell)) ++inside;
+      }
+      t.present = inside >= options_.carry_min_cells;
+      r.carried = t.present;
+    }
+    t.last_located.clear();
+    if (t.present) {
+      for (int y = zone.y; y < zone.y + zone.height; ++y) {
+        const uint8_t* s = t.standing.ptr<uint8_t>(y);
+        for (int x = zone.x; x < zone.x + zone.width; ++x) {
+          if (s[x] == kLocated) t.last_located.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y)));
+        }
+      }
+    }
     r.present = t.present;
     if (r.present) {
       // Located by the locating layers' cells alone (the presence layers run

@@ -4,6 +4,7 @@
 // differenced; what is not on the ground disagrees between the two views.
 
 #include <array>
+#include <optional>
 #include <limits>
 #include <string>
 #include <vector>
@@ -15,6 +16,7 @@
 #include "core/birdseye/bilinear_taps.h"
 #include "core/birdseye/ground_projector.h"
 #include "core/birdseye/vignetting.h"
+#include "core/geometry/pose.h"
 #include "core/pipeline/stage_status.h"
 
 namespace avm {
@@ -191,6 +193,14 @@ struct NearObstacleOptions {
   // stood: false already), the next 75; the plain sides mostly 280-1300 [m^2].
   double occluding_on_m2 = 0.04;
   double occluding_off_m2 = 0.02;
+  // A corner present in the last frame stays present while some cell still
+  // hides the ground (occludes, on any layer) and at least this many of the
+  // last frame's located standing cells, carried into this frame by the
+  // ego-motion as if they stood still, lie in the region: an object leaving
+  // the region past the bumper, or one whose standing cells a frame loses, is
+  // let go by where it was, not by one frame's count. Needs the motion
+  // (Process); 0: off.
+  int carry_min_cells = 1;
   // A long object beside the car (a curb, a fence, a parked car's side along
   // the flank) or across its front or rear has no single closest point: every
   // point of its near edge is about as close. When the standing cells nearest
@@ -243,6 +253,10 @@ struct CornerResult {
   // With a 3-D calibration, the cells where the two views agree and hide the
   // ground past the point, plain surfaces included (a superset of `pixels`).
   int occluding_pixels = 0;
+  // Present although too few cells stand or occlude to keep it so: the last
+  // frame's located cells, carried by the ego-motion, still lie in the region
+  // (NearObstacleOptions::carry_min_cells).
+  bool carried = false;
   int threshold = 0;                               // the threshold used (8 bit)
   Eigen::Vector2d closest_m = Eigen::Vector2d::Zero();  // nearest standing, occluding (or off-ground) point to the body, vehicle frame
   double distance_m = 0;                           // its distance from the body [m]
@@ -291,8 +305,12 @@ class NearObstacleDetector {
   // has no layers, leaves the ground views' cells inside them out of its
   // blobs whatever stands there (something tall on a pad still smears past
   // the footprint).
+  // `motion`: the ego-motion since the last frame (the current vehicle's pose
+  // in the last frame's; nullopt: not known), which carries the last frame's
+  // standing cells (NearObstacleOptions::carry_min_cells).
   NearObstacleResult Process(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
-                             const std::vector<std::vector<Eigen::Vector2d>>& flat = {});
+                             const std::vector<std::vector<Eigen::Vector2d>>& flat = {},
+                             const std::optional<Motion2>& motion = std::nullopt);
 
   // The vignetting estimate (NearObstacleOptions::vignetting_every) on the
   // frames its schedule asks for, from the corners' ground views: Process
@@ -387,6 +405,9 @@ class NearObstacleDetector {
   };
   struct CornerTable {
     cv::Rect rect;                     // the detection region's bounding box
+    // The last frame's located standing cells (vehicle frame [m]; empty where
+    // the corner was absent or not decided).
+    std::vector<Eigen::Vector2d> last_located;
     cv::Mat mask;                      // CV_8U over rect
     cv::Rect search;                   // the grown region's bounding box (contains rect)
     cv::Mat search_mask;               // CV_8U over search: both cameras see

@@ -21,12 +21,9 @@ std::vector<FlatMemory::Footprint> FlatMemory::Update(double t_s, const std::vec
     if (f.size() >= 3) add(f, t_s);
   }
   if (motion) {
-    // A point p of the last frame is R(-dyaw) (p - t) in this one.
-    const Eigen::Rotation2Dd back(-motion->dyaw_rad);
-    const Eigen::Vector2d t(motion->dx_m, motion->dy_m);
     for (Entry old : entries_) {
       if (!(t_s - old.seen_t_s <= keep_s_)) continue;
-      for (Eigen::Vector2d& p : old.footprint) p = back * (p - t);
+      for (Eigen::Vector2d& p : old.footprint) p = IntoCurrentFrame(*motion, p);
       add(old.footprint, old.seen_t_s);
     }
   }

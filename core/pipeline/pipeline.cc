@@ -244,7 +244,8 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   // Near obstacles, told where pads lie flat on the ground (found in the
   // corners' search boxes of this frame's BEV or, missed now, carried on by
   // the motion from the last few frames; their top's edges would stand on the
-  // lowest layers).
+  // lowest layers), and the motion, which carries the last frame's standing
+  // cells.
   const auto obstacles_start = std::chrono::steady_clock::now();
   std::optional<Motion2> moved;
   if (result.motion.status != StageStatus::kUnavailable) moved = result.motion.motion;
@@ -253,7 +254,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
                                                       result.bev.frame.unknown, observer, options_.pad.design),
                                         moved);
   const double flat_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - obstacles_start).count();
-  result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat);
+  result.obstacles = obstacles_.Process(images, result.bev.frame.gains, flat, moved);
   result.obstacles.ms += flat_ms + vignetting_ms;
   result.calibration = calibration_.Update(result.obstacles);
   if (refiner_) {

@@ -9,7 +9,7 @@ nlohmann::json CornersJson(const NearObstacleResult& o) {
   for (Corner c : kAllCorners) {
     const CornerResult& r = o.corners[static_cast<int>(c)];
     out[CornerName(c)] = {{"status", StatusName(r.status)}, {"reason", r.reason}, {"present", r.present},
-                          {"pixels", r.pixels}, {"occluding_pixels", r.occluding_pixels},
+                          {"pixels", r.pixels}, {"occluding_pixels", r.occluding_pixels}, {"carried", r.carried},
                           {"threshold", r.threshold}, {"x_m", r.closest_m.x()},
                           {"y_m", r.closest_m.y()}, {"distance_m", r.distance_m},
                           {"view_ratio", r.view_ratio}};
