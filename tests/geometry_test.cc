@@ -53,6 +53,22 @@ TEST(Pose, EulerRoundTrip) {
   EXPECT_NEAR(WrapAngle(3 * M_PI), M_PI, 1e-12);
 }
 
+// A point of the last vehicle frame in the current one: the car moved 1 m
+// ahead and turned 90 degrees left, so a point 2 m ahead of it before lies 1 m
+// to its right now; reversing 0.5 m puts what was 1 m ahead 1.5 m ahead.
+TEST(Pose, PointIntoTheCurrentFrame) {
+  const Eigen::Vector2d turned = IntoCurrentFrame(Motion2{1.0, 0.0, M_PI / 2}, Eigen::Vector2d(2.0, 0.0));
+  EXPECT_NEAR(turned.x(), 0.0, 1e-12);
+  EXPECT_NEAR(turned.y(), -1.0, 1e-12);
+  const Eigen::Vector2d reversed = IntoCurrentFrame(Motion2{-0.5, 0.0, 0.0}, Eigen::Vector2d(1.0, 0.0));
+  EXPECT_NEAR(reversed.x(), 1.5, 1e-12);
+  EXPECT_NEAR(reversed.y(), 0.0, 1e-12);
+  // The last frame's origin is where the motion started: -R(-dyaw) t.
+  const Motion2 m{0.3, 0.1, 0.2};
+  const Eigen::Vector2d origin = IntoCurrentFrame(m, Eigen::Vector2d::Zero());
+  EXPECT_NEAR((Eigen::Rotation2Dd(m.dyaw_rad) * origin + Eigen::Vector2d(m.dx_m, m.dy_m)).norm(), 0.0, 1e-12);
+}
+
 TEST(Gltf, GeneratedConeRoundTripsThroughTheFile) {
   const sim::Model cone = sim::MakeConeModel();
   const std::string path = (std::filesystem::temp_directory_path() / "avm_cone.gltf").string();

@@ -437,9 +437,9 @@ TEST(NearObstacles, ConeLeavingPastTheBumperIsCarriedByTheMotion) {
   }
   // Carried as if the car had moved 1.5 m, the cells lie behind the bumper
   // line, out of the region: let go.
-  NearObstacleDetector reversed(f37.rig, f37.bev);
-  ASSERT_TRUE(reversed.Process(f37.images, f37.gains).corners[fl].present);
-  const CornerResult away = reversed.Process(f38.images, f38.gains, {}, Motion2{1.5, 0, 0}).corners[fl];
+  NearObstacleDetector far(f37.rig, f37.bev);
+  ASSERT_TRUE(far.Process(f37.images, f37.gains).corners[fl].present);
+  const CornerResult away = far.Process(f38.images, f38.gains, {}, Motion2{1.5, 0, 0}).corners[fl];
   EXPECT_FALSE(away.present);
 }
 

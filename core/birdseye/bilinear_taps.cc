@@ -341,9 +341,9 @@ void BilinearTaps::AppendCacheLines(size_t first, size_t n, std::vector<int32_t>
 void BilinearTaps::PrefetchTable(size_t first, size_t n) const {
   if (n == 0 || first + n > size()) return;
   // The 64-byte lines that hold entries first .. first + n - 1 of each array.
-  auto ask = [n](const void* start) {
+  auto ask = [n](const auto* start) {
     const auto from = reinterpret_cast<uintptr_t>(start);
-    for (uintptr_t line = from & ~uintptr_t{63}; line < from + n * sizeof(int32_t); line += 64) {
+    for (uintptr_t line = from & ~uintptr_t{63}; line < from + n * sizeof(*start); line += 64) {
       __builtin_prefetch(reinterpret_cast<const void*>(line), 0, 3);
     }
   };

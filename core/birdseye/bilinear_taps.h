@@ -65,8 +65,9 @@ class BilinearTaps {
   // before sampling an image that arrives cold.
   void AppendCacheLines(size_t first, size_t n, std::vector<int32_t>* lines) const;
   // Asks for (prefetches) the table entries of taps first .. first + n - 1,
-  // a row or two before they are sampled: after other work has pushed the
-  // table out of the caches, its short runs wait on memory.
+  // some time before they are sampled (the near-obstacle detector: 4 grid
+  // rows ahead): after other work has pushed the table out of the caches,
+  // its short runs wait on memory. Nothing for a range past the table.
   void PrefetchTable(size_t first, size_t n) const;
 
   // Taps made on the fly, for images and points that change every frame (the

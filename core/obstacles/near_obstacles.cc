@@ -698,8 +698,10 @@ NearObstacleDetector::NearObstacleDetector(const BevRig& rig, const BevGeometry&
     BuildGroundViews(map_x, map_y, cams, t.layers.empty() ? 1 : options_.ground_step, t);
     {
       // The ground views are read whole; the layers over a zone, so their
-      // lines by tiles of 16 x 16 cells (32 cm; against tiles of 8 or 32
-      // cells, or groups of 4-32 whole rows: the same within the noise).
+      // lines by tiles of 16 x 16 cells (32 cm on the 2 cm grid; against
+      // tiles of 8 or 32 cells, or groups of 4-32 whole rows: the same within
+      // the noise). The reference plane's taps, sampled only around standing
+      // cells, are left out.
       std::vector<const CellTaps*> layer_taps[2];
       for (const CornerTable::Layer& layer : t.layers) {
         if (!layer.locates) continue;
@@ -956,9 +958,11 @@ NearObstacleDetector::CacheLines NearObstacleDetector::CacheLines::Of(const std:
 }
 
 void NearObstacleDetector::CacheLines::Ask(const cv::Mat& image, const cv::Rect& zone) const {
-  if (image.empty() || !image.isContinuous() || zone.empty() || tiles_x == 0) return;
-  const int x0 = std::max(0, zone.x / tile), x1 = std::min(tiles_x - 1, (zone.x + zone.width - 1) / tile);
-  const int y0 = std::max(0, zone.y / tile), y1 = std::min(tiles_y - 1, (zone.y + zone.height - 1) / tile);
+  if (image.empty() || !image.isContinuous() || tiles_x == 0) return;
+  const cv::Rect cells = zone & cv::Rect(0, 0, tiles_x * tile, tiles_y * tile);
+  if (cells.empty()) return;
+  const int x0 = cells.x / tile, x1 = (cells.x + cells.width - 1) / tile;
+  const int y0 = cells.y / tile, y1 = (cells.y + cells.height - 1) / tile;
   for (int ty = y0; ty <= y1; ++ty) {
     const size_t row = static_cast<size_t>(ty) * tiles_x;
     for (size_t i = begin[row + x0]; i < begin[row + x1 + 1]; ++i) __builtin_prefetch(image.data + lines[i], 0, 3);
@@ -1469,6 +1473,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       return mask;
     };
     if (t.layers.empty()) {
+      t.last_located.clear();  // (nothing is carried without layers)
       // A ground-only calibration decides by the blobs whose foot is in the
       // region. What differs inside a known flat object is its raised top, and
       // with no heights to tell, all of it is left out (off_fraction above
@@ -1530,8 +1535,11 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       t.present = inside >= options_.carry_min_cells;
       r.carried = t.present;
     }
+    // A frame carried keeps nothing to carry on: at most one frame in a row
+    // (else one stray located cell and some occluding cell would hold a
+    // standing car's corner for ever).
     t.last_located.clear();
-    if (t.present) {
+    if (t.present && !r.carried) {
       for (int y = zone.y; y < zone.y + zone.height; ++y) {
         const uint8_t* s = t.standing.ptr<uint8_t>(y);
         for (int x = zone.x; x < zone.x + zone.width; ++x) {

@@ -4,8 +4,8 @@
 // differenced; what is not on the ground disagrees between the two views.
 
 #include <array>
-#include <optional>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -198,8 +198,10 @@ struct NearObstacleOptions {
   // last frame's located standing cells, carried into this frame by the
   // ego-motion as if they stood still, lie in the region: an object leaving
   // the region past the bumper, or one whose standing cells a frame loses, is
-  // let go by where it was, not by one frame's count. Needs the motion
-  // (Process); 0: off.
+  // let go by where it was, not by one frame's count. For one frame at a
+  // time: a carried frame's cells are not carried on. A corner present by
+  // its occluding cells alone (a plain side) has no standing cells to carry.
+  // Needs the motion (Process); 0: off.
   int carry_min_cells = 1;
   // A long object beside the car (a curb, a fence, a parked car's side along
   // the flank) or across its front or rear has no single closest point: every
@@ -389,8 +391,9 @@ class NearObstacleDetector {
                 const std::vector<cv::Vec2i>* within = nullptr) const;
   };
   // The 64-byte blocks of a camera's image (offsets from its start: its cache
-  // lines, as cv::Mat aligns its buffers) that some taps read, by tiles of
-  // the grid, each once per tile: asked for ahead of the sampling. The frames
+  // lines, as cv::Mat aligns its buffers; an image that is not aligned loses
+  // some of the prefetch, nothing else) that some taps read, by tiles of the
+  // grid, each once per tile: asked for ahead of the sampling. The frames
   // arrive cold, and a tap's first read of a line waits on memory.
   struct CacheLines {
     int tile = 1;                 // grid cells each way of a tile
