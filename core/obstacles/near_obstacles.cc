@@ -1303,7 +1303,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   // The frames arrive cold: each corner's ground views' image lines are asked
   // for a corner ahead (the first corner's now), and the layers' over their
   // zone as soon as it is known. (See CacheLines; bench_obstacles: about
-  // 0.89-0.92 of the time without, in runs alternating the two, session 31.)
+  // 0.89-0.93 of the time without, in runs alternating the two, session 31.)
   auto ask_ground = [&](int c) {
     if (c >= static_cast<int>(corners_.size()) || corners_[static_cast<size_t>(c)].rect.empty()) return;
     const auto cams = CornerCameras(static_cast<Corner>(c));

@@ -408,9 +408,6 @@ class NearObstacleDetector {
   };
   struct CornerTable {
     cv::Rect rect;                     // the detection region's bounding box
-    // The last frame's located standing cells (vehicle frame [m]; empty where
-    // the corner was absent or not decided).
-    std::vector<Eigen::Vector2d> last_located;
     cv::Mat mask;                      // CV_8U over rect
     cv::Rect search;                   // the grown region's bounding box (contains rect)
     cv::Mat search_mask;               // CV_8U over search: both cameras see
@@ -451,6 +448,10 @@ class NearObstacleDetector {
     mutable cv::Mat off;
     mutable bool off_marked = false;
     cv::Mat standing;                  // last standing points (see standing())
+    // The last frame's located standing cells (vehicle frame [m]; empty where
+    // the corner was absent, carried or not decided), which the next frame may
+    // carry (NearObstacleOptions::carry_min_cells).
+    std::vector<Eigen::Vector2d> last_located;
     Eigen::Vector2d agreement_point = Eigen::Vector2d::Zero();  // see agreement_point()
     // Per height layer (options.layer_heights_m, then the presence layers of
     // options.presence_layer_heights_m; none without a 3-D calibration),
