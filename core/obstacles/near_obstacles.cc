@@ -873,8 +873,7 @@ void NearObstacleDetector::CellTaps::Sample(const cv::Mat& image, const cv::Rect
   const cv::Mat src = image.isContinuous() ? image : image.clone();
   out.create(zone.size(), CV_8UC3);
   auto row_span = [&](int y) {  // of grid row y, the columns [first, last] sampled
-    const cv::Vec2i& seen = seen_span[static_cast<size_t>(y)];
-    cv::Vec2i span(std::max(seen[0], zone.x), std::min(seen[1], zone.x + zone.width - 1));
+    cv::Vec2i span = SeenWithin(y, zone.x, zone.x + zone.width - 1);
     if (within) {
       const cv::Vec2i& wanted = (*within)[static_cast<size_t>(y)];
       span = {std::max(span[0], wanted[0]), std::min(span[1], wanted[1])};
@@ -936,10 +935,9 @@ NearObstacleDetector::CacheLines NearObstacleDetector::CacheLines::Of(const std:
       const int x0 = tx * c.tile, x1 = std::min(x0 + c.tile, grid.width) - 1;
       for (int y = ty * c.tile; y < std::min((ty + 1) * c.tile, grid.height); ++y) {
         for (const CellTaps* t : taps) {
-          const cv::Vec2i& seen = t->seen_span[static_cast<size_t>(y)];
-          const int from = std::max(seen[0], x0), to = std::min(seen[1], x1);
-          if (from > to) continue;
-          t->taps.AppendCacheLines(static_cast<size_t>(y) * grid.width + from, to - from + 1, &group);
+          const cv::Vec2i span = t->SeenWithin(y, x0, x1);
+          if (span[0] > span[1]) continue;
+          t->taps.AppendCacheLines(static_cast<size_t>(y) * grid.width + span[0], span[1] - span[0] + 1, &group);
         }
       }
       // Each line once (in the order first read; a sort per tile made the
@@ -1306,9 +1304,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
   // 0.89-0.93 of the time without, in runs alternating the two, session 31.)
   auto ask_ground = [&](int c) {
     if (c >= static_cast<int>(corners_.size()) || corners_[static_cast<size_t>(c)].rect.empty()) return;
+    const CornerTable& t = corners_[static_cast<size_t>(c)];
     const auto cams = CornerCameras(static_cast<Corner>(c));
     for (int k = 0; k < 2; ++k) {
-      const CornerTable& t = corners_[static_cast<size_t>(c)];
       t.ground_lines[k].Ask(images[Index(cams[k])], cv::Rect(cv::Point(0, 0), t.ground.mask.size()));
     }
   };
@@ -1535,18 +1533,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       t.present = inside >= options_.carry_min_cells;
       r.carried = t.present;
     }
-    // A frame carried keeps nothing to carry on: at most one frame in a row
-    // (else one stray located cell and some occluding cell would hold a
-    // standing car's corner for ever).
-    t.last_located.clear();
-    if (t.present && !r.carried) {
-      for (int y = zone.y; y < zone.y + zone.height; ++y) {
-        const uint8_t* s = t.standing.ptr<uint8_t>(y);
-        for (int x = zone.x; x < zone.x + zone.width; ++x) {
-          if (s[x] == kLocated) t.last_located.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(x + t.search.x, y + t.search.y)));
-        }
-      }
-    }
+    t.last_located.clear();  // (refilled below from a present corner's located cells)
     r.present = t.present;
     if (r.present) {
       // Located by the locating layers' cells alone (the presence layers run
@@ -1559,6 +1546,16 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       cv::Mat standing, occluding;
       cv::compare(t.standing, kLocated, standing, cv::CMP_EQ);
       cv::compare(t.occluding, kLocated, occluding, cv::CMP_EQ);
+      // What the next frame may carry; a frame carried keeps nothing to carry
+      // on: at most one frame in a row (else one stray located cell and some
+      // occluding cell would hold a standing car's corner for ever).
+      if (!r.carried) {
+        std::vector<cv::Point> cells;
+        cv::findNonZero(standing, cells);
+        for (const cv::Point& c : cells) {
+          t.last_located.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(c.x + t.search.x, c.y + t.search.y)));
+        }
+      }
       const cv::Mat& locate = cv::countNonZero(standing) * px_area < options_.standing_on_m2 ? occluding
                               : cv::countNonZero(t.above_reference) > 0                      ? t.above_reference
                                                                                              : standing;

@@ -3,6 +3,7 @@
 // cameras that see a corner projected onto the ground separately, normalised,
 // differenced; what is not on the ground disagrees between the two views.
 
+#include <algorithm>
 #include <array>
 #include <limits>
 #include <optional>
@@ -384,6 +385,11 @@ class NearObstacleDetector {
     static CellTaps From(const cv::Mat& map_x, const cv::Mat& map_y, const GroundProjector& camera);
     // falloff from a table of UndoFactors.
     void SetFalloff(const std::vector<uint16_t>& table);
+    // Of grid row y, its seen cells' columns within [first, last] (first > last: none).
+    cv::Vec2i SeenWithin(int y, int first, int last) const {
+      const cv::Vec2i& seen = seen_span[static_cast<size_t>(y)];
+      return {std::max(seen[0], first), std::min(seen[1], last)};
+    }
     // The cells of `zone` (a rectangle of the grid) from `image` (CV_8UC3, continuous, of the image size),
     // scaled by `gain`; with `within` (per grid row, the columns [first, last]
     // wanted), only those, the others black.
