@@ -36,10 +36,12 @@ struct Views {
 };
 
 // `effects`: the scenario's camera_effects (null: none), applied as `run` does.
+// `lighting`: the scenario's (null: the default sun).
 Views Render(const std::string& name, const nlohmann::json& objects, const nlohmann::json& effects = nullptr,
-             const std::string& ground = "asphalt") {
+             const std::string& ground = "asphalt", const nlohmann::json& lighting = nullptr) {
   nlohmann::json j = {{"render", {{"resolution_scale", 0.5}}}, {"ground", {{"material", ground}}}, {"objects", objects}};
   if (!effects.is_null()) j["camera_effects"] = effects;
+  if (!lighting.is_null()) j["lighting"] = lighting;
   const fs::path path = fs::temp_directory_path() / ("avm_nod_" + name + ".json");
   std::ofstream(path) << j.dump();
   Views v{sim::LoadScenario(path.string()), {}, {}, {}, {}};
@@ -609,6 +611,28 @@ TEST(NearObstacles, DeadOrMissingCameraMakesItsCornersUnavailable) {
   EXPECT_EQ(r.corners[static_cast<int>(Corner::kRearRight)].status, StageStatus::kUnavailable);
   EXPECT_EQ(r.corners[static_cast<int>(Corner::kRearRight)].reason, "rear camera missing");
   EXPECT_FALSE(r.corners[static_cast<int>(Corner::kRearRight)].present);
+}
+
+TEST(NearObstacles, PlainFloorSeenByWorkingCamerasIsAbsentNotUnavailable) {
+  // An epoxy garage floor under indoor light (scenes/known_failures/pad_epoxy):
+  // a corner's view of it is flat, as a dead camera's is, but the cameras show
+  // the car's body and the floor's far edge. Until session 32 the rear corners
+  // said "rear camera shows no image" in 64 of pad_epoxy's 244 corner-frames.
+  const nlohmann::json indoor = {{"sun_strength", 0.0}, {"ambient", 1.0}, {"shadows", false}};
+  const nlohmann::json effects = {{"noise_sigma", 1.5}, {"shot_noise", 0.04}};
+  Views v = Render("epoxy", nlohmann::json::array(), effects, "epoxy", indoor);
+  NearObstacleDetector detector(v.rig, v.bev);
+  NearObstacleResult r = detector.Process(v.images, v.gains);
+  for (Corner c : kAllCorners) {
+    const CornerResult& corner = r.corners[static_cast<int>(c)];
+    EXPECT_EQ(corner.status, StageStatus::kOk) << CornerName(c) << ": " << corner.reason;
+    EXPECT_FALSE(corner.present) << CornerName(c);
+  }
+  // A dead camera on the same floor still makes its corners unavailable.
+  v.images[Index(CameraId::kRear)].setTo(cv::Scalar::all(0));
+  r = detector.Process(v.images, v.gains);
+  EXPECT_EQ(r.corners[static_cast<int>(Corner::kRearLeft)].status, StageStatus::kUnavailable);
+  EXPECT_EQ(r.corners[static_cast<int>(Corner::kRearRight)].reason, "rear camera shows no image");
 }
 
 TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {

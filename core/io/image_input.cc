@@ -1,11 +1,13 @@
 #include "core/io/image_input.h"
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <iterator>
 #include <stdexcept>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 namespace avm {
 namespace {
@@ -49,6 +51,17 @@ cv::Mat ReadCameraImageFile(const std::string& path) {
   cv::Mat image = DecodeCameraImage(bytes, &why);
   if (image.empty()) throw std::runtime_error(path + ": not a readable image (" + why + ")");
   return image;
+}
+
+double ImageSpread(const cv::Mat& image, cv::Mat* reduced) {
+  cv::Mat own;
+  cv::Mat& sampled = reduced ? *reduced : own;
+  cv::resize(image, sampled, kReducedImage, 0, 0, cv::INTER_NEAREST);
+  cv::Mat small;
+  cv::resize(sampled, small, {80, 50}, 0, 0, cv::INTER_AREA);
+  cv::Scalar mean, sd;
+  cv::meanStdDev(small, mean, sd);
+  return std::max({sd[0], sd[1], sd[2]});
 }
 
 }  // namespace avm

@@ -18,6 +18,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/birdseye/bgr_avx2.h"
+#include "core/io/image_input.h"
 
 namespace avm {
 namespace {
@@ -1311,6 +1312,14 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     }
   };
   ask_ground(0);
+  // Whether a camera shows no image at all, looked at only when a corner's
+  // view of it is flat (once a frame).
+  std::array<std::optional<bool>, 4> no_image;
+  auto shows_no_image = [&](CameraId id) {
+    std::optional<bool>& known = no_image[Index(id)];
+    if (!known) known = ImageSpread(images[Index(id)]) < kNoImageSpread;
+    return *known;
+  };
   for (Corner corner : kAllCorners) {
     ask_ground(static_cast<int>(corner) + 1);
     CornerTable& t = corners_[static_cast<int>(corner)];
@@ -1344,8 +1353,10 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         break;
       }
       ground.views[k].Sample(image, cv::Rect(cv::Point(0, 0), ground.mask.size()), colour[k]);
-      if (grey_view(k) < kFlatViewSd) {
-        // A dead (black, flat) camera: nothing to compare; not "absent".
+      // A dead (black, flat) camera: nothing to compare; not "absent". A flat
+      // view of a working camera is plain ground (an epoxy floor), which the
+      // two views compare as any other: the image as a whole tells them apart.
+      if (grey_view(k) < kFlatViewSd && shows_no_image(cams[k])) {
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
         usable = false;
         break;

@@ -167,23 +167,16 @@ std::array<CameraHealth, 4> CameraMonitor::Check(const std::array<cv::Mat, 4>& i
       last_[Index(id)].release();
       continue;
     }
-    // A thumbnail shows a dead sensor: every 4th pixel of every 4th row,
-    // averaged 4 x 4 (averaging all pixels cost 1 ms a camera at 1280 x 800);
-    // every 8th row kept exactly shows a bit-identical repeat.
-    cv::Mat& sampled = sampled_[Index(id)];
-    cv::Mat small;
-    cv::resize(image, sampled, LensMonitor::kReduced, 0, 0, cv::INTER_NEAREST);
-    cv::resize(sampled, small, {80, 50}, 0, 0, cv::INTER_AREA);
-    cv::Scalar mean, sd;
-    cv::meanStdDev(small, mean, sd);
-    const double spread = std::max({sd[0], sd[1], sd[2]});
+    // A thumbnail shows a dead sensor (ImageSpread; its reduced image is the
+    // lens monitor's); every 8th row kept exactly shows a bit-identical repeat.
+    const double spread = ImageSpread(image, &sampled_[Index(id)]);
     // Into a buffer kept from frame to frame (a fresh 384 kB each time costs
     // page faults).
     cv::Mat& rows = spare_[Index(id)];
     rows.create(image.rows / 8, image.cols, image.type());
     for (int r = 0; r < rows.rows; ++r) image.row(8 * r).copyTo(rows.row(r));
     const cv::Mat& last = last_[Index(id)];
-    if (spread < 1.5) {
+    if (spread < kNoImageSpread) {
       h.reason = "shows no image";
     } else if (moving && SameBytes(rows, last)) {
       h.reason = "frozen";

@@ -10,6 +10,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/camera/rig.h"
+#include "core/io/image_input.h"
 #include "core/obstacles/near_obstacles.h"
 
 namespace avm {
@@ -56,7 +57,7 @@ class LensMonitor {
   };
   // The reduced image the monitor works on at the default grid (8 x 8 samples
   // a cell); images of this size are used as they are.
-  static inline const cv::Size kReduced{320, 200};
+  static inline const cv::Size kReduced = kReducedImage;
   LensMonitor() = default;
   // `used`: per CameraId, the cells the BEV takes from the camera (CV_8U at
   // options.grid; empty: that camera is not checked).
