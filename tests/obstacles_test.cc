@@ -533,6 +533,29 @@ TEST(NearObstacles, KnownPadIsNotAnObstacleButAConeOnItIs) {
   EXPECT_TRUE(r.present) << r.pixels << " px";
 }
 
+// A pad yawed across a front corner (generated scenario 35 of seed 2026 at
+// frame 10, its pose in the vehicle frame): seen from the front and the right
+// camera its top, shifted towards each of them on the 13 cm layer, agreed
+// with itself 15-25 cm outside the footprint, and the corner was present in
+// 11 frames of 20 although only the 4.5 cm pad lay there. The cells through
+// which both cameras see the footprint no longer count, on any layer.
+TEST(NearObstacles, KnownPadYawedAcrossACornerIsNotAnObstacleOnAnyLayer) {
+  const double x = 4.887, y = -2.013, yaw = -28.2 * M_PI / 180;
+  const Views pad = Render("pad_yawed", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                                          {"pose", {{"x_m", x}, {"y_m", y}, {"yaw_deg", yaw * 180 / M_PI}}}}},
+                           nullptr, "concrete");
+  std::vector<Eigen::Vector2d> footprint;
+  for (const Eigen::Vector2d& corner : Footprint(0, 0, 0.36, 0.31)) {
+    footprint.push_back(Eigen::Vector2d(x, y) + Eigen::Rotation2Dd(yaw) * corner);
+  }
+  NearObstacleDetector detector(pad.rig, pad.bev);
+  const CornerResult plain = detector.Process(pad.images, pad.gains).corners[static_cast<int>(Corner::kFrontRight)];
+  NearObstacleDetector told(pad.rig, pad.bev);
+  const CornerResult known = told.Process(pad.images, pad.gains, {footprint}).corners[static_cast<int>(Corner::kFrontRight)];
+  EXPECT_FALSE(known.present) << known.pixels << " cells stand (" << plain.pixels << " without the footprint)";
+  EXPECT_LT(known.pixels, plain.pixels);
+}
+
 // The pad's counterpart: the 6 cm speed bump is taller than the 5 cm
 // bar and must be found, 0.5 m ahead of the front corners. Its crest is a
 // smooth hump; with 9 cm as the lowest layer only 6 and 10 cells of it stood

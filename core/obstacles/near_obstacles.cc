@@ -72,6 +72,24 @@ cv::Rect GrownWithin(const cv::Rect& r, int by, const cv::Rect& bounds) {
 constexpr int kVignettingStep = 3;
 
 // A projection that landed inside the image (bilinear sampling needs x <= width - 1).
+// The cells of `search` (BEV px of `bev`) inside the footprints (vehicle frame
+// [m], convex) scaled by `s` about `about`, 255; empty where none is.
+cv::Mat FlatCells(const std::vector<std::vector<Eigen::Vector2d>>& footprints, const BevGeometry& bev,
+                  const cv::Rect& search, const Eigen::Vector2d& about = Eigen::Vector2d::Zero(), double s = 1) {
+  cv::Mat mask;
+  for (const std::vector<Eigen::Vector2d>& footprint : footprints) {
+    std::vector<cv::Point> poly;
+    for (const Eigen::Vector2d& g : footprint) {
+      const Eigen::Vector2d p = bev.PixelFromVehicle(about + s * (g - about)) - Eigen::Vector2d(search.x, search.y);
+      poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
+    }
+    if (poly.size() < 3) continue;
+    if (mask.empty()) mask = cv::Mat(search.size(), CV_8U, cv::Scalar(0));
+    cv::fillConvexPoly(mask, poly, cv::Scalar(255));
+  }
+  return mask;
+}
+
 bool InImage(const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
   return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
 }
@@ -977,6 +995,7 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
     if (!c) return;  // a ground-only calibration: no layers
     centre[k] = *c;
   }
+  t.centres = centre;
   // Only over the region's box: FindStanding's zones never leave it.
   const cv::Rect box = t.rect - t.search.tl();
   std::vector<std::pair<double, bool>> heights;  // and whether the layer locates
@@ -1103,7 +1122,8 @@ void NearObstacleDetector::BuildGroundViews(const std::array<cv::Mat, 2>& map_x,
 }
 
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
-                                        const std::array<CameraId, 2>& cams, const cv::Rect& zone, const cv::Mat& flat,
+                                        const std::array<CameraId, 2>& cams, const cv::Rect& zone,
+                                        const std::vector<std::vector<Eigen::Vector2d>>& flat, const cv::Mat& on_flat,
                                         CornerTable& t) const {
   t.ClearLayerCells();
   if (t.layers.empty() || zone.empty()) return;
@@ -1129,7 +1149,20 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const int hiding = cv::countNonZero(occluding);
       if (hiding == 0 || Present(t, cv::countNonZero(standing), hiding)) break;
     }
-    const bool low = layer.height_m <= options_.flat_layer_max_m;
+    // The cells a known flat object explains on this layer: through which
+    // both cameras' rays land on its footprint (each camera's such cells are
+    // the footprint scaled about its nadir), and on the low layers the
+    // footprint itself.
+    cv::Mat flat_here;
+    if (!on_flat.empty()) {
+      for (int k = 0; k < 2; ++k) {
+        const Eigen::Vector3d& c = t.centres[static_cast<size_t>(k)];
+        const cv::Mat seen = FlatCells(flat, bev_, t.search, c.head<2>(), (c.z() - layer.height_m) / c.z());
+        if (k == 0) flat_here = seen;
+        else flat_here &= seen;
+      }
+      if (layer.height_m <= options_.flat_layer_max_m) flat_here |= on_flat;
+    }
     const std::vector<cv::Vec2i>* span = layer.locates ? &t.layer_span : &t.presence_span;
     layer.at[0].Sample(image_a, zone, a, gain_a, span);
     layer.at[1].Sample(image_b, zone, b, gain_b, span);
@@ -1152,8 +1185,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t* d = box.ptr<uint8_t>(y);
       const uint8_t *l = lo.ptr<uint8_t>(y), *h = hi.ptr<uint8_t>(y);
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
-      const uint8_t* on_flat = low && !flat.empty() ? flat.ptr<uint8_t>(zone.y + y) + zone.x : nullptr;
-      MarkStanding(d, l, h, valid, on_flat, zone.width, options_.layer_agree, options_.layer_contrast,
+      const uint8_t* flat_cell = flat_here.empty() ? nullptr : flat_here.ptr<uint8_t>(zone.y + y) + zone.x;
+      MarkStanding(d, l, h, valid, flat_cell, zone.width, options_.layer_agree, options_.layer_contrast,
                    options_.layer_structure, standing.ptr<uint8_t>(y),
                    reference && layer.locates ? best_agree.ptr<uint8_t>(y) : nullptr, occluding.ptr<uint8_t>(y),
                    layer.locates ? kLocated : kPresenceOnly);
@@ -1467,20 +1500,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     t.off_marked = false;
     r.status = StageStatus::kOk;
     // Known flat objects (pads) over the search box, 255 inside; empty: none.
-    auto flat_cells = [&] {
-      cv::Mat mask;
-      for (const std::vector<Eigen::Vector2d>& footprint : flat) {
-        std::vector<cv::Point> poly;
-        for (const Eigen::Vector2d& g : footprint) {
-          const Eigen::Vector2d p = bev_.PixelFromVehicle(g) - Eigen::Vector2d(t.search.x, t.search.y);
-          poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
-        }
-        if (poly.size() < 3) continue;
-        if (mask.empty()) mask = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
-        cv::fillConvexPoly(mask, poly, cv::Scalar(255));
-      }
-      return mask;
-    };
+    auto flat_cells = [&] { return FlatCells(flat, bev_, t.search); };
     if (t.layers.empty()) {
       t.last_located.clear();  // (nothing is carried without layers)
       // A ground-only calibration decides by the blobs whose foot is in the
@@ -1526,7 +1546,7 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     if (!zone.empty()) {
       for (int k = 0; k < 2; ++k) t.layer_lines[k].Ask(images[Index(cams[k])], zone);
     }
-    FindStanding(images, corner_gains, cams, zone, flat_mask, t);
+    FindStanding(images, corner_gains, cams, zone, flat, flat_mask, t);
     r.pixels = cv::countNonZero(t.standing);
     r.occluding_pixels = cv::countNonZero(t.occluding);
     const bool was_present = t.present;

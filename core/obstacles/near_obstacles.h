@@ -176,7 +176,11 @@ struct NearObstacleOptions {
   // its top's edges (at CI size the 13 cm layer too: 32 -> 14 wrong frames of
   // the pad scene with the 9 cm layer alone left out, -> 12 up to 18 cm). Taller
   // layers still do (a cone standing on the pad); something under 14 cm lying
-  // on a pad goes unseen [m].
+  // on a pad goes unseen [m]. On every layer, a cell through which both
+  // cameras' rays go on to land on the footprint does not count either: both
+  // see the pad there (session 32: the pad's top, its border and light field,
+  // seen from the two cameras shifted towards each of them on the upper
+  // layers, stood 15-25 cm outside the footprint).
   double flat_layer_max_m = 0.14;
   double standing_on_m2 = 0.0048;  // present from this much standing area in the region (12 cells of 2 cm) ...
   double standing_off_m2 = 0.0024; // ... until less than this (hysteresis)
@@ -472,6 +476,7 @@ class NearObstacleDetector {
       cv::Mat valid;
     };
     std::vector<Layer> layers;
+    std::array<Eigen::Vector3d, 2> centres;  // the two cameras' (with layers)
     // Per search row, the columns [first, last] that some locating layer's
     // valid cell or its 3 x 3 neighbourhood reaches: the only cells the
     // layers' filters and decisions read, so the only ones sampled (first >
@@ -516,8 +521,11 @@ class NearObstacleDetector {
   // Marks t.standing over the zone (a rectangle of search inside the region's
   // box) where some layer finds a point standing above the ground, in the region.
   // `flat`: CV_8U over search, 255 inside known flat objects (may be empty).
+  // `flat`: the known flat objects' footprints (Process); `on_flat` their
+  // cells over the search box (empty: none).
   void FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
-                    const std::array<CameraId, 2>& cams, const cv::Rect& zone, const cv::Mat& flat, CornerTable& t) const;
+                    const std::array<CameraId, 2>& cams, const cv::Rect& zone,
+                    const std::vector<std::vector<Eigen::Vector2d>>& flat, const cv::Mat& on_flat, CornerTable& t) const;
   BevRig rig_;
   BevGeometry bev_;
   NearObstacleOptions options_;

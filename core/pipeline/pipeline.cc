@@ -29,12 +29,16 @@ constexpr double kFlatMarginM = 0.06;
 
 // A pad the finder saw lately but misses in this frame is still there: seen
 // obliquely, ghosted where the two views of a corner blend its raised top, or
-// blurred, its fit scores under the finder's bar for a frame or two. It is
-// carried on by the ego-motion for this long after it was last found (3
+// blurred, its fit scores under the finder's bar for a frame or more. It is
+// carried on by the ego-motion for this long after it was last found (10
 // frames at 10 Hz; full size: frame 42 of nod_charging_pad, where the
 // rear-left pad's fit scored 0.56 against the finder's 0.6 and its top's
-// edges were taken for an obstacle). Without a motion it is forgotten [s].
-constexpr double kFlatKeepS = 0.35;
+// edges were taken for an obstacle; session 32, 0.35 -> 1 s: a pad yawed 37
+// degrees, crossing a front corner's blend on a turn, was not found again
+// for the rest of its crossing, and its last three frames were false
+// positives, generated scenario 35 of seed 2026). A pad does not move, and a
+// second's motion errs by millimetres. Without a motion it is forgotten [s].
+constexpr double kFlatKeepS = 1.0;
 
 // The footprints of the pads `finder` sees in `windows` of a BEV, their
 // parallax undone (a pad reaching into two windows comes twice; FlatMemory
