@@ -554,6 +554,19 @@ TEST(NearObstacles, KnownPadYawedAcrossACornerIsNotAnObstacleOnAnyLayer) {
   const CornerResult known = told.Process(pad.images, pad.gains, {footprint}).corners[static_cast<int>(Corner::kFrontRight)];
   EXPECT_FALSE(known.present) << known.pixels << " cells stand (" << plain.pixels << " without the footprint)";
   EXPECT_LT(known.pixels, plain.pixels);
+  // A cone between the car and a known pad is still found: few of its cells
+  // are ones through which both cameras see the pad.
+  const double front = 3.65, half_w = 0.925;
+  const Views cone = Render("cone_before_pad",
+                            {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/cone.gltf"},
+                              {"pose", {{"x_m", front + 0.35}, {"y_m", -half_w - 0.35}}}},
+                             {{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                              {"pose", {{"x_m", front + 0.95}, {"y_m", -half_w - 0.85}}}}},
+                            nullptr, "concrete");
+  NearObstacleDetector before_pad(cone.rig, cone.bev);
+  const CornerResult r = before_pad.Process(cone.images, cone.gains, {Footprint(front + 0.95, -half_w - 0.85, 0.36, 0.31)})
+                             .corners[static_cast<int>(Corner::kFrontRight)];
+  EXPECT_TRUE(r.present) << r.pixels << " px";
 }
 
 // The pad's counterpart: the 6 cm speed bump is taller than the 5 cm

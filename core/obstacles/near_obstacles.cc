@@ -71,7 +71,6 @@ cv::Rect GrownWithin(const cv::Rect& r, int by, const cv::Rect& bounds) {
 // search area each way: neighbours say the same.
 constexpr int kVignettingStep = 3;
 
-// A projection that landed inside the image (bilinear sampling needs x <= width - 1).
 // The cells of `search` (BEV px of `bev`) inside the footprints (vehicle frame
 // [m], convex) scaled by `s` about `about`, 255; empty where none is.
 cv::Mat FlatCells(const std::vector<std::vector<Eigen::Vector2d>>& footprints, const BevGeometry& bev,
@@ -90,6 +89,7 @@ cv::Mat FlatCells(const std::vector<std::vector<Eigen::Vector2d>>& footprints, c
   return mask;
 }
 
+// A projection that landed inside the image (bilinear sampling needs x <= width - 1).
 bool InImage(const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
   return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
 }
@@ -498,7 +498,8 @@ namespace {
 std::array<float, 3> LumaWeights(const cv::Vec3d& g) {
   return {static_cast<float>(0.114 * g[0]), static_cast<float>(0.587 * g[1]), static_cast<float>(0.299 * g[2])};
 }
-// A view whose greys spread less than this is dead (black, flat) [grey levels].
+// A view whose greys spread less than this is flat: a dead camera's or plain
+// ground (Process tells them apart) [grey levels].
 constexpr double kFlatViewSd = 1.5;
 // The standard deviation of n greys from their sum and sum of squares (as
 // cv::meanStdDev forms it).
@@ -1162,6 +1163,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
         else flat_here &= seen;
       }
       if (layer.height_m <= options_.flat_layer_max_m) flat_here |= on_flat;
+      if (cv::countNonZero(flat_here(zone)) == 0) flat_here.release();  // (none here: no mask to read)
     }
     const std::vector<cv::Vec2i>* span = layer.locates ? &t.layer_span : &t.presence_span;
     layer.at[0].Sample(image_a, zone, a, gain_a, span);
@@ -1389,6 +1391,8 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       // A dead (black, flat) camera: nothing to compare; not "absent". A flat
       // view of a working camera is plain ground (an epoxy floor), which the
       // two views compare as any other: the image as a whole tells them apart.
+      // (Nor is a flat view next to a textured one a blocked lens: there the
+      // other camera often sees an object this one does not, session 32.)
       if (grey_view(k) < kFlatViewSd && shows_no_image(cams[k])) {
         r.reason = std::string(CameraName(cams[k])) + " camera shows no image";
         usable = false;

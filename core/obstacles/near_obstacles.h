@@ -180,7 +180,9 @@ struct NearObstacleOptions {
   // cameras' rays go on to land on the footprint does not count either: both
   // see the pad there (session 32: the pad's top, its border and light field,
   // seen from the two cameras shifted towards each of them on the upper
-  // layers, stood 15-25 cm outside the footprint).
+  // layers, stood 15-25 cm outside the footprint). So a thing standing just
+  // before a pad loses those of its cells: a cone at the footprint's edge 2 of
+  // its 40 (CI size, front-right corner).
   double flat_layer_max_m = 0.14;
   double standing_on_m2 = 0.0048;  // present from this much standing area in the region (12 cells of 2 cm) ...
   double standing_off_m2 = 0.0024; // ... until less than this (hysteresis)
@@ -476,7 +478,7 @@ class NearObstacleDetector {
       cv::Mat valid;
     };
     std::vector<Layer> layers;
-    std::array<Eigen::Vector3d, 2> centres;  // the two cameras' (with layers)
+    std::array<Eigen::Vector3d, 2> centres{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};  // the two cameras' (with layers)
     // Per search row, the columns [first, last] that some locating layer's
     // valid cell or its 3 x 3 neighbourhood reaches: the only cells the
     // layers' filters and decisions read, so the only ones sampled (first >
@@ -520,9 +522,8 @@ class NearObstacleDetector {
                        const std::array<CameraId, 2>& cams, int step, CornerTable& t) const;
   // Marks t.standing over the zone (a rectangle of search inside the region's
   // box) where some layer finds a point standing above the ground, in the region.
-  // `flat`: CV_8U over search, 255 inside known flat objects (may be empty).
   // `flat`: the known flat objects' footprints (Process); `on_flat` their
-  // cells over the search box (empty: none).
+  // cells over search, 255 (empty: none).
   void FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                     const std::array<CameraId, 2>& cams, const cv::Rect& zone,
                     const std::vector<std::vector<Eigen::Vector2d>>& flat, const cv::Mat& on_flat, CornerTable& t) const;

@@ -37,7 +37,9 @@ constexpr double kFlatMarginM = 0.06;
 // degrees, crossing a front corner's blend on a turn, was not found again
 // for the rest of its crossing, and its last three frames were false
 // positives, generated scenario 35 of seed 2026). A pad does not move, and a
-// second's motion errs by millimetres. Without a motion it is forgotten [s].
+// second of the motion the suite measures errs by millimetres; without a
+// motion (unavailable) it is forgotten, and a wrong one reported as degraded
+// or ok carries it wrongly (its footprint then hides what stands there) [s].
 constexpr double kFlatKeepS = 1.0;
 
 // The footprints of the pads `finder` sees in `windows` of a BEV, their
