@@ -1124,10 +1124,11 @@ void NearObstacleDetector::BuildGroundViews(const std::array<cv::Mat, 2>& map_x,
 
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                                         const std::array<CameraId, 2>& cams, const cv::Rect& zone,
-                                        const std::vector<std::vector<Eigen::Vector2d>>& flat, const cv::Mat& on_flat,
-                                        CornerTable& t) const {
+                                        const std::vector<std::vector<Eigen::Vector2d>>& flat, CornerTable& t) const {
   t.ClearLayerCells();
   if (t.layers.empty() || zone.empty()) return;
+  // The known flat objects' cells over the search box (empty: none).
+  const cv::Mat on_flat = FlatCells(flat, bev_, t.search);
   cv::Mat standing = t.standing(zone), above = t.above_reference(zone), occluding = t.occluding(zone);
   // The BEV's gains, applied as the views are sampled (the stitcher's fixed point).
   const GainQ gain_a = QuantizeGain(gains[Index(cams[0])]), gain_b = QuantizeGain(gains[Index(cams[1])]);
@@ -1503,15 +1504,13 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     t.raw_off = off;
     t.off_marked = false;
     r.status = StageStatus::kOk;
-    // Known flat objects (pads) over the search box, 255 inside; empty: none.
-    auto flat_cells = [&] { return FlatCells(flat, bev_, t.search); };
     if (t.layers.empty()) {
       t.last_located.clear();  // (nothing is carried without layers)
       // A ground-only calibration decides by the blobs whose foot is in the
       // region. What differs inside a known flat object is its raised top, and
       // with no heights to tell, all of it is left out (off_fraction above
       // still counts it).
-      if (const cv::Mat on_flat = flat_cells(); !on_flat.empty()) t.raw_off.setTo(0, on_flat);
+      if (const cv::Mat on_flat = FlatCells(flat, bev_, t.search); !on_flat.empty()) t.raw_off.setTo(0, on_flat);
       const Blobs blobs = MarkBlobs(t);
       r.pixels = blobs.pixels;
       const double area_m2 = r.pixels * px_area;
@@ -1543,14 +1542,12 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
         ground.InSearch(cv::boundingRect(reuse ? off : off_ground(options_.threshold_floor, open_zone)));
     const int reach = static_cast<int>(std::lround(options_.layer_reach_m / bev_.m_per_px));
     const cv::Rect zone = off_box.empty() ? cv::Rect() : GrownWithin(off_box, reach, t.rect - t.search.tl());
-    // Known flat objects over the search box (only where layers are looked at).
-    const cv::Mat flat_mask = zone.empty() ? cv::Mat() : flat_cells();
     std::array<cv::Vec3d, 4> corner_gains = gains;
     for (int k = 0; k < 2; ++k) corner_gains[Index(cams[k])] = view_gain[k];
     if (!zone.empty()) {
       for (int k = 0; k < 2; ++k) t.layer_lines[k].Ask(images[Index(cams[k])], zone);
     }
-    FindStanding(images, corner_gains, cams, zone, flat, flat_mask, t);
+    FindStanding(images, corner_gains, cams, zone, flat, t);
     r.pixels = cv::countNonZero(t.standing);
     r.occluding_pixels = cv::countNonZero(t.occluding);
     const bool was_present = t.present;

@@ -522,11 +522,10 @@ class NearObstacleDetector {
                        const std::array<CameraId, 2>& cams, int step, CornerTable& t) const;
   // Marks t.standing over the zone (a rectangle of search inside the region's
   // box) where some layer finds a point standing above the ground, in the region.
-  // `flat`: the known flat objects' footprints (Process); `on_flat` their
-  // cells over search, 255 (empty: none).
+  // `flat`: the known flat objects' footprints (Process).
   void FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                     const std::array<CameraId, 2>& cams, const cv::Rect& zone,
-                    const std::vector<std::vector<Eigen::Vector2d>>& flat, const cv::Mat& on_flat, CornerTable& t) const;
+                    const std::vector<std::vector<Eigen::Vector2d>>& flat, CornerTable& t) const;
   BevRig rig_;
   BevGeometry bev_;
   NearObstacleOptions options_;
