@@ -54,20 +54,23 @@ def polygon_distance(poly, p):
     return 0.0 if inside else d
 
 
-def nearest_class(truth, x, y):
+def nearest_class(truth, x, y, min_height_m=0.0):
     pose = truth["world_from_vehicle"]
     c, s = math.cos(pose["yaw_rad"]), math.sin(pose["yaw_rad"])
     p = (pose["x_m"] + c * x - s * y, pose["y_m"] + s * x + c * y)
-    best = min(((polygon_distance(o["footprint_world_m"], p), o["class"]) for o in truth["objects"]), default=None)
+    best = min(((polygon_distance(o["footprint_world_m"], p), o["class"]) for o in truth["objects"]
+                if o["height_m"] > min_height_m), default=None)
     return best[1] if best and best[0] <= 0.5 else "none"
 
 
 pooled = {False: collections.Counter(), True: collections.Counter()}
 wrong = collections.Counter()
+skipped = 0
 for name, tags, _ in rows:
     folder = os.path.join(run_dir, name)
     paths = [os.path.join(folder, f) for f in ("evaluation.jsonl", "results.jsonl", "truth.jsonl")]
     if not all(os.path.exists(p) for p in paths):
+        skipped += 1
         continue
     bounce = "bounce" in tags
     with open(paths[0]) as ev, open(paths[1]) as rs, open(paths[2]) as tr:
@@ -86,7 +89,8 @@ for name, tags, _ in rows:
                     o = r["obstacles"][c["corner"]]
                     kind = ("false positive", nearest_class(t, o["x_m"], o["y_m"]))
                 else:
-                    kind = ("miss", nearest_class(t, c["truth_x_m"], c["truth_y_m"]))
+                    # (only what the truth counts: over 5 cm high)
+                    kind = ("miss", nearest_class(t, c["truth_x_m"], c["truth_y_m"], 0.05))
                 if not bounce:
                     wrong[kind] += 1
 print()
@@ -95,6 +99,8 @@ for bounce, n in pooled.items():
         print(f"near obstacles, scenarios {'with' if bounce else 'without'} bounce: accuracy "
               f"{1 - n['wrong'] / n['corner-frames']:.4f} over {n['corner-frames']} corner-frames, false positives "
               f"{n['false'] / max(1, n['negatives']):.4f} ({n['false']} of {n['negatives']} negatives)")
+if skipped:
+    print(f"({skipped} runs without their evaluation, results or truth left out)")
 if wrong:
     print("wrong corner-frames without bounce, by the object nearest the point: " +
           ", ".join(f"{k[0]} {k[1]} {v}" for k, v in sorted(wrong.items(), key=lambda kv: -kv[1])))
