@@ -84,15 +84,14 @@ for name, tags, _ in rows:
                 if c["present"] == c["truth_present"]:
                     continue
                 n["wrong"] += 1
+                n["false"] += c["present"]
+                if bounce:
+                    continue
                 if c["present"]:
-                    n["false"] += 1
                     o = r["obstacles"][c["corner"]]
-                    kind = ("false positive", nearest_class(t, o["x_m"], o["y_m"]))
-                else:
-                    # (only what the truth counts: over 5 cm high)
-                    kind = ("miss", nearest_class(t, c["truth_x_m"], c["truth_y_m"], 0.05))
-                if not bounce:
-                    wrong[kind] += 1
+                    wrong["false positive", nearest_class(t, o["x_m"], o["y_m"])] += 1
+                else:  # (put down to what the truth counts: over 5 cm high)
+                    wrong["miss", nearest_class(t, c["truth_x_m"], c["truth_y_m"], 0.05)] += 1
 print()
 for bounce, n in pooled.items():
     if n["corner-frames"]:
