@@ -71,19 +71,19 @@ cv::Rect GrownWithin(const cv::Rect& r, int by, const cv::Rect& bounds) {
 // search area each way: neighbours say the same.
 constexpr int kVignettingStep = 3;
 
-// The cells of `search` (BEV px of `bev`) inside the footprints (vehicle frame
+// The cells of `cells` (BEV px of `bev`) inside the footprints (vehicle frame
 // [m], convex) scaled by `s` about `about`, 255; empty where none is.
 cv::Mat FlatCells(const std::vector<std::vector<Eigen::Vector2d>>& footprints, const BevGeometry& bev,
-                  const cv::Rect& search, const Eigen::Vector2d& about = Eigen::Vector2d::Zero(), double s = 1) {
+                  const cv::Rect& cells, const Eigen::Vector2d& about = Eigen::Vector2d::Zero(), double s = 1) {
   cv::Mat mask;
   for (const std::vector<Eigen::Vector2d>& footprint : footprints) {
     std::vector<cv::Point> poly;
     for (const Eigen::Vector2d& g : footprint) {
-      const Eigen::Vector2d p = bev.PixelFromVehicle(about + s * (g - about)) - Eigen::Vector2d(search.x, search.y);
+      const Eigen::Vector2d p = bev.PixelFromVehicle(about + s * (g - about)) - Eigen::Vector2d(cells.x, cells.y);
       poly.emplace_back(cvRound(p.x()), cvRound(p.y()));
     }
     if (poly.size() < 3) continue;
-    if (mask.empty()) mask = cv::Mat(search.size(), CV_8U, cv::Scalar(0));
+    if (mask.empty()) mask = cv::Mat(cells.size(), CV_8U, cv::Scalar(0));
     cv::fillConvexPoly(mask, poly, cv::Scalar(255));
   }
   return mask;
@@ -1127,8 +1127,9 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
                                         const std::vector<std::vector<Eigen::Vector2d>>& flat, CornerTable& t) const {
   t.ClearLayerCells();
   if (t.layers.empty() || zone.empty()) return;
-  // The known flat objects' cells over the search box (empty: none).
-  const cv::Mat on_flat = FlatCells(flat, bev_, t.search);
+  // The known flat objects' cells over the zone (empty: none).
+  const cv::Rect zone_px = zone + t.search.tl();
+  const cv::Mat on_flat = FlatCells(flat, bev_, zone_px);
   cv::Mat standing = t.standing(zone), above = t.above_reference(zone), occluding = t.occluding(zone);
   // The BEV's gains, applied as the views are sampled (the stitcher's fixed point).
   const GainQ gain_a = QuantizeGain(gains[Index(cams[0])]), gain_b = QuantizeGain(gains[Index(cams[1])]);
@@ -1159,12 +1160,12 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     if (!on_flat.empty()) {
       for (int k = 0; k < 2; ++k) {
         const Eigen::Vector3d& c = t.centres[static_cast<size_t>(k)];
-        const cv::Mat seen = FlatCells(flat, bev_, t.search, c.head<2>(), (c.z() - layer.height_m) / c.z());
+        const cv::Mat seen = FlatCells(flat, bev_, zone_px, c.head<2>(), (c.z() - layer.height_m) / c.z());
         if (k == 0) flat_here = seen;
         else flat_here &= seen;
       }
       if (layer.height_m <= options_.flat_layer_max_m) flat_here |= on_flat;
-      if (cv::countNonZero(flat_here(zone)) == 0) flat_here.release();  // (none here: no mask to read)
+      if (cv::countNonZero(flat_here) == 0) flat_here.release();  // (none here: no mask to read)
     }
     const std::vector<cv::Vec2i>* span = layer.locates ? &t.layer_span : &t.presence_span;
     layer.at[0].Sample(image_a, zone, a, gain_a, span);
@@ -1188,7 +1189,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       const uint8_t* d = box.ptr<uint8_t>(y);
       const uint8_t *l = lo.ptr<uint8_t>(y), *h = hi.ptr<uint8_t>(y);
       const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
-      const uint8_t* flat_cell = flat_here.empty() ? nullptr : flat_here.ptr<uint8_t>(zone.y + y) + zone.x;
+      const uint8_t* flat_cell = flat_here.empty() ? nullptr : flat_here.ptr<uint8_t>(y);
       MarkStanding(d, l, h, valid, flat_cell, zone.width, options_.layer_agree, options_.layer_contrast,
                    options_.layer_structure, standing.ptr<uint8_t>(y),
                    reference && layer.locates ? best_agree.ptr<uint8_t>(y) : nullptr, occluding.ptr<uint8_t>(y),
