@@ -56,6 +56,14 @@ add_test(NAME closedloop_nod_vignetting
          COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod_stress/nod_vignetting.json --out ${CMAKE_BINARY_DIR}/closedloop
                  --resolution-scale 0.5)
 set_tests_properties(closedloop_nod_vignetting PROPERTIES LABELS closedloop)
+# Scenarios a generated sweep found wrong (scenes/from_sweeps/), kept as
+# generated and run as the sweep runs them: CI size, the first 20 frames.
+file(GLOB AVM_FROM_SWEEPS ${AVM_SOURCE_DIR}/scenes/from_sweeps/*.json)
+foreach(scenario ${AVM_FROM_SWEEPS})
+  get_filename_component(stem ${scenario} NAME_WE)
+  add_test(NAME closedloop_${stem} COMMAND avmbench run ${scenario} --out ${CMAKE_BINARY_DIR}/closedloop --frames 20)
+  set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
+endforeach()
 # The charging pad with a ground-only calibration (as the open surround-view
 # project's homographies are): the pad, a known flat object, is no obstacle on
 # the ground views either.

@@ -49,6 +49,20 @@ Points MakePoints(cv::Size size, int n, int seed, bool corners = true) {
   return p;
 }
 
+TEST(BilinearTaps, PointsAreWhereTheTapsSample) {
+  // Random points, the image's corners and its last row and column: each
+  // tap's point is the one added, on the 1/32 px grid and in the image.
+  const Points p = MakePoints(cv::Size(37, 23), 301, 9);
+  ASSERT_EQ(p.taps.size(), p.xy.size());
+  for (size_t k = 0; k < p.xy.size(); ++k) {
+    const cv::Point2f q = p.taps.Point(k);
+    EXPECT_NEAR(q.x, p.xy[k].x, 0.5 / 32 + 1e-6) << "tap " << k;
+    EXPECT_NEAR(q.y, p.xy[k].y, 0.5 / 32 + 1e-6) << "tap " << k;
+    EXPECT_EQ(std::round(q.x * 32), q.x * 32) << "tap " << k;
+    EXPECT_EQ(std::round(q.y * 32), q.y * 32) << "tap " << k;
+  }
+}
+
 TEST(BilinearTaps, SamplesMatchDoublePrecision) {
   const cv::Mat image = RandomImage(cv::Size(97, 61), 1);
   const Points p = MakePoints(image.size(), 1003, 2);

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include <gtest/gtest.h>
 
@@ -296,8 +297,9 @@ struct NodFrame {
   std::array<cv::Vec3d, 4> gains = {cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1), cv::Vec3d(1, 1, 1)};
 };
 
-NodFrame RenderNodFrame(const std::string& scene, int frame) {
-  sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/nod/" + scene + ".json");
+// Frame `frame` of scenes/DIR/SCENE.json at CI size.
+NodFrame RenderNodFrame(const std::string& scene, int frame, const std::string& dir = "nod") {
+  sim::Scenario scenario = sim::LoadScenario(std::string(AVM_SOURCE_DIR) + "/scenes/" + dir + "/" + scene + ".json");
   scenario.SetResolutionScale(0.5);
   const sim::World world = sim::BuildWorld(scenario);
   sim::Renderer renderer(Context(), world, scenario.rig, scenario.lighting, sim::RendererOptions::From(scenario.render));
@@ -463,6 +465,31 @@ TEST(NearObstacles, StopLineSeenSharpAndBlurredStaysAbsent) {
 // bump) they stand: the detector alone cannot tell 4.5 cm from 6 cm on its 2
 // cm grid. The pipeline finds pads of the known design in the corners and
 // hands them to the detector as flat objects, so the pad stays absent.
+// scenes/from_sweeps/sweep_2026_172 at frame 7 (CI size): a parking lot,
+// nothing in the rear corners. Each camera's view past a point of an upper
+// layer shows the ground where the other camera's ray lands: the side
+// camera's ray through 0.5 m up lands 5-6 m out, where it sees the bay lines
+// 3-4 times coarser than the rear camera. Compared as they are, the sharp
+// line differs from the smeared one and 31 and 41 cells stood in the two rear
+// corners; softened to the coarser camera's blur, they are the same ground.
+TEST(NearObstacles, BayLinesSeenSharpByOneCameraAndCoarseByTheOtherStayAbsent) {
+  const auto [images, rig, bev, gains] = RenderNodFrame("sweep_2026_172", 7, "from_sweeps");
+  NearObstacleOptions as_they_are;
+  as_they_are.soften_past_min_px = std::numeric_limits<double>::infinity();
+  NearObstacleDetector detector(rig, bev), before(rig, bev, as_they_are);
+  const NearObstacleResult now = detector.Process(images, gains), then = before.Process(images, gains);
+  for (Corner c : {Corner::kRearLeft, Corner::kRearRight}) {
+    const CornerResult& soft = now.corners[static_cast<int>(c)];
+    const CornerResult& sharp = then.corners[static_cast<int>(c)];
+    ASSERT_EQ(soft.status, StageStatus::kOk) << soft.reason;
+    EXPECT_FALSE(soft.present) << CornerName(c) << ": " << soft.pixels << " standing, " << soft.occluding_pixels
+                               << " occluding cells";
+    EXPECT_LE(soft.pixels, 3) << CornerName(c);
+    EXPECT_TRUE(sharp.present) << CornerName(c) << ": " << sharp.pixels << " standing cells as they are";
+    EXPECT_GE(sharp.pixels, 20) << CornerName(c);
+  }
+}
+
 TEST(NearObstacles, ChargingPadStaysAbsent) {
   const Views v = Render("pad", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                                   {"pose", {{"x_m", -1.3}, {"y_m", 0.925 + 0.5}}}}});
@@ -873,8 +900,8 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
       // A presence layer's mark, or-ed in: 1 where the cell stands (hides), 255 kept.
       std::vector<uint8_t> marked(n, 0), marked_occluding(n, 0);
       marked[3] = 255;
-      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, marked.data(),
-                   nullptr, marked_occluding.data(), 1);
+      const bool some = MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8,
+                                     marked.data(), nullptr, marked_occluding.data(), 1);
       int standing = 0, lowered = 0, hiding = 0;
       for (int x = 0; x < n; ++x) {
         const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
@@ -894,6 +921,20 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
       EXPECT_GT(lowered, 0);       // some standing cells lower an earlier value, some do not
       EXPECT_LT(lowered, standing);
       EXPECT_GT(hiding, standing);  // and plain cells that hide the ground
+      EXPECT_TRUE(some);
+      // Whether some cell hides, from the vector blocks and from the tail alone.
+      for (const int from : {0, 32}) {
+        bool hides_any = false;
+        for (int x = from; x < n; ++x) hides_any = hides_any || marked_occluding[x];
+        std::vector<uint8_t> scratch(n, 0);
+        EXPECT_EQ(MarkStanding(diffs.data() + 3 * from, lo.data() + 2 * from, hi.data() + 2 * from, valid.data() + from,
+                               on_flat ? on_flat + from : nullptr, n - from, 16, contrast, 8, scratch.data()),
+                  hides_any)
+            << "from cell " << from << ", contrast " << contrast;
+      }
+      std::vector<uint8_t> none(n, 0), scratch(n, 0);
+      EXPECT_FALSE(MarkStanding(diffs.data(), lo.data(), hi.data(), none.data(), on_flat, n, 16, contrast, 8,
+                                scratch.data()));
     }
   }
 }

@@ -317,6 +317,15 @@ void BilinearTaps::Add(float x, float y) {
   Push(static_cast<int32_t>(static_cast<size_t>(y0) * image_step() + 3 * static_cast<size_t>(x0)), Weight(fx, fy));
 }
 
+cv::Point2f BilinearTaps::Point(size_t k) const {
+  const size_t row = image_step();
+  const auto offset = static_cast<size_t>(offset_[k]);
+  const uint32_t w = weight_[k];
+  constexpr float one = kOne;
+  return {static_cast<float>(offset % row / 3) + static_cast<float>((w >> 8) & 0xff) / one,
+          static_cast<float>(offset / row) + static_cast<float>(w >> 24) / one};
+}
+
 void BilinearTaps::AddFrom(const BilinearTaps& other, size_t k) { Push(other.offset_[k], other.weight_[k]); }
 
 void BilinearTaps::Push(int32_t offset, uint32_t weight) {

@@ -36,6 +36,8 @@ class BilinearTaps {
   // Appends tap k of `other` (same image size).
   void AddFrom(const BilinearTaps& other, size_t k);
   size_t size() const { return offset_.size() - kPad; }
+  // Where tap k samples (as Add rounded and clamped it) [px].
+  cv::Point2f Point(size_t k) const;
   cv::Size image_size() const { return size_; }
   size_t image_step() const { return static_cast<size_t>(size_.width) * 3; }
 

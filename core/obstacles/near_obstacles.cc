@@ -14,6 +14,7 @@
 #define AVM_OBSTACLES_X86 1
 #endif
 
+#include <Eigen/Eigenvalues>
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -52,6 +53,14 @@ constexpr uint8_t kLocated = 255, kPresenceOnly = 1;
 
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
 constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [cells of the ground views]
+// A layer's view past the point is softened (NearObstacleOptions::
+// soften_past_min_px) with kSoftTaps taps along the blur's direction, of
+// equal weight and spaced so that their spread is the blur's, and by at most
+// kSoftMaxPx.
+constexpr int kSoftTaps = 5;
+constexpr double kSoftStep = 0.70710678;  // the taps -2 .. 2 steps out: spread 2 (4 + 1) / 5 = 2 steps squared
+constexpr double kSoftMaxPx = 4.0;
+constexpr int kSoftStepOne = 4096;  // Layer::SoftPast::step's unit (1/4096 px: kSoftMaxPx's step fits 16 bits)
 
 // Every step-th element of a matrix each way, from the first.
 cv::Mat EveryNth(const cv::Mat& m, int step) {
@@ -92,6 +101,35 @@ cv::Mat FlatCells(const std::vector<std::vector<Eigen::Vector2d>>& footprints, c
 // A projection that landed inside the image (bilinear sampling needs x <= width - 1).
 bool InImage(const std::optional<Eigen::Vector2d>& p, const cv::Size& size) {
   return p && p->x() >= 0 && p->y() >= 0 && p->x() <= size.width - 1 && p->y() <= size.height - 1;
+}
+
+// The Jacobian of a camera's pixel of the ground at g [px / m], by central
+// differences over 1 cm; none where the camera does not see around g.
+std::optional<Eigen::Matrix2d> GroundJacobian(const GroundProjector& camera, const Eigen::Vector2d& g) {
+  constexpr double d = 0.01;
+  Eigen::Matrix2d j;
+  for (int i = 0; i < 2; ++i) {
+    const Eigen::Vector2d e = Eigen::Vector2d::Unit(i) * d;
+    const auto plus = camera.PixelOfGround(g + e), minus = camera.PixelOfGround(g - e);
+    if (!plus || !minus) return std::nullopt;
+    j.col(i) = (*plus - *minus) / (2 * d);
+  }
+  return j;
+}
+
+// The line blur that makes a camera's view of a ground point as soft as a
+// second camera's there, given their Jacobians at it (px / m): along the
+// second camera's longest footprint, mapped into the first camera's pixels,
+// the standard deviation that footprint has beyond the first camera's own
+// (each pixel's bilinear footprint about 0.4 px, as ViewBlur), as a vector
+// there [px of the first camera]; zero where the first sees no sharper.
+Eigen::Vector2d ExtraBlur(const Eigen::Matrix2d& sharp, const Eigen::Matrix2d& soft) {
+  if (!(std::abs(soft.determinant()) > 1e-9)) return Eigen::Vector2d::Zero();
+  const Eigen::Matrix2d m = sharp * soft.inverse();  // second camera's px -> first camera's px
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(m * m.transpose());
+  const double widest = es.eigenvalues()[1];  // (ascending)
+  if (!(widest > 1)) return Eigen::Vector2d::Zero();
+  return es.eigenvectors().col(1) * (0.4 * std::sqrt(widest - 1));
 }
 
 // The blur of a camera's view at each cell of a lookup [cells]: a camera pixel
@@ -249,10 +287,11 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
   }
 }
 
-void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
+bool MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
                   int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree, uint8_t* occluding,
                   uint8_t mark) {
   int x = 0;
+  bool any = false;
 #if CV_SIMD128
   // 16 cells at a time where the thresholds fit the bytes' saturating
   // arithmetic (min(d_a, d_b) - d_ab >= contrast, saturated at 0, needs contrast >= 1).
@@ -261,6 +300,7 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
     const cv::v_uint8x16 c = cv::v_setall_u8(static_cast<uint8_t>(contrast));
     const cv::v_uint8x16 s = cv::v_setall_u8(static_cast<uint8_t>(structure));
     const cv::v_uint8x16 zero = cv::v_setzero_u8(), m = cv::v_setall_u8(mark);
+    cv::v_uint8x16 some = zero;  // or of the hiding cells
     for (; x + 16 <= n; x += 16) {
       cv::v_uint8x16 d_ab, d_a, d_b, l0, l1, h0, h1;
       cv::v_load_deinterleave(diffs + 3 * x, d_ab, d_a, d_b);
@@ -273,19 +313,23 @@ void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
       if (occluding) cv::v_store(occluding + x, VOr(cv::v_load(occluding + x), VAnd(hides, m)));
       // (keep ? d_ab : 255: the cells that do not stand leave the value as it is)
       if (best_agree) cv::v_store(best_agree + x, cv::v_min(cv::v_load(best_agree + x), VOr(d_ab, VEq(keep, zero))));
+      some = VOr(some, hides);
     }
+    any = cv::v_check_any(cv::v_reinterpret_as_s8(some));
   }
 #endif
   for (; x < n; ++x) {
     const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
     const int texture = std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]);
     if (!valid[x] || (on_flat && on_flat[x]) || d_ab > agree || std::min(d_a, d_b) - d_ab < contrast) continue;
+    any = true;
     if (occluding) occluding[x] |= mark;
     if (texture >= structure) {
       out[x] |= mark;
       if (best_agree) best_agree[x] = static_cast<uint8_t>(std::min<int>(best_agree[x], d_ab));
     }
   }
+  return any;
 }
 
 namespace {
@@ -603,6 +647,7 @@ void NearObstacleOptions::Check() const {
     throw std::invalid_argument("obstacles: layer_agree, layer_contrast and layer_structure must be >= 0");
   }
   if (!(flat_layer_max_m >= 0)) throw std::invalid_argument("obstacles.flat_layer_max_m must be >= 0");
+  if (!(soften_past_min_px > 0)) throw std::invalid_argument("obstacles.soften_past_min_px must be > 0 (infinity: never)");
   if (!(reference_height_m >= 0 && reference_height_m < 5)) {
     throw std::invalid_argument("obstacles.reference_height_m must be in [0, 5) m");
   }
@@ -1018,6 +1063,10 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
     layer.height_m = h;
     layer.locates = heights[i].second;
     layer.valid = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
+    layer.box = box;
+    // (The reference plane compares the two views alone: no taps past the point.)
+    const bool is_reference = reference && i == 0;
+    for (int k = 0; k < 2 && !is_reference; ++k) layer.soft[k].step = cv::Mat(box.size(), CV_16SC2, cv::Scalar(0, 0));
     for (int y = box.y; y < box.y + box.height; ++y) {
       for (int x = box.x; x < box.x + box.width; ++x) {
         if (!t.search_mask.at<uint8_t>(y, x)) continue;
@@ -1039,11 +1088,28 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
           px[k].at<float>(y, x) = static_cast<float>(past->x());
           py[k].at<float>(y, x) = static_cast<float>(past->y());
         }
-        if (ok && t.in_region.at<uint8_t>(y, x)) layer.valid.at<uint8_t>(y, x) = 255;
+        if (!(ok && t.in_region.at<uint8_t>(y, x))) continue;
+        layer.valid.at<uint8_t>(y, x) = 255;
+        if (is_reference) continue;
+        // Camera k's view past the point is of the ground where the other
+        // camera's ray lands, which that camera may see far coarser (its ray
+        // through an upper layer lands metres out): a line sharp in one view
+        // and smeared in the other differs although nothing stands there.
+        for (int k = 0; k < 2; ++k) {
+          const Eigen::Vector2d& land = lands[1 - k];
+          const auto own = GroundJacobian(*proj[k], land), other = GroundJacobian(*proj[1 - k], land);
+          if (!own || !other) continue;
+          Eigen::Vector2d blur = ExtraBlur(*own, *other);
+          const double sigma = blur.norm();
+          if (!(sigma >= options_.soften_past_min_px)) continue;
+          if (sigma > kSoftMaxPx) blur *= kSoftMaxPx / sigma;
+          const Eigen::Vector2d step = blur * (kSoftStep * kSoftStepOne);
+          layer.soft[k].step.at<cv::Vec2s>(y - box.y, x - box.x) =
+              cv::Vec2s(static_cast<int16_t>(std::lround(step.x())), static_cast<int16_t>(std::lround(step.y())));
+          ++layer.soft[k].cells;
+        }
       }
     }
-    // (The reference plane compares the two views alone: no taps past the point.)
-    const bool is_reference = reference && i == 0;
     for (int k = 0; k < 2; ++k) {
       layer.at[k] = CellTaps::From(ax[k], ay[k], *proj[k]);
       if (!is_reference) layer.past[k] = CellTaps::From(px[k], py[k], *proj[k]);
@@ -1139,6 +1205,9 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   // Per cell: the views' difference and each view's difference from the ground
   // past the point (three channels), each view's grey (two channels).
   cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), box, lo, hi;
+  // With softened views past the point (Layer::soft): the cells that hide the
+  // ground as sampled, and around them.
+  cv::Mat hide_cells(zone.size(), CV_8U), unused(zone.size(), CV_8U, cv::Scalar(0)), hide_near, box_rows;
   // Per cell, with a reference plane: the views' least box-filtered
   // difference over the layers where the cell stands (255: none).
   const bool reference = !t.reference.valid.empty();
@@ -1185,10 +1254,55 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     // wall both meet the wall).
     BoxFilter3x3(diffs, box);
     MinMax3x3(greys, &lo, &hi);
-    for (int y = 0; y < zone.height; ++y) {
+    // Where a camera sees the ground past the point much sharper than the
+    // other camera does, the cells that hide the ground are tested again with
+    // that view softened to the other's (its samples at the cells and their
+    // neighbours): only those cells can still stand.
+    // (The rows to mark: all, or with softened views only those that hold
+    // cells hiding the ground as sampled, the others marking nothing.)
+    cv::Mat valid_here = layer.valid(zone);
+    cv::Range rows(0, zone.height);
+    if (layer.soft[0].cells + layer.soft[1].cells > 0) {
+      hide_cells.setTo(0);
+      int first_row = zone.height, last_row = -1;
+      for (int y = 0; y < zone.height; ++y) {
+        const uint8_t* flat_cell = flat_here.empty() ? nullptr : flat_here.ptr<uint8_t>(y);
+        if (MarkStanding(box.ptr<uint8_t>(y), lo.ptr<uint8_t>(y), hi.ptr<uint8_t>(y), valid_here.ptr<uint8_t>(y),
+                         flat_cell, zone.width, options_.layer_agree, options_.layer_contrast, options_.layer_structure,
+                         unused.ptr<uint8_t>(y), nullptr, hide_cells.ptr<uint8_t>(y), 255)) {
+          first_row = std::min(first_row, y);
+          last_row = y;
+        }
+      }
+      // (The rows that hold hiding cells, whole.)
+      const cv::Rect hides = last_row < 0 ? cv::Rect() : cv::Rect(0, first_row, zone.width, last_row + 1 - first_row);
+      rows = cv::Range(hides.y, hides.y + hides.height);
+      if (!hides.empty()) {
+        // The cells the hiding cells' 3 x 3 sums read, and the rows whose
+        // sums those change.
+        const cv::Rect whole(cv::Point(0, 0), zone.size());
+        const cv::Rect read = GrownWithin(hides, 1, whole), filtered = GrownWithin(hides, 2, whole);
+        MinMax3x3(hide_cells(filtered), nullptr, &hide_near);
+        if (SoftenPast(layer, zone, read, hide_near(read - filtered.tl()), {&image_a, &image_b}, {gain_a, gain_b},
+                       {&a_past, &b_past})) {
+          // (The buffers are continuous: the rows `read` spans, whole, in one run.)
+          const size_t first = static_cast<size_t>(read.y) * zone.width;
+          CellDifferences(a.ptr<uint8_t>() + 3 * first, b.ptr<uint8_t>() + 3 * first, a_past.ptr<uint8_t>() + 3 * first,
+                          b_past.ptr<uint8_t>() + 3 * first, read.height * zone.width, diffs.ptr<uint8_t>() + 3 * first,
+                          greys.ptr<uint8_t>() + 2 * first);
+          // The sums over the hiding cells' rows, from the rows around them
+          // (at the zone's edges reflected as over the whole zone).
+          BoxFilter3x3(diffs.rowRange(read.y, read.y + read.height), box_rows);
+          box_rows.rowRange(hides.y - read.y, hides.y - read.y + hides.height)
+              .copyTo(box.rowRange(hides.y, hides.y + hides.height));
+          valid_here = hide_cells;
+        }
+      }
+    }
+    for (int y = rows.start; y < rows.end; ++y) {
       const uint8_t* d = box.ptr<uint8_t>(y);
       const uint8_t *l = lo.ptr<uint8_t>(y), *h = hi.ptr<uint8_t>(y);
-      const uint8_t* valid = layer.valid.ptr<uint8_t>(zone.y + y) + zone.x;
+      const uint8_t* valid = valid_here.ptr<uint8_t>(y);
       const uint8_t* flat_cell = flat_here.empty() ? nullptr : flat_here.ptr<uint8_t>(y);
       MarkStanding(d, l, h, valid, flat_cell, zone.width, options_.layer_agree, options_.layer_contrast,
                    options_.layer_structure, standing.ptr<uint8_t>(y),
@@ -1227,6 +1341,79 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       if (s[x] == kLocated && best[x] < p[x]) u[x] = 255;
     }
   }
+}
+
+bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Rect& cells,
+                                      const cv::Mat& where, const std::array<const cv::Mat*, 2>& images,
+                                      const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past) {
+  bool changed = false;
+  // Per run of cells, their taps (kSoftTaps a cell, then BilinearTaps::kPad
+  // harmless ones) and samples.
+  const size_t most = static_cast<size_t>(kSoftTaps) * cells.width;
+  std::vector<int32_t> offset(most + BilinearTaps::kPad, 0);
+  std::vector<uint32_t> weight(most + BilinearTaps::kPad, BilinearTaps::Weight(0, 0));
+  std::vector<uint8_t> samples(3 * most);
+  std::vector<int> run_cells;  // the run's cells (columns of the zone)
+  constexpr double to_fixed = 65536.0 / kSoftStepOne;
+  for (int k = 0; k < 2; ++k) {
+    const CornerTable::Layer::SoftPast& soft = layer.soft[k];
+    if (soft.cells == 0) continue;
+    const cv::Mat src = images[k]->isContinuous() ? *images[k] : images[k]->clone();
+    const BilinearTaps& taps = layer.past[k].taps;
+    const std::vector<uint16_t>& falloff = layer.past[k].falloff;
+    const size_t row_step = taps.image_step();
+    // A line's taps must read 8 bytes of their row and the next (SampleArrays).
+    const float last_x = static_cast<float>(taps.image_size().width - 3);
+    const float last_y = static_cast<float>(taps.image_size().height - 2);
+    const int grid_width = layer.past[k].grid.width;
+    for (int y = 0; y < cells.height; ++y) {
+      const int zy = cells.y + y, by = zone.y + zy - layer.box.y;
+      if (by < 0 || by >= soft.step.rows) continue;
+      const uint8_t* w = where.ptr<uint8_t>(y);
+      const cv::Vec2s* steps = soft.step.ptr<cv::Vec2s>(by);
+      run_cells.clear();
+      for (int x = 0; x < cells.width; ++x) {
+        const int zx = cells.x + x, bx = zone.x + zx - layer.box.x;
+        if (!w[x] || bx < 0 || bx >= soft.step.cols) continue;
+        const cv::Vec2s s = steps[bx];
+        if (s[0] == 0 && s[1] == 0) continue;
+        const size_t cell = static_cast<size_t>(zone.y + zy) * grid_width + zone.x + zx;
+        const cv::Point2f centre = taps.Point(cell);
+        const float reach_x = 2.f * s[0] / kSoftStepOne, reach_y = 2.f * s[1] / kSoftStepOne;
+        if (std::min(centre.x - std::abs(reach_x), centre.y - std::abs(reach_y)) < 0 ||
+            centre.x + std::abs(reach_x) > last_x || centre.y + std::abs(reach_y) > last_y) {
+          continue;  // (a line leaving the image: the view stays as it is)
+        }
+        const size_t at = static_cast<size_t>(kSoftTaps) * run_cells.size();
+        BilinearTaps::LineTaps(std::llround((centre.x - reach_x) * 65536.0), std::llround((centre.y - reach_y) * 65536.0),
+                               std::llround(s[0] * to_fixed), std::llround(s[1] * to_fixed), kSoftTaps, row_step,
+                               &offset[at], &weight[at]);
+        run_cells.push_back(zx);
+      }
+      if (run_cells.empty()) continue;
+      const size_t n = static_cast<size_t>(kSoftTaps) * run_cells.size();
+      // (LineTaps may leave junk past its taps: the padding harmless again.)
+      std::fill(offset.begin() + n, offset.begin() + n + BilinearTaps::kPad, 0);
+      std::fill(weight.begin() + n, weight.begin() + n + BilinearTaps::kPad, BilinearTaps::Weight(0, 0));
+      BilinearTaps::SampleArrays(src.data, row_step, offset.data(), weight.data(), static_cast<int>(n), gains[k],
+                                 samples.data());
+      uint8_t* out = past[k]->ptr<uint8_t>(zy);
+      for (size_t i = 0; i < run_cells.size(); ++i) {
+        const int zx = run_cells[i];
+        const size_t cell = static_cast<size_t>(zone.y + zy) * grid_width + zone.x + zx;
+        const uint8_t* t = samples.data() + 3 * kSoftTaps * i;
+        for (int ch = 0; ch < 3; ++ch) {
+          int sum = 0;
+          for (int j = 0; j < kSoftTaps; ++j) sum += t[3 * j + ch];
+          int v = (sum + kSoftTaps / 2) / kSoftTaps;
+          if (!falloff.empty()) v = std::min(255, (v * falloff[3 * cell + ch] + 128) >> 8);
+          out[3 * zx + ch] = static_cast<uint8_t>(v);
+        }
+      }
+      changed = true;
+    }
+  }
+  return changed;
 }
 
 bool NearObstacleDetector::Present(const CornerTable& t, int standing, int occluding) const {

@@ -59,8 +59,9 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 // compares it with the reference plane's). With `occluding` (may be null)
 // `mark` is also or-ed in there at every cell that passes all but the
 // structure test: something at the point hides the ground from both cameras,
-// a plain surface too.
-void MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
+// a plain surface too. Returns whether some cell passes all but the
+// structure test.
+bool MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
                   int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree = nullptr,
                   uint8_t* occluding = nullptr, uint8_t mark = 255);
 
@@ -151,6 +152,16 @@ struct NearObstacleOptions {
   int layer_agree = 16;      // the two views agree at a point: mean colour difference over 3 x 3 at most this ...
   int layer_contrast = 16;   // ... by this much less than each view differs from the ground past the point ...
   int layer_structure = 8;   // ... and both views show this much grey range there (not a plain surface) [grey levels]
+  // Each camera's view past the point shows the ground where the other
+  // camera's ray lands, which that camera may see far coarser (on the upper
+  // layers its ray lands metres out): a line sharp in one view and smeared in
+  // the other differs although nothing stands there. Where the camera would
+  // need this much blur or more to see that ground as softly [px of its
+  // image, standard deviation along the other's widest footprint], a cell
+  // that hides the ground is tested again with that view softened (a line
+  // blur of 5 taps, at most 4 px). Session 34, CI size: see the README's
+  // "Matched resolution past the point". Infinity: never.
+  double soften_past_min_px = 0.5;
   double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground (by threshold_floor) [m]
   // With layers the ground views only say where to look (and normalise the
   // two views, and check the calibration), so they are compared on a coarser
@@ -476,6 +487,18 @@ class NearObstacleDetector {
       bool locates = true;  // false: a presence layer (options.presence_layer_heights_m)
       std::array<CellTaps, 2> at, past;
       cv::Mat valid;
+      // Per camera, how its view past the point is made as soft as the other
+      // camera's there (see SoftenPast): over the region's box (box), the
+      // step between the taps of a line blur through the view's tap, along
+      // the other camera's blur (CV_16SC2, 1/kSoftStepOne px; 0, 0 where the
+      // camera sees that ground no much sharper, and the view stays as it is),
+      // and how many cells have one.
+      struct SoftPast {
+        cv::Mat step;
+        int cells = 0;
+      };
+      std::array<SoftPast, 2> soft;
+      cv::Rect box;  // the region's box in search
     };
     std::vector<Layer> layers;
     std::array<Eigen::Vector3d, 2> centres{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};  // the two cameras' (with layers)
@@ -526,6 +549,13 @@ class NearObstacleDetector {
   void FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                     const std::array<CameraId, 2>& cams, const cv::Rect& zone,
                     const std::vector<std::vector<Eigen::Vector2d>>& flat, CornerTable& t) const;
+  // Replaces, in each camera's view past the point (past[0] of camera a,
+  // past[1] of camera b, over the zone), the samples of the cells that
+  // `where` (CV_8U over `cells`, a rectangle of the zone) marks by their
+  // softened form (Layer::soft); whether any changed.
+  static bool SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Rect& cells,
+                         const cv::Mat& where, const std::array<const cv::Mat*, 2>& images,
+                         const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past);
   BevRig rig_;
   BevGeometry bev_;
   NearObstacleOptions options_;
