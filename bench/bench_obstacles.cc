@@ -2,6 +2,7 @@
 // full-size camera frames of scenes/nod/nod_cones.json (cones passing the
 // corners) with the BEV's photometric gains.
 #include <algorithm>
+#include <limits>
 #include <vector>
 
 #include <benchmark/benchmark.h>
@@ -43,10 +44,10 @@ const Clip& Frames() {
 // median of the frames' own times (NearObstacleResult::ms), which the
 // calibration check and the vignetting estimate of every 5th frame
 // (NearObstacleOptions::agreement_every, vignetting_every) hardly move.
-void BM_NearObstacles(benchmark::State& state) {
+void Cold(benchmark::State& state, const NearObstacleOptions& options) {
   cv::setNumThreads(1);
   const Clip& c = Frames();
-  NearObstacleDetector detector(c.rig, c.geometry);
+  NearObstacleDetector detector(c.rig, c.geometry, options);
   std::vector<double> frame_ms;
   size_t i = 0;
   for (auto _ : state) {
@@ -58,7 +59,18 @@ void BM_NearObstacles(benchmark::State& state) {
   std::nth_element(frame_ms.begin(), frame_ms.begin() + frame_ms.size() / 2, frame_ms.end());
   state.counters["frame_median_ms"] = frame_ms.empty() ? 0.0 : frame_ms[frame_ms.size() / 2];
 }
+void BM_NearObstacles(benchmark::State& state) { Cold(state, {}); }
 BENCHMARK(BM_NearObstacles)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// The same without the views past the point softened (session 34's step:
+// NearObstacleOptions::soften_past_min_px), for its cost in one run (with
+// --benchmark_enable_random_interleaving the two alternate).
+void BM_NearObstaclesPastUnsoftened(benchmark::State& state) {
+  NearObstacleOptions options;
+  options.soften_past_min_px = std::numeric_limits<double>::infinity();
+  Cold(state, options);
+}
+BENCHMARK(BM_NearObstaclesPastUnsoftened)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // Where the time goes: the same frames, with what the caches hold changed.
 // Each iteration first runs something untimed on the frame, then the detector.

@@ -460,11 +460,6 @@ TEST(NearObstacles, StopLineSeenSharpAndBlurredStaysAbsent) {
   }
 }
 
-// The pad's top is 4.5 cm above the ground, so its edges shift between the two
-// ground views by a cell or two, and on the lowest layer (6 cm, for the speed
-// bump) they stand: the detector alone cannot tell 4.5 cm from 6 cm on its 2
-// cm grid. The pipeline finds pads of the known design in the corners and
-// hands them to the detector as flat objects, so the pad stays absent.
 // scenes/from_sweeps/sweep_2026_172 at frame 7 (CI size): a parking lot,
 // nothing in the rear corners. Each camera's view past a point of an upper
 // layer shows the ground where the other camera's ray lands: the side
@@ -490,6 +485,11 @@ TEST(NearObstacles, BayLinesSeenSharpByOneCameraAndCoarseByTheOtherStayAbsent) {
   }
 }
 
+// The pad's top is 4.5 cm above the ground, so its edges shift between the two
+// ground views by a cell or two, and on the lowest layer (6 cm, for the speed
+// bump) they stand: the detector alone cannot tell 4.5 cm from 6 cm on its 2
+// cm grid. The pipeline finds pads of the known design in the corners and
+// hands them to the detector as flat objects, so the pad stays absent.
 TEST(NearObstacles, ChargingPadStaysAbsent) {
   const Views v = Render("pad", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                                   {"pose", {{"x_m", -1.3}, {"y_m", 0.925 + 0.5}}}}});
@@ -922,16 +922,29 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
       EXPECT_LT(lowered, standing);
       EXPECT_GT(hiding, standing);  // and plain cells that hide the ground
       EXPECT_TRUE(some);
-      // Whether some cell hides, from the vector blocks and from the tail alone.
-      for (const int from : {0, 32}) {
+      // Whether some cell hides: from the vector blocks alone (the first 32
+      // cells; the zero contrast takes the scalar path), from the tail alone,
+      // and from both.
+      for (const auto& [from, to] : {std::pair{0, 32}, std::pair{32, n}, std::pair{0, n}}) {
         bool hides_any = false;
-        for (int x = from; x < n; ++x) hides_any = hides_any || marked_occluding[x];
+        for (int x = from; x < to; ++x) hides_any = hides_any || marked_occluding[x];
         std::vector<uint8_t> scratch(n, 0);
         EXPECT_EQ(MarkStanding(diffs.data() + 3 * from, lo.data() + 2 * from, hi.data() + 2 * from, valid.data() + from,
-                               on_flat ? on_flat + from : nullptr, n - from, 16, contrast, 8, scratch.data()),
+                               on_flat ? on_flat + from : nullptr, to - from, 16, contrast, 8, scratch.data()),
                   hides_any)
-            << "from cell " << from << ", contrast " << contrast;
+            << "cells " << from << " to " << to << ", contrast " << contrast;
       }
+      // Cells that hide in the vector blocks only: found there.
+      std::vector<uint8_t> blocks_only = valid;
+      std::fill(blocks_only.begin() + 32, blocks_only.end(), 0);
+      bool hides_in_blocks = false;
+      for (int x = 0; x < 32; ++x) hides_in_blocks = hides_in_blocks || marked_occluding[x];
+      std::vector<uint8_t> scratch_blocks(n, 0);
+      EXPECT_EQ(MarkStanding(diffs.data(), lo.data(), hi.data(), blocks_only.data(), on_flat, n, 16, contrast, 8,
+                             scratch_blocks.data()),
+                hides_in_blocks)
+          << "contrast " << contrast;
+      EXPECT_TRUE(hides_in_blocks);  // (the case has some)
       std::vector<uint8_t> none(n, 0), scratch(n, 0);
       EXPECT_FALSE(MarkStanding(diffs.data(), lo.data(), hi.data(), none.data(), on_flat, n, 16, contrast, 8,
                                 scratch.data()));

@@ -1101,7 +1101,7 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
           if (!own || !other) continue;
           Eigen::Vector2d blur = ExtraBlur(*own, *other);
           const double sigma = blur.norm();
-          if (!(sigma >= options_.soften_past_min_px)) continue;
+          if (!(sigma >= options_.soften_past_min_px) || !std::isfinite(sigma)) continue;
           if (sigma > kSoftMaxPx) blur *= kSoftMaxPx / sigma;
           const Eigen::Vector2d step = blur * (kSoftStep * kSoftStepOne);
           layer.soft[k].step.at<cv::Vec2s>(y - box.y, x - box.x) =
@@ -1207,7 +1207,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), box, lo, hi;
   // With softened views past the point (Layer::soft): the cells that hide the
   // ground as sampled, and around them.
-  cv::Mat hide_cells(zone.size(), CV_8U), unused(zone.size(), CV_8U, cv::Scalar(0)), hide_near, box_rows;
+  cv::Mat hide_cells(zone.size(), CV_8U), box_rows;
+  std::vector<cv::Vec2i> softened;  // per row SoftenPast read, the columns it changed
   // Per cell, with a reference plane: the views' least box-filtered
   // difference over the layers where the cell stands (255: none).
   const bool reference = !t.reference.valid.empty();
@@ -1263,40 +1264,36 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     cv::Mat valid_here = layer.valid(zone);
     cv::Range rows(0, zone.height);
     if (layer.soft[0].cells + layer.soft[1].cells > 0) {
-      hide_cells.setTo(0);
+      std::memset(hide_cells.data, 0, hide_cells.total());  // (continuous)
       int first_row = zone.height, last_row = -1;
       for (int y = 0; y < zone.height; ++y) {
         const uint8_t* flat_cell = flat_here.empty() ? nullptr : flat_here.ptr<uint8_t>(y);
+        // (The standing cells hide the ground too: both marks in one buffer.)
         if (MarkStanding(box.ptr<uint8_t>(y), lo.ptr<uint8_t>(y), hi.ptr<uint8_t>(y), valid_here.ptr<uint8_t>(y),
                          flat_cell, zone.width, options_.layer_agree, options_.layer_contrast, options_.layer_structure,
-                         unused.ptr<uint8_t>(y), nullptr, hide_cells.ptr<uint8_t>(y), 255)) {
+                         hide_cells.ptr<uint8_t>(y), nullptr, hide_cells.ptr<uint8_t>(y), 255)) {
           first_row = std::min(first_row, y);
           last_row = y;
         }
       }
-      // (The rows that hold hiding cells, whole.)
-      const cv::Rect hides = last_row < 0 ? cv::Rect() : cv::Rect(0, first_row, zone.width, last_row + 1 - first_row);
-      rows = cv::Range(hides.y, hides.y + hides.height);
-      if (!hides.empty()) {
-        // The cells the hiding cells' 3 x 3 sums read, and the rows whose
-        // sums those change.
-        const cv::Rect whole(cv::Point(0, 0), zone.size());
-        const cv::Rect read = GrownWithin(hides, 1, whole), filtered = GrownWithin(hides, 2, whole);
-        MinMax3x3(hide_cells(filtered), nullptr, &hide_near);
-        if (SoftenPast(layer, zone, read, hide_near(read - filtered.tl()), {&image_a, &image_b}, {gain_a, gain_b},
-                       {&a_past, &b_past})) {
-          // (The buffers are continuous: the rows `read` spans, whole, in one run.)
-          const size_t first = static_cast<size_t>(read.y) * zone.width;
+      rows = last_row < 0 ? cv::Range(0, 0) : cv::Range(first_row, last_row + 1);
+      // The rows the hiding cells' 3 x 3 sums read.
+      const cv::Range read(std::max(0, rows.start - 1), std::min(zone.height, rows.end + 1));
+      if (rows.size() > 0 && SoftenPast(layer, zone, read, hide_cells, {&image_a, &image_b}, {gain_a, gain_b},
+                                         {&a_past, &b_past}, &softened)) {
+        for (int y = read.start; y < read.end; ++y) {
+          const cv::Vec2i& cols = softened[static_cast<size_t>(y - read.start)];
+          if (cols[0] > cols[1]) continue;
+          const size_t first = static_cast<size_t>(y) * zone.width + cols[0];
           CellDifferences(a.ptr<uint8_t>() + 3 * first, b.ptr<uint8_t>() + 3 * first, a_past.ptr<uint8_t>() + 3 * first,
-                          b_past.ptr<uint8_t>() + 3 * first, read.height * zone.width, diffs.ptr<uint8_t>() + 3 * first,
+                          b_past.ptr<uint8_t>() + 3 * first, cols[1] + 1 - cols[0], diffs.ptr<uint8_t>() + 3 * first,
                           greys.ptr<uint8_t>() + 2 * first);
-          // The sums over the hiding cells' rows, from the rows around them
-          // (at the zone's edges reflected as over the whole zone).
-          BoxFilter3x3(diffs.rowRange(read.y, read.y + read.height), box_rows);
-          box_rows.rowRange(hides.y - read.y, hides.y - read.y + hides.height)
-              .copyTo(box.rowRange(hides.y, hides.y + hides.height));
-          valid_here = hide_cells;
         }
+        // The sums over the hiding cells' rows, from the rows around them
+        // (at the zone's edges reflected as over the whole zone).
+        BoxFilter3x3(diffs.rowRange(read), box_rows);
+        box_rows.rowRange(rows.start - read.start, rows.end - read.start).copyTo(box.rowRange(rows));
+        valid_here = hide_cells;
       }
     }
     for (int y = rows.start; y < rows.end; ++y) {
@@ -1343,17 +1340,27 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   }
 }
 
-bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Rect& cells,
-                                      const cv::Mat& where, const std::array<const cv::Mat*, 2>& images,
-                                      const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past) {
+bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Range& rows,
+                                      const cv::Mat& hiding, const std::array<const cv::Mat*, 2>& images,
+                                      const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past,
+                                      std::vector<cv::Vec2i>* changed_columns) {
   bool changed = false;
-  // Per run of cells, their taps (kSoftTaps a cell, then BilinearTaps::kPad
-  // harmless ones) and samples.
-  const size_t most = static_cast<size_t>(kSoftTaps) * cells.width;
-  std::vector<int32_t> offset(most + BilinearTaps::kPad, 0);
-  std::vector<uint32_t> weight(most + BilinearTaps::kPad, BilinearTaps::Weight(0, 0));
-  std::vector<uint8_t> samples(3 * most);
-  std::vector<int> run_cells;  // the run's cells (columns of the zone)
+  changed_columns->assign(static_cast<size_t>(rows.size()), cv::Vec2i(zone.width, -1));
+  // Per row, the cells' taps (kSoftTaps a cell, then BilinearTaps::kPad
+  // harmless ones) and samples (kept from call to call: a frame makes some
+  // tens of these calls).
+  const size_t most = static_cast<size_t>(kSoftTaps) * zone.width;
+  thread_local std::vector<uint8_t> near;  // a row's cells with a hiding cell among their 3 x 3 (the rows' or first)
+  thread_local std::vector<int32_t> offset;
+  thread_local std::vector<uint32_t> weight;
+  thread_local std::vector<uint8_t> samples;
+  thread_local std::vector<int> run_cells;  // the row's cells (columns of the zone)
+  if (offset.size() < most + BilinearTaps::kPad) {
+    offset.resize(most + BilinearTaps::kPad);
+    weight.resize(most + BilinearTaps::kPad);
+    samples.resize(3 * most);
+  }
+  near.resize(static_cast<size_t>(zone.width) + 2);
   constexpr double to_fixed = 65536.0 / kSoftStepOne;
   for (int k = 0; k < 2; ++k) {
     const CornerTable::Layer::SoftPast& soft = layer.soft[k];
@@ -1366,20 +1373,28 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv:
     const float last_x = static_cast<float>(taps.image_size().width - 3);
     const float last_y = static_cast<float>(taps.image_size().height - 2);
     const int grid_width = layer.past[k].grid.width;
-    for (int y = 0; y < cells.height; ++y) {
-      const int zy = cells.y + y, by = zone.y + zy - layer.box.y;
+    for (int zy = rows.start; zy < rows.end; ++zy) {
+      const int by = zone.y + zy - layer.box.y;
       if (by < 0 || by >= soft.step.rows) continue;
-      const uint8_t* w = where.ptr<uint8_t>(y);
+      // near[1 + x]: some hiding cell in rows zy - 1 .. zy + 1 at column x.
+      const uint8_t* up = hiding.ptr<uint8_t>(std::max(0, zy - 1));
+      const uint8_t* mid = hiding.ptr<uint8_t>(zy);
+      const uint8_t* down = hiding.ptr<uint8_t>(std::min(zone.height - 1, zy + 1));
+      near[0] = near[static_cast<size_t>(zone.width) + 1] = 0;
+      for (int x = 0; x < zone.width; ++x) near[1 + static_cast<size_t>(x)] = up[x] | mid[x] | down[x];
       const cv::Vec2s* steps = soft.step.ptr<cv::Vec2s>(by);
+      cv::Vec2i& span = (*changed_columns)[static_cast<size_t>(zy - rows.start)];
       run_cells.clear();
-      for (int x = 0; x < cells.width; ++x) {
-        const int zx = cells.x + x, bx = zone.x + zx - layer.box.x;
-        if (!w[x] || bx < 0 || bx >= soft.step.cols) continue;
+      for (int zx = 0; zx < zone.width; ++zx) {
+        const int bx = zone.x + zx - layer.box.x;
+        if (!(near[zx] | near[zx + 1] | near[zx + 2]) || bx < 0 || bx >= soft.step.cols) continue;
         const cv::Vec2s s = steps[bx];
         if (s[0] == 0 && s[1] == 0) continue;
         const size_t cell = static_cast<size_t>(zone.y + zy) * grid_width + zone.x + zx;
         const cv::Point2f centre = taps.Point(cell);
-        const float reach_x = 2.f * s[0] / kSoftStepOne, reach_y = 2.f * s[1] / kSoftStepOne;
+        // (The line from -reach to +reach around the view's tap.)
+        const float reach_x = 0.5f * (kSoftTaps - 1) * s[0] / kSoftStepOne;
+        const float reach_y = 0.5f * (kSoftTaps - 1) * s[1] / kSoftStepOne;
         if (std::min(centre.x - std::abs(reach_x), centre.y - std::abs(reach_y)) < 0 ||
             centre.x + std::abs(reach_x) > last_x || centre.y + std::abs(reach_y) > last_y) {
           continue;  // (a line leaving the image: the view stays as it is)
@@ -1391,6 +1406,7 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv:
         run_cells.push_back(zx);
       }
       if (run_cells.empty()) continue;
+      span = {std::min(span[0], run_cells.front()), std::max(span[1], run_cells.back())};
       const size_t n = static_cast<size_t>(kSoftTaps) * run_cells.size();
       // (LineTaps may leave junk past its taps: the padding harmless again.)
       std::fill(offset.begin() + n, offset.begin() + n + BilinearTaps::kPad, 0);

@@ -159,8 +159,9 @@ struct NearObstacleOptions {
   // need this much blur or more to see that ground as softly [px of its
   // image, standard deviation along the other's widest footprint], a cell
   // that hides the ground is tested again with that view softened (a line
-  // blur of 5 taps, at most 4 px). Session 34, CI size: see the README's
-  // "Matched resolution past the point". Infinity: never.
+  // blur of 5 taps, its standard deviation at most 4 px, the taps within
+  // 5.7 px). See the README's "Session 34: matched resolution past the
+  // point". Infinity: never.
   double soften_past_min_px = 0.5;
   double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground (by threshold_floor) [m]
   // With layers the ground views only say where to look (and normalise the
@@ -491,8 +492,9 @@ class NearObstacleDetector {
       // camera's there (see SoftenPast): over the region's box (box), the
       // step between the taps of a line blur through the view's tap, along
       // the other camera's blur (CV_16SC2, 1/kSoftStepOne px; 0, 0 where the
-      // camera sees that ground no much sharper, and the view stays as it is),
-      // and how many cells have one.
+      // camera sees that ground less than soften_past_min_px sharper or a
+      // Jacobian is missing, and the view stays as it is), and how many
+      // cells have one.
       struct SoftPast {
         cv::Mat step;
         int cells = 0;
@@ -550,12 +552,17 @@ class NearObstacleDetector {
                     const std::array<CameraId, 2>& cams, const cv::Rect& zone,
                     const std::vector<std::vector<Eigen::Vector2d>>& flat, CornerTable& t) const;
   // Replaces, in each camera's view past the point (past[0] of camera a,
-  // past[1] of camera b, over the zone), the samples of the cells that
-  // `where` (CV_8U over `cells`, a rectangle of the zone) marks by their
-  // softened form (Layer::soft); whether any changed.
-  static bool SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Rect& cells,
-                         const cv::Mat& where, const std::array<const cv::Mat*, 2>& images,
-                         const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past);
+  // past[1] of camera b, over the zone), the samples of the cells in `rows`
+  // (of the zone) that have a cell of `hiding` (CV_8U over the zone) among
+  // their 3 x 3 by their softened form (Layer::soft); a cell whose line
+  // would leave the part of the image that taps can read (x from 0 to
+  // width - 3, y from 0 to height - 2) keeps its view. Returns whether any
+  // changed, and per row of `rows` the columns [first, last] it changed
+  // (first > last: none).
+  static bool SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Range& rows,
+                         const cv::Mat& hiding, const std::array<const cv::Mat*, 2>& images,
+                         const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past,
+                         std::vector<cv::Vec2i>* changed_columns);
   BevRig rig_;
   BevGeometry bev_;
   NearObstacleOptions options_;
