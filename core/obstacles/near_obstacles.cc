@@ -1258,9 +1258,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
     // Where a camera sees the ground past the point much sharper than the
     // other camera does, the cells that hide the ground are tested again with
     // that view softened to the other's (its samples at the cells and their
-    // neighbours): only those cells can still stand.
-    // (The rows to mark: all, or with softened views only those that hold
-    // cells hiding the ground as sampled, the others marking nothing.)
+    // neighbours): only those cells can still stand, so only the rows that
+    // hold them are marked.
     cv::Mat valid_here = layer.valid(zone);
     cv::Range rows(0, zone.height);
     if (layer.soft[0].cells + layer.soft[1].cells > 0) {
@@ -1350,48 +1349,46 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv:
   // harmless ones) and samples (kept from call to call: a frame makes some
   // tens of these calls).
   const size_t most = static_cast<size_t>(kSoftTaps) * zone.width;
-  thread_local std::vector<uint8_t> near;  // a row's cells with a hiding cell among their 3 x 3 (the rows' or first)
+  thread_local std::vector<uint8_t> near;  // per column (1 + x), whether rows y - 1 .. y + 1 hold a hiding cell
   thread_local std::vector<int32_t> offset;
   thread_local std::vector<uint32_t> weight;
   thread_local std::vector<uint8_t> samples;
-  thread_local std::vector<int> run_cells;  // the row's cells (columns of the zone)
+  thread_local std::vector<int> run_cells;  // the row's softened cells (columns of the zone)
   if (offset.size() < most + BilinearTaps::kPad) {
     offset.resize(most + BilinearTaps::kPad);
     weight.resize(most + BilinearTaps::kPad);
     samples.resize(3 * most);
   }
-  near.resize(static_cast<size_t>(zone.width) + 2);
-  constexpr double to_fixed = 65536.0 / kSoftStepOne;
+  near.assign(static_cast<size_t>(zone.width) + 2, 0);
+  std::array<cv::Mat, 2> src;
   for (int k = 0; k < 2; ++k) {
-    const CornerTable::Layer::SoftPast& soft = layer.soft[k];
-    if (soft.cells == 0) continue;
-    const cv::Mat src = images[k]->isContinuous() ? *images[k] : images[k]->clone();
-    const BilinearTaps& taps = layer.past[k].taps;
-    const std::vector<uint16_t>& falloff = layer.past[k].falloff;
-    const size_t row_step = taps.image_step();
-    // A line's taps must read 8 bytes of their row and the next (SampleArrays).
-    const float last_x = static_cast<float>(taps.image_size().width - 3);
-    const float last_y = static_cast<float>(taps.image_size().height - 2);
-    const int grid_width = layer.past[k].grid.width;
-    for (int zy = rows.start; zy < rows.end; ++zy) {
-      const int by = zone.y + zy - layer.box.y;
-      if (by < 0 || by >= soft.step.rows) continue;
-      // near[1 + x]: some hiding cell in rows zy - 1 .. zy + 1 at column x.
-      const uint8_t* up = hiding.ptr<uint8_t>(std::max(0, zy - 1));
-      const uint8_t* mid = hiding.ptr<uint8_t>(zy);
-      const uint8_t* down = hiding.ptr<uint8_t>(std::min(zone.height - 1, zy + 1));
-      near[0] = near[static_cast<size_t>(zone.width) + 1] = 0;
-      for (int x = 0; x < zone.width; ++x) near[1 + static_cast<size_t>(x)] = up[x] | mid[x] | down[x];
-      const cv::Vec2s* steps = soft.step.ptr<cv::Vec2s>(by);
-      cv::Vec2i& span = (*changed_columns)[static_cast<size_t>(zy - rows.start)];
+    if (layer.soft[k].cells > 0) src[k] = images[k]->isContinuous() ? *images[k] : images[k]->clone();
+  }
+  constexpr double to_fixed = 65536.0 / kSoftStepOne;
+  for (int zy = rows.start; zy < rows.end; ++zy) {
+    const int by = zone.y + zy - layer.box.y;
+    if (by < 0 || by >= layer.box.height) continue;
+    const uint8_t* up = hiding.ptr<uint8_t>(std::max(0, zy - 1));
+    const uint8_t* mid = hiding.ptr<uint8_t>(zy);
+    const uint8_t* down = hiding.ptr<uint8_t>(std::min(zone.height - 1, zy + 1));
+    for (int x = 0; x < zone.width; ++x) near[1 + static_cast<size_t>(x)] = up[x] | mid[x] | down[x];
+    cv::Vec2i& span = (*changed_columns)[static_cast<size_t>(zy - rows.start)];
+    const size_t row_cells = static_cast<size_t>(zone.y + zy) * layer.past[0].grid.width + zone.x;  // (the row's first in the grid)
+    for (int k = 0; k < 2; ++k) {
+      if (src[k].empty()) continue;
+      const BilinearTaps& taps = layer.past[k].taps;
+      const size_t row_step = taps.image_step();
+      // A line's taps must read 8 bytes of their row and the next (SampleArrays).
+      const float last_x = static_cast<float>(taps.image_size().width - 3);
+      const float last_y = static_cast<float>(taps.image_size().height - 2);
+      const cv::Vec2s* steps = layer.soft[k].step.ptr<cv::Vec2s>(by);
       run_cells.clear();
       for (int zx = 0; zx < zone.width; ++zx) {
         const int bx = zone.x + zx - layer.box.x;
-        if (!(near[zx] | near[zx + 1] | near[zx + 2]) || bx < 0 || bx >= soft.step.cols) continue;
+        if (!(near[zx] | near[zx + 1] | near[zx + 2]) || bx < 0 || bx >= layer.box.width) continue;
         const cv::Vec2s s = steps[bx];
         if (s[0] == 0 && s[1] == 0) continue;
-        const size_t cell = static_cast<size_t>(zone.y + zy) * grid_width + zone.x + zx;
-        const cv::Point2f centre = taps.Point(cell);
+        const cv::Point2f centre = taps.Point(row_cells + zx);
         // (The line from -reach to +reach around the view's tap.)
         const float reach_x = 0.5f * (kSoftTaps - 1) * s[0] / kSoftStepOne;
         const float reach_y = 0.5f * (kSoftTaps - 1) * s[1] / kSoftStepOne;
@@ -1411,18 +1408,18 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv:
       // (LineTaps may leave junk past its taps: the padding harmless again.)
       std::fill(offset.begin() + n, offset.begin() + n + BilinearTaps::kPad, 0);
       std::fill(weight.begin() + n, weight.begin() + n + BilinearTaps::kPad, BilinearTaps::Weight(0, 0));
-      BilinearTaps::SampleArrays(src.data, row_step, offset.data(), weight.data(), static_cast<int>(n), gains[k],
+      BilinearTaps::SampleArrays(src[k].data, row_step, offset.data(), weight.data(), static_cast<int>(n), gains[k],
                                  samples.data());
+      const std::vector<uint16_t>& falloff = layer.past[k].falloff;
       uint8_t* out = past[k]->ptr<uint8_t>(zy);
       for (size_t i = 0; i < run_cells.size(); ++i) {
         const int zx = run_cells[i];
-        const size_t cell = static_cast<size_t>(zone.y + zy) * grid_width + zone.x + zx;
         const uint8_t* t = samples.data() + 3 * kSoftTaps * i;
         for (int ch = 0; ch < 3; ++ch) {
           int sum = 0;
           for (int j = 0; j < kSoftTaps; ++j) sum += t[3 * j + ch];
           int v = (sum + kSoftTaps / 2) / kSoftTaps;
-          if (!falloff.empty()) v = std::min(255, (v * falloff[3 * cell + ch] + 128) >> 8);
+          if (!falloff.empty()) v = std::min(255, (v * falloff[3 * (row_cells + zx) + ch] + 128) >> 8);
           out[3 * zx + ch] = static_cast<uint8_t>(v);
         }
       }
