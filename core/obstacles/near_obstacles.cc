@@ -51,6 +51,9 @@ AVM_V_OP(VGe, v_ge, >=)
 // The layers' marks in a corner's standing and occluding cells (or-ed).
 constexpr uint8_t kLocated = 255, kPresenceOnly = 1;
 
+// A camera pixel's bilinear footprint has about this standard deviation [px]
+// (the blur of each view: ViewBlur, ExtraBlur).
+constexpr double kTapBlurPx = 0.4;
 constexpr double kCornerReachM = 0.3;  // the corner box starts this far inside the body's front/rear and sides
 constexpr std::array<double, 4> kSmoothSigmas = {0.0, 1.0, 2.0, 3.5};  // extra Gaussian smoothing levels [cells of the ground views]
 // A layer's view past the point is softened (NearObstacleOptions::
@@ -121,7 +124,7 @@ std::optional<Eigen::Matrix2d> GroundJacobian(const GroundProjector& camera, con
 // second camera's there, given their Jacobians at it (px / m): along the
 // second camera's longest footprint, mapped into the first camera's pixels,
 // the standard deviation that footprint has beyond the first camera's own
-// (each pixel's bilinear footprint about 0.4 px, as ViewBlur), as a vector
+// (each pixel's bilinear footprint, kTapBlurPx), as a vector
 // there [px of the first camera]; zero where the first sees no sharper.
 Eigen::Vector2d ExtraBlur(const Eigen::Matrix2d& sharp, const Eigen::Matrix2d& soft) {
   if (!(std::abs(soft.determinant()) > 1e-9)) return Eigen::Vector2d::Zero();
@@ -129,12 +132,12 @@ Eigen::Vector2d ExtraBlur(const Eigen::Matrix2d& sharp, const Eigen::Matrix2d& s
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(m * m.transpose());
   const double widest = es.eigenvalues()[1];  // (ascending)
   if (!(widest > 1)) return Eigen::Vector2d::Zero();
-  return es.eigenvectors().col(1) * (0.4 * std::sqrt(widest - 1));
+  return es.eigenvectors().col(1) * (kTapBlurPx * std::sqrt(widest - 1));
 }
 
 // The blur of a camera's view at each cell of a lookup [cells]: a camera pixel
 // spans 1 / sigma_min(J) cells along its longest direction, J the Jacobian of
-// the lookup (camera px per cell); its bilinear footprint has about 0.4 of that as
+// the lookup (camera px per cell); its bilinear footprint has about kTapBlurPx of that as
 // standard deviation. Where the 3 x 3 derivative reaches an unseen cell (map
 // -1) the Jacobian is meaningless: those cells take the blur of the nearest
 // cell whose neighbours are all seen.
@@ -151,7 +154,7 @@ cv::Mat ViewBlur(const cv::Mat& map_x, const cv::Mat& map_y) {
       // Smallest singular value of [[a, b], [c, d]].
       const double s1 = a * a + b * b + c * c + d * d, det = std::abs(a * d - b * c);
       const double smin = std::sqrt(std::max(0.0, 0.5 * (s1 - std::sqrt(std::max(0.0, s1 * s1 - 4 * det * det)))));
-      blur.at<float>(y, x) = static_cast<float>(0.4 / std::max(smin, 1e-3));
+      blur.at<float>(y, x) = static_cast<float>(kTapBlurPx / std::max(smin, 1e-3));
     }
   }
   const cv::Mat seen = map_x >= 0;
@@ -1063,7 +1066,6 @@ void NearObstacleDetector::BuildLayers(const std::array<CameraId, 2>& cams, Corn
     layer.height_m = h;
     layer.locates = heights[i].second;
     layer.valid = cv::Mat(t.search.size(), CV_8U, cv::Scalar(0));
-    layer.box = box;
     // (The reference plane compares the two views alone: no taps past the point.)
     const bool is_reference = reference && i == 0;
     for (int k = 0; k < 2 && !is_reference; ++k) layer.soft[k].step = cv::Mat(box.size(), CV_16SC2, cv::Scalar(0, 0));
@@ -1278,7 +1280,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
       rows = last_row < 0 ? cv::Range(0, 0) : cv::Range(first_row, last_row + 1);
       // The rows the hiding cells' 3 x 3 sums read.
       const cv::Range read(std::max(0, rows.start - 1), std::min(zone.height, rows.end + 1));
-      if (rows.size() > 0 && SoftenPast(layer, zone, read, hide_cells, {&image_a, &image_b}, {gain_a, gain_b},
+      if (rows.size() > 0 && SoftenPast(layer, t.rect.tl() - t.search.tl(), zone, read, hide_cells, {&image_a, &image_b}, {gain_a, gain_b},
                                          {&a_past, &b_past}, &softened)) {
         for (int y = read.start; y < read.end; ++y) {
           const cv::Vec2i& cols = softened[static_cast<size_t>(y - read.start)];
@@ -1339,7 +1341,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   }
 }
 
-bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Range& rows,
+bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, cv::Point box, const cv::Rect& zone, const cv::Range& rows,
                                       const cv::Mat& hiding, const std::array<const cv::Mat*, 2>& images,
                                       const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past,
                                       std::vector<cv::Vec2i>* changed_columns) {
@@ -1366,8 +1368,8 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv:
   }
   constexpr double to_fixed = 65536.0 / kSoftStepOne;
   for (int zy = rows.start; zy < rows.end; ++zy) {
-    const int by = zone.y + zy - layer.box.y;
-    if (by < 0 || by >= layer.box.height) continue;
+    const int by = zone.y + zy - box.y;
+    if (by < 0 || by >= layer.soft[0].step.rows) continue;
     const uint8_t* up = hiding.ptr<uint8_t>(std::max(0, zy - 1));
     const uint8_t* mid = hiding.ptr<uint8_t>(zy);
     const uint8_t* down = hiding.ptr<uint8_t>(std::min(zone.height - 1, zy + 1));
@@ -1384,8 +1386,8 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv:
       const cv::Vec2s* steps = layer.soft[k].step.ptr<cv::Vec2s>(by);
       run_cells.clear();
       for (int zx = 0; zx < zone.width; ++zx) {
-        const int bx = zone.x + zx - layer.box.x;
-        if (!(near[zx] | near[zx + 1] | near[zx + 2]) || bx < 0 || bx >= layer.box.width) continue;
+        const int bx = zone.x + zx - box.x;
+        if (!(near[zx] | near[zx + 1] | near[zx + 2]) || bx < 0 || bx >= layer.soft[k].step.cols) continue;
         const cv::Vec2s s = steps[bx];
         if (s[0] == 0 && s[1] == 0) continue;
         const cv::Point2f centre = taps.Point(row_cells + zx);
@@ -1418,10 +1420,10 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, const cv:
         for (int ch = 0; ch < 3; ++ch) {
           int sum = 0;
           for (int j = 0; j < kSoftTaps; ++j) sum += t[3 * j + ch];
-          int v = (sum + kSoftTaps / 2) / kSoftTaps;
-          if (!falloff.empty()) v = std::min(255, (v * falloff[3 * (row_cells + zx) + ch] + 128) >> 8);
-          out[3 * zx + ch] = static_cast<uint8_t>(v);
+          out[3 * zx + ch] = static_cast<uint8_t>((sum + kSoftTaps / 2) / kSoftTaps);
         }
+        // (The vignetting undone as CellTaps::Sample undoes it.)
+        if (!falloff.empty()) ScaleBytesLoop(out + 3 * zx, falloff.data() + 3 * (row_cells + zx), 3);
       }
       changed = true;
     }

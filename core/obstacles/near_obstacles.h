@@ -489,7 +489,7 @@ class NearObstacleDetector {
       std::array<CellTaps, 2> at, past;
       cv::Mat valid;
       // Per camera, how its view past the point is made as soft as the other
-      // camera's there (see SoftenPast): over the region's box (box), the
+      // camera's there (see SoftenPast): over the region's box (rect in search), the
       // step between the taps of a line blur through the view's tap, along
       // the other camera's blur (CV_16SC2, 1/kSoftStepOne px; 0, 0 where the
       // camera sees that ground less than soften_past_min_px sharper or a
@@ -500,7 +500,6 @@ class NearObstacleDetector {
         int cells = 0;
       };
       std::array<SoftPast, 2> soft;
-      cv::Rect box;  // the region's box in search
     };
     std::vector<Layer> layers;
     std::array<Eigen::Vector3d, 2> centres{Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero()};  // the two cameras' (with layers)
@@ -552,14 +551,15 @@ class NearObstacleDetector {
                     const std::array<CameraId, 2>& cams, const cv::Rect& zone,
                     const std::vector<std::vector<Eigen::Vector2d>>& flat, CornerTable& t) const;
   // Replaces, in each camera's view past the point (past[0] of camera a,
-  // past[1] of camera b, over the zone), the samples of the cells in `rows`
+  // past[1] of camera b, over the zone; `box`: where the corner's region box,
+  // over which Layer::soft lies, starts in search), the samples of the cells in `rows`
   // (of the zone) that have a cell of `hiding` (CV_8U over the zone) among
   // their 3 x 3 by their softened form (Layer::soft); a cell whose line
   // would leave the part of the image that taps can read (x from 0 to
   // width - 3, y from 0 to height - 2) keeps its view. Returns whether any
   // changed, and per row of `rows` the columns [first, last] it changed
   // (first > last: none).
-  static bool SoftenPast(const CornerTable::Layer& layer, const cv::Rect& zone, const cv::Range& rows,
+  static bool SoftenPast(const CornerTable::Layer& layer, cv::Point box, const cv::Rect& zone, const cv::Range& rows,
                          const cv::Mat& hiding, const std::array<const cv::Mat*, 2>& images,
                          const std::array<GainQ, 2>& gains, const std::array<cv::Mat*, 2>& past,
                          std::vector<cv::Vec2i>* changed_columns);
