@@ -187,6 +187,48 @@ TEST(Pad, FindAllFindsAPadGhostedInACorner) {
       << "the pad no longer looks ghosted here: this test no longer tests the fill";
 }
 
+// Far out, where two cameras' views of the raised top blend, the pad is blurred
+// and doubled, and its dark ring cuts the light field into pieces none of
+// which is the field's size: generated scenario 115 of seed 7 (cement, CI
+// size, a 2 cm BEV) at frame 12, the pad 4.2-5 m ahead and 1.3-2 m left, its
+// fragments 23-28 x 17 px with 29-41 % of their rectangle filled against a
+// 27 x 22 px field. Found there only as the light patches with the ring's
+// gap closed; then by the fit it is where it is.
+TEST(Pad, FindAllFindsAFarPadWhoseRingCutsItsLightField) {
+  const double x = 4.61, y = 1.63, yaw_deg = 25.0;
+  const nlohmann::json j = {
+      {"ground", {{"material", "cement"}}},
+      {"render", {{"resolution_scale", 0.5}}},
+      {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
+                    {"pose", {{"x_m", x}, {"y_m", y}, {"yaw_deg", yaw_deg}}}}}}};
+  Scene scene("far", j);
+  const auto cams = scene.renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
+  std::array<cv::Mat, 4> images;
+  for (CameraId id : kAllCameras) images[Index(id)] = cams[Index(id)].bgr;
+  const BevGeometry full = DefaultBev(scene.s.rig);
+  const BevGeometry bev = BevGeometry::Centred(0.5 * (full.x_min_m + full.x_max_m), 0.0, 10.0, 0.02);
+  const BevRig rig = MakeBevRig(scene.s.rig);
+  const BevStitcher stitcher(rig, bev);
+  const BevFrame frame = stitcher.Stitch(images);
+  const Eigen::Vector2d px = bev.PixelFromVehicle({x, y});
+  const cv::Rect window(cvRound(px.x()) - 40, cvRound(px.y()) - 40, 81, 81);
+  const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
+  const std::vector<PadResult> pads = aligner.FindAll(frame.bgr, frame.unknown, window);
+  ASSERT_EQ(pads.size(), 1u);
+  const ObserverLookup observer = [&](const Eigen::Vector2d& g) -> std::optional<Eigen::Vector3d> {
+    const Eigen::Vector2d p = bev.PixelFromVehicle(g);
+    const cv::Point q(cvRound(p.x()), cvRound(p.y()));
+    if (!cv::Rect(cv::Point(0, 0), bev.size()).contains(q)) return std::nullopt;
+    const int cam = stitcher.dominant_camera().at<uint8_t>(q);
+    if (cam >= 4 || !rig.cameras[cam]) return std::nullopt;
+    return rig.cameras[cam]->Centre();
+  };
+  PadResult pad = pads[0];
+  aligner.UndoParallax(pad, observer);
+  EXPECT_LT((pad.centre_m - Eigen::Vector2d(x, y)).norm(), 0.06) << pad.centre_m.transpose();
+  EXPECT_LT(std::abs(std::remainder(pad.yaw_rad - yaw_deg * kDeg, M_PI)), 3 * kDeg) << pad.yaw_rad / kDeg;
+}
+
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
   Scene scene("none", nlohmann::json::parse(R"({"ego_body": {"visible": false}, "ground": {"material": "parking_lot"}})"));
   const sim::Scenario& s = scene.s;

@@ -1,5 +1,6 @@
 #include "core/pad/pad_aligner.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -13,6 +14,14 @@ namespace avm {
 namespace {
 
 constexpr double kMinCorrelation = 0.6;
+
+// Far out in the BEV the pad is blurred, and where two views of its raised
+// top blend it is doubled: the dark ring then cuts its light field into
+// pieces, none of them the field's size (generated scenario 115 of seed 7, a
+// pad 4.2-5 m ahead at CI size: fragments 23-28 x 17 px with 29-41 % of
+// their rectangle filled, against a 27 x 22 px field). The light patches are
+// therefore also taken with dark gaps this wide closed [m].
+constexpr double kBridgeM = 0.1;
 
 // The design as a grey template at `m_per_px`: light field 1, border and marks 0,
 // pad +x along template columns; origin-centred at `centre` px. Drawn at 8x
@@ -171,21 +180,37 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
   cv::Mat light;
   cv::adaptiveThreshold(grey, light, 255, cv::ADAPTIVE_THRESH_MEAN_C, cv::THRESH_BINARY, block, -20);
   if (!unknown.empty()) light.setTo(0, unknown(window));
-  std::vector<std::vector<cv::Point>> contours;
-  cv::findContours(light, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
   const PadDesign& d = options_.design;
   const double want_l = d.light_length_m / m, want_w = d.light_width_m / m, tol = options_.size_tolerance;
+  // Candidates: the patches of about the light field's size that fill most of
+  // their rectangle, in the mask as it is and with narrow gaps closed (a
+  // patch whole in both comes once).
+  std::vector<cv::RotatedRect> candidates;
+  auto take = [&](const cv::Mat& mask) {
+    std::vector<std::vector<cv::Point>> contours;
+    cv::findContours(mask, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    for (const auto& c : contours) {
+      const cv::RotatedRect rect = cv::minAreaRect(c);
+      const double l = std::max(rect.size.width, rect.size.height), w = std::min(rect.size.width, rect.size.height);
+      if (std::abs(l - want_l) > tol * want_l || std::abs(w - want_w) > tol * want_w) continue;
+      if (cv::contourArea(c) < options_.candidate_fill * l * w) continue;
+      const bool known = std::any_of(candidates.begin(), candidates.end(), [&](const cv::RotatedRect& r) {
+        return cv::norm(r.center - rect.center) < 1 && std::abs(r.size.area() - rect.size.area()) < l + w;
+      });
+      if (!known) candidates.push_back(rect);
+    }
+  };
+  take(light);
+  const int bridge = std::max(3, static_cast<int>(std::lround(kBridgeM / m)) | 1);
+  cv::morphologyEx(light, light, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(bridge, bridge)));
+  take(light);
   const cv::Mat& templ = template_;
   const cv::Point2d& tc = template_centre_;
   cv::Mat grey_f;
   grey.convertTo(grey_f, CV_32F, 1.0 / 255);
   // Per verified candidate: its best correlation and the template -> window px warp.
   std::vector<std::pair<double, cv::Matx23f>> found;
-  for (const auto& c : contours) {
-    const cv::RotatedRect rect = cv::minAreaRect(c);
-    const double l = std::max(rect.size.width, rect.size.height), w = std::min(rect.size.width, rect.size.height);
-    if (std::abs(l - want_l) > tol * want_l || std::abs(w - want_w) > tol * want_w) continue;
-    if (cv::contourArea(c) < options_.candidate_fill * l * w) continue;
+  for (const cv::RotatedRect& rect : candidates) {
     // The long axis from the rectangle; ECC refines the pose.
     cv::Point2f pts[4];
     rect.points(pts);
@@ -224,7 +249,15 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
         candidate_warp(1, 2) += static_cast<float>(patch.y);
       }
     }
-    if (candidate_cc >= kMinCorrelation) found.emplace_back(candidate_cc, candidate_warp);
+    if (candidate_cc < kMinCorrelation) continue;
+    // A pad found from two of its patches (a fragment and the closed whole)
+    // is one pad: the better fit stays.
+    auto centre = [&](const cv::Matx23f& w) { return w * cv::Vec3f(static_cast<float>(tc.x), static_cast<float>(tc.y), 1.f); };
+    const auto same = std::find_if(found.begin(), found.end(), [&](const auto& f) {
+      return cv::norm(centre(f.second) - centre(candidate_warp)) < 0.5 * want_w;
+    });
+    if (same == found.end()) found.emplace_back(candidate_cc, candidate_warp);
+    else if (candidate_cc > same->first) *same = {candidate_cc, candidate_warp};
   }
   std::vector<std::pair<double, PadResult>> pads;
   for (const auto& [cc, warp] : found) pads.emplace_back(cc, Pose(grey_f, window, warp));
