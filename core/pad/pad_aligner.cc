@@ -20,7 +20,9 @@ constexpr double kMinCorrelation = 0.6;
 // pieces, none of them the field's size (generated scenario 115 of seed 7, a
 // pad 4.2-5 m ahead at CI size: fragments 23-28 x 17 px with 29-41 % of
 // their rectangle filled, against a 27 x 22 px field). The light patches are
-// therefore also taken with dark gaps this wide closed [m].
+// therefore also taken with dark gaps this wide closed, by a square (a disc
+// took 0.89 ms against 0.23 over the alignment's 7 m window at 1 cm, for the
+// same detections on seed 7's 38 pad scenarios) [m].
 constexpr double kBridgeM = 0.1;
 
 // The design as a grey template at `m_per_px`: light field 1, border and marks 0,
@@ -202,7 +204,7 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
   };
   take(light);
   const int bridge = std::max(3, static_cast<int>(std::lround(kBridgeM / m)) | 1);
-  cv::morphologyEx(light, light, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(bridge, bridge)));
+  cv::morphologyEx(light, light, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(bridge, bridge)));
   take(light);
   const cv::Mat& templ = template_;
   const cv::Point2d& tc = template_centre_;
