@@ -141,6 +141,32 @@ TEST(Pad, FindAllFindsEveryPad) {
   EXPECT_TRUE(aligner.FindAll(top.bgr, cv::Mat(), cv::Rect(400, 400, 100, 100)).empty());  // none there
 }
 
+// A scene's four camera frames at the origin stitched on `geometry`, and the
+// camera that dominates each BEV point as its observer (the pipeline's, at
+// rest).
+struct LiveBev {
+  LiveBev(Scene& scene, const BevGeometry& geometry) : bev(geometry), rig(MakeBevRig(scene.s.rig)), stitcher(rig, bev) {
+    const auto cams = scene.renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
+    std::array<cv::Mat, 4> images;
+    for (CameraId id : kAllCameras) images[Index(id)] = cams[Index(id)].bgr;
+    frame = stitcher.Stitch(images);
+  }
+  ObserverLookup Observer() const {
+    return [this](const Eigen::Vector2d& g) -> std::optional<Eigen::Vector3d> {
+      const Eigen::Vector2d p = bev.PixelFromVehicle(g);
+      const cv::Point q(cvRound(p.x()), cvRound(p.y()));
+      if (!cv::Rect(cv::Point(0, 0), bev.size()).contains(q)) return std::nullopt;
+      const int cam = stitcher.dominant_camera().at<uint8_t>(q);
+      if (cam >= 4 || !rig.cameras[cam]) return std::nullopt;
+      return rig.cameras[cam]->Centre();
+    };
+  }
+  BevGeometry bev;
+  BevRig rig;
+  BevStitcher stitcher;
+  BevFrame frame;
+};
+
 // In a corner of the live BEV the two cameras' views of the pad's raised top
 // blend a few centimetres apart, and its light field's outline is ragged: 0.4
 // m from the front-left corner it fills 0.69 of its rectangle here, 0.65-0.68
@@ -155,12 +181,9 @@ TEST(Pad, FindAllFindsAPadGhostedInACorner) {
       {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                     {"pose", {{"x_m", x}, {"y_m", y}}}}}}};
   Scene scene("corner", j);
-  const auto cams = scene.renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
-  std::array<cv::Mat, 4> images;
-  for (CameraId id : kAllCameras) images[Index(id)] = cams[Index(id)].bgr;
-  const BevGeometry bev = DefaultBev(scene.s.rig);
-  const BevStitcher stitcher(MakeBevRig(scene.s.rig), bev);
-  const BevFrame frame = stitcher.Stitch(images);
+  const LiveBev live(scene, DefaultBev(scene.s.rig));
+  const BevGeometry& bev = live.bev;
+  const BevFrame& frame = live.frame;
   const Eigen::Vector2d px = bev.PixelFromVehicle({x, y});
   const cv::Rect window(cvRound(px.x()) - 60, cvRound(px.y()) - 60, 121, 121);
   const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
@@ -169,17 +192,8 @@ TEST(Pad, FindAllFindsAPadGhostedInACorner) {
   // Its top's parallax undone (the BEV shows it 8.6 cm out from the cameras),
   // through the camera that dominates each point: measured 16 mm off, well
   // inside the 6 cm the pipeline grows a flat footprint by.
-  const BevRig rig = MakeBevRig(scene.s.rig);
-  const ObserverLookup observer = [&](const Eigen::Vector2d& g) -> std::optional<Eigen::Vector3d> {
-    const Eigen::Vector2d p = bev.PixelFromVehicle(g);
-    const cv::Point q(cvRound(p.x()), cvRound(p.y()));
-    if (!cv::Rect(cv::Point(0, 0), bev.size()).contains(q)) return std::nullopt;
-    const int cam = stitcher.dominant_camera().at<uint8_t>(q);
-    if (cam >= 4 || !rig.cameras[cam]) return std::nullopt;
-    return rig.cameras[cam]->Centre();
-  };
   PadResult pad = pads[0];
-  aligner.UndoParallax(pad, observer);
+  aligner.UndoParallax(pad, live.Observer());
   EXPECT_LT((pad.centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pad.centre_m.transpose();
   PadOptions strict;
   strict.candidate_fill = 0.8;
@@ -193,7 +207,8 @@ TEST(Pad, FindAllFindsAPadGhostedInACorner) {
 // size, a 2 cm BEV) at frame 12, the pad 4.2-5 m ahead and 1.3-2 m left, its
 // fragments 23-28 x 17 px with 29-41 % of their rectangle filled against a
 // 27 x 22 px field. Found there only as the light patches with the ring's
-// gap closed; then by the fit it is where it is.
+// gap closed; then the fit puts it where it is (measured 6 mm and 0.17
+// degrees off, its top's parallax undone).
 TEST(Pad, FindAllFindsAFarPadWhoseRingCutsItsLightField) {
   const double x = 4.61, y = 1.63, yaw_deg = 25.0;
   const nlohmann::json j = {
@@ -202,31 +217,19 @@ TEST(Pad, FindAllFindsAFarPadWhoseRingCutsItsLightField) {
       {"objects", {{{"asset", std::string(AVM_SOURCE_DIR) + "/scenes/assets/charging_pad.gltf"},
                     {"pose", {{"x_m", x}, {"y_m", y}, {"yaw_deg", yaw_deg}}}}}}};
   Scene scene("far", j);
-  const auto cams = scene.renderer.RenderRig(Eigen::Isometry3d::Identity(), 0.0);
-  std::array<cv::Mat, 4> images;
-  for (CameraId id : kAllCameras) images[Index(id)] = cams[Index(id)].bgr;
   const BevGeometry full = DefaultBev(scene.s.rig);
-  const BevGeometry bev = BevGeometry::Centred(0.5 * (full.x_min_m + full.x_max_m), 0.0, 10.0, 0.02);
-  const BevRig rig = MakeBevRig(scene.s.rig);
-  const BevStitcher stitcher(rig, bev);
-  const BevFrame frame = stitcher.Stitch(images);
+  const LiveBev live(scene, BevGeometry::Centred(0.5 * (full.x_min_m + full.x_max_m), 0.0, 10.0, 0.02));
+  const BevGeometry& bev = live.bev;
+  const BevFrame& frame = live.frame;
   const Eigen::Vector2d px = bev.PixelFromVehicle({x, y});
   const cv::Rect window(cvRound(px.x()) - 40, cvRound(px.y()) - 40, 81, 81);
   const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
   const std::vector<PadResult> pads = aligner.FindAll(frame.bgr, frame.unknown, window);
   ASSERT_EQ(pads.size(), 1u);
-  const ObserverLookup observer = [&](const Eigen::Vector2d& g) -> std::optional<Eigen::Vector3d> {
-    const Eigen::Vector2d p = bev.PixelFromVehicle(g);
-    const cv::Point q(cvRound(p.x()), cvRound(p.y()));
-    if (!cv::Rect(cv::Point(0, 0), bev.size()).contains(q)) return std::nullopt;
-    const int cam = stitcher.dominant_camera().at<uint8_t>(q);
-    if (cam >= 4 || !rig.cameras[cam]) return std::nullopt;
-    return rig.cameras[cam]->Centre();
-  };
   PadResult pad = pads[0];
-  aligner.UndoParallax(pad, observer);
-  EXPECT_LT((pad.centre_m - Eigen::Vector2d(x, y)).norm(), 0.06) << pad.centre_m.transpose();
-  EXPECT_LT(std::abs(std::remainder(pad.yaw_rad - yaw_deg * kDeg, M_PI)), 3 * kDeg) << pad.yaw_rad / kDeg;
+  aligner.UndoParallax(pad, live.Observer());
+  EXPECT_LT((pad.centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pad.centre_m.transpose();
+  EXPECT_LT(std::abs(std::remainder(pad.yaw_rad - yaw_deg * kDeg, M_PI)), 1 * kDeg) << pad.yaw_rad / kDeg;
 }
 
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
