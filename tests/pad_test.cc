@@ -161,6 +161,16 @@ struct LiveBev {
       return rig.cameras[cam]->Centre();
     };
   }
+  // The pads an aligner finds in the window of 2 half + 1 px around `at`, their
+  // top's parallax undone through Observer().
+  std::vector<PadResult> PadsAround(const Eigen::Vector2d& at, int half, const PadOptions& options = {}) const {
+    const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0}, options);
+    const Eigen::Vector2d px = bev.PixelFromVehicle(at);
+    const cv::Rect window(cvRound(px.x()) - half, cvRound(px.y()) - half, 2 * half + 1, 2 * half + 1);
+    std::vector<PadResult> pads = aligner.FindAll(frame.bgr, frame.unknown, window);
+    for (PadResult& p : pads) aligner.UndoParallax(p, Observer());
+    return pads;
+  }
   BevGeometry bev;
   BevRig rig;
   BevStitcher stitcher;
@@ -182,23 +192,15 @@ TEST(Pad, FindAllFindsAPadGhostedInACorner) {
                     {"pose", {{"x_m", x}, {"y_m", y}}}}}}};
   Scene scene("corner", j);
   const LiveBev live(scene, DefaultBev(scene.s.rig));
-  const BevGeometry& bev = live.bev;
-  const BevFrame& frame = live.frame;
-  const Eigen::Vector2d px = bev.PixelFromVehicle({x, y});
-  const cv::Rect window(cvRound(px.x()) - 60, cvRound(px.y()) - 60, 121, 121);
-  const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
-  const std::vector<PadResult> pads = aligner.FindAll(frame.bgr, frame.unknown, window);
+  const std::vector<PadResult> pads = live.PadsAround({x, y}, 60);
   ASSERT_EQ(pads.size(), 1u);
   // Its top's parallax undone (the BEV shows it 8.6 cm out from the cameras),
   // through the camera that dominates each point: measured 16 mm off, well
   // inside the 6 cm the pipeline grows a flat footprint by.
-  PadResult pad = pads[0];
-  aligner.UndoParallax(pad, live.Observer());
-  EXPECT_LT((pad.centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pad.centre_m.transpose();
+  EXPECT_LT((pads[0].centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pads[0].centre_m.transpose();
   PadOptions strict;
   strict.candidate_fill = 0.8;
-  EXPECT_TRUE(PadAligner(bev, {1.4, 0.0}, {1.35, 0.0}, strict).FindAll(frame.bgr, frame.unknown, window).empty())
-      << "the pad no longer looks ghosted here: this test no longer tests the fill";
+  EXPECT_TRUE(live.PadsAround({x, y}, 60, strict).empty()) << "the pad no longer looks ghosted here: this test no longer tests the fill";
 }
 
 // Far out, where two cameras' views of the raised top blend, the pad is blurred
@@ -219,17 +221,10 @@ TEST(Pad, FindAllFindsAFarPadWhoseRingCutsItsLightField) {
   Scene scene("far", j);
   const BevGeometry full = DefaultBev(scene.s.rig);
   const LiveBev live(scene, BevGeometry::Centred(0.5 * (full.x_min_m + full.x_max_m), 0.0, 10.0, 0.02));
-  const BevGeometry& bev = live.bev;
-  const BevFrame& frame = live.frame;
-  const Eigen::Vector2d px = bev.PixelFromVehicle({x, y});
-  const cv::Rect window(cvRound(px.x()) - 40, cvRound(px.y()) - 40, 81, 81);
-  const PadAligner aligner(bev, {1.4, 0.0}, {1.35, 0.0});
-  const std::vector<PadResult> pads = aligner.FindAll(frame.bgr, frame.unknown, window);
+  const std::vector<PadResult> pads = live.PadsAround({x, y}, 40);
   ASSERT_EQ(pads.size(), 1u);
-  PadResult pad = pads[0];
-  aligner.UndoParallax(pad, live.Observer());
-  EXPECT_LT((pad.centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pad.centre_m.transpose();
-  EXPECT_LT(std::abs(std::remainder(pad.yaw_rad - yaw_deg * kDeg, M_PI)), 1 * kDeg) << pad.yaw_rad / kDeg;
+  EXPECT_LT((pads[0].centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pads[0].centre_m.transpose();
+  EXPECT_LT(std::abs(std::remainder(pads[0].yaw_rad - yaw_deg * kDeg, M_PI)), 1 * kDeg) << pads[0].yaw_rad / kDeg;
 }
 
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
