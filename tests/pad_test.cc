@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -151,7 +152,7 @@ struct LiveBev {
     for (CameraId id : kAllCameras) images[Index(id)] = cams[Index(id)].bgr;
     frame = stitcher.Stitch(images);
   }
-  ObserverLookup Observer() const {
+  ObserverLookup Observer() const {  // (valid while this LiveBev is)
     return [this](const Eigen::Vector2d& g) -> std::optional<Eigen::Vector3d> {
       const Eigen::Vector2d p = bev.PixelFromVehicle(g);
       const cv::Point q(cvRound(p.x()), cvRound(p.y()));
@@ -204,13 +205,13 @@ TEST(Pad, FindAllFindsAPadGhostedInACorner) {
 }
 
 // Far out, where two cameras' views of the raised top blend, the pad is blurred
-// and doubled, and its dark ring cuts the light field into pieces none of
-// which is the field's size: generated scenario 115 of seed 7 (cement, CI
+// and doubled, and its dark ring cuts the light field into pieces that fill
+// too little of their rectangle: generated scenario 115 of seed 7 (cement, CI
 // size, a 2 cm BEV) at frame 12, the pad 4.2-5 m ahead and 1.3-2 m left, its
-// fragments 23-28 x 17 px with 29-41 % of their rectangle filled against a
-// 27 x 22 px field. Found there only as the light patches with the ring's
-// gap closed; then the fit puts it where it is (measured 6 mm and 0.17
-// degrees off, its top's parallax undone).
+// pieces 23-28 x 17 px filling 29-41 % against a 27 x 22 px field. Found there
+// only from the light patches with the ring's gap closed
+// (PadOptions::bridge_m); then the fit puts it where it is, the arrow's end
+// ahead (measured 6 mm and 0.17 degrees off, its top's parallax undone).
 TEST(Pad, FindAllFindsAFarPadWhoseRingCutsItsLightField) {
   const double x = 4.61, y = 1.63, yaw_deg = 25.0;
   const nlohmann::json j = {
@@ -224,7 +225,10 @@ TEST(Pad, FindAllFindsAFarPadWhoseRingCutsItsLightField) {
   const std::vector<PadResult> pads = live.PadsAround({x, y}, 40);
   ASSERT_EQ(pads.size(), 1u);
   EXPECT_LT((pads[0].centre_m - Eigen::Vector2d(x, y)).norm(), 0.03) << pads[0].centre_m.transpose();
-  EXPECT_LT(std::abs(std::remainder(pads[0].yaw_rad - yaw_deg * kDeg, M_PI)), 1 * kDeg) << pads[0].yaw_rad / kDeg;
+  EXPECT_LT(std::abs(std::remainder(pads[0].yaw_rad - yaw_deg * kDeg, 2 * M_PI)), 1 * kDeg) << pads[0].yaw_rad / kDeg;
+  PadOptions unbridged;
+  unbridged.bridge_m = 0;
+  EXPECT_TRUE(live.PadsAround({x, y}, 40, unbridged).empty()) << "the ring no longer cuts the field here: this test no longer tests the bridge";
 }
 
 TEST(Pad, NoPadIsUnavailableNotGarbage) {
@@ -256,6 +260,11 @@ TEST(Pad, GuidanceAndVerdict) {
   PadOptions bad;
   bad.tolerance_lateral_m = 0;
   EXPECT_THROW(PadAligner(bev, {1.4, 0.0}, {1.35, 0.0}, bad), std::invalid_argument);
+  for (double bridge : {-0.1, std::numeric_limits<double>::quiet_NaN()}) {
+    PadOptions bad_bridge;
+    bad_bridge.bridge_m = bridge;
+    EXPECT_THROW(PadAligner(bev, {1.4, 0.0}, {1.35, 0.0}, bad_bridge), std::invalid_argument) << bridge;
+  }
 }
 
 }  // namespace

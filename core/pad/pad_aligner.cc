@@ -15,16 +15,6 @@ namespace {
 
 constexpr double kMinCorrelation = 0.6;
 
-// Far out in the BEV the pad is blurred, and where two views of its raised
-// top blend it is doubled: the dark ring then cuts its light field into
-// pieces, none of them the field's size (generated scenario 115 of seed 7, a
-// pad 4.2-5 m ahead at CI size: fragments 23-28 x 17 px with 29-41 % of
-// their rectangle filled, against a 27 x 22 px field). The light patches are
-// therefore also taken with dark gaps this wide closed, by a square (a disc
-// took 0.89 ms against 0.23 over the alignment's 7 m window at 1 cm, for the
-// same detections on seed 7's 38 pad scenarios) [m].
-constexpr double kBridgeM = 0.1;
-
 // The design as a grey template at `m_per_px`: light field 1, border and marks 0,
 // pad +x along template columns; origin-centred at `centre` px. Drawn at 8x
 // and area-averaged, so each pixel holds its exact coverage (OpenCV's
@@ -65,6 +55,7 @@ void PadOptions::Check() const {
   if (!(search_half_m > 0)) throw std::invalid_argument("pad.search_half_m must be > 0");
   if (!(size_tolerance > 0 && size_tolerance < 1)) throw std::invalid_argument("pad.size_tolerance must be in (0, 1)");
   if (!(candidate_fill > 0 && candidate_fill <= 1)) throw std::invalid_argument("pad.candidate_fill must be in (0, 1]");
+  if (!(bridge_m >= 0 && bridge_m < 1)) throw std::invalid_argument("pad.bridge_m must be in [0, 1) m");
   if (idle_search_every < 1) throw std::invalid_argument("pad.idle_search_every must be >= 1");
   if (ecc_iterations < 1) throw std::invalid_argument("pad.ecc_iterations must be >= 1");
   if (!(track_half_m > 0)) throw std::invalid_argument("pad.track_half_m must be > 0");
@@ -185,8 +176,10 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
   const PadDesign& d = options_.design;
   const double want_l = d.light_length_m / m, want_w = d.light_width_m / m, tol = options_.size_tolerance;
   // Candidates: the patches of about the light field's size that fill most of
-  // their rectangle, in the mask as it is and with narrow gaps closed (a
-  // patch whole in both comes once).
+  // their rectangle, in the mask as it is and with narrow gaps closed
+  // (PadOptions::bridge_m). A patch whole in both comes once: the same centre
+  // and sides within a pixel (the areas within l + w px^2); it would only cost
+  // a second fit.
   std::vector<cv::RotatedRect> candidates;
   auto take = [&](const cv::Mat& mask) {
     std::vector<std::vector<cv::Point>> contours;
@@ -203,15 +196,19 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
     }
   };
   take(light);
-  const int bridge = std::max(3, static_cast<int>(std::lround(kBridgeM / m)) | 1);
-  cv::morphologyEx(light, light, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(bridge, bridge)));
-  take(light);
+  if (options_.bridge_m > 0) {
+    const int bridge = std::max(3, static_cast<int>(std::lround(options_.bridge_m / m)) | 1);
+    cv::morphologyEx(light, light, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(bridge, bridge)));
+    if (!unknown.empty()) light.setTo(0, unknown(window));  // (not bridged into)
+    take(light);
+  }
   const cv::Mat& templ = template_;
   const cv::Point2d& tc = template_centre_;
   cv::Mat grey_f;
   grey.convertTo(grey_f, CV_32F, 1.0 / 255);
   // Per verified candidate: its best correlation and the template -> window px warp.
   std::vector<std::pair<double, cv::Matx23f>> found;
+  auto centre = [&](const cv::Matx23f& w) { return w * cv::Vec3f(static_cast<float>(tc.x), static_cast<float>(tc.y), 1.f); };
   for (const cv::RotatedRect& rect : candidates) {
     // The long axis from the rectangle; ECC refines the pose.
     cv::Point2f pts[4];
@@ -251,18 +248,20 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
         candidate_warp(1, 2) += static_cast<float>(patch.y);
       }
     }
-    if (candidate_cc < kMinCorrelation) continue;
-    // A pad found from two of its patches (a fragment and the closed whole)
-    // is one pad: the better fit stays.
-    auto centre = [&](const cv::Matx23f& w) { return w * cv::Vec3f(static_cast<float>(tc.x), static_cast<float>(tc.y), 1.f); };
-    const auto same = std::find_if(found.begin(), found.end(), [&](const auto& f) {
-      return cv::norm(centre(f.second) - centre(candidate_warp)) < 0.5 * want_w;
-    });
-    if (same == found.end()) found.emplace_back(candidate_cc, candidate_warp);
-    else if (candidate_cc > same->first) *same = {candidate_cc, candidate_warp};
+    if (candidate_cc >= kMinCorrelation) found.emplace_back(candidate_cc, candidate_warp);
   }
+  // Fits within half the light field's width of a better one are that pad
+  // again (from another of its patches: a piece and the closed whole); two
+  // pads cannot lie that close.
+  std::stable_sort(found.begin(), found.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
   std::vector<std::pair<double, PadResult>> pads;
-  for (const auto& [cc, warp] : found) pads.emplace_back(cc, Pose(grey_f, window, warp));
+  std::vector<cv::Vec2f> kept;
+  for (const auto& [cc, warp] : found) {
+    const cv::Vec2f c = centre(warp);
+    if (std::any_of(kept.begin(), kept.end(), [&](const cv::Vec2f& k) { return cv::norm(k - c) < 0.5 * want_w; })) continue;
+    kept.push_back(c);
+    pads.emplace_back(cc, Pose(grey_f, window, warp));
+  }
   return pads;
 }
 

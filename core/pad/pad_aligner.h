@@ -47,6 +47,15 @@ struct PadOptions {
   // coil alignment and the near-obstacle detector's pad search use it; 0.8
   // -> 0.6 left the pad scenes' final poses at full size unchanged.
   double candidate_fill = 0.6;
+  // Far out in the BEV the pad is blurred, and where two views of its raised
+  // top blend it is doubled: its dark ring then cuts the light field into
+  // pieces that fill too little of their rectangle (generated scenario 115 of
+  // seed 7, a pad 4.2-5 m ahead at CI size: pieces 23-28 x 17 px filling
+  // 29-41 %, against a 27 x 22 px field). The candidates are therefore also
+  // taken from the light patches with dark gaps this wide closed, by a square
+  // (a disc took 0.89 ms against 0.23 over the alignment's 7 m window at 1
+  // cm, for the same detections on seed 7's 38 pad scenarios); 0: not [m].
+  double bridge_m = 0.1;
   // The ECC fit of the pad's template stops after this many iterations (or
   // when the correlation gains less than 1e-4). On the BEV's mip levels the
   // fit creeps on for 25-30 iterations where the pose has long settled: full
