@@ -208,7 +208,6 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
   grey.convertTo(grey_f, CV_32F, 1.0 / 255);
   // Per verified candidate: its best correlation and the template -> window px warp.
   std::vector<std::pair<double, cv::Matx23f>> found;
-  auto centre = [&](const cv::Matx23f& w) { return w * cv::Vec3f(static_cast<float>(tc.x), static_cast<float>(tc.y), 1.f); };
   for (const cv::RotatedRect& rect : candidates) {
     // The long axis from the rectangle; ECC refines the pose.
     cv::Point2f pts[4];
@@ -255,9 +254,9 @@ std::vector<std::pair<double, PadResult>> PadAligner::SearchAll(const cv::Mat& c
   // pads cannot lie that close.
   std::stable_sort(found.begin(), found.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
   std::vector<std::pair<double, PadResult>> pads;
-  std::vector<cv::Vec2f> kept;
+  std::vector<cv::Vec2f> kept;  // the kept fits' template centres [px of the window]
   for (const auto& [cc, warp] : found) {
-    const cv::Vec2f c = centre(warp);
+    const cv::Vec2f c = warp * cv::Vec3f(static_cast<float>(tc.x), static_cast<float>(tc.y), 1.f);
     if (std::any_of(kept.begin(), kept.end(), [&](const cv::Vec2f& k) { return cv::norm(k - c) < 0.5 * want_w; })) continue;
     kept.push_back(c);
     pads.emplace_back(cc, Pose(grey_f, window, warp));
