@@ -43,8 +43,8 @@ foreach(scenario ${AVM_SUITE} ${AVM_SOURCE_DIR}/scenes/default.json)
   set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
 endforeach()
 # The near-obstacle scenarios (scenes/nod/) at CI size, whole clips: those whose
-# issue-8 bars hold today. The others miss them (figures and causes in the
-# README's near-obstacle section) and run with scripts/run_nod.sh.
+# issue-8 bars hold today. The others miss them (figures and causes in
+# docs/obstacles.md) and run with scripts/run_nod.sh.
 foreach(stem nod_charging_pad nod_exposure_mismatch nod_flat_markings nod_shadows)
   add_test(NAME closedloop_${stem}
            COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod/${stem}.json --out ${CMAKE_BINARY_DIR}/closedloop --resolution-scale 0.5)

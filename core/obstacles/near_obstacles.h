@@ -160,8 +160,8 @@ struct NearObstacleOptions {
   // image, standard deviation along the other's widest footprint], a cell
   // that hides the ground is tested again with that view softened (a line
   // blur of 5 taps, its standard deviation at most 4 px, the taps within
-  // 5.7 px). See the README's "Session 34: matched resolution past the
-  // point". Infinity: never.
+  // 5.7 px). See "Session 34: matched resolution past the point" in
+  // docs/obstacles.md. Infinity: never.
   double soften_past_min_px = 0.5;
   double layer_reach_m = 0.6;      // the layers look this far around what the ground view finds off the ground (by threshold_floor) [m]
   // With layers the ground views only say where to look (and normalise the
