@@ -783,6 +783,28 @@ TEST(Filters3x3, SameBytesAsTheLibrary) {
   }
 }
 
+TEST(Filters2x2, OpeningSameBytesAsTheLibrary) {
+  // Against cv::erode with a 2 x 2 square anchored at (0, 0) and cv::dilate
+  // anchored at (1, 1), default borders, on random bytes and on sparse 0 / 255
+  // cells (as the detector opens them), sizes down to 1 x 1.
+  cv::RNG rng(7);
+  const cv::Mat square = cv::Mat::ones(2, 2, CV_8U);
+  for (const bool binary : {false, true}) {
+    for (const cv::Size size : {cv::Size(1, 1), cv::Size(1, 5), cv::Size(6, 1), cv::Size(2, 2), cv::Size(3, 4),
+                                cv::Size(37, 23), cv::Size(61, 59)}) {
+      cv::Mat src(size, CV_8U);
+      rng.fill(src, cv::RNG::UNIFORM, 0, 256);
+      if (binary) cv::threshold(src, src, 200, 255, cv::THRESH_BINARY);
+      cv::Mat opened, eroded, want;
+      Open2x2(src, opened);
+      cv::erode(src, eroded, square, {0, 0});
+      cv::dilate(eroded, want, square, {1, 1});
+      EXPECT_EQ(cv::norm(opened, want, cv::NORM_INF), 0)
+          << (binary ? "binary " : "") << size.width << " x " << size.height;
+    }
+  }
+}
+
 TEST(ScaleBytes, EveryByteAndFactorByTheDefinitionOnBothPaths) {
   // Every byte with every factor 0..1023, in a run whose length is not a
   // multiple of the vector path's 16, so the scalar tail meets them too.

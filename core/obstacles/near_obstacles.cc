@@ -426,6 +426,32 @@ void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi) {
   }
 }
 
+void Open2x2(const cv::Mat& src, cv::Mat& dst) {
+  CV_Assert(src.type() == CV_8UC1 && (src.empty() || dst.data != src.data));
+  dst.create(src.size(), src.type());
+  const int rows = src.rows, cols = src.cols;
+  if (rows == 0 || cols == 0) return;
+  // The erosion's rows, two at a time: each window of rows y, y + 1 and
+  // columns x, x + 1 (the last row and column alone at the far edges).
+  std::vector<uint8_t> buffer(2 * static_cast<size_t>(cols));
+  uint8_t *above = buffer.data(), *here = above + cols;
+  auto erode_row = [&](int y, uint8_t* out) {
+    const uint8_t *r0 = src.ptr<uint8_t>(y), *r1 = src.ptr<uint8_t>(std::min(y + 1, rows - 1));
+    for (int x = 0; x + 1 < cols; ++x) out[x] = std::min(std::min(r0[x], r0[x + 1]), std::min(r1[x], r1[x + 1]));
+    out[cols - 1] = std::min(r0[cols - 1], r1[cols - 1]);
+  };
+  for (int y = 0; y < rows; ++y) {
+    erode_row(y, here);
+    // The dilation: the windows whose corner is at rows y - 1, y and columns
+    // x - 1, x (the first row and column alone at the near edges).
+    const uint8_t* up = y > 0 ? above : here;
+    uint8_t* out = dst.ptr<uint8_t>(y);
+    out[0] = std::max(up[0], here[0]);
+    for (int x = 1; x < cols; ++x) out[x] = std::max(std::max(up[x - 1], up[x]), std::max(here[x - 1], here[x]));
+    std::swap(above, here);
+  }
+}
+
 namespace {
 
 template <bool kMasked>
@@ -1214,7 +1240,11 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   // Per cell, with a reference plane: the views' least box-filtered
   // difference over the layers where the cell stands (255: none).
   const bool reference = !t.reference.valid.empty();
-  cv::Mat best_agree = reference ? cv::Mat(zone.size(), CV_8U, cv::Scalar(255)) : cv::Mat();
+  cv::Mat best_agree;
+  if (reference) {
+    best_agree.create(zone.size(), CV_8U);
+    std::memset(best_agree.data, 255, best_agree.total());  // (continuous; see CornerTable::ClearLayerCells)
+  }
   for (const CornerTable::Layer& layer : t.layers) {
     // (The locating layers come first.) The presence layers only where the
     // locating ones found something hiding the ground, and only while the
@@ -1693,7 +1723,10 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       if (ground.step == 1) {
         MinMax3x3(cells, &eroded, nullptr);
         MinMax3x3(eroded, nullptr, &cells);
-      } else if (const int span = (3 + ground.step - 1) / ground.step; span > 1) {
+      } else if (const int span = (3 + ground.step - 1) / ground.step; span == 2) {
+        Open2x2(cells, eroded);
+        cells = eroded;
+      } else if (span > 1) {
         // (Anchored at opposite corners: cv::morphologyEx's opening with an even
         // kernel moves the result a cell towards +x, +y.)
         const cv::Mat square = cv::Mat::ones(span, span, CV_8U);

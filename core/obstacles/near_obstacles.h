@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstring>
 #include <limits>
 #include <optional>
 #include <string>
@@ -79,6 +80,13 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst);
 // the [1 2 1] x [1 2 1] / 16 kernel, rounded half up, BORDER_REFLECT_101.
 void Gauss3x3(const cv::Mat& src, cv::Mat& dst);
 void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi);
+// The opening of a CV_8UC1 image over 2 x 2 cells anchored at opposite
+// corners, the same bytes as cv::erode with a 2 x 2 square anchored at (0, 0)
+// followed by cv::dilate anchored at (1, 1), default borders (cells outside
+// the image take no part), without the library's cost per call (session 37:
+// the two calls took 3 % of a frame on the detector's 60 x 60 cells). dst is
+// (re)allocated and may not be src.
+void Open2x2(const cv::Mat& src, cv::Mat& dst);
 
 // Gained grey of n BGR pixels (AVX2 and FMA where BilinearTaps::UsesVectorPath()
 // and the CPU has FMA, a scalar loop of the same arithmetic elsewhere):
@@ -519,11 +527,15 @@ class NearObstacleDetector {
     // The last frame's occluding points (MarkStanding; CV_8U over search, 255
     // or 1 as standing).
     cv::Mat occluding;
-    // Clears what the layers marked (standing, above_reference, occluding).
+    // Clears what the layers marked (standing, above_reference, occluding):
+    // a memset each where continuous, as they are made (cv::Mat::setTo's
+    // generic path took 3 % of a frame in bench_obstacles, session 37).
     void ClearLayerCells() {
-      standing.setTo(0);
-      above_reference.setTo(0);
-      occluding.setTo(0);
+      for (cv::Mat* m : {&standing, &above_reference, &occluding}) {
+        if (m->empty()) continue;
+        if (m->isContinuous()) std::memset(m->data, 0, m->total() * m->elemSize());
+        else m->setTo(0);
+      }
     }
     bool present = false;
   };
