@@ -805,6 +805,42 @@ TEST(Filters2x2, OpeningSameBytesAsTheLibrary) {
   }
 }
 
+TEST(ShiftTolerantDifference, SameBytesAsTheLibrarysSteps) {
+  // Against cv::subtract, cv::max, cv::min and cv::bitwise_and on random
+  // views, their 3 x 3 erosions and dilations and a random 0 / 255 mask.
+  cv::RNG rng(11);
+  for (const cv::Size size : {cv::Size(1, 1), cv::Size(7, 3), cv::Size(61, 59)}) {
+    cv::Mat z0(size, CV_8U), z1(size, CV_8U), mask(size, CV_8U);
+    rng.fill(z0, cv::RNG::UNIFORM, 0, 256);
+    rng.fill(z1, cv::RNG::UNIFORM, 0, 256);
+    rng.fill(mask, cv::RNG::UNIFORM, 0, 2);
+    mask *= 255;
+    // Smooth views (narrow 3 x 3 ranges, so that they differ by more) with
+    // 0 and 255 in them, where the subtractions saturate.
+    cv::GaussianBlur(z0, z0, {5, 5}, 1.5);
+    cv::GaussianBlur(z1, z1, {5, 5}, 1.5);
+    if (size.area() > 100) {
+      z0(cv::Rect(0, 0, 4, 4)).setTo(255);
+      z1(cv::Rect(2, 2, 4, 4)).setTo(0);
+    }
+    cv::Mat lo0, hi0, lo1, hi1;
+    MinMax3x3(z0, &lo0, &hi0);
+    MinMax3x3(z1, &lo1, &hi1);
+    cv::Mat got, above, below, d01, d10, want;
+    ShiftTolerantDifference(z0, lo0, hi0, z1, lo1, hi1, mask, got);
+    cv::subtract(z0, hi1, above);
+    cv::subtract(lo1, z0, below);
+    cv::max(above, below, d01);
+    cv::subtract(z1, hi0, above);
+    cv::subtract(lo0, z1, below);
+    cv::max(above, below, d10);
+    cv::min(d01, d10, want);
+    cv::bitwise_and(want, mask, want);
+    if (size.area() > 100) EXPECT_GT(cv::countNonZero(want), size.area() / 10) << "the views differ in places";
+    EXPECT_EQ(cv::norm(got, want, cv::NORM_INF), 0) << size.width << " x " << size.height;
+  }
+}
+
 TEST(ScaleBytes, EveryByteAndFactorByTheDefinitionOnBothPaths) {
   // Every byte with every factor 0..1023, in a run whose length is not a
   // multiple of the vector path's 16, so the scalar tail meets them too.

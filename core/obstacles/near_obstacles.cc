@@ -452,6 +452,36 @@ void Open2x2(const cv::Mat& src, cv::Mat& dst) {
   }
 }
 
+void ShiftTolerantDifference(const cv::Mat& z0, const cv::Mat& lo0, const cv::Mat& hi0, const cv::Mat& z1,
+                             const cv::Mat& lo1, const cv::Mat& hi1, const cv::Mat& mask, cv::Mat& dst) {
+  for (const cv::Mat* m : {&lo0, &hi0, &z1, &lo1, &hi1, &mask}) {
+    CV_Assert(m->type() == CV_8UC1 && m->size() == z0.size());
+  }
+  CV_Assert(z0.type() == CV_8UC1);
+  dst.create(z0.size(), CV_8UC1);
+  auto below = [](uint8_t a, uint8_t b) { return static_cast<uint8_t>(a > b ? a - b : 0); };  // a - b, saturated
+  for (int y = 0; y < z0.rows; ++y) {
+    const uint8_t *a = z0.ptr<uint8_t>(y), *la = lo0.ptr<uint8_t>(y), *ha = hi0.ptr<uint8_t>(y);
+    const uint8_t *b = z1.ptr<uint8_t>(y), *lb = lo1.ptr<uint8_t>(y), *hb = hi1.ptr<uint8_t>(y);
+    const uint8_t* m = mask.ptr<uint8_t>(y);
+    uint8_t* out = dst.ptr<uint8_t>(y);
+    int x = 0;
+#if CV_SIMD128
+    for (; x + 16 <= z0.cols; x += 16) {  // (VSub saturates)
+      const cv::v_uint8x16 va = cv::v_load(a + x), vb = cv::v_load(b + x);
+      const cv::v_uint8x16 v01 = cv::v_max(VSub(va, cv::v_load(hb + x)), VSub(cv::v_load(lb + x), va));
+      const cv::v_uint8x16 v10 = cv::v_max(VSub(vb, cv::v_load(ha + x)), VSub(cv::v_load(la + x), vb));
+      cv::v_store(out + x, VAnd(cv::v_min(v01, v10), cv::v_load(m + x)));
+    }
+#endif
+    for (; x < z0.cols; ++x) {
+      const uint8_t d01 = std::max(below(a[x], hb[x]), below(lb[x], a[x]));
+      const uint8_t d10 = std::max(below(b[x], ha[x]), below(la[x], b[x]));
+      out[x] = static_cast<uint8_t>(std::min(d01, d10) & m[x]);
+    }
+  }
+}
+
 namespace {
 
 template <bool kMasked>
@@ -1671,14 +1701,9 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     for (int k = 0; k < 2; ++k) {
       MinMax3x3(z[k], &lo[k], &hi[k]);
     }
-    cv::Mat above, below, d01, d10, diff8;
-    cv::subtract(z[0], hi[1], above);
-    cv::subtract(lo[1], z[0], below);
-    cv::max(above, below, d01);
-    cv::subtract(z[1], hi[0], above);
-    cv::subtract(lo[0], z[1], below);
-    cv::max(above, below, d10);
-    cv::min(d01, d10, diff8);
+    // (Over the ground's cells: the mask is 0 or 255.)
+    cv::Mat diff8;
+    ShiftTolerantDifference(z[0], lo[0], hi[0], z[1], lo[1], hi[1], ground.mask, diff8);
     // (A search area too small to correlate has no window.)
     if (options_.agreement_every > 0 && frame_ % options_.agreement_every == 0 && !ground.window.empty()) {
       // The ground's texture lines up when both calibrations are right.
@@ -1711,7 +1736,6 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
       r.agreement_peak = std::isfinite(peak) ? peak : 0.0;
       r.agreement_measured = true;
     }
-    cv::bitwise_and(diff8, ground.mask, diff8);  // (the mask is 0 or 255)
     r.threshold = std::max(OtsuThreshold(diff8, ground.cells), options_.threshold_floor);
     // The cells over a threshold (a buffer of their own), opened over 3 x 3
     // cells of the grid (6 cm), or on ground's coarser cells over as many of

@@ -87,6 +87,14 @@ void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi);
 // the two calls took 3 % of a frame on the detector's 60 x 60 cells). dst is
 // (re)allocated and may not be src.
 void Open2x2(const cv::Mat& src, cv::Mat& dst);
+// The ground views' difference that forgives a shift of one cell: per cell of
+// two CV_8UC1 views z0 and z1 and each one's 3 x 3 erosion (lo) and dilation
+// (hi), how far each view lies outside the other's range, the smaller of the
+// two, and-ed with `mask`: min(max(z0 - hi1, lo1 - z0), max(z1 - hi0, lo0 -
+// z1)) & mask, each subtraction saturated at 0 (the bytes of cv::subtract,
+// cv::max, cv::min and cv::bitwise_and in one pass). dst is (re)allocated.
+void ShiftTolerantDifference(const cv::Mat& z0, const cv::Mat& lo0, const cv::Mat& hi0, const cv::Mat& z1,
+                             const cv::Mat& lo1, const cv::Mat& hi1, const cv::Mat& mask, cv::Mat& dst);
 
 // Gained grey of n BGR pixels (AVX2 and FMA where BilinearTaps::UsesVectorPath()
 // and the CPU has FMA, a scalar loop of the same arithmetic elsewhere):
