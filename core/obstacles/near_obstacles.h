@@ -536,13 +536,13 @@ class NearObstacleDetector {
     // or 1 as standing).
     cv::Mat occluding;
     // Clears what the layers marked (standing, above_reference, occluding):
-    // a memset each where continuous, as they are made (cv::Mat::setTo's
+    // a memset each, as they are made whole over search (cv::Mat::setTo's
     // generic path took 3 % of a frame in bench_obstacles, session 37).
     void ClearLayerCells() {
       for (cv::Mat* m : {&standing, &above_reference, &occluding}) {
         if (m->empty()) continue;
-        if (m->isContinuous()) std::memset(m->data, 0, m->total() * m->elemSize());
-        else m->setTo(0);
+        CV_Assert(m->isContinuous());
+        std::memset(m->data, 0, m->total() * m->elemSize());
       }
     }
     bool present = false;
