@@ -699,37 +699,52 @@ TEST(NearObstacles, PlainFloorSeenByWorkingCamerasIsAbsentNotUnavailable) {
 }
 
 TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
-  // 16-cell vector blocks and a scalar tail (n = 37), against the definition:
-  // round(sum of the three channels' absolute differences / 3), and of the
-  // channels' sum / 3. Extremes included (0 and 255 in every channel: 765).
-  constexpr int n = 37;
+  // Against the definition: round(sum of the three channels' absolute
+  // differences / 3), and of the channels' sum / 3. Extremes included (0 and
+  // 255 in every channel: 765) at the first and the last cell. On both paths:
+  // AVX2 blocks of 32 cells, then SSE2 blocks of 16, then single cells (on a
+  // CPU without AVX2 both runs take the last two). n = 37 is 32 + 5 (16 + 16 +
+  // 5 without AVX2), 53 is 32 + 16 + 5, 101 is 3 x 32 + 5, 15 the single cells alone.
+  struct ScalarOff {
+    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
+  } restore;
   cv::RNG rng(7);
-  std::array<std::vector<uint8_t>, 4> v;  // a, b, qa, qb
-  for (auto& row : v) {
-    row.resize(3 * n);
-    for (auto& x : row) x = static_cast<uint8_t>(rng.uniform(0, 256));
+  for (const int n : {37, 53, 101, 15}) {
+    std::array<std::vector<uint8_t>, 4> v;  // a, b, qa, qb
+    for (auto& row : v) {
+      row.resize(3 * n);
+      for (auto& x : row) x = static_cast<uint8_t>(rng.uniform(0, 256));
+    }
+    const int last = n - 1;
+    for (int c = 0; c < 3; ++c) v[0][c] = 255, v[1][c] = 0, v[2][c] = 0, v[3][c] = 255;
+    for (int c = 0; c < 3; ++c) v[0][3 * last + c] = 0, v[1][3 * last + c] = 255, v[2][3 * last + c] = 255;
+    auto mean_diff = [&](const std::vector<uint8_t>& p, const std::vector<uint8_t>& q, int x) {
+      int s = 0;
+      for (int c = 0; c < 3; ++c) s += std::abs(p[3 * x + c] - q[3 * x + c]);
+      return static_cast<int>(std::lround(s / 3.0));
+    };
+    auto mean = [&](const std::vector<uint8_t>& p, int x) {
+      return static_cast<int>(std::lround((p[3 * x] + p[3 * x + 1] + p[3 * x + 2]) / 3.0));
+    };
+    for (const bool scalar : {false, true}) {
+      BilinearTaps::ForceScalar(scalar);
+      // One cell more in each buffer than the run: it must stay as it was.
+      std::vector<uint8_t> diffs(3 * n + 3, 77), greys(2 * n + 2, 77);
+      CellDifferences(v[0].data(), v[1].data(), v[2].data(), v[3].data(), n, diffs.data(), greys.data());
+      const std::string what = "n " + std::to_string(n) + (scalar ? ", no AVX2" : "");
+      for (int x = 0; x < n; ++x) {
+        EXPECT_EQ(diffs[3 * x], mean_diff(v[0], v[1], x)) << x << ", " << what;
+        EXPECT_EQ(diffs[3 * x + 1], mean_diff(v[0], v[2], x)) << x << ", " << what;
+        EXPECT_EQ(diffs[3 * x + 2], mean_diff(v[1], v[3], x)) << x << ", " << what;
+        EXPECT_EQ(greys[2 * x], mean(v[0], x)) << x << ", " << what;
+        EXPECT_EQ(greys[2 * x + 1], mean(v[1], x)) << x << ", " << what;
+      }
+      EXPECT_EQ(diffs[0], 255) << what;
+      EXPECT_EQ(diffs[3 * last], 255) << what;
+      for (int i = 0; i < 3; ++i) EXPECT_EQ(diffs[3 * n + i], 77) << what;
+      for (int i = 0; i < 2; ++i) EXPECT_EQ(greys[2 * n + i], 77) << what;
+    }
   }
-  for (int c = 0; c < 3; ++c) v[0][c] = 255, v[1][c] = 0, v[2][c] = 0, v[3][c] = 255;            // cell 0
-  for (int c = 0; c < 3; ++c) v[0][3 * 36 + c] = 0, v[1][3 * 36 + c] = 255, v[2][3 * 36 + c] = 255;  // the tail's last
-  std::vector<uint8_t> diffs(3 * n), greys(2 * n);
-  CellDifferences(v[0].data(), v[1].data(), v[2].data(), v[3].data(), n, diffs.data(), greys.data());
-  auto mean_diff = [&](const std::vector<uint8_t>& p, const std::vector<uint8_t>& q, int x) {
-    int s = 0;
-    for (int c = 0; c < 3; ++c) s += std::abs(p[3 * x + c] - q[3 * x + c]);
-    return static_cast<int>(std::lround(s / 3.0));
-  };
-  auto mean = [&](const std::vector<uint8_t>& p, int x) {
-    return static_cast<int>(std::lround((p[3 * x] + p[3 * x + 1] + p[3 * x + 2]) / 3.0));
-  };
-  for (int x = 0; x < n; ++x) {
-    EXPECT_EQ(diffs[3 * x], mean_diff(v[0], v[1], x)) << x;
-    EXPECT_EQ(diffs[3 * x + 1], mean_diff(v[0], v[2], x)) << x;
-    EXPECT_EQ(diffs[3 * x + 2], mean_diff(v[1], v[3], x)) << x;
-    EXPECT_EQ(greys[2 * x], mean(v[0], x)) << x;
-    EXPECT_EQ(greys[2 * x + 1], mean(v[1], x)) << x;
-  }
-  EXPECT_EQ(diffs[0], 255);
-  EXPECT_EQ(diffs[3 * 36], 255);
 }
 
 TEST(Filters3x3, SameBytesAsTheLibrary) {
@@ -836,7 +851,9 @@ TEST(ShiftTolerantDifference, SameBytesAsTheLibrarysSteps) {
     cv::max(above, below, d10);
     cv::min(d01, d10, want);
     cv::bitwise_and(want, mask, want);
-    if (size.area() > 100) EXPECT_GT(cv::countNonZero(want), size.area() / 10) << "the views differ in places";
+    if (size.area() > 100) {
+      EXPECT_GT(cv::countNonZero(want), size.area() / 10) << "the views differ in places";
+    }
     EXPECT_EQ(cv::norm(got, want, cv::NORM_INF), 0) << size.width << " x " << size.height;
   }
 }
@@ -925,87 +942,110 @@ TEST(GainedGrey, EveryColourByTheDefinitionAndAsTheLibrarysTransform) {
 }
 
 TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
-  // 16-cell vector blocks and a scalar tail (n = 45), with and without known
-  // flat cells, and a zero contrast (the scalar path alone), against the
-  // definition; with best_agree, each standing cell's least d_ab so far.
-  constexpr int n = 45;
-  cv::RNG rng(11);
-  std::vector<uint8_t> diffs(3 * n), lo(2 * n), hi(2 * n), valid(n), flat(n), before(n);
-  for (int x = 0; x < n; ++x) {
-    diffs[3 * x] = static_cast<uint8_t>(rng.uniform(0, 24));
-    diffs[3 * x + 1] = static_cast<uint8_t>(rng.uniform(10, 90));
-    diffs[3 * x + 2] = static_cast<uint8_t>(rng.uniform(10, 90));
-    for (int k = 0; k < 2; ++k) {
-      lo[2 * x + k] = static_cast<uint8_t>(rng.uniform(0, 200));
-      hi[2 * x + k] = static_cast<uint8_t>(lo[2 * x + k] + rng.uniform(0, 30));
+  // Vector blocks and a scalar tail (n = 61: an AVX2 block of 32 cells, an
+  // SSE2 block of 16 and 13 single cells; without AVX2 three SSE2 blocks),
+  // with and without known flat cells, and a zero contrast (the scalar path
+  // alone), against the definition; with best_agree, each standing cell's
+  // least d_ab so far. On both paths (see CellDifferences).
+  constexpr int n = 61;
+  struct ScalarOff {
+    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
+  } restore;
+  for (const bool scalar : {false, true}) {
+    BilinearTaps::ForceScalar(scalar);
+    SCOPED_TRACE(scalar ? "without AVX2" : "AVX2 where the CPU has it");
+    cv::RNG rng(11);
+    std::vector<uint8_t> diffs(3 * n), lo(2 * n), hi(2 * n), valid(n), flat(n), before(n);
+    for (int x = 0; x < n; ++x) {
+      diffs[3 * x] = static_cast<uint8_t>(rng.uniform(0, 24));
+      diffs[3 * x + 1] = static_cast<uint8_t>(rng.uniform(10, 90));
+      diffs[3 * x + 2] = static_cast<uint8_t>(rng.uniform(10, 90));
+      for (int k = 0; k < 2; ++k) {
+        lo[2 * x + k] = static_cast<uint8_t>(rng.uniform(0, 200));
+        hi[2 * x + k] = static_cast<uint8_t>(lo[2 * x + k] + rng.uniform(0, 30));
+      }
+      valid[x] = rng.uniform(0, 4) ? 255 : 0;
+      flat[x] = rng.uniform(0, 4) ? 0 : 255;
+      before[x] = rng.uniform(0, 2)
+                      ? 255
+                      : static_cast<uint8_t>(rng.uniform(0, 20));  // an earlier layer's, or none
     }
-    valid[x] = rng.uniform(0, 4) ? 255 : 0;
-    flat[x] = rng.uniform(0, 4) ? 0 : 255;
-    before[x] = rng.uniform(0, 2) ? 255 : static_cast<uint8_t>(rng.uniform(0, 20));  // an earlier layer's, or none
-  }
-  for (const int contrast : {16, 0}) {
-    for (const uint8_t* on_flat : {static_cast<const uint8_t*>(nullptr), static_cast<const uint8_t*>(flat.data())}) {
-      std::vector<uint8_t> out(n, 0), best = before;
-      out[3] = 255;  // kept whatever the cell says
-      std::vector<uint8_t> occluding(n, 0);
-      occluding[5] = 255;  // kept whatever the cell says
-      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, out.data(),
-                   best.data(), occluding.data());
-      std::vector<uint8_t> without(n, 0);  // no best_agree: the same cells
-      without[3] = 255;
-      MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8, without.data());
-      EXPECT_EQ(out, without);
-      // A presence layer's mark, or-ed in: 1 where the cell stands (hides), 255 kept.
-      std::vector<uint8_t> marked(n, 0), marked_occluding(n, 0);
-      marked[3] = 255;
-      const bool some = MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8,
-                                     marked.data(), nullptr, marked_occluding.data(), 1);
-      int standing = 0, lowered = 0, hiding = 0;
-      for (int x = 0; x < n; ++x) {
-        const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
-        const bool hides = valid[x] && !(on_flat && on_flat[x]) && d_ab <= 16 && std::min(d_a, d_b) - d_ab >= contrast;
-        const bool stands = hides && std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]) >= 8;
-        EXPECT_EQ(out[x], stands || x == 3 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
-        EXPECT_EQ(best[x], stands ? std::min<int>(before[x], d_ab) : before[x]) << "cell " << x << ", contrast " << contrast;
-        EXPECT_EQ(occluding[x], hides || x == 5 ? 255 : 0) << "cell " << x << ", contrast " << contrast;
-        EXPECT_EQ(marked[x], x == 3 ? 255 : (stands ? 1 : 0)) << "cell " << x << ", contrast " << contrast;
-        EXPECT_EQ(marked_occluding[x], hides ? 1 : 0) << "cell " << x << ", contrast " << contrast;
-        standing += stands;
-        lowered += best[x] < before[x];
-        hiding += hides;
+    for (const int contrast : {16, 0}) {
+      for (const uint8_t* on_flat :
+           {static_cast<const uint8_t*>(nullptr), static_cast<const uint8_t*>(flat.data())}) {
+        std::vector<uint8_t> out(n, 0), best = before;
+        out[3] = 255;  // kept whatever the cell says
+        std::vector<uint8_t> occluding(n, 0);
+        occluding[5] = 255;  // kept whatever the cell says
+        MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8,
+                     out.data(), best.data(), occluding.data());
+        std::vector<uint8_t> without(n, 0);  // no best_agree: the same cells
+        without[3] = 255;
+        MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast, 8,
+                     without.data());
+        EXPECT_EQ(out, without);
+        // A presence layer's mark, or-ed in: 1 where the cell stands (hides), 255 kept.
+        std::vector<uint8_t> marked(n, 0), marked_occluding(n, 0);
+        marked[3] = 255;
+        const bool some =
+            MarkStanding(diffs.data(), lo.data(), hi.data(), valid.data(), on_flat, n, 16, contrast,
+                         8, marked.data(), nullptr, marked_occluding.data(), 1);
+        int standing = 0, lowered = 0, hiding = 0;
+        for (int x = 0; x < n; ++x) {
+          const int d_ab = diffs[3 * x], d_a = diffs[3 * x + 1], d_b = diffs[3 * x + 2];
+          const bool hides = valid[x] && !(on_flat && on_flat[x]) && d_ab <= 16 &&
+                             std::min(d_a, d_b) - d_ab >= contrast;
+          const bool stands =
+              hides && std::min(hi[2 * x] - lo[2 * x], hi[2 * x + 1] - lo[2 * x + 1]) >= 8;
+          EXPECT_EQ(out[x], stands || x == 3 ? 255 : 0)
+              << "cell " << x << ", contrast " << contrast;
+          EXPECT_EQ(best[x], stands ? std::min<int>(before[x], d_ab) : before[x])
+              << "cell " << x << ", contrast " << contrast;
+          EXPECT_EQ(occluding[x], hides || x == 5 ? 255 : 0)
+              << "cell " << x << ", contrast " << contrast;
+          EXPECT_EQ(marked[x], x == 3 ? 255 : (stands ? 1 : 0))
+              << "cell " << x << ", contrast " << contrast;
+          EXPECT_EQ(marked_occluding[x], hides ? 1 : 0)
+              << "cell " << x << ", contrast " << contrast;
+          standing += stands;
+          lowered += best[x] < before[x];
+          hiding += hides;
+        }
+        EXPECT_GT(standing, 3);  // the case holds cells of both kinds
+        EXPECT_LT(standing, n - 3);
+        EXPECT_GT(lowered, 0);  // some standing cells lower an earlier value, some do not
+        EXPECT_LT(lowered, standing);
+        EXPECT_GT(hiding, standing);  // and plain cells that hide the ground
+        EXPECT_TRUE(some);
+        // Whether some cell hides: from the vector blocks alone (the first 32
+        // cells; the zero contrast takes the scalar path), from the tail alone,
+        // and from both.
+        for (const auto& [from, to] : {std::pair{0, 32}, std::pair{32, n}, std::pair{0, n}}) {
+          bool hides_any = false;
+          for (int x = from; x < to; ++x) hides_any = hides_any || marked_occluding[x];
+          std::vector<uint8_t> scratch(n, 0);
+          EXPECT_EQ(
+              MarkStanding(diffs.data() + 3 * from, lo.data() + 2 * from, hi.data() + 2 * from,
+                           valid.data() + from, on_flat ? on_flat + from : nullptr, to - from, 16,
+                           contrast, 8, scratch.data()),
+              hides_any)
+              << "cells " << from << " to " << to << ", contrast " << contrast;
+        }
+        // Cells that hide in the vector blocks only: found there.
+        std::vector<uint8_t> blocks_only = valid;
+        std::fill(blocks_only.begin() + 32, blocks_only.end(), 0);
+        bool hides_in_blocks = false;
+        for (int x = 0; x < 32; ++x) hides_in_blocks = hides_in_blocks || marked_occluding[x];
+        std::vector<uint8_t> scratch_blocks(n, 0);
+        EXPECT_EQ(MarkStanding(diffs.data(), lo.data(), hi.data(), blocks_only.data(), on_flat, n,
+                               16, contrast, 8, scratch_blocks.data()),
+                  hides_in_blocks)
+            << "contrast " << contrast;
+        EXPECT_TRUE(hides_in_blocks);  // (the case has some)
+        std::vector<uint8_t> none(n, 0), scratch(n, 0);
+        EXPECT_FALSE(MarkStanding(diffs.data(), lo.data(), hi.data(), none.data(), on_flat, n, 16,
+                                  contrast, 8, scratch.data()));
       }
-      EXPECT_GT(standing, 3);      // the case holds cells of both kinds
-      EXPECT_LT(standing, n - 3);
-      EXPECT_GT(lowered, 0);       // some standing cells lower an earlier value, some do not
-      EXPECT_LT(lowered, standing);
-      EXPECT_GT(hiding, standing);  // and plain cells that hide the ground
-      EXPECT_TRUE(some);
-      // Whether some cell hides: from the vector blocks alone (the first 32
-      // cells; the zero contrast takes the scalar path), from the tail alone,
-      // and from both.
-      for (const auto& [from, to] : {std::pair{0, 32}, std::pair{32, n}, std::pair{0, n}}) {
-        bool hides_any = false;
-        for (int x = from; x < to; ++x) hides_any = hides_any || marked_occluding[x];
-        std::vector<uint8_t> scratch(n, 0);
-        EXPECT_EQ(MarkStanding(diffs.data() + 3 * from, lo.data() + 2 * from, hi.data() + 2 * from, valid.data() + from,
-                               on_flat ? on_flat + from : nullptr, to - from, 16, contrast, 8, scratch.data()),
-                  hides_any)
-            << "cells " << from << " to " << to << ", contrast " << contrast;
-      }
-      // Cells that hide in the vector blocks only: found there.
-      std::vector<uint8_t> blocks_only = valid;
-      std::fill(blocks_only.begin() + 32, blocks_only.end(), 0);
-      bool hides_in_blocks = false;
-      for (int x = 0; x < 32; ++x) hides_in_blocks = hides_in_blocks || marked_occluding[x];
-      std::vector<uint8_t> scratch_blocks(n, 0);
-      EXPECT_EQ(MarkStanding(diffs.data(), lo.data(), hi.data(), blocks_only.data(), on_flat, n, 16, contrast, 8,
-                             scratch_blocks.data()),
-                hides_in_blocks)
-          << "contrast " << contrast;
-      EXPECT_TRUE(hides_in_blocks);  // (the case has some)
-      std::vector<uint8_t> none(n, 0), scratch(n, 0);
-      EXPECT_FALSE(MarkStanding(diffs.data(), lo.data(), hi.data(), none.data(), on_flat, n, 16, contrast, 8,
-                                scratch.data()));
     }
   }
 }
