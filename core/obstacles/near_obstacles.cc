@@ -316,8 +316,8 @@ __attribute__((target("avx2"), always_inline)) inline __m256i AtLeast8(__m256i u
 }
 
 // MarkStanding's SSE2 blocks 32 cells at a time (thresholds as bytes, contrast
-// at least 1), the same cells; returns how many it did (a multiple of 32) and
-// or-s into *any whether some cell hides the ground.
+// at least 1), the same cells; returns how many it did (as CellDifferencesAvx2)
+// and or-s into *any whether some cell hides the ground.
 __attribute__((target("avx2"))) int MarkStandingAvx2(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi,
                                                     const uint8_t* valid, const uint8_t* on_flat, int n, uint8_t agree,
                                                     uint8_t contrast, uint8_t structure, uint8_t* out,
@@ -325,9 +325,12 @@ __attribute__((target("avx2"))) int MarkStandingAvx2(const uint8_t* diffs, const
   const __m256i a = _mm256_set1_epi8(static_cast<char>(agree)), c = _mm256_set1_epi8(static_cast<char>(contrast));
   const __m256i s = _mm256_set1_epi8(static_cast<char>(structure)), m = _mm256_set1_epi8(static_cast<char>(mark));
   const __m256i zero = _mm256_setzero_si256();
+  if (n < 32) return 0;
   __m256i some = zero;
-  int x = 0;
-  for (; x + 32 <= n; x += 32) {
+  for (int x = 0;; x += 32) {
+    // The last block ends at the run's end, over cells the one before did:
+    // they are or-ed and min-ed again with the same values (no output is an input).
+    x = std::min(x, n - 32);
     __m256i d[3], l[2], h[2];
     Load3x32(diffs + 3 * x, d);
     Load2x32(lo + 2 * x, l);
@@ -344,14 +347,16 @@ __attribute__((target("avx2"))) int MarkStandingAvx2(const uint8_t* diffs, const
       Store32(best_agree + x, _mm256_min_epu8(Load32(best_agree + x), _mm256_or_si256(d[0], _mm256_cmpeq_epi8(keep, zero))));
     }
     some = _mm256_or_si256(some, hides);
+    if (x + 32 == n) break;
   }
   if (!_mm256_testz_si256(some, some)) *any = true;
-  return x;
+  return n;
 }
 
 // CellDifferences 32 cells at a time, the same integers; returns how many
-// cells it did (a multiple of 32, the rest left to the caller). Session 38:
-// 3.5 times as fast as the SSE2 form below, which took 10 % of a frame.
+// cells it did (all of a run of 32 or more, the last block overlapping the one
+// before; none of a shorter run: left to the caller). Session 38: 3 times as
+// fast as the SSE2 form below, which took 10 % of a frame.
 __attribute__((target("avx2"), always_inline)) inline __m256i AbsDiff8(__m256i u, __m256i v) {
   return _mm256_or_si256(_mm256_subs_epu8(u, v), _mm256_subs_epu8(v, u));
 }
@@ -370,8 +375,9 @@ __attribute__((target("avx2"), always_inline)) inline __m256i Third8(__m256i c0,
 
 __attribute__((target("avx2"))) int CellDifferencesAvx2(const uint8_t* a, const uint8_t* b, const uint8_t* qa,
                                                        const uint8_t* qb, int n, uint8_t* diffs, uint8_t* greys) {
-  int x = 0;
-  for (; x + 32 <= n; x += 32) {
+  if (n < 32) return 0;
+  for (int x = 0;; x += 32) {
+    x = std::min(x, n - 32);  // the last block ends at the run's end, over cells the one before did
     __m256i va[3], vb[3], vp[3], vq[3];
     Load3x32(a + 3 * x, va);
     Load3x32(b + 3 * x, vb);
@@ -386,8 +392,9 @@ __attribute__((target("avx2"))) int CellDifferencesAvx2(const uint8_t* a, const 
     const __m256i lo = _mm256_unpacklo_epi8(g_a, g_b), hi = _mm256_unpackhi_epi8(g_a, g_b);
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(greys + 2 * x), _mm256_permute2x128_si256(lo, hi, 0x20));
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(greys + 2 * x + 32), _mm256_permute2x128_si256(lo, hi, 0x31));
+    if (x + 32 == n) break;
   }
-  return x;
+  return n;
 }
 #endif
 

@@ -43,7 +43,8 @@ double LongitudinalOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g)
 // bytes per cell), and the channels' mean of a and of b (`greys`, two per
 // cell), each rounded to the nearest grey level (a sum of three over 3 is never
 // half way). Interleaved, so that one box filter and one erosion and dilation
-// take them all. SIMD where OpenCV has it, the same integers as the scalar tail.
+// take them all. SIMD (AVX2 where the CPU has it, else OpenCV's), the same
+// integers as the scalar tail. The outputs may not overlap the inputs.
 void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, const uint8_t* qb, int n, uint8_t* diffs,
                      uint8_t* greys);
 
@@ -61,7 +62,8 @@ void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, cons
 // `mark` is also or-ed in there at every cell that passes all but the
 // structure test: something at the point hides the ground from both cameras,
 // a plain surface too. Returns whether some cell passes all but the
-// structure test.
+// structure test. Neither out, best_agree nor occluding may overlap the
+// inputs (out and occluding may be one buffer).
 bool MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, const uint8_t* valid, const uint8_t* on_flat,
                   int n, int agree, int contrast, int structure, uint8_t* out, uint8_t* best_agree = nullptr,
                   uint8_t* occluding = nullptr, uint8_t mark = 255);
