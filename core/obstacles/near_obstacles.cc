@@ -1419,6 +1419,17 @@ void NearObstacleDetector::BuildGroundViews(const std::array<cv::Mat, 2>& map_x,
   if (correlated.width >= 4 && correlated.height >= 4) cv::createHanningWindow(g.window, correlated, CV_32F);
 }
 
+namespace {
+// A continuous header of `size` and `type` over `storage` (a CV_8U row), which
+// first grows to hold it when it is too small. The header does not own the
+// bytes: it lives no longer than the storage's next growth.
+cv::Mat Over(cv::Mat& storage, cv::Size size, int type) {
+  const size_t bytes = static_cast<size_t>(size.area()) * CV_ELEM_SIZE(type);
+  if (storage.total() < bytes) storage.create(1, static_cast<int>(bytes), CV_8U);
+  return cv::Mat(size, type, storage.data);
+}
+}  // namespace
+
 void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, const std::array<cv::Vec3d, 4>& gains,
                                         const std::array<CameraId, 2>& cams, const cv::Rect& zone,
                                         const std::vector<std::vector<Eigen::Vector2d>>& flat, CornerTable& t) const {
@@ -1432,21 +1443,27 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   const GainQ gain_a = QuantizeGain(gains[Index(cams[0])]), gain_b = QuantizeGain(gains[Index(cams[1])]);
   const cv::Mat& image_a = images[Index(cams[0])];
   const cv::Mat& image_b = images[Index(cams[1])];
-  cv::Mat a, b, a_past, b_past;
+  // The zone's buffers, over the table's scratch storage (continuous).
+  std::array<cv::Mat, 12>& store = t.scratch.zone;
+  cv::Mat a = Over(store[0], zone.size(), CV_8UC3), b = Over(store[1], zone.size(), CV_8UC3);
+  cv::Mat a_past = Over(store[2], zone.size(), CV_8UC3), b_past = Over(store[3], zone.size(), CV_8UC3);
   // Per cell: the views' difference and each view's difference from the ground
   // past the point (three channels), each view's grey (two channels).
-  cv::Mat diffs(zone.size(), CV_8UC3), greys(zone.size(), CV_8UC2), box, lo, hi;
+  cv::Mat diffs = Over(store[4], zone.size(), CV_8UC3), greys = Over(store[5], zone.size(), CV_8UC2);
+  cv::Mat box = Over(store[6], zone.size(), CV_8UC3);
+  cv::Mat lo = Over(store[7], zone.size(), CV_8UC2), hi = Over(store[8], zone.size(), CV_8UC2);
   // With softened views past the point (Layer::soft): the cells that hide the
-  // ground as sampled, and around them.
-  cv::Mat hide_cells(zone.size(), CV_8U), box_rows;
-  std::vector<cv::Vec2i> softened;  // per row SoftenPast read, the columns it changed
+  // ground as sampled, and around them (box_rows: over some of the zone's rows).
+  cv::Mat hide_cells = Over(store[9], zone.size(), CV_8U);
+  cv::Mat& box_rows_store = store[10];
+  std::vector<cv::Vec2i>& softened = t.scratch.softened;  // per row SoftenPast read, the columns it changed
   // Per cell, with a reference plane: the views' least box-filtered
   // difference over the layers where the cell stands (255: none).
   const bool reference = !t.reference.valid.empty();
   cv::Mat best_agree;
   if (reference) {
-    best_agree.create(zone.size(), CV_8U);
-    std::memset(best_agree.data, 255, best_agree.total());  // (continuous; see CornerTable::ClearLayerCells)
+    best_agree = Over(store[11], zone.size(), CV_8U);
+    std::memset(best_agree.data, 255, best_agree.total());  // (continuous)
   }
   for (const CornerTable::Layer& layer : t.layers) {
     // (The locating layers come first.) The presence layers only where the
@@ -1525,6 +1542,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
         }
         // The sums over the hiding cells' rows, from the rows around them
         // (at the zone's edges reflected as over the whole zone).
+        cv::Mat box_rows = Over(box_rows_store, cv::Size(zone.width, read.size()), CV_8UC3);
         BoxFilter3x3(diffs.rowRange(read), box_rows);
         box_rows.rowRange(rows.start - read.start, rows.end - read.start).copyTo(box.rowRange(rows));
         valid_here = hide_cells;
@@ -1551,6 +1569,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   if (stands.empty()) return;
   const cv::Rect around = GrownWithin(stands, 1, cv::Rect(cv::Point(0, 0), zone.size()));
   const cv::Rect plane = around + zone.tl();
+  a = Over(store[0], plane.size(), CV_8UC3);  // (within the zone: the storage holds it)
+  b = Over(store[1], plane.size(), CV_8UC3);
   t.reference.at[0].Sample(image_a, plane, a, gain_a, &t.layer_span);
   t.reference.at[1].Sample(image_b, plane, b, gain_b, &t.layer_span);
   // (Each view as its own ground: only the views' difference is used. The
@@ -1802,10 +1822,13 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     }
     const auto cams = CornerCameras(corner);
     const CornerTable::GroundViews& ground = t.ground;
-    std::array<cv::Mat, 2> z, grey;  // gain-corrected grey views over ground's cells; z lightly smoothed
+    // Gain-corrected grey views over ground's cells (z lightly smoothed), and
+    // the colour views they are made from (the table's buffers).
+    std::array<cv::Mat, 2>& z = t.scratch.z;
+    std::array<cv::Mat, 2>& grey = t.scratch.grey;
+    std::array<cv::Mat, 2>& colour = t.scratch.colour;
     // The BEV's gains, and after the normalisation below this corner's.
     std::array<cv::Vec3d, 2> view_gain = {gains[Index(cams[0])], gains[Index(cams[1])]};
-    std::array<cv::Mat, 2> colour;
     // Gain-corrected grey in one pass (the gains per channel, then BT.601
     // luma); returns the grey's standard deviation over the cells both cameras
     // see (as cv::meanStdDev forms it).
@@ -1870,12 +1893,13 @@ NearObstacleResult NearObstacleDetector::Process(const std::array<cv::Mat, 4>& i
     // A difference that forgives a shift of one cell (of ground's) and the two
     // lenses' different sharpness: how far each view lies outside the other's
     // 3 x 3 range, the smaller of the two.
-    std::array<cv::Mat, 2> lo, hi;
+    std::array<cv::Mat, 2>& lo = t.scratch.lo;
+    std::array<cv::Mat, 2>& hi = t.scratch.hi;
     for (int k = 0; k < 2; ++k) {
       MinMax3x3(z[k], &lo[k], &hi[k]);
     }
     // (Over the ground's cells: the mask is 0 or 255.)
-    cv::Mat diff8;
+    cv::Mat& diff8 = t.scratch.diff8;
     ShiftTolerantDifference(z[0], lo[0], hi[0], z[1], lo[1], hi[1], ground.mask, diff8);
     // (A search area too small to correlate has no window.)
     if (options_.agreement_every > 0 && frame_ % options_.agreement_every == 0 && !ground.window.empty()) {

@@ -548,6 +548,24 @@ class NearObstacleDetector {
       }
     }
     bool present = false;
+    // Buffers reused from frame to frame, so that a frame allocates little
+    // (session 38: allocations took 4 % of a frame). What they hold is not
+    // state: a copy of the table starts without them.
+    struct Scratch {
+      Scratch() = default;
+      Scratch(const Scratch&) {}
+      Scratch& operator=(const Scratch&) { return *this; }
+      Scratch(Scratch&&) = default;
+      Scratch& operator=(Scratch&&) = default;
+      // FindStanding's per-zone buffers: storage that grows to the largest
+      // zone yet, under headers of the zone's size (see Over).
+      std::array<cv::Mat, 12> zone;
+      std::vector<cv::Vec2i> softened;
+      // Process's, over the ground views' cells (one size per table).
+      std::array<cv::Mat, 2> colour, grey, z, lo, hi;
+      cv::Mat diff8;
+    };
+    Scratch scratch;
   };
   // The blobs of t.raw_off whose foot is in the region: their pixel count (0:
   // none) and the nearest foot, its distance from the body; marks t.off.
