@@ -747,6 +747,41 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
   }
 }
 
+TEST(GroundRatio, TheGroundsRatioTheSameOnBothPaths) {
+  // View b is view a 10 % darker, with noise, a quarter of its cells an
+  // obstacle's (random greys), some too dark or too bright to count and a
+  // mask with holes: the ratio is the ground's, ln 1.1, and the same double on
+  // both paths (AVX2 where the CPU has it). Rows of odd and even length, 16
+  // bytes and more or less (the vector path's block); under 100 cells: 0.
+  struct ScalarOff {
+    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
+  } restore;
+  cv::RNG rng(13);
+  for (const cv::Size size : {cv::Size(61, 59), cv::Size(64, 40), cv::Size(15, 90), cv::Size(17, 16), cv::Size(1, 1)}) {
+    cv::Mat a(size, CV_8U), b(size, CV_8U), mask(size, CV_8U);
+    for (int y = 0; y < size.height; ++y) {
+      for (int x = 0; x < size.width; ++x) {
+        const double ground = rng.uniform(25.0, 240.0);
+        a.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(ground);
+        b.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(ground / 1.1 + rng.gaussian(0.5));
+        if (rng.uniform(0, 4) == 0) b.at<uint8_t>(y, x) = static_cast<uint8_t>(rng.uniform(0, 256));
+        if (rng.uniform(0, 20) == 0) a.at<uint8_t>(y, x) = static_cast<uint8_t>(rng.uniform(0, 2) ? 5 : 253);
+        mask.at<uint8_t>(y, x) = rng.uniform(0, 8) ? 255 : 0;
+      }
+    }
+    BilinearTaps::ForceScalar(true);
+    const double plain = GroundRatio(a, b, mask);
+    BilinearTaps::ForceScalar(false);
+    const double fast = GroundRatio(a, b, mask);
+    EXPECT_EQ(fast, plain) << size;
+    if (size.area() >= 61 * 59) {
+      EXPECT_NEAR(plain, std::log(1.1), 0.01) << size;
+    } else if (size.area() < 400) {
+      EXPECT_EQ(plain, 0) << size;  // (a quarter of the cells looked at: under 100)
+    }
+  }
+}
+
 TEST(Filters3x3, SameBytesAsTheLibrary) {
   // Against cv::blur (BORDER_REFLECT_101), cv::erode and cv::dilate (3 x 3,
   // default border; erode also with BORDER_REPLICATE) and, for one channel,

@@ -792,16 +792,24 @@ const std::array<float, 256>& LogGreys() {
   }();
   return table;
 }
-// The log of the brightness ratio of grey view a over b on the ground they
-// share (mask): the mode of the cells' log ratios (in 1/100 bins over +-0.4,
-// smoothed), refined by their mean within 0.02 of it. Obstacles, which the two
-// views see differently, scatter; the ground piles up at one ratio. 0 when
-// fewer than 100 cells make the mode (or none is bright enough to tell).
-double GroundRatio(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
+constexpr int kRatioBins = 81;
+constexpr float kRatioBin = 0.01f, kRatioHalf = 0.405f;
+
+// GroundRatio's mode from its histogram (smoothed; the bin's centre), none
+// when the histogram is empty.
+std::optional<float> RatioMode(const std::array<int, kRatioBins>& hist) {
+  int best = -1, best_count = 0;
+  for (int i = 0; i < kRatioBins; ++i) {
+    const int c = 2 * hist[i] + (i > 0 ? hist[i - 1] : 0) + (i + 1 < kRatioBins ? hist[i + 1] : 0);
+    if (c > best_count) best = i, best_count = c;
+  }
+  if (best < 0) return std::nullopt;
+  return (best + 0.5f) * kRatioBin - kRatioHalf;
+}
+
+double GroundRatioPlain(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
   const std::array<float, 256>& kLog = LogGreys();
-  constexpr int kBins = 81;
-  constexpr float kBin = 0.01f, kHalf = 0.405f;
-  std::array<int, kBins> hist{};
+  std::array<int, kRatioBins> hist{};
   std::vector<float> ratios;
   ratios.reserve(a.total() / 4);
   for (int y = 0; y < a.rows; y += 2) {
@@ -809,26 +817,116 @@ double GroundRatio(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
     for (int x = 0; x < a.cols; x += 2) {
       if (!m[x] || pa[x] < 20 || pb[x] < 20 || pa[x] > 250 || pb[x] > 250) continue;
       const float r = kLog[pa[x]] - kLog[pb[x]];
-      if (!(std::abs(r) < kHalf)) continue;
-      ++hist[std::min(static_cast<int>((r + kHalf) / kBin), kBins - 1)];
+      if (!(std::abs(r) < kRatioHalf)) continue;
+      ++hist[std::min(static_cast<int>((r + kRatioHalf) / kRatioBin), kRatioBins - 1)];
       ratios.push_back(r);
     }
   }
-  int best = -1, best_count = 0;
-  for (int i = 0; i < kBins; ++i) {
-    const int c = 2 * hist[i] + (i > 0 ? hist[i - 1] : 0) + (i + 1 < kBins ? hist[i + 1] : 0);
-    if (c > best_count) best = i, best_count = c;
-  }
-  if (best < 0) return 0;
-  const float mode = (best + 0.5f) * kBin - kHalf;
+  const std::optional<float> mode = RatioMode(hist);
+  if (!mode) return 0;
   double sum = 0;
   int n = 0;
   for (const float r : ratios) {
-    if (std::abs(r - mode) <= 0.02f) sum += r, ++n;
+    if (std::abs(r - *mode) <= 0.02f) sum += r, ++n;
   }
   return n >= 100 ? sum / n : 0.0;
 }
+
+#ifdef AVM_OBSTACLES_X86
+// Bytes 0, 2, .., 14 at p as 32-bit lanes.
+__attribute__((target("avx2"), always_inline)) inline __m256i EvenBytes(const uint8_t* p) {
+  const __m128i even = _mm_setr_epi8(0, 2, 4, 6, 8, 10, 12, 14, -128, -128, -128, -128, -128, -128, -128, -128);
+  return _mm256_cvtepu8_epi32(_mm_shuffle_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)), even));
+}
+
+// GroundRatioPlain without jumps on the cells (which take part is as good as
+// random: mispredicted jumps made it 2.4 % of a frame, session 38), the same
+// ratios, bins, order and sum. Every cell looked at gets its ratio and bin,
+// kRatioBins where it takes no part; the ratios and bins of 8 cells at a time
+// while 16 bytes from x are in the row.
+__attribute__((target("avx2"))) double GroundRatioAvx2(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
+  const std::array<float, 256>& kLog = LogGreys();
+  constexpr int kOut = kRatioBins;
+  const size_t looked = static_cast<size_t>((a.rows + 1) / 2) * static_cast<size_t>((a.cols + 1) / 2);
+  std::vector<float> ratio(looked);
+  std::vector<int32_t> bin(looked);
+  const __m256i dark = _mm256_set1_epi32(19), bright = _mm256_set1_epi32(251), zero = _mm256_setzero_si256();
+  const __m256i last = _mm256_set1_epi32(kRatioBins - 1), out = _mm256_set1_epi32(kOut);
+  const __m256 half = _mm256_set1_ps(kRatioHalf), width = _mm256_set1_ps(kRatioBin);
+  const __m256 magnitude = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+  size_t n = 0;
+  for (int y = 0; y < a.rows; y += 2) {
+    const uint8_t *pa = a.ptr<uint8_t>(y), *pb = b.ptr<uint8_t>(y), *m = mask.ptr<uint8_t>(y);
+    int x = 0;
+    for (; x + 16 <= a.cols; x += 16, n += 8) {
+      const __m256i u = EvenBytes(pa + x), v = EvenBytes(pb + x), seen = EvenBytes(m + x);
+      const __m256 r = _mm256_sub_ps(_mm256_i32gather_ps(kLog.data(), u, 4), _mm256_i32gather_ps(kLog.data(), v, 4));
+      // seen, both greys from 20 to 250, |r| < half
+      __m256i takes = _mm256_andnot_si256(_mm256_cmpeq_epi32(seen, zero),
+                                          _mm256_and_si256(_mm256_cmpgt_epi32(u, dark), _mm256_cmpgt_epi32(v, dark)));
+      takes = _mm256_and_si256(takes, _mm256_and_si256(_mm256_cmpgt_epi32(bright, u), _mm256_cmpgt_epi32(bright, v)));
+      takes = _mm256_and_si256(
+          takes, _mm256_castps_si256(_mm256_cmp_ps(_mm256_and_ps(r, magnitude), half, _CMP_LT_OQ)));
+      const __m256i in = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_div_ps(_mm256_add_ps(r, half), width)), last);
+      _mm256_storeu_ps(ratio.data() + n, r);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(bin.data() + n), _mm256_blendv_epi8(out, in, takes));
+    }
+    for (; x < a.cols; x += 2, ++n) {
+      const float r = kLog[pa[x]] - kLog[pb[x]];
+      const bool takes = m[x] && pa[x] >= 20 && pb[x] >= 20 && pa[x] <= 250 && pb[x] <= 250 && std::abs(r) < kRatioHalf;
+      ratio[n] = r;
+      bin[n] = takes ? std::min(static_cast<int>((r + kRatioHalf) / kRatioBin), kRatioBins - 1) : kOut;
+    }
+  }
+  // Four histograms, so that cells of one bin in a row do not wait on each other.
+  std::array<std::array<int, kRatioBins + 1>, 4> counts{};
+  for (size_t i = 0; i < n; ++i) ++counts[i & 3][static_cast<size_t>(bin[i])];
+  std::array<int, kRatioBins> hist{};
+  for (int i = 0; i < kRatioBins; ++i) hist[i] = counts[0][i] + counts[1][i] + counts[2][i] + counts[3][i];
+  const std::optional<float> mode = RatioMode(hist);
+  if (!mode) return 0;
+  // The sum of the ratios within 0.02 of the mode in eight running sums (one
+  // chain of dependent additions took most of the time), exact in any order:
+  // each ratio is the difference of two logs of 20 to 250 (floats from 2.99
+  // to 5.53, so it is exact and a multiple of 2^-22), under 0.41 in size, so
+  // every partial sum of fewer than 2^20 of them (a corner's cells are far
+  // fewer) is a multiple of 2^-22 under 2^19, which a double holds exactly (41
+  // of its 53 bits).
+  const __m256 centre = _mm256_set1_ps(*mode), reach = _mm256_set1_ps(0.02f);
+  __m256d sum_lo = _mm256_setzero_pd(), sum_hi = _mm256_setzero_pd();
+  int near = 0;
+  size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256 r = _mm256_loadu_ps(ratio.data() + i);
+    const __m256i in = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bin.data() + i));
+    const __m256 close = _mm256_and_ps(
+        _mm256_castsi256_ps(_mm256_xor_si256(_mm256_cmpeq_epi32(in, out), _mm256_set1_epi32(-1))),
+        _mm256_cmp_ps(_mm256_and_ps(_mm256_sub_ps(r, centre), magnitude), reach, _CMP_LE_OQ));
+    near += __builtin_popcount(static_cast<unsigned>(_mm256_movemask_ps(close)));
+    const __m256 kept = _mm256_and_ps(r, close);  // (0 elsewhere)
+    sum_lo = _mm256_add_pd(sum_lo, _mm256_cvtps_pd(_mm256_castps256_ps128(kept)));
+    sum_hi = _mm256_add_pd(sum_hi, _mm256_cvtps_pd(_mm256_extractf128_ps(kept, 1)));
+  }
+  alignas(32) double lanes[4];
+  _mm256_store_pd(lanes, _mm256_add_pd(sum_lo, sum_hi));
+  double sum = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+  for (; i < n; ++i) {
+    if (bin[i] != kOut && std::abs(ratio[i] - *mode) <= 0.02f) sum += ratio[i], ++near;
+  }
+  return near >= 100 ? sum / near : 0.0;
+}
+#endif
+
 }  // namespace
+
+double GroundRatio(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
+  CV_Assert(a.type() == CV_8UC1 && b.type() == CV_8UC1 && mask.type() == CV_8UC1 && b.size() == a.size() &&
+            mask.size() == a.size());
+#ifdef AVM_OBSTACLES_X86
+  if (BilinearTaps::UsesVectorPath()) return GroundRatioAvx2(a, b, mask);
+#endif
+  return GroundRatioPlain(a, b, mask);
+}
 
 const char* CornerName(Corner c) {
   switch (c) {

@@ -48,6 +48,16 @@ double LongitudinalOffset(const BevRig& rig, Corner c, const Eigen::Vector2d& g)
 void CellDifferences(const uint8_t* a, const uint8_t* b, const uint8_t* qa, const uint8_t* qb, int n, uint8_t* diffs,
                      uint8_t* greys);
 
+// The log of the brightness ratio of grey view a over b (CV_8UC1, the same
+// size) on the ground they share (mask, CV_8UC1, non-zero: shared), from
+// every other cell of every other row that both see from 20 to 250 grey
+// levels: the mode of the cells' log ratios (in 1/100 bins over +-0.4,
+// smoothed), refined by their mean within 0.02 of it. Obstacles, which the two
+// views see differently, scatter; the ground piles up at one ratio. 0 when
+// fewer than 100 cells make the mode (or none is bright enough to tell). The
+// same value on both paths (AVX2 where the CPU has it).
+double GroundRatio(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask);
+
 // Per cell of a row of n, after the 3 x 3 box filter of CellDifferences'
 // `diffs` and the 3 x 3 erosion (`lo`) and dilation (`hi`) of its `greys`:
 // `mark` is or-ed into `out` where the cell is valid (non-zero), not on a known
