@@ -786,38 +786,48 @@ TEST(Filters3x3, SameBytesAsTheLibrary) {
   // Against cv::blur (BORDER_REFLECT_101), cv::erode and cv::dilate (3 x 3,
   // default border; erode also with BORDER_REPLICATE) and, for one channel,
   // cv::GaussianBlur (3 x 3, sigma 0), on random bytes with
-  // runs of 0 and 255, for one to three channels and sizes down to 1 x 1.
+  // runs of 0 and 255, for one to three channels and sizes down to 1 x 1, on
+  // both paths (AVX2 rows where the CPU has it and a row has 32 bytes or
+  // more: 11, 16, 32 and 37 columns take blocks that overlap or not).
   cv::RNG rng(5);
+  struct ScalarOff {
+    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
+  } restore;
   for (const int cn : {1, 2, 3}) {
-    for (const cv::Size size : {cv::Size(1, 1), cv::Size(1, 5), cv::Size(6, 1), cv::Size(2, 2), cv::Size(3, 4),
-                                cv::Size(37, 23), cv::Size(64, 9)}) {
-      cv::Mat src(size, CV_8UC(cn));
-      rng.fill(src, cv::RNG::UNIFORM, 0, 256);
-      if (size.area() > 20) {
-        src(cv::Rect(0, 0, 3, std::min(3, size.height))).setTo(cv::Scalar::all(255));
-        src(cv::Rect(size.width - 3, size.height - 3, 3, 3)).setTo(cv::Scalar::all(0));
-      }
-      cv::Mat box, lo, hi, want_box, want_lo, want_hi, want_replicate;
-      BoxFilter3x3(src, box);
-      MinMax3x3(src, &lo, &hi);
-      cv::blur(src, want_box, {3, 3});
-      cv::erode(src, want_lo, cv::Mat());
-      cv::dilate(src, want_hi, cv::Mat());
-      cv::erode(src, want_replicate, cv::Mat(), {-1, -1}, 1, cv::BORDER_REPLICATE);
-      const std::string what = std::to_string(cn) + " channels, " + std::to_string(size.width) + " x " +
-                               std::to_string(size.height);
-      EXPECT_EQ(cv::norm(box, want_box, cv::NORM_INF), 0) << what;
-      EXPECT_EQ(cv::norm(lo, want_lo, cv::NORM_INF), 0) << what;
-      EXPECT_EQ(cv::norm(hi, want_hi, cv::NORM_INF), 0) << what;
-      EXPECT_EQ(cv::norm(lo, want_replicate, cv::NORM_INF), 0) << what;
-      cv::Mat only_lo;
-      MinMax3x3(src, &only_lo, nullptr);
-      EXPECT_EQ(cv::norm(only_lo, want_lo, cv::NORM_INF), 0) << what;
-      if (cn == 1) {
-        cv::Mat gauss, want_gauss;
-        Gauss3x3(src, gauss);
-        cv::GaussianBlur(src, want_gauss, {3, 3}, 0);
-        EXPECT_EQ(cv::norm(gauss, want_gauss, cv::NORM_INF), 0) << what;
+    for (const cv::Size size :
+         {cv::Size(1, 1), cv::Size(1, 5), cv::Size(6, 1), cv::Size(2, 2), cv::Size(3, 4),
+          cv::Size(11, 7), cv::Size(16, 3), cv::Size(32, 4), cv::Size(37, 23), cv::Size(64, 9)}) {
+      for (const bool scalar : {false, true}) {
+        BilinearTaps::ForceScalar(scalar);
+        cv::Mat src(size, CV_8UC(cn));
+        rng.fill(src, cv::RNG::UNIFORM, 0, 256);
+        if (size.area() > 20) {
+          src(cv::Rect(0, 0, 3, std::min(3, size.height))).setTo(cv::Scalar::all(255));
+          src(cv::Rect(size.width - 3, size.height - 3, 3, 3)).setTo(cv::Scalar::all(0));
+        }
+        cv::Mat box, lo, hi, want_box, want_lo, want_hi, want_replicate;
+        BoxFilter3x3(src, box);
+        MinMax3x3(src, &lo, &hi);
+        cv::blur(src, want_box, {3, 3});
+        cv::erode(src, want_lo, cv::Mat());
+        cv::dilate(src, want_hi, cv::Mat());
+        cv::erode(src, want_replicate, cv::Mat(), {-1, -1}, 1, cv::BORDER_REPLICATE);
+        const std::string what = std::to_string(cn) + " channels, " + std::to_string(size.width) +
+                                 " x " + std::to_string(size.height) +
+                                 (scalar ? ", without AVX2" : "");
+        EXPECT_EQ(cv::norm(box, want_box, cv::NORM_INF), 0) << what;
+        EXPECT_EQ(cv::norm(lo, want_lo, cv::NORM_INF), 0) << what;
+        EXPECT_EQ(cv::norm(hi, want_hi, cv::NORM_INF), 0) << what;
+        EXPECT_EQ(cv::norm(lo, want_replicate, cv::NORM_INF), 0) << what;
+        cv::Mat only_lo;
+        MinMax3x3(src, &only_lo, nullptr);
+        EXPECT_EQ(cv::norm(only_lo, want_lo, cv::NORM_INF), 0) << what;
+        if (cn == 1) {
+          cv::Mat gauss, want_gauss;
+          Gauss3x3(src, gauss);
+          cv::GaussianBlur(src, want_gauss, {3, 3}, 0);
+          EXPECT_EQ(cv::norm(gauss, want_gauss, cv::NORM_INF), 0) << what;
+        }
       }
     }
   }

@@ -518,16 +518,108 @@ inline std::pair<int, int> Reflect101Neighbours(int i, int n) {
 
 }  // namespace
 
+namespace {
+#ifdef AVM_OBSTACLES_X86
+// The 3 x 3 filters' rows with AVX2 (session 38: the compiler's own vectors of
+// the loops below took 10 % of a frame), the same bytes. Each takes a row's n
+// bytes (cn channels, n >= 32) and a buffer `v` of n + 2 kRowPad entries;
+// blocks end at the row's end, over bytes the block before did (no output is
+// an input).
+constexpr int kRowPad = 8;  // entries before and after a row in `v`: at least 4 channels
+
+// The box filter's row (BORDER_REFLECT_101 across, the caller reflects the
+// rows; n >= 2 cn): the column sums of r0, r1, r2, then each sum with its
+// neighbours at -cn and +cn, over 9, rounded as BoxFilter3x3.
+__attribute__((target("avx2"))) void BoxRowAvx2(const uint8_t* r0, const uint8_t* r1, const uint8_t* r2, int n, int cn,
+                                                uint16_t* buffer, uint8_t* out) {
+  uint16_t* v = buffer + kRowPad;
+  for (int i = 0;; i += 16) {
+    i = std::min(i, n - 16);
+    const __m256i s = _mm256_add_epi16(
+        _mm256_add_epi16(_mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r0 + i))),
+                         _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r1 + i)))),
+        _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r2 + i))));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(v + i), s);
+    if (i + 16 == n) break;
+  }
+  for (int c = 0; c < cn; ++c) {  // column -1 is column 1, column n / cn is n / cn - 2
+    v[c - cn] = v[c + cn];
+    v[n + c] = v[n - 2 * cn + c];
+  }
+  const __m256i four = _mm256_set1_epi16(4), ninth = _mm256_set1_epi16(7282);
+  for (int i = 0;; i += 16) {
+    i = std::min(i, n - 16);
+    const __m256i s = _mm256_add_epi16(
+        _mm256_add_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(v + i - cn)),
+                         _mm256_loadu_si256(reinterpret_cast<const __m256i*>(v + i))),
+        _mm256_add_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(v + i + cn)), four));
+    // (s + 4) / 9 as ((s + 4) 7282) >> 16; packed within the lanes, then the
+    // two lanes' low halves together.
+    const __m256i mean = _mm256_mulhi_epu16(s, ninth);
+    const __m256i bytes = _mm256_permute4x64_epi64(_mm256_packus_epi16(mean, mean), 0x08);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm256_castsi256_si128(bytes));
+    if (i + 16 == n) break;
+  }
+}
+
+// The erosion's and dilation's row (cells outside take no part: the edge
+// cells stand in for them); lo or hi may be null.
+__attribute__((target("avx2"))) void MinMaxRowAvx2(const uint8_t* r0, const uint8_t* r1, const uint8_t* r2, int n,
+                                                   int cn, uint8_t* buffer, uint8_t* lo, uint8_t* hi) {
+  uint8_t* vmin = buffer + kRowPad;
+  uint8_t* vmax = vmin + n + 2 * kRowPad;
+  for (int i = 0;; i += 32) {
+    i = std::min(i, n - 32);
+    const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r0 + i));
+    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r1 + i));
+    const __m256i c = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r2 + i));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(vmin + i), _mm256_min_epu8(_mm256_min_epu8(a, b), c));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(vmax + i), _mm256_max_epu8(_mm256_max_epu8(a, b), c));
+    if (i + 32 == n) break;
+  }
+  for (int c = 0; c < cn; ++c) {
+    vmin[c - cn] = vmin[c], vmin[n + c] = vmin[n - cn + c];
+    vmax[c - cn] = vmax[c], vmax[n + c] = vmax[n - cn + c];
+  }
+  for (int i = 0;; i += 32) {
+    i = std::min(i, n - 32);
+    if (lo) {
+      const __m256i m = _mm256_min_epu8(_mm256_min_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i - cn)),
+                                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i))),
+                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i + cn)));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(lo + i), m);
+    }
+    if (hi) {
+      const __m256i m = _mm256_max_epu8(_mm256_max_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i - cn)),
+                                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i))),
+                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i + cn)));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(hi + i), m);
+    }
+    if (i + 32 == n) break;
+  }
+}
+#endif
+}  // namespace
+
 void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
   CV_Assert(src.depth() == CV_8U && src.channels() <= 4 && (src.empty() || src.data != dst.data));
   dst.create(src.size(), src.type());
   const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
   if (rows == 0 || n == 0) return;
-  std::vector<uint16_t> column(static_cast<size_t>(n));  // each byte's sum over the three rows
+  std::vector<uint16_t> column(static_cast<size_t>(n) + 2 * kRowPad);  // each byte's sum over the three rows
   uint16_t* vs = column.data();
+#ifdef AVM_OBSTACLES_X86
+  const bool vector = BilinearTaps::UsesVectorPath() && n >= 32 && src.cols >= 2;
+#endif
   for (int y = 0; y < rows; ++y) {
     const auto [up, down] = Reflect101Neighbours(y, rows);
     const uint8_t *r0 = src.ptr<uint8_t>(up), *r1 = src.ptr<uint8_t>(y), *r2 = src.ptr<uint8_t>(down);
+#ifdef AVM_OBSTACLES_X86
+    if (vector) {
+      BoxRowAvx2(r0, r1, r2, n, cn, vs, dst.ptr<uint8_t>(y));
+      continue;
+    }
+#endif
     for (int i = 0; i < n; ++i) vs[i] = static_cast<uint16_t>(r0[i] + r1[i] + r2[i]);
     uint8_t* out = dst.ptr<uint8_t>(y);
     // A sum of nine bytes over 9, rounded (never half way): (s + 4) / 9, which
@@ -575,12 +667,22 @@ void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi) {
   if (hi) hi->create(src.size(), src.type());
   const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
   if (rows == 0 || n == 0) return;
-  std::vector<uint8_t> column(2 * static_cast<size_t>(n));  // each byte's min and max over the rows in reach
+  // Each byte's min and max over the rows in reach.
+  std::vector<uint8_t> column(2 * (static_cast<size_t>(n) + 2 * kRowPad));
   uint8_t *vmin = column.data(), *vmax = vmin + n;
+#ifdef AVM_OBSTACLES_X86
+  const bool vector = BilinearTaps::UsesVectorPath() && n >= 32 && cn <= kRowPad;
+#endif
   for (int y = 0; y < rows; ++y) {
     // Outside the image no cell takes part: the row itself stands in.
     const uint8_t *r0 = src.ptr<uint8_t>(y > 0 ? y - 1 : y), *r1 = src.ptr<uint8_t>(y),
                   *r2 = src.ptr<uint8_t>(y + 1 < rows ? y + 1 : y);
+#ifdef AVM_OBSTACLES_X86
+    if (vector) {
+      MinMaxRowAvx2(r0, r1, r2, n, cn, column.data(), lo ? lo->ptr<uint8_t>(y) : nullptr, hi ? hi->ptr<uint8_t>(y) : nullptr);
+      continue;
+    }
+#endif
     for (int i = 0; i < n; ++i) {
       vmin[i] = std::min(std::min(r0[i], r1[i]), r2[i]);
       vmax[i] = std::max(std::max(r0[i], r1[i]), r2[i]);
