@@ -1820,7 +1820,26 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, cv::Point
     if (layer.soft[k].cells > 0) src[k] = images[k]->isContinuous() ? *images[k] : images[k]->clone();
   }
   constexpr double to_fixed = 65536.0 / kSoftStepOne;
+  // The rows of the steps (in the region's box) asked for two rows ahead: read
+  // cell by cell near the hiding cells, they came cold (session 38: a third
+  // of this function's time waited on them).
+  auto ask = [&](int zy) {
+    const int by = zone.y + zy - box.y;
+    const int from = std::max(0, zone.x - box.x);
+    for (int k = 0; k < 2; ++k) {
+      const cv::Mat& step = layer.soft[k].step;
+      if (src[k].empty() || zy >= rows.end || by < 0 || by >= step.rows || from >= step.cols) continue;
+      const int to = std::min(step.cols, zone.x + zone.width - box.x);
+      const auto* first = reinterpret_cast<const char*>(step.ptr<cv::Vec2s>(by) + from);
+      const auto* end = reinterpret_cast<const char*>(step.ptr<cv::Vec2s>(by) + to);
+      for (const char* line = first; line < end; line += 64) __builtin_prefetch(line, 0, 3);
+      __builtin_prefetch(end - 1, 0, 3);
+    }
+  };
+  ask(rows.start);
+  ask(rows.start + 1);
   for (int zy = rows.start; zy < rows.end; ++zy) {
+    ask(zy + 2);
     const int by = zone.y + zy - box.y;
     if (by < 0 || by >= layer.soft[0].step.rows) continue;
     const uint8_t* up = hiding.ptr<uint8_t>(std::max(0, zy - 1));
