@@ -9,6 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include "bench/rendered_frames.h"
+#include "core/birdseye/bilinear_taps.h"
 #include "core/birdseye/stitcher.h"
 #include "core/obstacles/near_obstacles.h"
 
@@ -127,6 +128,71 @@ void BM_NearObstaclesWarm(benchmark::State& state) {
   });
 }
 BENCHMARK(BM_NearObstaclesWarm)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// The per-cell kernels on a zone of 60 x 60 cells (3600), random bytes, warm:
+// Arg(0) the AVX2 path where the CPU has it, Arg(1) without
+// (BilinearTaps::ForceScalar), in one process for their ratio.
+struct KernelPath {
+  explicit KernelPath(benchmark::State& state) { BilinearTaps::ForceScalar(state.range(0) != 0); }
+  ~KernelPath() { BilinearTaps::ForceScalar(false); }
+};
+cv::Mat RandomCells(int cols, int rows, int channels) {
+  cv::Mat m(rows, cols, CV_8UC(channels));
+  cv::randu(m, 0, 256);
+  return m;
+}
+void BM_KernelCellDifferences(benchmark::State& state) {
+  const KernelPath path(state);
+  const cv::Mat a = RandomCells(60, 60, 3), b = RandomCells(60, 60, 3), qa = RandomCells(60, 60, 3),
+                qb = RandomCells(60, 60, 3);
+  cv::Mat diffs(60, 60, CV_8UC3), greys(60, 60, CV_8UC2);
+  for (auto _ : state) {
+    CellDifferences(a.data, b.data, qa.data, qb.data, 3600, diffs.data, greys.data);
+    benchmark::DoNotOptimize(diffs.data);
+  }
+}
+BENCHMARK(BM_KernelCellDifferences)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+void BM_KernelMarkStanding(benchmark::State& state) {
+  const KernelPath path(state);
+  const cv::Mat diffs = RandomCells(60, 60, 3), lo = RandomCells(60, 60, 2), hi = RandomCells(60, 60, 2);
+  const cv::Mat valid = RandomCells(60, 60, 1);
+  cv::Mat out(60, 60, CV_8U, cv::Scalar(0)), best(60, 60, CV_8U, cv::Scalar(255)), occluding(60, 60, CV_8U, cv::Scalar(0));
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(MarkStanding(diffs.data, lo.data, hi.data, valid.data, nullptr, 3600, 16, 8, 8, out.data,
+                                          best.data, occluding.data));
+  }
+}
+BENCHMARK(BM_KernelMarkStanding)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+void BM_KernelBoxFilter3x3(benchmark::State& state) {
+  const KernelPath path(state);
+  const cv::Mat src = RandomCells(60, 60, 3);
+  cv::Mat dst;
+  for (auto _ : state) {
+    BoxFilter3x3(src, dst);
+    benchmark::DoNotOptimize(dst.data);
+  }
+}
+BENCHMARK(BM_KernelBoxFilter3x3)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+void BM_KernelMinMax3x3(benchmark::State& state) {
+  const KernelPath path(state);
+  const cv::Mat src = RandomCells(60, 60, 2);
+  cv::Mat lo, hi;
+  for (auto _ : state) {
+    MinMax3x3(src, &lo, &hi);
+    benchmark::DoNotOptimize(lo.data);
+  }
+}
+BENCHMARK(BM_KernelMinMax3x3)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+void BM_KernelGroundRatio(benchmark::State& state) {
+  const KernelPath path(state);
+  // Two views of one ground, the second 10 % darker, as a corner's 4 cm cells.
+  cv::Mat a(62, 62, CV_8U), b, mask(62, 62, CV_8U, cv::Scalar(255));
+  cv::RNG rng(3);
+  rng.fill(a, cv::RNG::NORMAL, 90, 12);
+  a.convertTo(b, CV_8U, 1 / 1.1);
+  for (auto _ : state) benchmark::DoNotOptimize(GroundRatio(a, b, mask));
+}
+BENCHMARK(BM_KernelGroundRatio)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 
