@@ -154,12 +154,14 @@ void BM_KernelCellDifferences(benchmark::State& state) {
 BENCHMARK(BM_KernelCellDifferences)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 void BM_KernelMarkStanding(benchmark::State& state) {
   const KernelPath path(state);
-  const cv::Mat diffs = RandomCells(60, 60, 3), lo = RandomCells(60, 60, 2), hi = RandomCells(60, 60, 2);
+  const cv::Mat diffs = RandomCells(60, 60, 3), lo = RandomCells(60, 60, 2),
+                hi = RandomCells(60, 60, 2);
   const cv::Mat valid = RandomCells(60, 60, 1);
-  cv::Mat out(60, 60, CV_8U, cv::Scalar(0)), best(60, 60, CV_8U, cv::Scalar(255)), occluding(60, 60, CV_8U, cv::Scalar(0));
+  cv::Mat out(60, 60, CV_8U, cv::Scalar(0)), best(60, 60, CV_8U, cv::Scalar(255)),
+      occluding(60, 60, CV_8U, cv::Scalar(0));
   for (auto _ : state) {
-    benchmark::DoNotOptimize(MarkStanding(diffs.data, lo.data, hi.data, valid.data, nullptr, 3600, 16, 8, 8, out.data,
-                                          best.data, occluding.data));
+    benchmark::DoNotOptimize(MarkStanding(diffs.data, lo.data, hi.data, valid.data, nullptr, 3600,
+                                          16, 8, 8, out.data, best.data, occluding.data));
   }
 }
 BENCHMARK(BM_KernelMarkStanding)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);

@@ -717,7 +717,9 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
     }
     const int last = n - 1;
     for (int c = 0; c < 3; ++c) v[0][c] = 255, v[1][c] = 0, v[2][c] = 0, v[3][c] = 255;
-    for (int c = 0; c < 3; ++c) v[0][3 * last + c] = 0, v[1][3 * last + c] = 255, v[2][3 * last + c] = 255;
+    for (int c = 0; c < 3; ++c) {
+      v[0][3 * last + c] = 0, v[1][3 * last + c] = 255, v[2][3 * last + c] = 255;
+    }
     auto mean_diff = [&](const std::vector<uint8_t>& p, const std::vector<uint8_t>& q, int x) {
       int s = 0;
       for (int c = 0; c < 3; ++c) s += std::abs(p[3 * x + c] - q[3 * x + c]);
@@ -730,7 +732,8 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
       BilinearTaps::ForceScalar(scalar);
       // One cell more in each buffer than the run: it must stay as it was.
       std::vector<uint8_t> diffs(3 * n + 3, 77), greys(2 * n + 2, 77);
-      CellDifferences(v[0].data(), v[1].data(), v[2].data(), v[3].data(), n, diffs.data(), greys.data());
+      CellDifferences(v[0].data(), v[1].data(), v[2].data(), v[3].data(), n, diffs.data(),
+                      greys.data());
       const std::string what = "n " + std::to_string(n) + (scalar ? ", no AVX2" : "");
       for (int x = 0; x < n; ++x) {
         EXPECT_EQ(diffs[3 * x], mean_diff(v[0], v[1], x)) << x << ", " << what;
@@ -757,7 +760,8 @@ TEST(GroundRatio, TheGroundsRatioTheSameOnBothPaths) {
     ~ScalarOff() { BilinearTaps::ForceScalar(false); }
   } restore;
   cv::RNG rng(13);
-  for (const cv::Size size : {cv::Size(61, 59), cv::Size(64, 40), cv::Size(15, 90), cv::Size(17, 16), cv::Size(1, 1)}) {
+  for (const cv::Size size :
+       {cv::Size(61, 59), cv::Size(64, 40), cv::Size(15, 90), cv::Size(17, 16), cv::Size(1, 1)}) {
     cv::Mat a(size, CV_8U), b(size, CV_8U), mask(size, CV_8U);
     for (int y = 0; y < size.height; ++y) {
       for (int x = 0; x < size.width; ++x) {
@@ -765,7 +769,9 @@ TEST(GroundRatio, TheGroundsRatioTheSameOnBothPaths) {
         a.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(ground);
         b.at<uint8_t>(y, x) = cv::saturate_cast<uint8_t>(ground / 1.1 + rng.gaussian(0.5));
         if (rng.uniform(0, 4) == 0) b.at<uint8_t>(y, x) = static_cast<uint8_t>(rng.uniform(0, 256));
-        if (rng.uniform(0, 20) == 0) a.at<uint8_t>(y, x) = static_cast<uint8_t>(rng.uniform(0, 2) ? 5 : 253);
+        if (rng.uniform(0, 20) == 0) {
+          a.at<uint8_t>(y, x) = static_cast<uint8_t>(rng.uniform(0, 2) ? 5 : 253);
+        }
         mask.at<uint8_t>(y, x) = rng.uniform(0, 8) ? 255 : 0;
       }
     }

@@ -236,51 +236,64 @@ double LongEdge(const std::vector<double>& nearest, int min_lines, int run) {
 }
 
 #ifdef AVM_OBSTACLES_X86
-// 32 cells of three bytes (96 at p) as their three channels, cells 0-15 in the
-// low 128-bit lane and 16-31 in the high one: in each lane the blends and
-// shuffles of OpenCV's SSE4.1 v_load_deinterleave, which its headers give
-// code built for plain x86-64 only in the slower SSE2 form.
-// (Lambdas do not take the target of the function they are in.)
+// The per-cell kernels with AVX2 (raw intrinsics: OpenCV's headers give code
+// built for plain x86-64 only the SSE2 form of their universal intrinsics,
+// whose 3-channel deinterleave takes some 24 unpacks per 16 cells). Helpers
+// are functions, not lambdas: a lambda does not take the target of the
+// function it is in.
+
 // Bytes 0-15 at p in the low lane, kGap to kGap + 15 in the high one.
 template <int kGap>
 __attribute__((target("avx2"), always_inline)) inline __m256i LanesApart(const uint8_t* p) {
   const __m128i lo = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
-  return _mm256_inserti128_si256(_mm256_castsi128_si256(lo), _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + kGap)), 1);
+  return _mm256_inserti128_si256(_mm256_castsi128_si256(lo),
+                                 _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + kGap)), 1);
 }
 
-__attribute__((target("avx2"), always_inline)) inline void Load3x32(const uint8_t* p, __m256i c[3]) {
+// 32 cells of three bytes (96 at p) as their three channels, cells 0-15 in the
+// low 128-bit lane and 16-31 in the high one: in each lane the blends and
+// shuffles of OpenCV's SSE4.1 v_load_deinterleave.
+__attribute__((target("avx2"), always_inline)) inline void Load3x32(const uint8_t* p,
+                                                                    __m256i c[3]) {
   const __m256i s0 = LanesApart<48>(p), s1 = LanesApart<48>(p + 16), s2 = LanesApart<48>(p + 32);
   // Of a lane's 48 bytes, channel 0 lies at s0's positions 0, 3, .., 15, s1's
   // 2, 5, .., 14 (m0) and s2's 1, 4, .., 13 (m1); channels 1 and 2 likewise, a
   // position on.
-  const __m256i m0 = _mm256_setr_epi8(0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0, 0, -1, 0, 0, -1,
-                                      0, 0, -1, 0, 0, -1, 0);
-  const __m256i m1 = _mm256_setr_epi8(0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0,
-                                      0, -1, 0, 0, -1, 0, 0);
+  const __m256i m0 = _mm256_setr_epi8(0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1,
+                                      0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0);
+  const __m256i m1 = _mm256_setr_epi8(0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0,
+                                      0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0);
   const __m256i c0 = _mm256_blendv_epi8(_mm256_blendv_epi8(s0, s1, m0), s2, m1);
   const __m256i c1 = _mm256_blendv_epi8(_mm256_blendv_epi8(s1, s2, m0), s0, m1);
   const __m256i c2 = _mm256_blendv_epi8(_mm256_blendv_epi8(s2, s0, m0), s1, m1);
-  c[0] = _mm256_shuffle_epi8(c0, _mm256_setr_epi8(0, 3, 6, 9, 12, 15, 2, 5, 8, 11, 14, 1, 4, 7, 10, 13, 0, 3, 6, 9, 12,
-                                                  15, 2, 5, 8, 11, 14, 1, 4, 7, 10, 13));
-  c[1] = _mm256_shuffle_epi8(c1, _mm256_setr_epi8(1, 4, 7, 10, 13, 0, 3, 6, 9, 12, 15, 2, 5, 8, 11, 14, 1, 4, 7, 10, 13,
-                                                  0, 3, 6, 9, 12, 15, 2, 5, 8, 11, 14));
-  c[2] = _mm256_shuffle_epi8(c2, _mm256_setr_epi8(2, 5, 8, 11, 14, 1, 4, 7, 10, 13, 0, 3, 6, 9, 12, 15, 2, 5, 8, 11, 14,
-                                                  1, 4, 7, 10, 13, 0, 3, 6, 9, 12, 15));
+  c[0] = _mm256_shuffle_epi8(
+      c0, _mm256_setr_epi8(0, 3, 6, 9, 12, 15, 2, 5, 8, 11, 14, 1, 4, 7, 10, 13, 0, 3, 6, 9, 12, 15,
+                           2, 5, 8, 11, 14, 1, 4, 7, 10, 13));
+  c[1] = _mm256_shuffle_epi8(
+      c1, _mm256_setr_epi8(1, 4, 7, 10, 13, 0, 3, 6, 9, 12, 15, 2, 5, 8, 11, 14, 1, 4, 7, 10, 13, 0,
+                           3, 6, 9, 12, 15, 2, 5, 8, 11, 14));
+  c[2] = _mm256_shuffle_epi8(
+      c2, _mm256_setr_epi8(2, 5, 8, 11, 14, 1, 4, 7, 10, 13, 0, 3, 6, 9, 12, 15, 2, 5, 8, 11, 14, 1,
+                           4, 7, 10, 13, 0, 3, 6, 9, 12, 15));
 }
 
 // The inverse: three channels of 32 cells (in Load3x32's order) stored as 96
 // interleaved bytes at p.
-__attribute__((target("avx2"), always_inline)) inline void Store3x32(const __m256i c[3], uint8_t* p) {
-  const __m256i a = _mm256_shuffle_epi8(c[0], _mm256_setr_epi8(0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5, 0, 11,
-                                                               6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5));
-  const __m256i b = _mm256_shuffle_epi8(c[1], _mm256_setr_epi8(5, 0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5, 0,
-                                                               11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10));
-  const __m256i d = _mm256_shuffle_epi8(c[2], _mm256_setr_epi8(10, 5, 0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10,
-                                                               5, 0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15));
-  const __m256i m0 = _mm256_setr_epi8(0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0, 0, -1, 0, 0, -1,
-                                      0, 0, -1, 0, 0, -1, 0);
-  const __m256i m1 = _mm256_setr_epi8(0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0,
-                                      0, -1, 0, 0, -1, 0, 0);
+__attribute__((target("avx2"), always_inline)) inline void Store3x32(const __m256i c[3],
+                                                                     uint8_t* p) {
+  const __m256i a = _mm256_shuffle_epi8(
+      c[0], _mm256_setr_epi8(0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5, 0, 11, 6, 1, 12,
+                             7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5));
+  const __m256i b = _mm256_shuffle_epi8(
+      c[1], _mm256_setr_epi8(5, 0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5, 0, 11, 6, 1,
+                             12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10));
+  const __m256i d = _mm256_shuffle_epi8(
+      c[2], _mm256_setr_epi8(10, 5, 0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5, 0, 11, 6,
+                             1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15));
+  const __m256i m0 = _mm256_setr_epi8(0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1,
+                                      0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0);
+  const __m256i m1 = _mm256_setr_epi8(0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0,
+                                      0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0);
   // Per lane, its 16 cells' bytes 0-15, 16-31 and 32-47.
   const __m256i v0 = _mm256_blendv_epi8(_mm256_blendv_epi8(a, b, m1), d, m0);
   const __m256i v1 = _mm256_blendv_epi8(_mm256_blendv_epi8(b, d, m1), a, m0);
@@ -291,11 +304,13 @@ __attribute__((target("avx2"), always_inline)) inline void Store3x32(const __m25
 }
 
 // 32 cells of two bytes (64 at p) as their two channels, in Load3x32's order.
-__attribute__((target("avx2"), always_inline)) inline void Load2x32(const uint8_t* p, __m256i c[2]) {
+__attribute__((target("avx2"), always_inline)) inline void Load2x32(const uint8_t* p,
+                                                                    __m256i c[2]) {
   // Per lane the even bytes, then the odd: of cells 0-7 | 16-23, and 8-15 | 24-31.
-  const __m256i split = _mm256_setr_epi8(0, 2, 4, 6, 8, 10, 12, 14, 1, 3, 5, 7, 9, 11, 13, 15, 0, 2, 4, 6, 8, 10, 12, 14,
-                                         1, 3, 5, 7, 9, 11, 13, 15);
-  const __m256i t0 = _mm256_shuffle_epi8(LanesApart<32>(p), split), t1 = _mm256_shuffle_epi8(LanesApart<32>(p + 16), split);
+  const __m256i split = _mm256_setr_epi8(0, 2, 4, 6, 8, 10, 12, 14, 1, 3, 5, 7, 9, 11, 13, 15, 0, 2,
+                                         4, 6, 8, 10, 12, 14, 1, 3, 5, 7, 9, 11, 13, 15);
+  const __m256i t0 = _mm256_shuffle_epi8(LanesApart<32>(p), split),
+                t1 = _mm256_shuffle_epi8(LanesApart<32>(p + 16), split);
   c[0] = _mm256_unpacklo_epi64(t0, t1);
   c[1] = _mm256_unpackhi_epi64(t0, t1);
 }
@@ -318,12 +333,16 @@ __attribute__((target("avx2"), always_inline)) inline __m256i AtLeast8(__m256i u
 // MarkStanding's SSE2 blocks 32 cells at a time (thresholds as bytes, contrast
 // at least 1), the same cells; returns how many it did (as CellDifferencesAvx2)
 // and or-s into *any whether some cell hides the ground.
-__attribute__((target("avx2"))) int MarkStandingAvx2(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi,
-                                                    const uint8_t* valid, const uint8_t* on_flat, int n, uint8_t agree,
-                                                    uint8_t contrast, uint8_t structure, uint8_t* out,
-                                                    uint8_t* best_agree, uint8_t* occluding, uint8_t mark, bool* any) {
-  const __m256i a = _mm256_set1_epi8(static_cast<char>(agree)), c = _mm256_set1_epi8(static_cast<char>(contrast));
-  const __m256i s = _mm256_set1_epi8(static_cast<char>(structure)), m = _mm256_set1_epi8(static_cast<char>(mark));
+__attribute__((target("avx2"))) int MarkStandingAvx2(const uint8_t* diffs, const uint8_t* lo,
+                                                     const uint8_t* hi, const uint8_t* valid,
+                                                     const uint8_t* on_flat, int n, uint8_t agree,
+                                                     uint8_t contrast, uint8_t structure,
+                                                     uint8_t* out, uint8_t* best_agree,
+                                                     uint8_t* occluding, uint8_t mark, bool* any) {
+  const __m256i a = _mm256_set1_epi8(static_cast<char>(agree)),
+                c = _mm256_set1_epi8(static_cast<char>(contrast));
+  const __m256i s = _mm256_set1_epi8(static_cast<char>(structure)),
+                m = _mm256_set1_epi8(static_cast<char>(mark));
   const __m256i zero = _mm256_setzero_si256();
   if (n < 32) return 0;
   __m256i some = zero;
@@ -336,15 +355,22 @@ __attribute__((target("avx2"))) int MarkStandingAvx2(const uint8_t* diffs, const
     Load2x32(lo + 2 * x, l);
     Load2x32(hi + 2 * x, h);
     // valid, d_ab <= agree, min(d_a, d_b) - d_ab >= contrast (saturated at 0)
-    __m256i hides = _mm256_andnot_si256(_mm256_cmpeq_epi8(Load32(valid + x), zero),
-                                        _mm256_and_si256(AtMost8(d[0], a), AtLeast8(_mm256_subs_epu8(_mm256_min_epu8(d[1], d[2]), d[0]), c)));
+    __m256i hides = _mm256_andnot_si256(
+        _mm256_cmpeq_epi8(Load32(valid + x), zero),
+        _mm256_and_si256(AtMost8(d[0], a),
+                         AtLeast8(_mm256_subs_epu8(_mm256_min_epu8(d[1], d[2]), d[0]), c)));
     if (on_flat) hides = _mm256_and_si256(hides, _mm256_cmpeq_epi8(Load32(on_flat + x), zero));
-    const __m256i range = _mm256_min_epu8(_mm256_subs_epu8(h[0], l[0]), _mm256_subs_epu8(h[1], l[1]));
+    const __m256i range =
+        _mm256_min_epu8(_mm256_subs_epu8(h[0], l[0]), _mm256_subs_epu8(h[1], l[1]));
     const __m256i keep = _mm256_and_si256(hides, AtLeast8(range, s));
     Store32(out + x, _mm256_or_si256(Load32(out + x), _mm256_and_si256(keep, m)));
-    if (occluding) Store32(occluding + x, _mm256_or_si256(Load32(occluding + x), _mm256_and_si256(hides, m)));
+    if (occluding) {
+      Store32(occluding + x, _mm256_or_si256(Load32(occluding + x), _mm256_and_si256(hides, m)));
+    }
     if (best_agree) {
-      Store32(best_agree + x, _mm256_min_epu8(Load32(best_agree + x), _mm256_or_si256(d[0], _mm256_cmpeq_epi8(keep, zero))));
+      Store32(best_agree + x,
+              _mm256_min_epu8(Load32(best_agree + x),
+                              _mm256_or_si256(d[0], _mm256_cmpeq_epi8(keep, zero))));
     }
     some = _mm256_or_si256(some, hides);
     if (x + 32 == n) break;
@@ -353,28 +379,33 @@ __attribute__((target("avx2"))) int MarkStandingAvx2(const uint8_t* diffs, const
   return n;
 }
 
-// CellDifferences 32 cells at a time, the same integers; returns how many
-// cells it did (all of a run of 32 or more, the last block overlapping the one
-// before; none of a shorter run: left to the caller). Session 38: 3 times as
-// fast as the SSE2 form below, which took 10 % of a frame.
 __attribute__((target("avx2"), always_inline)) inline __m256i AbsDiff8(__m256i u, __m256i v) {
   return _mm256_or_si256(_mm256_subs_epu8(u, v), _mm256_subs_epu8(v, u));
 }
 
 // round((c0 + c1 + c2) / 3) per byte, as CellDifferences' SSE2 form (the sums
 // widened within each lane and packed back in order).
-__attribute__((target("avx2"), always_inline)) inline __m256i Third8(__m256i c0, __m256i c1, __m256i c2) {
-  const __m256i zero = _mm256_setzero_si256(), one = _mm256_set1_epi16(1), k = _mm256_set1_epi16(21846);
-  const __m256i lo = _mm256_add_epi16(_mm256_add_epi16(_mm256_unpacklo_epi8(c0, zero), _mm256_unpacklo_epi8(c1, zero)),
-                                      _mm256_unpacklo_epi8(c2, zero));
-  const __m256i hi = _mm256_add_epi16(_mm256_add_epi16(_mm256_unpackhi_epi8(c0, zero), _mm256_unpackhi_epi8(c1, zero)),
-                                      _mm256_unpackhi_epi8(c2, zero));
+__attribute__((target("avx2"), always_inline)) inline __m256i Third8(__m256i c0, __m256i c1,
+                                                                     __m256i c2) {
+  const __m256i zero = _mm256_setzero_si256(), one = _mm256_set1_epi16(1),
+                k = _mm256_set1_epi16(21846);
+  const __m256i lo = _mm256_add_epi16(
+      _mm256_add_epi16(_mm256_unpacklo_epi8(c0, zero), _mm256_unpacklo_epi8(c1, zero)),
+      _mm256_unpacklo_epi8(c2, zero));
+  const __m256i hi = _mm256_add_epi16(
+      _mm256_add_epi16(_mm256_unpackhi_epi8(c0, zero), _mm256_unpackhi_epi8(c1, zero)),
+      _mm256_unpackhi_epi8(c2, zero));
   return _mm256_packus_epi16(_mm256_mulhi_epu16(_mm256_add_epi16(lo, one), k),
                              _mm256_mulhi_epu16(_mm256_add_epi16(hi, one), k));
 }
 
-__attribute__((target("avx2"))) int CellDifferencesAvx2(const uint8_t* a, const uint8_t* b, const uint8_t* qa,
-                                                       const uint8_t* qb, int n, uint8_t* diffs, uint8_t* greys) {
+// CellDifferences 32 cells at a time, the same integers; returns how many
+// cells it did (all of a run of 32 or more, the last block overlapping the one
+// before; none of a shorter run: left to the caller). Session 38: 3 times as
+// fast as the SSE2 form below, which took 10 % of a frame.
+__attribute__((target("avx2"))) int CellDifferencesAvx2(const uint8_t* a, const uint8_t* b,
+                                                        const uint8_t* qa, const uint8_t* qb, int n,
+                                                        uint8_t* diffs, uint8_t* greys) {
   if (n < 32) return 0;
   for (int x = 0;; x += 32) {
     x = std::min(x, n - 32);  // the last block ends at the run's end, over cells the one before did
@@ -383,15 +414,18 @@ __attribute__((target("avx2"))) int CellDifferencesAvx2(const uint8_t* a, const 
     Load3x32(b + 3 * x, vb);
     Load3x32(qa + 3 * x, vp);
     Load3x32(qb + 3 * x, vq);
-    const __m256i d[3] = {Third8(AbsDiff8(va[0], vb[0]), AbsDiff8(va[1], vb[1]), AbsDiff8(va[2], vb[2])),
-                          Third8(AbsDiff8(va[0], vp[0]), AbsDiff8(va[1], vp[1]), AbsDiff8(va[2], vp[2])),
-                          Third8(AbsDiff8(vb[0], vq[0]), AbsDiff8(vb[1], vq[1]), AbsDiff8(vb[2], vq[2]))};
+    const __m256i d[3] = {
+        Third8(AbsDiff8(va[0], vb[0]), AbsDiff8(va[1], vb[1]), AbsDiff8(va[2], vb[2])),
+        Third8(AbsDiff8(va[0], vp[0]), AbsDiff8(va[1], vp[1]), AbsDiff8(va[2], vp[2])),
+        Third8(AbsDiff8(vb[0], vq[0]), AbsDiff8(vb[1], vq[1]), AbsDiff8(vb[2], vq[2]))};
     Store3x32(d, diffs + 3 * x);
     const __m256i g_a = Third8(va[0], va[1], va[2]), g_b = Third8(vb[0], vb[1], vb[2]);
     // Interleaved within the lanes (cells 0-7 | 16-23 and 8-15 | 24-31), then in order.
     const __m256i lo = _mm256_unpacklo_epi8(g_a, g_b), hi = _mm256_unpackhi_epi8(g_a, g_b);
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(greys + 2 * x), _mm256_permute2x128_si256(lo, hi, 0x20));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(greys + 2 * x + 32), _mm256_permute2x128_si256(lo, hi, 0x31));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(greys + 2 * x),
+                        _mm256_permute2x128_si256(lo, hi, 0x20));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(greys + 2 * x + 32),
+                        _mm256_permute2x128_si256(lo, hi, 0x31));
     if (x + 32 == n) break;
   }
   return n;
@@ -468,8 +502,9 @@ bool MarkStanding(const uint8_t* diffs, const uint8_t* lo, const uint8_t* hi, co
   if (agree <= 255 && contrast >= 1 && contrast <= 255 && structure <= 255) {
 #ifdef AVM_OBSTACLES_X86
     if (BilinearTaps::UsesVectorPath()) {
-      x = MarkStandingAvx2(diffs, lo, hi, valid, on_flat, n, static_cast<uint8_t>(agree), static_cast<uint8_t>(contrast),
-                           static_cast<uint8_t>(structure), out, best_agree, occluding, mark, &any);
+      x = MarkStandingAvx2(diffs, lo, hi, valid, on_flat, n, static_cast<uint8_t>(agree),
+                           static_cast<uint8_t>(contrast), static_cast<uint8_t>(structure), out,
+                           best_agree, occluding, mark, &any);
     }
 #endif
     const cv::v_uint8x16 a = cv::v_setall_u8(static_cast<uint8_t>(agree));
@@ -519,25 +554,29 @@ inline std::pair<int, int> Reflect101Neighbours(int i, int n) {
 }  // namespace
 
 namespace {
+// Entries before and after a row in the 3 x 3 filters' row buffers (at least
+// the 4 channels the box filter takes).
+constexpr int kRowPad = 8;
 #ifdef AVM_OBSTACLES_X86
 // The 3 x 3 filters' rows with AVX2 (session 38: the compiler's own vectors of
 // the loops below took 10 % of a frame), the same bytes. Each takes a row's n
-// bytes (cn channels, n >= 32) and a buffer `v` of n + 2 kRowPad entries;
-// blocks end at the row's end, over bytes the block before did (no output is
-// an input).
-constexpr int kRowPad = 8;  // entries before and after a row in `v`: at least 4 channels
+// bytes (cn channels, n >= 32) and a buffer of n + 2 kRowPad entries (two
+// for min and max); blocks end at the row's end, over bytes the block before
+// did (no output is an input).
 
 // The box filter's row (BORDER_REFLECT_101 across, the caller reflects the
 // rows; n >= 2 cn): the column sums of r0, r1, r2, then each sum with its
 // neighbours at -cn and +cn, over 9, rounded as BoxFilter3x3.
-__attribute__((target("avx2"))) void BoxRowAvx2(const uint8_t* r0, const uint8_t* r1, const uint8_t* r2, int n, int cn,
-                                                uint16_t* buffer, uint8_t* out) {
+__attribute__((target("avx2"))) void BoxRowAvx2(const uint8_t* r0, const uint8_t* r1,
+                                                const uint8_t* r2, int n, int cn, uint16_t* buffer,
+                                                uint8_t* out) {
   uint16_t* v = buffer + kRowPad;
   for (int i = 0;; i += 16) {
     i = std::min(i, n - 16);
     const __m256i s = _mm256_add_epi16(
-        _mm256_add_epi16(_mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r0 + i))),
-                         _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r1 + i)))),
+        _mm256_add_epi16(
+            _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r0 + i))),
+            _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r1 + i)))),
         _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r2 + i))));
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(v + i), s);
     if (i + 16 == n) break;
@@ -564,8 +603,9 @@ __attribute__((target("avx2"))) void BoxRowAvx2(const uint8_t* r0, const uint8_t
 
 // The erosion's and dilation's row (cells outside take no part: the edge
 // cells stand in for them); lo or hi may be null.
-__attribute__((target("avx2"))) void MinMaxRowAvx2(const uint8_t* r0, const uint8_t* r1, const uint8_t* r2, int n,
-                                                   int cn, uint8_t* buffer, uint8_t* lo, uint8_t* hi) {
+__attribute__((target("avx2"))) void MinMaxRowAvx2(const uint8_t* r0, const uint8_t* r1,
+                                                   const uint8_t* r2, int n, int cn,
+                                                   uint8_t* buffer, uint8_t* lo, uint8_t* hi) {
   uint8_t* vmin = buffer + kRowPad;
   uint8_t* vmax = vmin + n + 2 * kRowPad;
   for (int i = 0;; i += 32) {
@@ -573,8 +613,10 @@ __attribute__((target("avx2"))) void MinMaxRowAvx2(const uint8_t* r0, const uint
     const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r0 + i));
     const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r1 + i));
     const __m256i c = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r2 + i));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(vmin + i), _mm256_min_epu8(_mm256_min_epu8(a, b), c));
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(vmax + i), _mm256_max_epu8(_mm256_max_epu8(a, b), c));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(vmin + i),
+                        _mm256_min_epu8(_mm256_min_epu8(a, b), c));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(vmax + i),
+                        _mm256_max_epu8(_mm256_max_epu8(a, b), c));
     if (i + 32 == n) break;
   }
   for (int c = 0; c < cn; ++c) {
@@ -584,15 +626,17 @@ __attribute__((target("avx2"))) void MinMaxRowAvx2(const uint8_t* r0, const uint
   for (int i = 0;; i += 32) {
     i = std::min(i, n - 32);
     if (lo) {
-      const __m256i m = _mm256_min_epu8(_mm256_min_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i - cn)),
-                                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i))),
-                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i + cn)));
+      const __m256i m = _mm256_min_epu8(
+          _mm256_min_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i - cn)),
+                          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i))),
+          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i + cn)));
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(lo + i), m);
     }
     if (hi) {
-      const __m256i m = _mm256_max_epu8(_mm256_max_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i - cn)),
-                                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i))),
-                                        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i + cn)));
+      const __m256i m = _mm256_max_epu8(
+          _mm256_max_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i - cn)),
+                          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i))),
+          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i + cn)));
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(hi + i), m);
     }
     if (i + 32 == n) break;
@@ -606,7 +650,8 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
   dst.create(src.size(), src.type());
   const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
   if (rows == 0 || n == 0) return;
-  std::vector<uint16_t> column(static_cast<size_t>(n) + 2 * kRowPad);  // each byte's sum over the three rows
+  std::vector<uint16_t> column(static_cast<size_t>(n) +
+                               2 * kRowPad);  // each byte's sum over the three rows
   uint16_t* vs = column.data();
 #ifdef AVM_OBSTACLES_X86
   const bool vector = BilinearTaps::UsesVectorPath() && n >= 32 && src.cols >= 2;
@@ -679,7 +724,8 @@ void MinMax3x3(const cv::Mat& src, cv::Mat* lo, cv::Mat* hi) {
                   *r2 = src.ptr<uint8_t>(y + 1 < rows ? y + 1 : y);
 #ifdef AVM_OBSTACLES_X86
     if (vector) {
-      MinMaxRowAvx2(r0, r1, r2, n, cn, column.data(), lo ? lo->ptr<uint8_t>(y) : nullptr, hi ? hi->ptr<uint8_t>(y) : nullptr);
+      MinMaxRowAvx2(r0, r1, r2, n, cn, column.data(), lo ? lo->ptr<uint8_t>(y) : nullptr,
+                    hi ? hi->ptr<uint8_t>(y) : nullptr);
       continue;
     }
 #endif
@@ -937,8 +983,10 @@ double GroundRatioPlain(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask)
 #ifdef AVM_OBSTACLES_X86
 // Bytes 0, 2, .., 14 at p as 32-bit lanes.
 __attribute__((target("avx2"), always_inline)) inline __m256i EvenBytes(const uint8_t* p) {
-  const __m128i even = _mm_setr_epi8(0, 2, 4, 6, 8, 10, 12, 14, -128, -128, -128, -128, -128, -128, -128, -128);
-  return _mm256_cvtepu8_epi32(_mm_shuffle_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)), even));
+  const __m128i even =
+      _mm_setr_epi8(0, 2, 4, 6, 8, 10, 12, 14, -128, -128, -128, -128, -128, -128, -128, -128);
+  return _mm256_cvtepu8_epi32(
+      _mm_shuffle_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)), even));
 }
 
 // GroundRatioPlain without jumps on the cells (which take part is as good as
@@ -946,13 +994,16 @@ __attribute__((target("avx2"), always_inline)) inline __m256i EvenBytes(const ui
 // ratios, bins, order and sum. Every cell looked at gets its ratio and bin,
 // kRatioBins where it takes no part; the ratios and bins of 8 cells at a time
 // while 16 bytes from x are in the row.
-__attribute__((target("avx2"))) double GroundRatioAvx2(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
+__attribute__((target("avx2"))) double GroundRatioAvx2(const cv::Mat& a, const cv::Mat& b,
+                                                       const cv::Mat& mask) {
   const std::array<float, 256>& kLog = LogGreys();
   constexpr int kOut = kRatioBins;
-  const size_t looked = static_cast<size_t>((a.rows + 1) / 2) * static_cast<size_t>((a.cols + 1) / 2);
+  const size_t looked =
+      static_cast<size_t>((a.rows + 1) / 2) * static_cast<size_t>((a.cols + 1) / 2);
   std::vector<float> ratio(looked);
   std::vector<int32_t> bin(looked);
-  const __m256i dark = _mm256_set1_epi32(19), bright = _mm256_set1_epi32(251), zero = _mm256_setzero_si256();
+  const __m256i dark = _mm256_set1_epi32(19), bright = _mm256_set1_epi32(251),
+                zero = _mm256_setzero_si256();
   const __m256i last = _mm256_set1_epi32(kRatioBins - 1), out = _mm256_set1_epi32(kOut);
   const __m256 half = _mm256_set1_ps(kRatioHalf), width = _mm256_set1_ps(kRatioBin);
   const __m256 magnitude = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
@@ -962,29 +1013,38 @@ __attribute__((target("avx2"))) double GroundRatioAvx2(const cv::Mat& a, const c
     int x = 0;
     for (; x + 16 <= a.cols; x += 16, n += 8) {
       const __m256i u = EvenBytes(pa + x), v = EvenBytes(pb + x), seen = EvenBytes(m + x);
-      const __m256 r = _mm256_sub_ps(_mm256_i32gather_ps(kLog.data(), u, 4), _mm256_i32gather_ps(kLog.data(), v, 4));
+      const __m256 r = _mm256_sub_ps(_mm256_i32gather_ps(kLog.data(), u, 4),
+                                     _mm256_i32gather_ps(kLog.data(), v, 4));
       // seen, both greys from 20 to 250, |r| < half
-      __m256i takes = _mm256_andnot_si256(_mm256_cmpeq_epi32(seen, zero),
-                                          _mm256_and_si256(_mm256_cmpgt_epi32(u, dark), _mm256_cmpgt_epi32(v, dark)));
-      takes = _mm256_and_si256(takes, _mm256_and_si256(_mm256_cmpgt_epi32(bright, u), _mm256_cmpgt_epi32(bright, v)));
+      __m256i takes = _mm256_andnot_si256(
+          _mm256_cmpeq_epi32(seen, zero),
+          _mm256_and_si256(_mm256_cmpgt_epi32(u, dark), _mm256_cmpgt_epi32(v, dark)));
+      takes = _mm256_and_si256(
+          takes, _mm256_and_si256(_mm256_cmpgt_epi32(bright, u), _mm256_cmpgt_epi32(bright, v)));
       takes = _mm256_and_si256(
           takes, _mm256_castps_si256(_mm256_cmp_ps(_mm256_and_ps(r, magnitude), half, _CMP_LT_OQ)));
-      const __m256i in = _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_div_ps(_mm256_add_ps(r, half), width)), last);
+      const __m256i in =
+          _mm256_min_epi32(_mm256_cvttps_epi32(_mm256_div_ps(_mm256_add_ps(r, half), width)), last);
       _mm256_storeu_ps(ratio.data() + n, r);
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(bin.data() + n), _mm256_blendv_epi8(out, in, takes));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(bin.data() + n),
+                          _mm256_blendv_epi8(out, in, takes));
     }
     for (; x < a.cols; x += 2, ++n) {
       const float r = kLog[pa[x]] - kLog[pb[x]];
-      const bool takes = m[x] && pa[x] >= 20 && pb[x] >= 20 && pa[x] <= 250 && pb[x] <= 250 && std::abs(r) < kRatioHalf;
+      const bool takes = m[x] && pa[x] >= 20 && pb[x] >= 20 && pa[x] <= 250 && pb[x] <= 250 &&
+                         std::abs(r) < kRatioHalf;
       ratio[n] = r;
-      bin[n] = takes ? std::min(static_cast<int>((r + kRatioHalf) / kRatioBin), kRatioBins - 1) : kOut;
+      bin[n] =
+          takes ? std::min(static_cast<int>((r + kRatioHalf) / kRatioBin), kRatioBins - 1) : kOut;
     }
   }
   // Four histograms, so that cells of one bin in a row do not wait on each other.
   std::array<std::array<int, kRatioBins + 1>, 4> counts{};
   for (size_t i = 0; i < n; ++i) ++counts[i & 3][static_cast<size_t>(bin[i])];
   std::array<int, kRatioBins> hist{};
-  for (int i = 0; i < kRatioBins; ++i) hist[i] = counts[0][i] + counts[1][i] + counts[2][i] + counts[3][i];
+  for (int i = 0; i < kRatioBins; ++i) {
+    hist[i] = counts[0][i] + counts[1][i] + counts[2][i] + counts[3][i];
+  }
   const std::optional<float> mode = RatioMode(hist);
   if (!mode) return 0;
   // The sum of the ratios within 0.02 of the mode in eight running sums (one
@@ -1022,8 +1082,8 @@ __attribute__((target("avx2"))) double GroundRatioAvx2(const cv::Mat& a, const c
 }  // namespace
 
 double GroundRatio(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
-  CV_Assert(a.type() == CV_8UC1 && b.type() == CV_8UC1 && mask.type() == CV_8UC1 && b.size() == a.size() &&
-            mask.size() == a.size());
+  CV_Assert(a.type() == CV_8UC1 && b.type() == CV_8UC1 && mask.type() == CV_8UC1 &&
+            b.size() == a.size() && mask.size() == a.size());
 #ifdef AVM_OBSTACLES_X86
   if (BilinearTaps::UsesVectorPath()) return GroundRatioAvx2(a, b, mask);
 #endif
@@ -1646,17 +1706,20 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   // The zone's buffers, over the table's scratch storage (continuous).
   std::array<cv::Mat, 12>& store = t.scratch.zone;
   cv::Mat a = Over(store[0], zone.size(), CV_8UC3), b = Over(store[1], zone.size(), CV_8UC3);
-  cv::Mat a_past = Over(store[2], zone.size(), CV_8UC3), b_past = Over(store[3], zone.size(), CV_8UC3);
+  cv::Mat a_past = Over(store[2], zone.size(), CV_8UC3),
+          b_past = Over(store[3], zone.size(), CV_8UC3);
   // Per cell: the views' difference and each view's difference from the ground
   // past the point (three channels), each view's grey (two channels).
-  cv::Mat diffs = Over(store[4], zone.size(), CV_8UC3), greys = Over(store[5], zone.size(), CV_8UC2);
+  cv::Mat diffs = Over(store[4], zone.size(), CV_8UC3),
+          greys = Over(store[5], zone.size(), CV_8UC2);
   cv::Mat box = Over(store[6], zone.size(), CV_8UC3);
   cv::Mat lo = Over(store[7], zone.size(), CV_8UC2), hi = Over(store[8], zone.size(), CV_8UC2);
   // With softened views past the point (Layer::soft): the cells that hide the
   // ground as sampled, and around them (box_rows: over some of the zone's rows).
   cv::Mat hide_cells = Over(store[9], zone.size(), CV_8U);
   cv::Mat& box_rows_store = store[10];
-  std::vector<cv::Vec2i>& softened = t.scratch.softened;  // per row SoftenPast read, the columns it changed
+  std::vector<cv::Vec2i>& softened =
+      t.scratch.softened;  // per row SoftenPast read, the columns it changed
   // Per cell, with a reference plane: the views' least box-filtered
   // difference over the layers where the cell stands (255: none).
   const bool reference = !t.reference.valid.empty();
@@ -1828,7 +1891,9 @@ bool NearObstacleDetector::SoftenPast(const CornerTable::Layer& layer, cv::Point
     const int from = std::max(0, zone.x - box.x);
     for (int k = 0; k < 2; ++k) {
       const cv::Mat& step = layer.soft[k].step;
-      if (src[k].empty() || zy >= rows.end || by < 0 || by >= step.rows || from >= step.cols) continue;
+      if (src[k].empty() || zy >= rows.end || by < 0 || by >= step.rows || from >= step.cols) {
+        continue;
+      }
       const int to = std::min(step.cols, zone.x + zone.width - box.x);
       const auto* first = reinterpret_cast<const char*>(step.ptr<cv::Vec2s>(by) + from);
       const auto* end = reinterpret_cast<const char*>(step.ptr<cv::Vec2s>(by) + to);
