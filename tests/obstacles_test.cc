@@ -23,6 +23,12 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// Puts BilinearTaps' vector path back when a test that switched it off ends
+// (both paths are the scalar path on a CPU without AVX2).
+struct VectorPathBack {
+  ~VectorPathBack() { BilinearTaps::ForceScalar(false); }
+};
+
 sim::GlContext& Context() {
   static std::unique_ptr<sim::GlContext> context = sim::CreateOsMesaContext();
   return *context;
@@ -705,9 +711,7 @@ TEST(CellDifferences, VectorAndScalarCellsMatchTheMeanDifferences) {
   // AVX2 blocks of 32 cells, then SSE2 blocks of 16, then single cells (on a
   // CPU without AVX2 both runs take the last two). n = 37 is 32 + 5 (16 + 16 +
   // 5 without AVX2), 53 is 32 + 16 + 5, 101 is 3 x 32 + 5, 15 the single cells alone.
-  struct ScalarOff {
-    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
-  } restore;
+  const VectorPathBack restore;
   cv::RNG rng(7);
   for (const int n : {37, 53, 101, 15}) {
     std::array<std::vector<uint8_t>, 4> v;  // a, b, qa, qb
@@ -756,9 +760,7 @@ TEST(GroundRatio, TheGroundsRatioTheSameOnBothPaths) {
   // mask with holes: the ratio is the ground's, ln 1.1, and the same double on
   // both paths (AVX2 where the CPU has it). Rows of odd and even length, 16
   // bytes and more or less (the vector path's block); under 100 cells: 0.
-  struct ScalarOff {
-    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
-  } restore;
+  const VectorPathBack restore;
   cv::RNG rng(13);
   for (const cv::Size size :
        {cv::Size(61, 59), cv::Size(64, 40), cv::Size(15, 90), cv::Size(17, 16), cv::Size(1, 1)}) {
@@ -796,9 +798,7 @@ TEST(Filters3x3, SameBytesAsTheLibrary) {
   // both paths (AVX2 rows where the CPU has it and a row has 32 bytes or
   // more: 11, 16, 32 and 37 columns take blocks that overlap or not).
   cv::RNG rng(5);
-  struct ScalarOff {
-    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
-  } restore;
+  const VectorPathBack restore;
   for (const int cn : {1, 2, 3}) {
     for (const cv::Size size :
          {cv::Size(1, 1), cv::Size(1, 5), cv::Size(6, 1), cv::Size(2, 2), cv::Size(3, 4),
@@ -923,9 +923,7 @@ TEST(ScaleBytes, EveryByteAndFactorByTheDefinitionOnBothPaths) {
   }
   const int n = static_cast<int>(bytes.size()) - 5;
   // (Both passes are the scalar path on a CPU without AVX2.)
-  struct ScalarOff {
-    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
-  } restore;
+  const VectorPathBack restore;
   for (const bool scalar : {false, true}) {
     BilinearTaps::ForceScalar(scalar);
     std::vector<uint8_t> got = bytes;
@@ -999,9 +997,7 @@ TEST(MarkStanding, VectorAndScalarCellsFollowTheDefinition) {
   // alone), against the definition; with best_agree, each standing cell's
   // least d_ab so far. On both paths (see CellDifferences).
   constexpr int n = 61;
-  struct ScalarOff {
-    ~ScalarOff() { BilinearTaps::ForceScalar(false); }
-  } restore;
+  const VectorPathBack restore;
   for (const bool scalar : {false, true}) {
     BilinearTaps::ForceScalar(scalar);
     SCOPED_TRACE(scalar ? "without AVX2" : "AVX2 where the CPU has it");

@@ -250,6 +250,16 @@ __attribute__((target("avx2"), always_inline)) inline __m256i LanesApart(const u
                                  _mm_loadu_si128(reinterpret_cast<const __m128i*>(p + kGap)), 1);
 }
 
+// In each 128-bit lane, 0xff at bytes kFirst, kFirst + 3, .. (up to 15), 0
+// elsewhere: which of three 16-byte runs holds a channel where (Load3x32 and
+// Store3x32 blend with them).
+template <int kFirst>
+__attribute__((target("avx2"), always_inline)) inline __m256i ThirdsFrom() {
+  alignas(32) int8_t bytes[32];
+  for (int i = 0; i < 32; ++i) bytes[i] = (i % 16) % 3 == kFirst ? -1 : 0;
+  return _mm256_load_si256(reinterpret_cast<const __m256i*>(bytes));
+}
+
 // 32 cells of three bytes (96 at p) as their three channels, cells 0-15 in the
 // low 128-bit lane and 16-31 in the high one: in each lane the blends and
 // shuffles of OpenCV's SSE4.1 v_load_deinterleave.
@@ -259,10 +269,7 @@ __attribute__((target("avx2"), always_inline)) inline void Load3x32(const uint8_
   // Of a lane's 48 bytes, channel 0 lies at s0's positions 0, 3, .., 15, s1's
   // 2, 5, .., 14 (m0) and s2's 1, 4, .., 13 (m1); channels 1 and 2 likewise, a
   // position on.
-  const __m256i m0 = _mm256_setr_epi8(0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1,
-                                      0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0);
-  const __m256i m1 = _mm256_setr_epi8(0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0,
-                                      0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0);
+  const __m256i m0 = ThirdsFrom<2>(), m1 = ThirdsFrom<1>();
   const __m256i c0 = _mm256_blendv_epi8(_mm256_blendv_epi8(s0, s1, m0), s2, m1);
   const __m256i c1 = _mm256_blendv_epi8(_mm256_blendv_epi8(s1, s2, m0), s0, m1);
   const __m256i c2 = _mm256_blendv_epi8(_mm256_blendv_epi8(s2, s0, m0), s1, m1);
@@ -290,10 +297,7 @@ __attribute__((target("avx2"), always_inline)) inline void Store3x32(const __m25
   const __m256i d = _mm256_shuffle_epi8(
       c[2], _mm256_setr_epi8(10, 5, 0, 11, 6, 1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15, 10, 5, 0, 11, 6,
                              1, 12, 7, 2, 13, 8, 3, 14, 9, 4, 15));
-  const __m256i m0 = _mm256_setr_epi8(0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1,
-                                      0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0);
-  const __m256i m1 = _mm256_setr_epi8(0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0, 0, -1, 0,
-                                      0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0, 0);
+  const __m256i m0 = ThirdsFrom<2>(), m1 = ThirdsFrom<1>();
   // Per lane, its 16 cells' bytes 0-15, 16-31 and 32-47.
   const __m256i v0 = _mm256_blendv_epi8(_mm256_blendv_epi8(a, b, m1), d, m0);
   const __m256i v1 = _mm256_blendv_epi8(_mm256_blendv_epi8(b, d, m1), a, m0);
@@ -955,6 +959,16 @@ std::optional<float> RatioMode(const std::array<int, kRatioBins>& hist) {
   return (best + 0.5f) * kRatioBin - kRatioHalf;
 }
 
+// One cell of GroundRatio: its log ratio `r` (of greys u over v, seen where
+// `seen` is non-zero) and its bin, kRatioBins where it takes no part.
+inline int RatioCell(uint8_t u, uint8_t v, uint8_t seen, const float* log_grey, float* r) {
+  *r = log_grey[u] - log_grey[v];
+  if (!seen || u < 20 || v < 20 || u > 250 || v > 250 || !(std::abs(*r) < kRatioHalf)) {
+    return kRatioBins;
+  }
+  return std::min(static_cast<int>((*r + kRatioHalf) / kRatioBin), kRatioBins - 1);
+}
+
 double GroundRatioPlain(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
   const std::array<float, 256>& kLog = LogGreys();
   std::array<int, kRatioBins> hist{};
@@ -963,10 +977,10 @@ double GroundRatioPlain(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask)
   for (int y = 0; y < a.rows; y += 2) {
     const uint8_t *pa = a.ptr<uint8_t>(y), *pb = b.ptr<uint8_t>(y), *m = mask.ptr<uint8_t>(y);
     for (int x = 0; x < a.cols; x += 2) {
-      if (!m[x] || pa[x] < 20 || pb[x] < 20 || pa[x] > 250 || pb[x] > 250) continue;
-      const float r = kLog[pa[x]] - kLog[pb[x]];
-      if (!(std::abs(r) < kRatioHalf)) continue;
-      ++hist[std::min(static_cast<int>((r + kRatioHalf) / kRatioBin), kRatioBins - 1)];
+      float r;
+      const int bin = RatioCell(pa[x], pb[x], m[x], kLog.data(), &r);
+      if (bin == kRatioBins) continue;
+      ++hist[bin];
       ratios.push_back(r);
     }
   }
@@ -1029,14 +1043,7 @@ __attribute__((target("avx2"))) double GroundRatioAvx2(const cv::Mat& a, const c
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(bin.data() + n),
                           _mm256_blendv_epi8(out, in, takes));
     }
-    for (; x < a.cols; x += 2, ++n) {
-      const float r = kLog[pa[x]] - kLog[pb[x]];
-      const bool takes = m[x] && pa[x] >= 20 && pb[x] >= 20 && pa[x] <= 250 && pb[x] <= 250 &&
-                         std::abs(r) < kRatioHalf;
-      ratio[n] = r;
-      bin[n] =
-          takes ? std::min(static_cast<int>((r + kRatioHalf) / kRatioBin), kRatioBins - 1) : kOut;
-    }
+    for (; x < a.cols; x += 2, ++n) bin[n] = RatioCell(pa[x], pb[x], m[x], kLog.data(), &ratio[n]);
   }
   // Four histograms, so that cells of one bin in a row do not wait on each other.
   std::array<std::array<int, kRatioBins + 1>, 4> counts{};
@@ -1704,28 +1711,27 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   const cv::Mat& image_a = images[Index(cams[0])];
   const cv::Mat& image_b = images[Index(cams[1])];
   // The zone's buffers, over the table's scratch storage (continuous).
-  std::array<cv::Mat, 12>& store = t.scratch.zone;
-  cv::Mat a = Over(store[0], zone.size(), CV_8UC3), b = Over(store[1], zone.size(), CV_8UC3);
-  cv::Mat a_past = Over(store[2], zone.size(), CV_8UC3),
-          b_past = Over(store[3], zone.size(), CV_8UC3);
+  CornerTable::Scratch::Zone& store = t.scratch.zone;
+  cv::Mat a = Over(store.a, zone.size(), CV_8UC3), b = Over(store.b, zone.size(), CV_8UC3);
+  cv::Mat a_past = Over(store.a_past, zone.size(), CV_8UC3);
+  cv::Mat b_past = Over(store.b_past, zone.size(), CV_8UC3);
   // Per cell: the views' difference and each view's difference from the ground
   // past the point (three channels), each view's grey (two channels).
-  cv::Mat diffs = Over(store[4], zone.size(), CV_8UC3),
-          greys = Over(store[5], zone.size(), CV_8UC2);
-  cv::Mat box = Over(store[6], zone.size(), CV_8UC3);
-  cv::Mat lo = Over(store[7], zone.size(), CV_8UC2), hi = Over(store[8], zone.size(), CV_8UC2);
+  cv::Mat diffs = Over(store.diffs, zone.size(), CV_8UC3);
+  cv::Mat greys = Over(store.greys, zone.size(), CV_8UC2);
+  cv::Mat box = Over(store.box, zone.size(), CV_8UC3);
+  cv::Mat lo = Over(store.lo, zone.size(), CV_8UC2), hi = Over(store.hi, zone.size(), CV_8UC2);
   // With softened views past the point (Layer::soft): the cells that hide the
-  // ground as sampled, and around them (box_rows: over some of the zone's rows).
-  cv::Mat hide_cells = Over(store[9], zone.size(), CV_8U);
-  cv::Mat& box_rows_store = store[10];
-  std::vector<cv::Vec2i>& softened =
-      t.scratch.softened;  // per row SoftenPast read, the columns it changed
+  // ground as sampled, and around them (store.box_rows: over some of the
+  // zone's rows, made where it is used).
+  cv::Mat hide_cells = Over(store.hide_cells, zone.size(), CV_8U);
+  std::vector<cv::Vec2i>& softened = t.scratch.softened;  // per row SoftenPast read, the columns it changed
   // Per cell, with a reference plane: the views' least box-filtered
   // difference over the layers where the cell stands (255: none).
   const bool reference = !t.reference.valid.empty();
   cv::Mat best_agree;
   if (reference) {
-    best_agree = Over(store[11], zone.size(), CV_8U);
+    best_agree = Over(store.best_agree, zone.size(), CV_8U);
     std::memset(best_agree.data, 255, best_agree.total());  // (continuous)
   }
   for (const CornerTable::Layer& layer : t.layers) {
@@ -1805,7 +1811,7 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
         }
         // The sums over the hiding cells' rows, from the rows around them
         // (at the zone's edges reflected as over the whole zone).
-        cv::Mat box_rows = Over(box_rows_store, cv::Size(zone.width, read.size()), CV_8UC3);
+        cv::Mat box_rows = Over(store.box_rows, cv::Size(zone.width, read.size()), CV_8UC3);
         BoxFilter3x3(diffs.rowRange(read), box_rows);
         box_rows.rowRange(rows.start - read.start, rows.end - read.start).copyTo(box.rowRange(rows));
         valid_here = hide_cells;
@@ -1832,8 +1838,8 @@ void NearObstacleDetector::FindStanding(const std::array<cv::Mat, 4>& images, co
   if (stands.empty()) return;
   const cv::Rect around = GrownWithin(stands, 1, cv::Rect(cv::Point(0, 0), zone.size()));
   const cv::Rect plane = around + zone.tl();
-  a = Over(store[0], plane.size(), CV_8UC3);  // (within the zone: the storage holds it)
-  b = Over(store[1], plane.size(), CV_8UC3);
+  a = Over(store.a, plane.size(), CV_8UC3);  // (within the zone: the storage holds it)
+  b = Over(store.b, plane.size(), CV_8UC3);
   t.reference.at[0].Sample(image_a, plane, a, gain_a, &t.layer_span);
   t.reference.at[1].Sample(image_b, plane, b, gain_b, &t.layer_span);
   // (Each view as its own ground: only the views' difference is used. The

@@ -567,9 +567,12 @@ class NearObstacleDetector {
       Scratch& operator=(const Scratch&) { return *this; }
       Scratch(Scratch&&) = default;
       Scratch& operator=(Scratch&&) = default;
-      // FindStanding's per-zone buffers: storage that grows to the largest
-      // zone yet, under headers of the zone's size (see Over).
-      std::array<cv::Mat, 12> zone;
+      // FindStanding's per-zone buffers: storage (CV_8U rows) that grows to
+      // the largest zone yet, under headers of the zone's size (see Over),
+      // each named for the buffer it holds there.
+      struct Zone {
+        cv::Mat a, b, a_past, b_past, diffs, greys, box, lo, hi, hide_cells, box_rows, best_agree;
+      } zone;
       std::vector<cv::Vec2i> softened;
       // Process's, over the ground views' cells (one size per table).
       std::array<cv::Mat, 2> colour, grey, z, lo, hi;
