@@ -72,6 +72,29 @@ void BM_StitchColdFrames(benchmark::State& state) {
 }
 BENCHMARK(BM_StitchColdFrames)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
+// The two above with AVX2's 8 taps at a time where the CPU also has AVX-512
+// (BilinearTaps::ForceAvx2): the 16-tap kernels' share, in one run.
+void BM_StitchPackedAvx2(benchmark::State& state) {
+  BilinearTaps::ForceAvx2(true);
+  BM_StitchPacked(state);
+  BilinearTaps::ForceAvx2(false);
+}
+BENCHMARK(BM_StitchPackedAvx2)
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(2.0)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+void BM_StitchColdFramesAvx2(benchmark::State& state) {
+  BilinearTaps::ForceAvx2(true);
+  BM_StitchColdFrames(state);
+  BilinearTaps::ForceAvx2(false);
+}
+BENCHMARK(BM_StitchColdFramesAvx2)
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(2.0)
+    ->Repetitions(5)
+    ->ReportAggregatesOnly(true);
+
 // Without the mip levels: every pixel one bilinear sample of the full images
 // (aliases the near ground; the stitcher's way before session 13).
 void BM_StitchPointSampling(benchmark::State& state) {
@@ -187,8 +210,14 @@ void KernelHot(benchmark::State& state, bool blend) {
 }
 void BM_SampleKernelHot(benchmark::State& state) { KernelHot(state, false); }
 BENCHMARK(BM_SampleKernelHot)->Repetitions(5)->ReportAggregatesOnly(true);
-void BM_BlendKernelHot(benchmark::State& state) { KernelHot(state, true); }
-BENCHMARK(BM_BlendKernelHot)->Repetitions(5)->ReportAggregatesOnly(true);
+// Arg 0: the best vector path the CPU has (AVX-512's 16 taps at a time where
+// it has them); 1: AVX2's 8 (BilinearTaps::ForceAvx2), in the same process.
+void BM_BlendKernelHot(benchmark::State& state) {
+  BilinearTaps::ForceAvx2(state.range(0) == 1);
+  KernelHot(state, true);
+  BilinearTaps::ForceAvx2(false);
+}
+BENCHMARK(BM_BlendKernelHot)->Arg(0)->Arg(1)->Repetitions(5)->ReportAggregatesOnly(true);
 
 }  // namespace
 

@@ -1,5 +1,6 @@
 // The stitcher's sampling kernel: against a double-precision bilinear sample, the
-// vector path against the scalar one bit for bit, and the edges of the image.
+// vector paths (AVX2; AVX-512 where the CPU has it) against the scalar one bit
+// for bit, and the edges of the image.
 #include <cmath>
 #include <random>
 
@@ -110,8 +111,12 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
   for (auto& f : fa) f = static_cast<uint16_t>(rng() % (BilinearTaps::kMaxFactor + 1));
   for (auto& f : fb) f = static_cast<uint16_t>(rng() % (BilinearTaps::kMaxFactor + 1));
   // Runs of every length from 1 to 40 at every start, so each tail case is covered.
-  auto run = [&](bool scalar, std::vector<uint8_t>* sample, std::vector<uint8_t>* blend, bool factored) {
-    BilinearTaps::ForceScalar(scalar);
+  // kBest: AVX-512 where the CPU has it, else AVX2 (or scalar without).
+  enum Path { kScalar, kAvx2, kBest };
+  auto run = [&](Path path, std::vector<uint8_t>* sample, std::vector<uint8_t>* blend,
+                 bool factored) {
+    BilinearTaps::ForceScalar(path == kScalar);
+    BilinearTaps::ForceAvx2(path == kAvx2);
     sample->assign(3 * pa.xy.size() + 3, 77);
     blend->assign(3 * pa.xy.size() + 3, 77);
     std::vector<std::pair<size_t, int>> runs;
@@ -130,19 +135,32 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
                     f_a, f_b);
     }
     BilinearTaps::ForceScalar(false);
+    BilinearTaps::ForceAvx2(false);
   };
-  std::vector<uint8_t> sample_s, blend_s, sample_v, blend_v;
-  run(true, &sample_s, &blend_s, false);
-  run(false, &sample_v, &blend_v, false);
+  // (kBest is kAvx2 on a CPU without AVX-512: the property says which ran.)
+  RecordProperty("avx512_blend", BilinearTaps::UsesAvx512() ? "yes" : "no");
+  std::vector<uint8_t> sample_s, blend_s, sample_v, blend_v, sample_2, blend_2;
+  run(kScalar, &sample_s, &blend_s, false);
+  run(kAvx2, &sample_2, &blend_2, false);
+  run(kBest, &sample_v, &blend_v, false);
+  EXPECT_EQ(sample_s, sample_2);
+  EXPECT_EQ(blend_s, blend_2);
   EXPECT_EQ(sample_s, sample_v);
   EXPECT_EQ(blend_s, blend_v);
-  // With factors: the two paths agree too, and each sample is the plain one
+  // With factors: the paths agree too, and each sample is the plain one
   // scaled by its factor (up to the rounding of both, and the saturation).
-  std::vector<uint8_t> fsample_s, fblend_s, fsample_v, fblend_v;
-  run(true, &fsample_s, &fblend_s, true);
-  run(false, &fsample_v, &fblend_v, true);
+  std::vector<uint8_t> fsample_s, fblend_s, fsample_v, fblend_v, fsample_2, fblend_2;
+  run(kScalar, &fsample_s, &fblend_s, true);
+  run(kAvx2, &fsample_2, &fblend_2, true);
+  run(kBest, &fsample_v, &fblend_v, true);
+  EXPECT_EQ(fsample_s, fsample_2);
+  EXPECT_EQ(fblend_s, fblend_2);
   EXPECT_EQ(fsample_s, fsample_v);
   EXPECT_EQ(fblend_s, fblend_v);
+  EXPECT_EQ(fsample_2.back(), 77);
+  EXPECT_EQ(fblend_2.back(), 77);
+  EXPECT_EQ(sample_2.back(), 77);
+  EXPECT_EQ(blend_2.back(), 77);
   EXPECT_EQ(fsample_v.back(), 77);
   EXPECT_EQ(fblend_v.back(), 77);
   {

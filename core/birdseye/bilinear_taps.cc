@@ -27,6 +27,7 @@ constexpr int kFactorBits = BilinearTaps::kFactorBits;
 constexpr int kFactoredShift = 8 + kFactorBits;
 
 std::atomic<bool> force_scalar{false};
+std::atomic<bool> force_avx2{false};
 
 // A tap's four neighbour weights (top-left, top-right, bottom-left,
 // bottom-right), products of its fractions: the bilinear sum is exactly the
@@ -270,11 +271,158 @@ __attribute__((target("avx2"))) void LineTapsAvx2(int32_t x, int32_t y, int32_t 
     vy = _mm256_add_epi32(vy, dy8);
   }
 }
+
+// The blend sixteen taps at a time where the CPU has AVX-512 (F and BW):
+// Bilinear8's scheme over four 128-bit lanes, the same arithmetic, the same
+// bytes. On this project's box (AMD EPYC, Zen 5) the wider registers, and
+// twice as many, make the blend kernel 1.4x as fast with its data in the
+// caches (bench_stitch BM_BlendKernelHot/0 against /1), and a stitch of cold
+// frames about 4 % faster, where it waits on memory more than on arithmetic.
+// Sampling alone gained 8 % in the kernel and lost in the near-obstacle
+// detector's short runs (each split into 16s and a tail), so it stays AVX2.
+#define AVM_AVX512 target("avx2,avx512f,avx512bw")
+// GCC 12's AVX-512 headers initialise their "undefined" vectors from
+// themselves, which -Wuninitialized reports in every intrinsic that takes one
+// (GCC bug 105593).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+bool HaveAvx512() {
+  static const bool have = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
+  return have;
+}
+
+// r[i] holds taps i, 4 + i, 8 + i and 12 + i in its four lanes (four dword
+// lanes per pixel: B, G, R, junk); every tap must read 8 bytes from its
+// top-left neighbour in both rows, as for Bilinear8.
+__attribute__((AVM_AVX512, always_inline)) inline void Bilinear16(const uint8_t* image, size_t step,
+                                                                  const int32_t* offset,
+                                                                  const uint32_t* weight,
+                                                                  __m512i r[4]) {
+  const __m512i w = _mm512_loadu_si512(weight);
+  const __m512i pairs =
+      _mm512_broadcast_i32x4(_mm_setr_epi8(0, 3, 8, 11, 1, 4, 9, 12, 2, 5, 10, 13, 6, 7, 14, 15));
+  const __m512i wx_index =
+      _mm512_broadcast_i32x4(_mm_setr_epi8(0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1));
+  const __m512i wy_index = _mm512_broadcast_i32x4(
+      _mm_setr_epi8(2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128, 2, -128, 3, -128));
+  auto rows = [&](int i) {  // tap i's two rows, 8 bytes each (SSE2 alone)
+    const uint8_t* p = image + offset[i];
+    return _mm_castpd_si128(
+        _mm_loadh_pd(_mm_castsi128_pd(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))),
+                     reinterpret_cast<const double*>(p + step)));
+  };
+  for (int i = 0; i < 4; ++i) {
+    const __m256i low = _mm256_inserti128_si256(_mm256_castsi128_si256(rows(i)), rows(i + 4), 1);
+    const __m256i high =
+        _mm256_inserti128_si256(_mm256_castsi128_si256(rows(i + 8)), rows(i + 12), 1);
+    const __m512i px = _mm512_inserti64x4(_mm512_castsi256_si512(low), high, 1);
+    const __m512i tap = _mm512_set1_epi8(static_cast<char>(4 * i));
+    const __m512i h = _mm512_maddubs_epi16(_mm512_shuffle_epi8(px, pairs),
+                                           _mm512_shuffle_epi8(w, _mm512_add_epi8(wx_index, tap)));
+    r[i] = _mm512_madd_epi16(h, _mm512_shuffle_epi8(w, _mm512_or_si512(wy_index, tap)));
+  }
+}
+
+__attribute__((AVM_AVX512, always_inline)) inline __m512i GainVector16(const GainQ& g) {
+  return _mm512_broadcast_i32x4(_mm_setr_epi32(g.bgr[0], g.bgr[1], g.bgr[2], 0));
+}
+
+// Of a per-tap array of 16 (factors or blend weights, 16-bit), each tap's
+// value over its pixel's four dword lanes in r's order.
+__attribute__((AVM_AVX512, always_inline)) inline void Spread16(const uint16_t* values,
+                                                                __m512i f[4]) {
+  const __m512i v =
+      _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(values)));
+  f[0] = _mm512_shuffle_epi32(v, static_cast<_MM_PERM_ENUM>(0x00));
+  f[1] = _mm512_shuffle_epi32(v, static_cast<_MM_PERM_ENUM>(0x55));
+  f[2] = _mm512_shuffle_epi32(v, static_cast<_MM_PERM_ENUM>(0xAA));
+  f[3] = _mm512_shuffle_epi32(v, static_cast<_MM_PERM_ENUM>(0xFF));
+}
+
+// Packs r0..r3 (saturated) to 16 BGR pixels: exactly the 48 bytes at dst.
+__attribute__((AVM_AVX512, always_inline)) inline void Store16(const __m512i r[4], uint8_t* dst) {
+  const __m512i bytes =
+      _mm512_packus_epi16(_mm512_packus_epi32(r[0], r[1]), _mm512_packus_epi32(r[2], r[3]));
+  const char z = static_cast<char>(0x80);
+  const __m512i bgr = _mm512_shuffle_epi8(
+      bytes,
+      _mm512_broadcast_i32x4(_mm_setr_epi8(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, z, z, z, z)));
+  // Each lane's 12 bytes, one after another.
+  const __m512i packed = _mm512_permutexvar_epi32(
+      _mm512_setr_epi32(0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, 3, 7, 11, 15), bgr);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst), _mm512_castsi512_si256(packed));
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + 32), _mm512_extracti32x4_epi32(packed, 2));
+}
+
+// The side's taps from k on.
+Side From(const Side& s, int k) {
+  return {s.image, s.step, s.offset + k, s.weight + k, s.factor ? s.factor + k : nullptr};
+}
+
+template <bool kFactored>
+__attribute__((AVM_AVX512, always_inline)) inline void BlendChunk16(const Side& sa, const Side& sb,
+                                                                    int k, __m512i ga, __m512i gb,
+                                                                    const uint16_t* blend,
+                                                                    uint8_t* dst) {
+  const __m512i round = _mm512_set1_epi32(1 << (kBlendShift - 1));
+  const __m512i round_blend = _mm512_set1_epi32(1 << 15);
+  const __m512i full = _mm512_set1_epi32(256);
+  const __m512i white = _mm512_set1_epi32(kWhite);
+  const __m512i round_f = _mm512_set1_epi32(1 << (kFactorBits - 1));
+  __m512i a[4], b[4], was[4], fa[4], fb[4];
+  Bilinear16(sa.image, sa.step, sa.offset + k, sa.weight + k, a);
+  Bilinear16(sb.image, sb.step, sb.offset + k, sb.weight + k, b);
+  Spread16(blend + k, was);
+  if constexpr (kFactored) {
+    Spread16(sa.factor + k, fa);
+    Spread16(sb.factor + k, fb);
+  }
+  for (int i = 0; i < 4; ++i) {
+    __m512i va =
+        _mm512_srli_epi32(_mm512_add_epi32(_mm512_mullo_epi32(a[i], ga), round), kBlendShift);
+    __m512i vb =
+        _mm512_srli_epi32(_mm512_add_epi32(_mm512_mullo_epi32(b[i], gb), round), kBlendShift);
+    if constexpr (kFactored) {
+      va = _mm512_srli_epi32(_mm512_add_epi32(_mm512_mullo_epi32(va, fa[i]), round_f), kFactorBits);
+      vb = _mm512_srli_epi32(_mm512_add_epi32(_mm512_mullo_epi32(vb, fb[i]), round_f), kFactorBits);
+    }
+    va = _mm512_min_epi32(va, white);
+    vb = _mm512_min_epi32(vb, white);
+    const __m512i sum = _mm512_add_epi32(_mm512_mullo_epi32(va, was[i]),
+                                         _mm512_mullo_epi32(vb, _mm512_sub_epi32(full, was[i])));
+    a[i] = _mm512_srli_epi32(_mm512_add_epi32(sum, round_blend), 16);
+  }
+  Store16(a, dst);
+}
+
+template <bool kFactored>
+__attribute__((AVM_AVX512)) void BlendAvx512(const Side& sa, const GainQ& gain_a, const Side& sb,
+                                             const GainQ& gain_b, const uint16_t* blend, int n,
+                                             uint8_t* dst) {
+  const __m512i ga = GainVector16(gain_a), gb = GainVector16(gain_b);
+  int k = 0;
+  for (; k + 16 <= n; k += 16) BlendChunk16<kFactored>(sa, sb, k, ga, gb, blend, dst + 3 * k);
+  if (k < n) {  // the rest, under 16 taps
+    BlendAvx2<kFactored>(From(sa, k), gain_a, From(sb, k), gain_b, blend + k, n - k, dst + 3 * k);
+  }
+}
+#pragma GCC diagnostic pop
+#undef AVM_AVX512
 #endif
 
 bool UseVector() {
 #ifdef AVM_HAVE_X86
   return HaveAvx2() && !force_scalar.load(std::memory_order_relaxed);
+#else
+  return false;
+#endif
+}
+
+bool UseAvx512() {
+#ifdef AVM_HAVE_X86
+  return UseVector() && HaveAvx512() && !force_avx2.load(std::memory_order_relaxed);
 #else
   return false;
 #endif
@@ -404,6 +552,10 @@ void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& ga
   if (UseVector() && wide_ && b_taps.wide_) {
     const Side a{image_a, image_step(), &offset_[first_a], &weight_[first_a], factor_a};
     const Side b{image_b, b_taps.image_step(), &b_taps.offset_[first_b], &b_taps.weight_[first_b], factor_b};
+    if (UseAvx512()) {
+      if (factor_a) return BlendAvx512<true>(a, gain_a, b, gain_b, weight_a, n, dst);
+      return BlendAvx512<false>(a, gain_a, b, gain_b, weight_a, n, dst);
+    }
     if (factor_a) return BlendAvx2<true>(a, gain_a, b, gain_b, weight_a, n, dst);
     return BlendAvx2<false>(a, gain_a, b, gain_b, weight_a, n, dst);
   }
@@ -415,5 +567,9 @@ void BilinearTaps::Blend(const uint8_t* image_a, size_t first_a, const GainQ& ga
 void BilinearTaps::ForceScalar(bool scalar) { force_scalar.store(scalar, std::memory_order_relaxed); }
 
 bool BilinearTaps::UsesVectorPath() { return UseVector(); }
+
+void BilinearTaps::ForceAvx2(bool avx2) { force_avx2.store(avx2, std::memory_order_relaxed); }
+
+bool BilinearTaps::UsesAvx512() { return UseAvx512(); }
 
 }  // namespace avm

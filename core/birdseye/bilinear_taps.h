@@ -100,6 +100,11 @@ class BilinearTaps {
   // Whether the vector path runs: the CPU has AVX2 and ForceScalar is off.
   // (Other per-frame loops that have one follow it.)
   static bool UsesVectorPath();
+  // Where the CPU also has AVX-512 (F and BW), the vector path blends 16 taps
+  // at a time, with the same bytes; ForceAvx2 keeps it to AVX2's 8 (tests and
+  // benchmarks compare the two). UsesAvx512: whether the 16-tap blend runs.
+  static void ForceAvx2(bool avx2);
+  static bool UsesAvx512();
 
   // The vector path reads up to this many taps (and blend weights) past a run
   // (8 a chunk).
