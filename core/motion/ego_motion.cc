@@ -333,7 +333,7 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   // converges at once, a wrong or drifted one moves off and fails the check.
   // One backward pass instead of the paper's k chained ones (the experiments
   // keep the paper's chain): wrong tracks still fail, fewer good ones are lost
-  // to the chain's own errors (README: ego-motion), at a third of the cost.
+  // to the chain's own errors (docs/motion.md), at a third of the cost.
   std::vector<bool> fb_ok(alive.size(), true);
   const int frames_back = std::min<int>(options_.fb_frames, static_cast<int>(pyramids_.size()));
   for (int depth = frames_back; depth >= 1; --depth) {

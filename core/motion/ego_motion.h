@@ -55,7 +55,7 @@ struct EgoMotionOptions {
   // bit for bit on the benchmark's drive; elsewhere its float sums may round
   // the last bits differently). A 15 px window, not OpenCV's default 21: tracking costs the
   // window's area, and at 1 cm/px the ground's texture fills it (full suite:
-  // the same motion errors, README ego-motion).
+  // the same motion errors, docs/motion.md).
   int klt_window_px = 15;
   int klt_levels = 3;            // pyramid levels above the image, without a prediction
   // With the last motion's prediction, which leaves a few px to find. Not 1:

@@ -7,7 +7,7 @@
 // up to 15 pixels in one AVX2 register and exact integer sums where the
 // library sums in floats. The library's 128-bit kernel took about 60 % of the
 // ego-motion stage; this one tracks the same points to within its stopping
-// tolerance (klt_test) at a fraction of the cost (README: ego-motion).
+// tolerance (klt_test) at a fraction of the cost (docs/motion.md).
 // Windows wider than 15 px, CPUs without AVX2 and pyramids without the padding
 // below call the library itself.
 
