@@ -72,23 +72,20 @@ void BM_StitchColdFrames(benchmark::State& state) {
 }
 BENCHMARK(BM_StitchColdFrames)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
 
-// The two above with AVX2's 8 taps at a time where the CPU also has AVX-512
+// `bench` with AVX2's 8 taps at a time where the CPU also has AVX-512
 // (BilinearTaps::ForceAvx2): the 16-tap kernels' share, in one run.
-void BM_StitchPackedAvx2(benchmark::State& state) {
+void Avx2Alone(benchmark::State& state, void (*bench)(benchmark::State&)) {
   BilinearTaps::ForceAvx2(true);
-  BM_StitchPacked(state);
+  bench(state);
   BilinearTaps::ForceAvx2(false);
 }
+void BM_StitchPackedAvx2(benchmark::State& state) { Avx2Alone(state, BM_StitchPacked); }
 BENCHMARK(BM_StitchPackedAvx2)
     ->Unit(benchmark::kMillisecond)
     ->MinTime(2.0)
     ->Repetitions(5)
     ->ReportAggregatesOnly(true);
-void BM_StitchColdFramesAvx2(benchmark::State& state) {
-  BilinearTaps::ForceAvx2(true);
-  BM_StitchColdFrames(state);
-  BilinearTaps::ForceAvx2(false);
-}
+void BM_StitchColdFramesAvx2(benchmark::State& state) { Avx2Alone(state, BM_StitchColdFrames); }
 BENCHMARK(BM_StitchColdFramesAvx2)
     ->Unit(benchmark::kMillisecond)
     ->MinTime(2.0)

@@ -139,28 +139,27 @@ TEST_P(VectorPath, AgreesWithTheScalarPathBitForBit) {
   };
   // (kBest is kAvx2 on a CPU without AVX-512: the property says which ran.)
   RecordProperty("avx512_blend", BilinearTaps::UsesAvx512() ? "yes" : "no");
-  std::vector<uint8_t> sample_s, blend_s, sample_v, blend_v, sample_2, blend_2;
-  run(kScalar, &sample_s, &blend_s, false);
-  run(kAvx2, &sample_2, &blend_2, false);
-  run(kBest, &sample_v, &blend_v, false);
-  EXPECT_EQ(sample_s, sample_2);
-  EXPECT_EQ(blend_s, blend_2);
-  EXPECT_EQ(sample_s, sample_v);
-  EXPECT_EQ(blend_s, blend_v);
+  // The three paths over the same runs: AVX2's and the best path's bytes are
+  // the scalar path's, and AVX2 wrote nothing past the last run; the best
+  // path's bytes are returned.
+  auto all_paths = [&](bool factored, std::vector<uint8_t>* sample, std::vector<uint8_t>* blend) {
+    std::vector<uint8_t> sample_s, blend_s, sample_2, blend_2;
+    run(kScalar, &sample_s, &blend_s, factored);
+    run(kAvx2, &sample_2, &blend_2, factored);
+    run(kBest, sample, blend, factored);
+    EXPECT_EQ(sample_s, sample_2);
+    EXPECT_EQ(blend_s, blend_2);
+    EXPECT_EQ(sample_s, *sample);
+    EXPECT_EQ(blend_s, *blend);
+    EXPECT_EQ(sample_2.back(), 77);
+    EXPECT_EQ(blend_2.back(), 77);
+  };
+  std::vector<uint8_t> sample_v, blend_v;
+  all_paths(false, &sample_v, &blend_v);
   // With factors: the paths agree too, and each sample is the plain one
   // scaled by its factor (up to the rounding of both, and the saturation).
-  std::vector<uint8_t> fsample_s, fblend_s, fsample_v, fblend_v, fsample_2, fblend_2;
-  run(kScalar, &fsample_s, &fblend_s, true);
-  run(kAvx2, &fsample_2, &fblend_2, true);
-  run(kBest, &fsample_v, &fblend_v, true);
-  EXPECT_EQ(fsample_s, fsample_2);
-  EXPECT_EQ(fblend_s, fblend_2);
-  EXPECT_EQ(fsample_s, fsample_v);
-  EXPECT_EQ(fblend_s, fblend_v);
-  EXPECT_EQ(fsample_2.back(), 77);
-  EXPECT_EQ(fblend_2.back(), 77);
-  EXPECT_EQ(sample_2.back(), 77);
-  EXPECT_EQ(blend_2.back(), 77);
+  std::vector<uint8_t> fsample_v, fblend_v;
+  all_paths(true, &fsample_v, &fblend_v);
   EXPECT_EQ(fsample_v.back(), 77);
   EXPECT_EQ(fblend_v.back(), 77);
   {

@@ -605,6 +605,16 @@ __attribute__((target("avx2"))) void BoxRowAvx2(const uint8_t* r0, const uint8_t
   }
 }
 
+// Of the 32 bytes at each of p, q and r, the least per byte (kMax: the greatest).
+template <bool kMax>
+__attribute__((target("avx2"), always_inline)) inline __m256i Extreme3(const uint8_t* p,
+                                                                       const uint8_t* q,
+                                                                       const uint8_t* r) {
+  const __m256i a = Load32(p), b = Load32(q), c = Load32(r);
+  return kMax ? _mm256_max_epu8(_mm256_max_epu8(a, b), c)
+              : _mm256_min_epu8(_mm256_min_epu8(a, b), c);
+}
+
 // The erosion's and dilation's row (cells outside take no part: the edge
 // cells stand in for them); lo or hi may be null.
 __attribute__((target("avx2"))) void MinMaxRowAvx2(const uint8_t* r0, const uint8_t* r1,
@@ -629,20 +639,8 @@ __attribute__((target("avx2"))) void MinMaxRowAvx2(const uint8_t* r0, const uint
   }
   for (int i = 0;; i += 32) {
     i = std::min(i, n - 32);
-    if (lo) {
-      const __m256i m = _mm256_min_epu8(
-          _mm256_min_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i - cn)),
-                          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i))),
-          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmin + i + cn)));
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(lo + i), m);
-    }
-    if (hi) {
-      const __m256i m = _mm256_max_epu8(
-          _mm256_max_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i - cn)),
-                          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i))),
-          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(vmax + i + cn)));
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(hi + i), m);
-    }
+    if (lo) Store32(lo + i, Extreme3<false>(vmin + i - cn, vmin + i, vmin + i + cn));
+    if (hi) Store32(hi + i, Extreme3<true>(vmax + i - cn, vmax + i, vmax + i + cn));
     if (i + 32 == n) break;
   }
 }
@@ -654,8 +652,8 @@ void BoxFilter3x3(const cv::Mat& src, cv::Mat& dst) {
   dst.create(src.size(), src.type());
   const int rows = src.rows, cn = src.channels(), n = src.cols * cn;
   if (rows == 0 || n == 0) return;
-  std::vector<uint16_t> column(static_cast<size_t>(n) +
-                               2 * kRowPad);  // each byte's sum over the three rows
+  // Each byte's sum over the three rows (padded for BoxRowAvx2).
+  std::vector<uint16_t> column(static_cast<size_t>(n) + 2 * kRowPad);
   uint16_t* vs = column.data();
 #ifdef AVM_OBSTACLES_X86
   const bool vector = BilinearTaps::UsesVectorPath() && n >= 32 && src.cols >= 2;
