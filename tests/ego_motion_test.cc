@@ -258,5 +258,42 @@ TEST(EgoMotion, InliersBunchedFarFromTheCarArePoorlyConstrained) {
   EXPECT_TRUE(said);
 }
 
+TEST(EgoMotion, EdgesAllAlongTheDrivingDirectionAreNotAnOkMotion) {
+  // A floor of stripes that run along the car (a garage's straight joints,
+  // a parked car's flank on a plain floor): plain along them, sharp across
+  // them, with fresh sensor noise every frame. The corners found are noise
+  // on the stripes' edges; they pin the sideways motion and the yaw, but
+  // along the stripes a track only finds where it started. The car drives
+  // 8 cm a frame: no frame may report an ok motion that is wrong.
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  const double dx = 0.08;
+  cv::RNG rng(7);
+  EgoMotionEstimator estimator(bev, EgoMotionOptions{});
+  int ok = 0, answered = 0;
+  for (int k = 0; k < 8; ++k) {
+    cv::Mat grey(bev.size(), CV_32F);
+    for (int v = 0; v < bev.height_px(); ++v) {
+      for (int u = 0; u < bev.width_px(); ++u) {
+        // Across the stripes (vehicle y, which the car does not move along):
+        // a smooth square wave of 24 cm period.
+        const double y = bev.VehicleFromPixel(Eigen::Vector2d(u, v)).y();
+        grey.at<float>(v, u) = static_cast<float>(120 + 40 * std::tanh(4 * std::sin(2 * M_PI * y / 0.24)));
+      }
+    }
+    cv::Mat noise(bev.size(), CV_32F);
+    rng.fill(noise, cv::RNG::NORMAL, 0, 1.5);
+    cv::Mat frame8, frame;
+    cv::Mat(grey + noise).convertTo(frame8, CV_8U);
+    cv::cvtColor(frame8, frame, cv::COLOR_GRAY2BGR);
+    const EgoMotionResult r = estimator.Process(frame, cv::Mat(bev.size(), CV_8U, cv::Scalar(0)));
+    if (r.status == StageStatus::kUnavailable) continue;
+    ++answered;
+    if (r.status != StageStatus::kOk) continue;
+    ++ok;
+    EXPECT_NEAR(r.motion.dx_m, dx, 0.01) << "frame " << k << ": reported ok, predicted " << r.predicted_error_mm << " mm";
+  }
+  std::printf("edges one way: %d answers, %d ok\n", answered, ok);
+}
+
 }  // namespace
 }  // namespace avm

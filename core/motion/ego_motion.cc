@@ -4,9 +4,11 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <map>
 #include <stdexcept>
 
+#include <Eigen/Eigenvalues>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
@@ -209,6 +211,81 @@ double InlierSigmaPx(const cv::Matx23d& m, const std::vector<cv::Point2f>& cur, 
     ++n;
   }
   return std::max(0.05, std::sqrt(sum / std::max(1, 2 * n)));
+}
+
+// The structure tensor of the window (window_px square) around p: the sums of
+// Ix^2, Ix Iy and Iy^2 over it, from `deriv`, the Scharr derivatives that
+// cv::buildOpticalFlowPyramid puts beside a level (CV_16SC2), the window
+// clipped to it.
+Eigen::Matrix2d StructureTensor(const cv::Mat& deriv, cv::Point2f p, int window_px) {
+  const int half = window_px / 2, cx = cvRound(p.x), cy = cvRound(p.y);
+  const cv::Rect w =
+      cv::Rect(cx - half, cy - half, window_px, window_px) & cv::Rect(0, 0, deriv.cols, deriv.rows);
+  // (|Scharr| <= 16 * 255 on 8-bit grey, so 64 products sum within 32 bits.)
+  int64_t xx = 0, xy = 0, yy = 0;
+  for (int y = w.y; y < w.y + w.height; ++y) {
+    const int16_t* d = deriv.ptr<int16_t>(y) + 2 * w.x;
+    for (int x0 = 0; x0 < w.width; x0 += 64) {
+      int32_t run_xx = 0, run_xy = 0, run_yy = 0;
+      for (int x = x0; x < std::min(w.width, x0 + 64); ++x) {
+        const int32_t ix = d[2 * x], iy = d[2 * x + 1];
+        run_xx += ix * ix;
+        run_xy += ix * iy;
+        run_yy += iy * iy;
+      }
+      xx += run_xx;
+      xy += run_xy;
+      yy += run_yy;
+    }
+  }
+  Eigen::Matrix2d g;
+  g << static_cast<double>(xx), static_cast<double>(xy), static_cast<double>(xy),
+      static_cast<double>(yy);
+  return g;
+}
+
+// The standard error of the translation at `origin` (per axis, the larger of
+// the two principal ones) of a rigid motion fitted by least squares to
+// features at `at` (BEV px) whose positions scatter by `sigma_px` per axis:
+// the translation block of the inverse of sum J' W J over the features, J the
+// derivative of a feature's position in (yaw about the origin, dx, dy).
+// Each feature's weight W = 2 G / (trace G sigma^2) follows its window's
+// structure tensor G (Lucas-Kanade's position error goes as G^-1): a corner
+// pins both axes, an edge only the one across it, and the two weights sum to
+// the isotropic I / sigma^2 of a feature whose window is alike every way. So
+// features spread around the car pin everything, those bunched far off leave
+// the translation at the car to the rotation, and edges that all run one way
+// (a parked car's straight flank on a featureless floor) leave the motion
+// along them open. With isotropic windows this is sigma sqrt((1 + d^2 / s^2)
+// / n), d the features' centroid's distance from the origin and s^2 their
+// mean squared spread about it. Infinity where some direction is not pinned
+// at all.
+double PredictedErrorPx(const std::vector<Eigen::Vector2d>& at,
+                        const std::vector<Eigen::Matrix2d>& tensors, const Eigen::Vector2d& origin,
+                        double sigma_px) {
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (size_t i = 0; i < at.size(); ++i) {
+    const double trace = tensors[i].trace();
+    if (!(trace > 0)) continue;  // a flat window: no information
+    const Eigen::Matrix2d w = 2 * tensors[i] / (trace * sigma_px * sigma_px);
+    const Eigen::Vector2d p = at[i] - origin;
+    Eigen::Matrix<double, 2, 3> j;
+    j << -p.y(), 1, 0, p.x(), 0, 1;
+    h += j.transpose() * w * j;
+  }
+  // (yaw in radians against translations in px: scale the yaw by the layout's
+  // size so that the conditioning test compares like with like.)
+  const double size = std::max(1.0, std::sqrt(h(0, 0) / std::max(h(1, 1) + h(2, 2), 1e-300)));
+  const Eigen::Matrix3d scale = Eigen::Vector3d(1 / size, 1, 1).asDiagonal();
+  const Eigen::Matrix3d hs = scale * h * scale;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(hs);
+  const Eigen::Vector3d lambda = eigen.eigenvalues();
+  if (!(lambda[0] > 1e-9 * lambda[2])) return std::numeric_limits<double>::infinity();
+  const Eigen::Matrix3d covariance = scale * eigen.eigenvectors() *
+                                     lambda.cwiseInverse().asDiagonal() *
+                                     eigen.eigenvectors().transpose() * scale;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> t(covariance.block<2, 2>(1, 1));
+  return std::sqrt(std::max(0.0, t.eigenvalues()[1]));
 }
 
 // The rigid motion `a` (BEV px) carried on for `r` times its interval: the same
@@ -459,30 +536,35 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     const double inlier_ratio = static_cast<double>(r.inliers) / static_cast<double>(cur.size());
     r.status = inlier_ratio >= 0.5 ? StageStatus::kOk : StageStatus::kDegraded;
     if (r.status == StageStatus::kDegraded) r.reason = "inlier ratio " + std::to_string(inlier_ratio);
-    // How well the inliers pin the translation at the car (least squares on
-    // their layout and residuals).
+    // How well the inliers pin the translation at the car: the least-squares
+    // covariance of (yaw, dx, dy) from their layout, their residuals and each
+    // one's window (PredictedErrorPx).
     {
-      const Eigen::Vector2d origin = bev_.PixelFromVehicle({0, 0});
-      double n = 0, sx = 0, sy = 0;
+      std::vector<Eigen::Vector2d> at;
+      std::vector<Eigen::Matrix2d> tensors;
       for (size_t k = 0; k < inlier.size(); ++k) {
         if (!inlier[k]) continue;
-        sx += cur[k].x;
-        sy += cur[k].y;
-        ++n;
-      }
-      const cv::Point2d c(sx / n, sy / n);
-      double spread = 0;
-      for (size_t k = 0; k < inlier.size(); ++k) {
-        if (inlier[k]) spread += (cur[k].x - c.x) * (cur[k].x - c.x) + (cur[k].y - c.y) * (cur[k].y - c.y);
+        at.emplace_back(cur[k].x, cur[k].y);
+        const Track& t = kept[index[k]];
+        const cv::Rect& area = areas_[static_cast<size_t>(t.roi)];
+        tensors.push_back(StructureTensor(pyramid[static_cast<size_t>(t.roi)][1],
+                                          t.history.back() - cv::Point2f(area.tl()),
+                                          options_.klt_window_px));
       }
       const double sigma = InlierSigmaPx(m, cur, prev, inlier);  // per axis [px]
-      const double d2 = (origin.x() - c.x) * (origin.x() - c.x) + (origin.y() - c.y) * (origin.y() - c.y);
-      const double s2 = std::max(spread / n, 1.0);
-      r.predicted_error_mm = 1000 * bev_.m_per_px * sigma * std::sqrt((1 + d2 / s2) / n);
+      r.predicted_error_mm = 1000 * bev_.m_per_px *
+                             PredictedErrorPx(at, tensors, bev_.PixelFromVehicle({0, 0}), sigma);
       if (options_.max_predicted_error_mm > 0 && r.predicted_error_mm > options_.max_predicted_error_mm) {
         r.status = StageStatus::kDegraded;
         char text[96];
-        std::snprintf(text, sizeof text, "motion poorly constrained (inliers bunched: +-%.1f mm)", r.predicted_error_mm);
+        if (std::isfinite(r.predicted_error_mm)) {
+          std::snprintf(text, sizeof text,
+                        "motion poorly constrained (inliers bunched or edges one way: +-%.1f mm)",
+                        r.predicted_error_mm);
+        } else {
+          std::snprintf(text, sizeof text,
+                        "motion poorly constrained (some direction not pinned by the inliers)");
+        }
         r.reason += std::string(r.reason.empty() ? "" : ", ") + text;
       }
     }

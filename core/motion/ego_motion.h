@@ -126,9 +126,11 @@ struct EgoMotionResult {
   Motion2 motion;   // pose of the current vehicle in the previous vehicle frame
   int tracked = 0, after_fb = 0, after_filter = 0, inliers = 0;
   // Standard error of the translation (per axis, at the vehicle origin) that
-  // the inliers' residuals and layout imply [mm]: a few inliers bunched in one
-  // place far from the car constrain the rotation, and so the translation at
-  // the car, poorly. 0 without an answer.
+  // the inliers' residuals, layout and windows imply [mm]: a few inliers
+  // bunched in one place far from the car constrain the rotation, and so the
+  // translation at the car, poorly; inliers on edges that all run one way
+  // constrain nothing along them. 0 without an answer; infinity where some
+  // direction is not constrained at all (results.jsonl: null).
   double predicted_error_mm = 0;
   std::vector<TrackedFeature> features;
   double ms = 0;

@@ -39,6 +39,9 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   }
   nlohmann::json yaw = nlohmann::json::object();
   for (CameraId id : kAllCameras) yaw[CameraName(id)] = r.yaw_correction_rad[Index(id)] * 180 / M_PI;
+  // Infinite (some direction not pinned by the inliers) is written as null.
+  const nlohmann::json predicted =
+      std::isfinite(m.predicted_error_mm) ? nlohmann::json(m.predicted_error_mm) : nlohmann::json(nullptr);
   return {{"frame", frame},
           {"t_s", t_s},
           {"cameras", cameras},
@@ -47,7 +50,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
-                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", m.predicted_error_mm}, {"ms", m.ms}}},
+                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", predicted}, {"ms", m.ms}}},
           {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
                          {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
                          {"ms", r.underbody.ms}}},
