@@ -34,7 +34,17 @@ void BM_EgoMotion(benchmark::State& state) {
   cv::setNumThreads(1);
   const Frames& f = Drive();
   EgoMotionOptions options;
-  options.filter = state.range(0) == 0 ? ObstacleFilter::kMotionField : ObstacleFilter::kHistogram;
+  options.filter = state.range(0) == 1 ? ObstacleFilter::kHistogram : ObstacleFilter::kMotionField;
+  if (state.range(0) == 2) {
+    // With the attitude terms (--motion-attitude): the cameras that see the
+    // boxes, as the pipeline gives them.
+    const sim::Scenario s = bench::LoadScene("suite/drive_20m.json");
+    const BevRig rig = MakeBevRig(s.rig);
+    for (CameraId id : {CameraId::kLeft, CameraId::kRight, CameraId::kFront, CameraId::kRear}) {
+      options.roi_camera_centres.push_back(*rig.cameras[Index(id)]->Centre());
+    }
+    options.attitude_sigma_rad = 0.0087;
+  }
   EgoMotionEstimator estimator(f.geometry, options);
   size_t i = 0;
   for (auto _ : state) {
@@ -44,7 +54,9 @@ void BM_EgoMotion(benchmark::State& state) {
     ++i;
   }
 }
-BENCHMARK(BM_EgoMotion)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(96)->Repetitions(5)->ReportAggregatesOnly(true);
+// 0: the motion-field filter (the default), 1: the paper's histogram, 2: the
+// default with the attitude terms.
+BENCHMARK(BM_EgoMotion)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(96)->Repetitions(5)->ReportAggregatesOnly(true);
 
 }  // namespace
 

@@ -30,7 +30,7 @@ for t in "${TARGETS[@]}"; do
   corpus=out/fuzz/$t/corpus
   mkdir -p "$corpus" "out/fuzz/$t/crashes"
   case $t in
-    fuzz_scenario) cp scenes/*.json scenes/suite/*.json scenes/nod/*.json scenes/nod_stress/*.json scenes/from_sweeps/*.json scenes/faults/*.json "$corpus"/ ;;
+    fuzz_scenario) cp scenes/*.json scenes/suite/*.json scenes/nod/*.json scenes/nod_stress/*.json scenes/motion_stress/*.json scenes/from_sweeps/*.json scenes/faults/*.json "$corpus"/ ;;
     fuzz_rig) cp "$SHARED"/*.yaml "$corpus"/; build/bin/avmbench render scenes/faults/fault_none.json --out out/fuzz/rig_seed --frames 1 >/dev/null 2>&1 || true
               [[ -f out/fuzz/rig_seed/rig.yaml ]] && cp out/fuzz/rig_seed/rig.yaml "$corpus"/ ;;
     fuzz_image) for f in "$SHARED"/*.png; do ffmpeg -loglevel error -y -i "$f" -vf scale=320:200 "$corpus/$(basename "$f")"; done ;;

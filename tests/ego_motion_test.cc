@@ -1,6 +1,7 @@
 // Ego-motion on synthetic BEV sequences with known planar motion.
 #include <cmath>
 #include <cstdio>
+#include <functional>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -14,7 +15,17 @@ namespace {
 // A textured ground seen by a car moving (dx, dy, dyaw) per frame (in the last
 // frame's vehicle frame): frame k is the ground warped into the vehicle frame
 // at pose k.
-std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, int frames, double dy = 0) {
+// The change of the body's attitude that frame k shows: roll and pitch [rad]
+// and height [m] against the calibrated pose (zero: a rigid rig on flat
+// ground), with the centres of the cameras that see the left and right of the
+// BEV [m, vehicle frame].
+struct Rocking {
+  std::function<Eigen::Vector3d(int)> attitude;
+  Eigen::Vector3d left_camera, right_camera;
+};
+
+std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, int frames, double dy = 0,
+                              const Rocking* rocking = nullptr) {
   const cv::Mat texture = sim::MakeAsphaltTexture(5, 2048, 0.005);  // 10 m tile at 5 mm
   cv::Mat bgr;
   cv::cvtColor(texture, bgr, cv::COLOR_RGBA2BGR);
@@ -25,7 +36,14 @@ std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, in
     cv::Mat map_x(bev.size(), CV_32F), map_y(bev.size(), CV_32F);
     for (int v = 0; v < bev.height_px(); ++v) {
       for (int u = 0; u < bev.width_px(); ++u) {
-        const Eigen::Vector2d p = bev.VehicleFromPixel(Eigen::Vector2d(u, v));
+        Eigen::Vector2d p = bev.VehicleFromPixel(Eigen::Vector2d(u, v));
+        if (rocking) {
+          // The ray of the camera that sees p meets the ground lifted by the
+          // body's turn and rise that much over its height further out.
+          const Eigen::Vector3d a = rocking->attitude(k);
+          const Eigen::Vector3d& c = p.y() > 0 ? rocking->left_camera : rocking->right_camera;
+          p += (a[0] * p.y() - a[1] * p.x() + a[2]) / c.z() * (p - c.head<2>());
+        }
         const double wx = x + std::cos(yaw) * p.x() - std::sin(yaw) * p.y();
         const double wy = y + std::sin(yaw) * p.x() + std::cos(yaw) * p.y();
         map_x.at<float>(v, u) = static_cast<float>(1024 + wx / 0.005);
@@ -293,6 +311,53 @@ TEST(EgoMotion, EdgesAllAlongTheDrivingDirectionAreNotAnOkMotion) {
     EXPECT_NEAR(r.motion.dx_m, dx, 0.01) << "frame " << k << ": reported ok, predicted " << r.predicted_error_mm << " mm";
   }
   std::printf("edges one way: %d answers, %d ok\n", answered, ok);
+}
+
+TEST(EgoMotion, AttitudeTermsTakeOutTheBodyRocking) {
+  // The body pitches (0.6 degrees), rolls (0.25) and bobs (8 mm) with a
+  // period of 9 frames while the car drives 10 cm a frame: the planar motion
+  // reads the rocking as travel, the attitude terms take it out.
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  Rocking rocking;
+  rocking.left_camera = {2.0, 1.0, 1.0};
+  rocking.right_camera = {2.0, -1.0, 1.0};
+  rocking.attitude = [](int k) {
+    const double phase = 2 * M_PI * k / 9.0;
+    return Eigen::Vector3d(0.0044 * std::sin(phase + 1.9), 0.0105 * std::sin(phase), 0.008 * std::sin(phase + 0.7));
+  };
+  const auto frames = Sequence(bev, 0.10, 0.0, 12, 0.0, &rocking);
+  const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  double worst[2] = {0, 0};
+  for (const bool attitude : {false, true}) {
+    EgoMotionOptions options;
+    if (attitude) {
+      options.attitude_sigma_rad = 0.0087;
+      options.roi_camera_centres = {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
+    }
+    EgoMotionEstimator estimator(bev, options);
+    for (size_t k = 0; k < frames.size(); ++k) {
+      const EgoMotionResult r = estimator.Process(frames[k], unknown);
+      if (k == 0) continue;
+      ASSERT_NE(r.status, StageStatus::kUnavailable) << "frame " << k << ": " << r.reason;
+      const double error = std::hypot(r.motion.dx_m - 0.10, r.motion.dy_m);
+      worst[attitude] = std::max(worst[attitude], error);
+      if (attitude) {
+        // The change it found: this frame's attitude less the last's.
+        const Eigen::Vector3d change = rocking.attitude(static_cast<int>(k)) - rocking.attitude(static_cast<int>(k) - 1);
+        // (Found in part: pitch and height trade against the travel, and the
+        // priors hold them back. The roll and the pitch go the right way.)
+        for (int axis = 0; axis < 2; ++axis) {
+          if (std::abs(change[axis]) > 0.002) {
+            EXPECT_GT(r.attitude_change[axis] * change[axis], 0) << "frame " << k << ", axis " << axis;
+          }
+        }
+      }
+    }
+  }
+  std::printf("rocking: worst translation error %.2f mm planar, %.2f mm with the attitude terms\n", 1000 * worst[0],
+              1000 * worst[1]);
+  EXPECT_GT(worst[0], 0.003);  // the rocking is there to be found: past the 3 mm bar
+  EXPECT_LT(worst[1], 0.0015);  // half of it, as the predicted-error gate
 }
 
 }  // namespace

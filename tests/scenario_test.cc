@@ -18,7 +18,7 @@ std::string Scenes() { return std::string(AVM_SOURCE_DIR) + "/scenes"; }
 
 TEST(Scenario, ShippedScenariosLoad) {
   std::vector<std::string> files = {Scenes() + "/default.json", Scenes() + "/calibration_checkerboard.json"};
-  for (const char* dir : {"/suite", "/known_failures", "/nod", "/nod_stress", "/from_sweeps", "/faults"}) {
+  for (const char* dir : {"/suite", "/known_failures", "/nod", "/nod_stress", "/motion_stress", "/from_sweeps", "/faults"}) {
     for (const auto& entry : fs::directory_iterator(Scenes() + dir)) files.push_back(entry.path().string());
   }
   for (const std::string& file : files) {

@@ -40,6 +40,15 @@ void EgoMotionOptions::Check() const {
   if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
   if (!(slip_sigma_mm >= 0)) throw std::invalid_argument("motion slip_sigma_mm must be >= 0");
   if (!std::isfinite(slip_axle_x_m)) throw std::invalid_argument("motion slip_axle_x_m must be finite");
+  if (!(attitude_sigma_rad >= 0) || !(attitude_height_sigma_m > 0)) {
+    throw std::invalid_argument("motion attitude_sigma_rad must be >= 0 and attitude_height_sigma_m > 0");
+  }
+  if (!roi_camera_centres.empty() && roi_camera_centres.size() != 4) {
+    throw std::invalid_argument("motion roi_camera_centres must hold 4 centres (left, right, ahead, behind) or none");
+  }
+  for (const Eigen::Vector3d& c : roi_camera_centres) {
+    if (!c.allFinite() || !(c.z() > 0)) throw std::invalid_argument("motion roi_camera_centres: a camera must be above the ground");
+  }
 }
 
 namespace {
@@ -151,43 +160,77 @@ cv::Matx23d EgoMotionEstimator::PixelsFromMotion(const Motion2& m) const {
 }
 
 Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
-                                              const std::vector<uint8_t>& inlier, const Motion2& start,
-                                              double sigma_px) const {
+                                              const std::vector<uint8_t>& inlier, const std::vector<int>& rois,
+                                              const Motion2& start, double sigma_px, Eigen::Vector3d* attitude) const {
   // In vehicle metres: prev = R(yaw) cur + (dx, dy). The rear axle (a, 0)
   // moves by (a cos(yaw) - a + dx, a sin(yaw) + dy), and the prior's residual
   // is its sideways part: that move's y minus its x times tan(yaw / 2).
-  // Gauss-Newton on (yaw, dx, dy) from the RANSAC answer.
   std::vector<Eigen::Vector2d> c, p;
+  std::vector<Eigen::Vector3d> centre;
+  const bool with_attitude = options_.attitude_sigma_rad > 0 && !options_.roi_camera_centres.empty();
   for (size_t k = 0; k < inlier.size(); ++k) {
     if (!inlier[k]) continue;
     c.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(cur[k].x, cur[k].y)));
     p.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(prev[k].x, prev[k].y)));
+    if (with_attitude) centre.push_back(options_.roi_camera_centres[static_cast<size_t>(rois[k])]);
   }
   const double w_point = 1.0 / std::pow(sigma_px * bev_.m_per_px, 2);
-  const double w_prior = 1.0 / std::pow(options_.slip_sigma_mm * 1e-3, 2);
-  Eigen::Vector3d x(start.dyaw_rad, start.dx_m, start.dy_m);
+  const double w_prior = options_.slip_sigma_mm > 0 ? 1.0 / std::pow(options_.slip_sigma_mm * 1e-3, 2) : 0.0;
+  // Gauss-Newton on (yaw, dx, dy) from the RANSAC answer and, with the
+  // attitude terms, the change of (roll, pitch, height) from zero.
+  using Vector6d = Eigen::Matrix<double, 6, 1>;
+  using Matrix6d = Eigen::Matrix<double, 6, 6>;
+  Vector6d x = Vector6d::Zero();
+  x.head<3>() << start.dyaw_rad, start.dx_m, start.dy_m;
   for (int iteration = 0; iteration < 5; ++iteration) {
     const double cs = std::cos(x[0]), sn = std::sin(x[0]);
-    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-    Eigen::Vector3d g = Eigen::Vector3d::Zero();
+    Matrix6d h = Matrix6d::Zero();
+    Vector6d g = Vector6d::Zero();
     for (size_t i = 0; i < c.size(); ++i) {
-      const Eigen::Vector2d e(cs * c[i].x() - sn * c[i].y() + x[1] - p[i].x(), sn * c[i].x() + cs * c[i].y() + x[2] - p[i].y());
-      Eigen::Matrix<double, 2, 3> j;
-      j << -sn * c[i].x() - cs * c[i].y(), 1, 0, cs * c[i].x() - sn * c[i].y(), 0, 1;
+      Eigen::Vector2d e(cs * c[i].x() - sn * c[i].y() + x[1] - p[i].x(), sn * c[i].x() + cs * c[i].y() + x[2] - p[i].y());
+      Eigen::Matrix<double, 2, 6> j = Eigen::Matrix<double, 2, 6>::Zero();
+      j(0, 0) = -sn * c[i].x() - cs * c[i].y();
+      j(0, 1) = 1;
+      j(1, 0) = cs * c[i].x() - sn * c[i].y();
+      j(1, 2) = 1;
+      if (with_attitude) {
+        // (EgoMotionOptions::attitude_sigma_rad: the ray lands further along
+        // g - C by the lift over the camera's height.)
+        const Eigen::Vector2d ray = (c[i] - centre[i].head<2>()) / centre[i].z();
+        j.col(3) = c[i].y() * ray;   // roll
+        j.col(4) = -c[i].x() * ray;  // pitch
+        j.col(5) = ray;              // height
+        e += j.col(3) * x[3] + j.col(4) * x[4] + j.col(5) * x[5];
+      }
       h += w_point * j.transpose() * j;
       g += w_point * j.transpose() * e;
     }
-    const double half = 0.5 * x[0], t = std::tan(half), a = options_.slip_axle_x_m;
-    const double move_x = a * cs - a + x[1], move_y = a * sn + x[2];
-    const double prior = move_y - move_x * t;
-    const Eigen::Vector3d jp(a * cs + a * sn * t - move_x * 0.5 / (std::cos(half) * std::cos(half)), -t, 1);
-    h += w_prior * jp * jp.transpose();
-    g += w_prior * jp * prior;
-    const Eigen::Vector3d step = h.ldlt().solve(-g);
+    if (w_prior > 0) {
+      const double half = 0.5 * x[0], t = std::tan(half), a = options_.slip_axle_x_m;
+      const double move_x = a * cs - a + x[1], move_y = a * sn + x[2];
+      const double prior = move_y - move_x * t;
+      Vector6d jp = Vector6d::Zero();
+      jp.head<3>() << a * cs + a * sn * t - move_x * 0.5 / (std::cos(half) * std::cos(half)), -t, 1;
+      h += w_prior * jp * jp.transpose();
+      g += w_prior * jp * prior;
+    }
+    if (with_attitude) {
+      const double wa = 1 / (options_.attitude_sigma_rad * options_.attitude_sigma_rad);
+      const double wz = 1 / (options_.attitude_height_sigma_m * options_.attitude_height_sigma_m);
+      h(3, 3) += wa, h(4, 4) += wa, h(5, 5) += wz;
+      g(3) += wa * x[3], g(4) += wa * x[4], g(5) += wz * x[5];
+    }
+    Vector6d step = Vector6d::Zero();
+    if (with_attitude) {
+      step = h.ldlt().solve(-g);
+    } else {
+      step.head<3>() = Eigen::Matrix3d(h.topLeftCorner<3, 3>()).ldlt().solve(Eigen::Vector3d(-g.head<3>()));
+    }
     if (!step.allFinite()) break;
     x += step;
     if (step.norm() < 1e-12) break;
   }
+  *attitude = x.tail<3>();
   Motion2 m;
   m.dyaw_rad = x[0];
   m.dx_m = x[1];
@@ -512,10 +555,12 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     r.previous_from_current = cv::Matx23d(std::cos(angle), -std::sin(angle), a.at<double>(0, 2), std::sin(angle),
                                           std::cos(angle), a.at<double>(1, 2));
     r.motion = MotionFromPixels(r.previous_from_current);
-    if (options_.slip_sigma_mm > 0) {
+    if (options_.slip_sigma_mm > 0 || options_.attitude_sigma_rad > 0) {
       // The inliers' scatter under the RANSAC model sets their weight against the prior.
       const double sigma_px = InlierSigmaPx(r.previous_from_current, cur, prev, inlier);
-      r.motion = RefineWithoutSlip(cur, prev, inlier, r.motion, sigma_px);
+      std::vector<int> cur_rois;
+      for (size_t k = 0; k < cur.size(); ++k) cur_rois.push_back(kept[index[k]].roi);
+      r.motion = RefineWithoutSlip(cur, prev, inlier, cur_rois, r.motion, sigma_px, &r.attitude_change);
       r.previous_from_current = PixelsFromMotion(r.motion);
     }
     // Each track's residual under the accepted motion, for the next frames.

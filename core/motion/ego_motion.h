@@ -98,6 +98,20 @@ struct EgoMotionOptions {
   // a rig that does not say where its rear axle is.
   double slip_sigma_mm = 1.0;
   double slip_axle_x_m = 0.0;
+  // Past the paper, off by default (`avmbench run --motion-attitude`): the
+  // body pitches, rolls and rides up and down on its springs, and between two
+  // frames that change moves each camera's ground projection, which the
+  // planar motion alone reads as travel. With the centres of the cameras that
+  // see the left, right, ahead and behind boxes (vehicle frame [m], set by
+  // the pipeline from a calibration that knows them in 3-D), the refit after
+  // RANSAC also solves for the change of roll, pitch and height, with these
+  // priors (per frame): a rotation about a horizontal axis through the origin
+  // by (roll, pitch) and a rise dz lift the ground point g by roll g.y -
+  // pitch g.x + dz, so the ray of the camera at C that saw it lands that much
+  // over C.z further along (g - C), horizontally. 0: off.
+  std::vector<Eigen::Vector3d> roi_camera_centres;
+  double attitude_sigma_rad = 0;          // prior on a frame's change of roll and pitch (on: 0.0087, 0.5 degrees)
+  double attitude_height_sigma_m = 0.01;  // and of height
   int ransac_iterations = 10;     // paper: 10
   double ransac_threshold_px = 1.0;
   double max_scale_error = 0.02;  // |s - 1| above this: no answer
@@ -132,6 +146,10 @@ struct EgoMotionResult {
   // constrain nothing along them. 0 without an answer; infinity where some
   // direction is not constrained at all (results.jsonl: null).
   double predicted_error_mm = 0;
+  // With the attitude terms (EgoMotionOptions::attitude_sigma_rad): the body's
+  // change of roll and pitch [rad] and height [m] since the last frame that
+  // the refit found; zero otherwise.
+  Eigen::Vector3d attitude_change = Eigen::Vector3d::Zero();
   std::vector<TrackedFeature> features;
   double ms = 0;
 };
@@ -157,9 +175,12 @@ class EgoMotionEstimator {
   Motion2 MotionFromPixels(const cv::Matx23d& previous_from_current) const;
   cv::Matx23d PixelsFromMotion(const Motion2& motion) const;  // the inverse
   // The rigid motion of the inlier pairs (BEV px) by weighted least squares
-  // with the no-slip prior, starting from `start`.
+  // with the no-slip prior, starting from `start`; with the attitude terms on
+  // (EgoMotionOptions::attitude_sigma_rad) also the change of (roll, pitch,
+  // height) that `attitude` receives (zero when off); rois: each pair's box.
   Motion2 RefineWithoutSlip(const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
-                            const std::vector<uint8_t>& inlier, const Motion2& start, double sigma_px) const;
+                            const std::vector<uint8_t>& inlier, const std::vector<int>& rois, const Motion2& start,
+                            double sigma_px, Eigen::Vector3d* attitude) const;
 
   BevGeometry bev_;
   EgoMotionOptions options_;

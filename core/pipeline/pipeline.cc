@@ -73,6 +73,16 @@ EgoMotionOptions MotionOptionsFor(const BevRig& rig, EgoMotionOptions options) {
   } else {
     options.slip_sigma_mm = 0;
   }
+  // The cameras that see the motion's boxes (left, right, ahead, behind), for
+  // its attitude terms; none where the calibration does not know them in 3-D.
+  for (CameraId id : {CameraId::kLeft, CameraId::kRight, CameraId::kFront, CameraId::kRear}) {
+    const auto c = rig.cameras[Index(id)] ? rig.cameras[Index(id)]->Centre() : std::nullopt;
+    if (!c) {
+      options.roi_camera_centres.clear();
+      break;
+    }
+    options.roi_camera_centres.push_back(*c);
+  }
   return options;
 }
 

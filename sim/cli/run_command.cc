@@ -46,6 +46,7 @@ struct RunArgs {
   std::string motion_filter = "motion-field";
   bool motion_end_rois = false;
   bool motion_no_slip_prior = false;
+  bool motion_attitude = false;
   bool save_bev = false;
   bool save_overlay = false;
   bool feature_truth = false;
@@ -175,6 +176,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
   if (args.motion_end_rois) pipeline_options.motion.end_max_corners = 50;
   if (args.motion_no_slip_prior) pipeline_options.motion.slip_sigma_mm = 0;
+  if (args.motion_attitude) pipeline_options.motion.attitude_sigma_rad = 0.0087;
   if (args.bev_point_sampling) pipeline_options.stitch.mip_levels = 1;
   if (args.bev_keep_vignetting) pipeline_options.stitch.undo_vignetting = false;
   if (args.no_calibration_refinement) pipeline_options.refine_calibration = false;
@@ -572,6 +574,9 @@ void RegisterRunCommand(CLI::App& app) {
                "Ego-motion: also track boxes ahead of and behind the car while a side box is covered");
   cmd->add_flag("--motion-no-slip-prior", args->motion_no_slip_prior,
                "Ego-motion: without the prior that the rear axle does not slide sideways (the paper's similarity alone)");
+  cmd->add_flag("--motion-attitude", args->motion_attitude,
+               "Ego-motion: also solve for the body's change of pitch, roll and height each frame (a car rocking on its "
+               "springs), priors 0.5 degrees and 1 cm a frame");
   cmd->add_flag("--bev-point-sampling", args->bev_point_sampling,
                "BEV: one bilinear sample of the full camera image per pixel (no mip levels; aliases the near ground)");
   cmd->add_flag("--bev-keep-vignetting", args->bev_keep_vignetting,
