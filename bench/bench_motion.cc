@@ -43,7 +43,7 @@ void BM_EgoMotion(benchmark::State& state) {
     for (CameraId id : {CameraId::kLeft, CameraId::kRight, CameraId::kFront, CameraId::kRear}) {
       options.roi_camera_centres.push_back(*rig.cameras[Index(id)]->Centre());
     }
-    options.attitude_sigma_rad = 0.0087;
+    options.attitude_sigma_rad = kAttitudeSigmaRad;
   }
   EgoMotionEstimator estimator(f.geometry, options);
   size_t i = 0;

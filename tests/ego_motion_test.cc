@@ -331,7 +331,7 @@ TEST(EgoMotion, AttitudeTermsTakeOutTheBodyRocking) {
   for (const bool attitude : {false, true}) {
     EgoMotionOptions options;
     if (attitude) {
-      options.attitude_sigma_rad = 0.0087;
+      options.attitude_sigma_rad = kAttitudeSigmaRad;
       options.roi_camera_centres = {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
     }
     EgoMotionEstimator estimator(bev, options);

@@ -24,6 +24,11 @@ enum class ObstacleFilter {
   kMotionField,  // past the paper: keep features that agree with one rigid planar motion
 };
 
+// The prior on a frame's change of roll and pitch that `--motion-attitude`
+// sets (EgoMotionOptions::attitude_sigma_rad): 0.5 degrees, what a car rocking
+// 0.8 degrees with a period of 1 s moves in a tenth of a second [rad].
+inline constexpr double kAttitudeSigmaRad = 0.0087;
+
 struct EgoMotionOptions {
   // Regions of interest in the vehicle frame [m]: beside the car, away from the
   // seams (the paper uses only the side boxes: features there live longest).
@@ -110,7 +115,7 @@ struct EgoMotionOptions {
   // pitch g.x + dz, so the ray of the camera at C that saw it lands that much
   // over C.z further along (g - C), horizontally. 0: off.
   std::vector<Eigen::Vector3d> roi_camera_centres;
-  double attitude_sigma_rad = 0;          // prior on a frame's change of roll and pitch (on: 0.0087, 0.5 degrees)
+  double attitude_sigma_rad = 0;          // prior on a frame's change of roll and pitch (on: kAttitudeSigmaRad)
   double attitude_height_sigma_m = 0.01;  // and of height
   int ransac_iterations = 10;     // paper: 10
   double ransac_threshold_px = 1.0;

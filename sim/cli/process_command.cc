@@ -31,6 +31,7 @@ struct ProcessArgs {
   std::string rig, frames, out, bev, blend = "weighted";
   bool no_equalize = false;
   bool no_calibration_refinement = false;
+  bool motion_attitude = false;
   double fps = 0;           // > 0: frames captured at this rate (without timestamps.txt)
   bool stitch_only = false;  // the bird's-eye view alone, no other stage
   bool overlay = false;      // also OUT/overlay/: what the stages said, drawn on the BEV
@@ -273,6 +274,7 @@ void RunProcess(const ProcessArgs& args) {
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");
   options.stitch.equalize = !args.no_equalize;
   options.refine_calibration = !args.no_calibration_refinement;
+  if (args.motion_attitude) options.motion.attitude_sigma_rad = kAttitudeSigmaRad;
   const BevGeometry geometry = ParseBev(args.bev, rig.default_bev);
   if (args.stitch_only && args.overlay) {
     throw std::invalid_argument("--overlay draws what the stages said, and --stitch-only runs none of them");
@@ -396,6 +398,9 @@ void RegisterProcessCommand(CLI::App& app) {
                "Keep the calibration as given: no online refinement of the cameras' yaw from the overlaps");
   cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt (videos: instead of their own times)")
       ->check(CLI::PositiveNumber);
+  cmd->add_flag("--motion-attitude", args->motion_attitude,
+               "Ego-motion: also solve for the body's change of pitch, roll and height each frame (needs camera centres: "
+               "our rig file, or homographies that give them)");
   cmd->add_flag("--stitch-only", args->stitch_only, "Write the bird's-eye views alone (no other stage, no results)");
   cmd->add_flag("--overlay", args->overlay,
                 "Also write OUT/overlay/NNNNNN.png: the near-obstacle corners, the pad and the stages' status drawn on the BEV");

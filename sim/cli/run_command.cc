@@ -176,7 +176,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
   if (args.motion_end_rois) pipeline_options.motion.end_max_corners = 50;
   if (args.motion_no_slip_prior) pipeline_options.motion.slip_sigma_mm = 0;
-  if (args.motion_attitude) pipeline_options.motion.attitude_sigma_rad = 0.0087;
+  if (args.motion_attitude) pipeline_options.motion.attitude_sigma_rad = kAttitudeSigmaRad;
   if (args.bev_point_sampling) pipeline_options.stitch.mip_levels = 1;
   if (args.bev_keep_vignetting) pipeline_options.stitch.undo_vignetting = false;
   if (args.no_calibration_refinement) pipeline_options.refine_calibration = false;
