@@ -42,6 +42,10 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   // Infinite (some direction not pinned by the inliers) is written as null.
   const nlohmann::json predicted =
       std::isfinite(m.predicted_error_mm) ? nlohmann::json(m.predicted_error_mm) : nlohmann::json(nullptr);
+  // (--motion-attitude: the body's change since the last frame; zeros when off.)
+  const nlohmann::json attitude = {{"roll_deg", m.attitude_change[0] * 180 / M_PI},
+                                   {"pitch_deg", m.attitude_change[1] * 180 / M_PI},
+                                   {"height_mm", 1000 * m.attitude_change[2]}};
   return {{"frame", frame},
           {"t_s", t_s},
           {"cameras", cameras},
@@ -50,7 +54,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
-                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", predicted}, {"ms", m.ms}}},
+                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", predicted}, {"attitude_change", attitude}, {"ms", m.ms}}},
           {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
                          {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
                          {"ms", r.underbody.ms}}},
