@@ -23,7 +23,9 @@ done
 if ! diff <(no_times "$OUT/p/results.jsonl") <(no_times "$OUT/q/straight_asphalt/results.jsonl") > "$OUT/diff"; then
   echo "process and run disagree on the same frames:"; head -c 2000 "$OUT/diff"; exit 1
 fi
-ok=$(grep -c '"motion":{[^}]*"status":"ok"' "$OUT/p/results.jsonl" || true)
+# (The motion's keys are sorted and it holds an object, attitude_change:
+# its status is the one followed by "tracked".)
+ok=$(grep -c '"motion":{.*"status":"ok","tracked"' "$OUT/p/results.jsonl" || true)
 [[ $ok -ge 6 ]] || { echo "the motion answered ok in $ok of 7 frames"; exit 1; }
 # The same times from --fps when there is no timestamps.txt.
 mv "$OUT/r/frames/timestamps.txt" "$OUT/timestamps.txt"
