@@ -6,6 +6,7 @@
 #include "bench/rendered_frames.h"
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
+#include "core/pipeline/pipeline.h"
 #include "sim/truth/frame_truth.h"
 
 namespace {
@@ -15,6 +16,7 @@ using namespace avm;
 struct Frames {
   std::vector<BevFrame> bev;
   BevGeometry geometry;
+  std::vector<Eigen::Vector3d> roi_camera_centres;  // as the pipeline gives them
 };
 
 const Frames& Drive() {
@@ -22,7 +24,9 @@ const Frames& Drive() {
     Frames f;
     const sim::Scenario s = bench::LoadScene("suite/drive_20m.json");
     f.geometry = DefaultBev(s.rig);
-    const BevStitcher stitcher(MakeBevRig(s.rig), f.geometry);
+    const BevRig rig = MakeBevRig(s.rig);
+    f.roi_camera_centres = MotionRoiCameraCentres(rig);
+    const BevStitcher stitcher(rig, f.geometry);
     bench::RenderFrames(s, 24, 1, false,
                         [&](int, const std::array<cv::Mat, 4>& images) { f.bev.push_back(stitcher.Stitch(images)); });
     return f;
@@ -35,14 +39,8 @@ void BM_EgoMotion(benchmark::State& state) {
   const Frames& f = Drive();
   EgoMotionOptions options;
   options.filter = state.range(0) == 1 ? ObstacleFilter::kHistogram : ObstacleFilter::kMotionField;
-  if (state.range(0) == 2) {
-    // With the attitude terms (--motion-attitude): the cameras that see the
-    // boxes, as the pipeline gives them.
-    const sim::Scenario s = bench::LoadScene("suite/drive_20m.json");
-    const BevRig rig = MakeBevRig(s.rig);
-    for (CameraId id : {CameraId::kLeft, CameraId::kRight, CameraId::kFront, CameraId::kRear}) {
-      options.roi_camera_centres.push_back(*rig.cameras[Index(id)]->Centre());
-    }
+  if (state.range(0) == 2) {  // with the attitude terms (--motion-attitude)
+    options.roi_camera_centres = f.roi_camera_centres;
     options.attitude_sigma_rad = kAttitudeSigmaRad;
   }
   EgoMotionEstimator estimator(f.geometry, options);

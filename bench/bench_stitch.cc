@@ -39,8 +39,12 @@ void StitchLoop(benchmark::State& state, const StitchOptions& options, const Vig
   }
 }
 
+// Every whole-stitch benchmark: ms, 2 s a repetition, the aggregates of five.
+#define STITCH_BENCHMARK(f) \
+  BENCHMARK(f)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true)
+
 void BM_StitchPacked(benchmark::State& state) { StitchLoop(state, StitchOptions{}); }
-BENCHMARK(BM_StitchPacked)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchPacked);
 
 // With the lenses' vignetting undone in every sample (a lens losing 40 % at
 // 90 degrees; SetVignetting): a factor per sample, on both paths of the blend.
@@ -48,7 +52,7 @@ void BM_StitchVignetting(benchmark::State& state) {
   const Vignetting v{0.8 * std::log(0.6), 0.2 * std::log(0.6)};
   StitchLoop(state, StitchOptions{}, &v);
 }
-BENCHMARK(BM_StitchVignetting)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchVignetting);
 
 // As in a car: every frame's images arrive fresh from the cameras, so none of
 // their lines is in the caches. Ten frames in turn (123 MB, more than the L3);
@@ -70,7 +74,7 @@ void BM_StitchColdFrames(benchmark::State& state) {
     benchmark::DoNotOptimize(out.bgr.data);
   }
 }
-BENCHMARK(BM_StitchColdFrames)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchColdFrames);
 
 // `bench` with AVX2's 8 taps at a time where the CPU also has AVX-512
 // (BilinearTaps::ForceAvx2): the 16-tap kernels' share, in one run.
@@ -80,17 +84,9 @@ void Avx2Alone(benchmark::State& state, void (*bench)(benchmark::State&)) {
   BilinearTaps::ForceAvx2(false);
 }
 void BM_StitchPackedAvx2(benchmark::State& state) { Avx2Alone(state, BM_StitchPacked); }
-BENCHMARK(BM_StitchPackedAvx2)
-    ->Unit(benchmark::kMillisecond)
-    ->MinTime(2.0)
-    ->Repetitions(5)
-    ->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchPackedAvx2);
 void BM_StitchColdFramesAvx2(benchmark::State& state) { Avx2Alone(state, BM_StitchColdFrames); }
-BENCHMARK(BM_StitchColdFramesAvx2)
-    ->Unit(benchmark::kMillisecond)
-    ->MinTime(2.0)
-    ->Repetitions(5)
-    ->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchColdFramesAvx2);
 
 // Without the mip levels: every pixel one bilinear sample of the full images
 // (aliases the near ground; the stitcher's way before session 13).
@@ -99,7 +95,7 @@ void BM_StitchPointSampling(benchmark::State& state) {
   options.mip_levels = 1;
   StitchLoop(state, options);
 }
-BENCHMARK(BM_StitchPointSampling)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchPointSampling);
 
 // The same with the sampler's scalar path (what a CPU without AVX2 runs).
 void BM_StitchPackedScalar(benchmark::State& state) {
@@ -107,7 +103,7 @@ void BM_StitchPackedScalar(benchmark::State& state) {
   BM_StitchPacked(state);
   BilinearTaps::ForceScalar(false);
 }
-BENCHMARK(BM_StitchPackedScalar)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchPackedScalar);
 
 // The textbook pipeline. Per camera, computed once: an undistortion map to a
 // 1280x800 pinhole view (120 degrees across) and the ground homography from that
@@ -179,7 +175,7 @@ void BM_StitchTextbook(benchmark::State& state) {
     benchmark::DoNotOptimize(out.data);
   }
 }
-BENCHMARK(BM_StitchTextbook)->Unit(benchmark::kMillisecond)->MinTime(2.0)->Repetitions(5)->ReportAggregatesOnly(true);
+STITCH_BENCHMARK(BM_StitchTextbook);
 
 // The sampling kernels alone, on a 60 x 40 image and 4000 taps (with the output
 // and blend weights about 60 KB, in the L1 and L2 caches): what the arithmetic

@@ -287,17 +287,17 @@ TEST(EgoMotion, EdgesAllAlongTheDrivingDirectionAreNotAnOkMotion) {
   const double dx = 0.08;
   cv::RNG rng(7);
   EgoMotionEstimator estimator(bev, EgoMotionOptions{});
+  // Across the stripes (vehicle y, which the car does not move along): a
+  // smooth square wave of 24 cm period; along them every frame looks the same.
+  cv::Mat grey(bev.size(), CV_32F);
+  for (int v = 0; v < bev.height_px(); ++v) {
+    for (int u = 0; u < bev.width_px(); ++u) {
+      const double y = bev.VehicleFromPixel(Eigen::Vector2d(u, v)).y();
+      grey.at<float>(v, u) = static_cast<float>(120 + 40 * std::tanh(4 * std::sin(2 * M_PI * y / 0.24)));
+    }
+  }
   int ok = 0, answered = 0;
   for (int k = 0; k < 8; ++k) {
-    cv::Mat grey(bev.size(), CV_32F);
-    for (int v = 0; v < bev.height_px(); ++v) {
-      for (int u = 0; u < bev.width_px(); ++u) {
-        // Across the stripes (vehicle y, which the car does not move along):
-        // a smooth square wave of 24 cm period.
-        const double y = bev.VehicleFromPixel(Eigen::Vector2d(u, v)).y();
-        grey.at<float>(v, u) = static_cast<float>(120 + 40 * std::tanh(4 * std::sin(2 * M_PI * y / 0.24)));
-      }
-    }
     cv::Mat noise(bev.size(), CV_32F);
     rng.fill(noise, cv::RNG::NORMAL, 0, 1.5);
     cv::Mat frame8, frame;

@@ -221,6 +221,8 @@ Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cu
       g(3) += wa * x[3], g(4) += wa * x[4], g(5) += wz * x[5];
     }
     Vector6d step = Vector6d::Zero();
+    // (The planar refit as a 3 x 3 solve: the same arithmetic as before the
+    // attitude terms, bit for bit.)
     if (with_attitude) {
       step = h.ldlt().solve(-g);
     } else {
@@ -505,12 +507,14 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
   }
   std::vector<cv::Point2f> cur, prev;
   std::vector<size_t> index;
+  std::vector<int> cur_rois;  // each pair's box
   for (size_t i = 0; i < kept.size(); ++i) {
     if (!keep[i]) continue;
     const auto& h = kept[i].history;
     cur.push_back(h.back() + offset);  // the transform is in BEV pixels
     prev.push_back(h[h.size() - 2] + offset);
     index.push_back(i);
+    cur_rois.push_back(kept[i].roi);
   }
   r.after_filter = static_cast<int>(cur.size());
   for (size_t i = 0; i < kept.size(); ++i) {
@@ -558,8 +562,6 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     if (options_.slip_sigma_mm > 0 || options_.attitude_sigma_rad > 0) {
       // The inliers' scatter under the RANSAC model sets their weight against the prior.
       const double sigma_px = InlierSigmaPx(r.previous_from_current, cur, prev, inlier);
-      std::vector<int> cur_rois;
-      for (size_t k = 0; k < cur.size(); ++k) cur_rois.push_back(kept[index[k]].roi);
       r.motion = RefineWithoutSlip(cur, prev, inlier, cur_rois, r.motion, sigma_px, &r.attitude_change);
       r.previous_from_current = PixelsFromMotion(r.motion);
     }
@@ -590,10 +592,9 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
       for (size_t k = 0; k < inlier.size(); ++k) {
         if (!inlier[k]) continue;
         at.emplace_back(cur[k].x, cur[k].y);
-        const Track& t = kept[index[k]];
-        const cv::Rect& area = areas_[static_cast<size_t>(t.roi)];
-        tensors.push_back(StructureTensor(pyramid[static_cast<size_t>(t.roi)][1],
-                                          t.history.back() - cv::Point2f(area.tl()),
+        const size_t roi = static_cast<size_t>(cur_rois[k]);
+        tensors.push_back(StructureTensor(pyramid[roi][1],
+                                          kept[index[k]].history.back() - cv::Point2f(areas_[roi].tl()),
                                           options_.klt_window_px));
       }
       const double sigma = InlierSigmaPx(m, cur, prev, inlier);  // per axis [px]

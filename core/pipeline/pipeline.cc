@@ -73,16 +73,7 @@ EgoMotionOptions MotionOptionsFor(const BevRig& rig, EgoMotionOptions options) {
   } else {
     options.slip_sigma_mm = 0;
   }
-  // The cameras that see the motion's boxes (left, right, ahead, behind), for
-  // its attitude terms; none where the calibration does not know them in 3-D.
-  for (CameraId id : {CameraId::kLeft, CameraId::kRight, CameraId::kFront, CameraId::kRear}) {
-    const auto c = rig.cameras[Index(id)] ? rig.cameras[Index(id)]->Centre() : std::nullopt;
-    if (!c) {
-      options.roi_camera_centres.clear();
-      break;
-    }
-    options.roi_camera_centres.push_back(*c);
-  }
+  options.roi_camera_centres = MotionRoiCameraCentres(rig);  // for its attitude terms
   return options;
 }
 
@@ -94,6 +85,16 @@ std::array<Eigen::Vector2d, 4> AgreementPoints(const NearObstacleDetector& detec
 }
 
 }  // namespace
+
+std::vector<Eigen::Vector3d> MotionRoiCameraCentres(const BevRig& rig) {
+  std::vector<Eigen::Vector3d> centres;
+  for (CameraId id : {CameraId::kLeft, CameraId::kRight, CameraId::kFront, CameraId::kRear}) {
+    const auto c = rig.cameras[Index(id)] ? rig.cameras[Index(id)]->Centre() : std::nullopt;
+    if (!c) return {};
+    centres.push_back(*c);
+  }
+  return centres;
+}
 
 Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options)
     : options_(options),

@@ -77,6 +77,11 @@ struct FrameResult {
   double calibration_ms = 0;  // wall time of the refinement, a rebuild of the tables included [ms]
 };
 
+// The centres of the cameras that see the ego-motion's boxes (left, right,
+// ahead, behind: EgoMotionOptions::roi_camera_centres), vehicle frame [m];
+// empty where the calibration does not know some camera in 3-D.
+std::vector<Eigen::Vector3d> MotionRoiCameraCentres(const BevRig& rig);
+
 class Pipeline {
  public:
   Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOptions& options);
