@@ -9,6 +9,7 @@ add_library(avm_core
   birdseye/stitcher.cc
   birdseye/vignetting.cc
   io/image_input.cc
+  pipeline/attitude_estimator.cc
   pipeline/camera_health.cc
   pipeline/extrinsic_refiner.cc
   pipeline/flat_memory.cc

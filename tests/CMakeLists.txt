@@ -20,6 +20,7 @@ add_test(NAME underbody_state COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/underbody_stat
 add_test(NAME run_outputs COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_outputs_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
 avm_test(bilinear_taps_test bilinear_taps_test.cc)
 avm_test(extrinsic_refiner_test extrinsic_refiner_test.cc)
+avm_test(attitude_estimator_test attitude_estimator_test.cc)
 avm_test(birdseye_test birdseye_test.cc)
 avm_test(surround_view_test surround_view_test.cc)
 add_test(NAME generate_and_run COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/generate_test.sh $<TARGET_FILE:avmbench> ${AVM_SOURCE_DIR})
@@ -56,6 +57,12 @@ add_test(NAME closedloop_nod_vignetting
          COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod_stress/nod_vignetting.json --out ${CMAKE_BINARY_DIR}/closedloop
                  --resolution-scale 0.5)
 set_tests_properties(closedloop_nod_vignetting PROPERTIES LABELS closedloop)
+# A loaded car (the body 0.6 degrees nose up, rolled 0.3, 3 cm down against its
+# calibration): the attitude refinement's bars, the whole clip at CI size.
+add_test(NAME closedloop_nod_loaded
+         COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/nod_stress/nod_loaded.json --out ${CMAKE_BINARY_DIR}/closedloop
+                 --resolution-scale 0.5)
+set_tests_properties(closedloop_nod_loaded PROPERTIES LABELS closedloop)
 # Scenarios a generated sweep found wrong (scenes/from_sweeps/), kept as
 # generated and run as the sweep runs them: CI size, the first 20 frames.
 file(GLOB AVM_FROM_SWEEPS ${AVM_SOURCE_DIR}/scenes/from_sweeps/*.json)

@@ -192,6 +192,25 @@ std::shared_ptr<const GroundProjector> RigGroundProjector::YawCorrected(double e
   return out;
 }
 
+Eigen::Isometry3d BodyAttitude::GroundFromBody() const {
+  Eigen::Isometry3d out = Eigen::Isometry3d::Identity();
+  out.linear() = (Eigen::AngleAxisd(pitch_rad, Eigen::Vector3d::UnitY()) * Eigen::AngleAxisd(roll_rad, Eigen::Vector3d::UnitX()))
+                     .toRotationMatrix();
+  out.translation() = Eigen::Vector3d(0, 0, height_m);
+  return out;
+}
+
+std::shared_ptr<const GroundProjector> RigGroundProjector::BodyCorrected(const BodyAttitude& a) const {
+  if (!std::isfinite(a.roll_rad) || !std::isfinite(a.pitch_rad) || !std::isfinite(a.height_m)) {
+    throw std::invalid_argument("attitude correction: roll " + std::to_string(a.roll_rad) + " rad, pitch " +
+                                std::to_string(a.pitch_rad) + " rad, height " + std::to_string(a.height_m) + " m");
+  }
+  auto out = std::make_shared<RigGroundProjector>(*this);
+  out->camera_.vehicle_from_camera = a.GroundFromBody() * camera_.vehicle_from_camera;
+  out->camera_from_vehicle_ = out->camera_.vehicle_from_camera.inverse();
+  return out;
+}
+
 bool BevRig::InBody(const Eigen::Vector2d& g) const {
   return g.x() >= body_x_min_m && g.x() <= body_x_max_m && g.y() >= body_y_min_m && g.y() <= body_y_max_m;
 }

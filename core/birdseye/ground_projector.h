@@ -20,6 +20,18 @@
 
 namespace avm {
 
+// How the body sits against the ground it was calibrated on (a loaded car: the
+// boot full, the nose up): turned by pitch (about the vehicle y axis; ISO 8855,
+// positive puts the nose down) and roll (about x; positive lifts the left side)
+// about the vehicle origin, then raised by height. In the body's own frame the
+// ground is then, to first order, the plane z = pitch x - roll y - height.
+struct BodyAttitude {
+  double roll_rad = 0, pitch_rad = 0, height_m = 0;
+  bool Zero() const { return roll_rad == 0 && pitch_rad == 0 && height_m == 0; }
+  // The ground-aligned frame from the body's (the calibration's vehicle frame).
+  Eigen::Isometry3d GroundFromBody() const;
+};
+
 class GroundProjector {
  public:
   virtual ~GroundProjector() = default;
@@ -55,6 +67,11 @@ class GroundProjector {
   // estimates it. nullptr where the calibration cannot be corrected so (it
   // does not know its camera in 3-D).
   virtual std::shared_ptr<const GroundProjector> YawCorrected(double /*error_rad*/) const { return nullptr; }
+  // The same calibration for a body that sits at `attitude` against the
+  // ground (AttitudeEstimator measures it): the camera carried with the body,
+  // so that the vehicle frame is the ground's again. nullptr where the
+  // calibration cannot be corrected so.
+  virtual std::shared_ptr<const GroundProjector> BodyCorrected(const BodyAttitude& /*attitude*/) const { return nullptr; }
 };
 
 // Our rig: the ray from the camera centre to the ground point, through the lens.
@@ -73,6 +90,10 @@ class RigGroundProjector final : public GroundProjector {
   // occlusion tested against the real rays. Throws std::invalid_argument for
   // an error that is not finite.
   std::shared_ptr<const GroundProjector> YawCorrected(double error_rad) const override;
+  // Exact: the camera's pose carried by the body's; the body's box, which
+  // hides the ground, stays where it was (a millimetre off at a degree).
+  // Throws std::invalid_argument for an attitude that is not finite.
+  std::shared_ptr<const GroundProjector> BodyCorrected(const BodyAttitude& attitude) const override;
 
  private:
   RigCamera camera_;

@@ -91,6 +91,10 @@ class ExtrinsicRefiner {
   // pipeline when a correction could not be applied.
   const std::array<double, 4>& total_rad() const { return total_; }
   void SetTotal(const std::array<double, 4>& total_rad) { total_ = total_rad; }
+  // Forgets its measurements (the tables they were made with were replaced).
+  void Forget() {
+    for (auto& h : history_) h.clear();
+  }
 
   // The last solve's RMS residual [m] and corners used (0: no solve yet).
   double last_residual_m() const { return last_residual_m_; }

@@ -122,6 +122,10 @@ Pipeline::Pipeline(const BevRig& rig, const BevGeometry& bev, const PipelineOpti
     const bool correctable = std::all_of(rig.cameras.begin(), rig.cameras.end(),
                                          [](const auto& c) { return c && c->YawCorrected(0.0) != nullptr; });
     if (!refiner_->enabled() || !correctable) refiner_.reset();
+    if (options.refine_attitude) {
+      attitude_.emplace(rig_, AgreementPoints(obstacles_), options.attitude);
+      if (!attitude_->enabled()) attitude_.reset();
+    }
   }
   flat_windows_ = FlatWindows();
 }
@@ -146,22 +150,35 @@ std::vector<cv::Rect> Pipeline::FlatWindows() const {
   return windows;
 }
 
-void Pipeline::Recalibrate(const std::array<double, 4>& yaw_error_rad) {
+void Pipeline::Recalibrate(const std::array<double, 4>& yaw_error_rad, const BodyAttitude& attitude) {
   BevRig rig = rig_;
   for (int c = 0; c < 4; ++c) {
-    if (yaw_error_rad[c] != 0) rig.cameras[c] = rig_.cameras[c]->YawCorrected(yaw_error_rad[c]);
+    if (!attitude.Zero()) rig.cameras[c] = rig.cameras[c]->BodyCorrected(attitude);
+    if (yaw_error_rad[c] != 0) rig.cameras[c] = rig.cameras[c]->YawCorrected(yaw_error_rad[c]);
+    if (!rig.cameras[c]) throw std::logic_error("Pipeline: a camera's calibration cannot be corrected");
   }
   // Both built before either is replaced: a throw leaves the old pair.
   BevStitcher stitcher(rig, bev_, options_.stitch);
   NearObstacleDetector obstacles(rig, bev_, options_.obstacles);
   obstacles.TakeStateFrom(obstacles_);
   stitcher.SetVignetting(obstacles.vignetting(), obstacles.vignetting_widest_rad());  // (none: it stays off)
+  // (Built before anything is replaced, from the corrected calibration.)
+  std::optional<AttitudeEstimator> attitude_estimator;
+  if (attitude_) attitude_estimator.emplace(rig, AgreementPoints(obstacles), options_.attitude);
   stitcher_ = std::move(stitcher);
   obstacles_ = std::move(obstacles);
+  attitude_ = std::move(attitude_estimator);
   yaw_correction_ = yaw_error_rad;
+  attitude_correction_ = attitude;
+  for (CameraId id : kAllCameras) {
+    if (rig.cameras[Index(id)]) camera_centres_[Index(id)] = rig.cameras[Index(id)]->Centre();
+  }
   offered_vignetting_ = obstacles_.vignetting();
   flat_windows_ = FlatWindows();
-  refiner_->SetPoints(AgreementPoints(obstacles_));
+  if (refiner_) {  // its measurements were of the old tables
+    refiner_->SetPoints(AgreementPoints(obstacles_));
+    refiner_->Forget();
+  }
   // The calibration check starts afresh: its measurements were of the old tables.
   calibration_ = CalibrationMonitor();
 }
@@ -196,9 +213,10 @@ FrameResult Pipeline::Process(const FrameInput& input) {
     const auto recalibrate_start = std::chrono::steady_clock::now();
     pending_recalibration_ = false;
     try {
-      Recalibrate(refiner_->total_rad());
-    } catch (...) {  // the tables stay as they were, and the refiner knows it
-      refiner_->SetTotal(yaw_correction_);
+      Recalibrate(refiner_ ? refiner_->total_rad() : yaw_correction_, attitude_wanted_);
+    } catch (...) {  // the tables stay as they were, and the refiners know it
+      if (refiner_) refiner_->SetTotal(yaw_correction_);
+      attitude_wanted_ = attitude_correction_;
       throw;
     }
     result.calibration_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - recalibrate_start).count();
@@ -284,7 +302,22 @@ FrameResult Pipeline::Process(const FrameInput& input) {
     }
     result.calibration_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - refine_start).count();
   }
+  if (attitude_) {
+    const auto attitude_start = std::chrono::steady_clock::now();
+    if (const std::optional<BodyAttitude> off = attitude_->Update(images, available, &result.attitude)) {
+      // Measured against these tables, which carry the cameras by the last
+      // correction: the new one adds to it (to first order in the angles).
+      attitude_wanted_.roll_rad = attitude_correction_.roll_rad + off->roll_rad;
+      attitude_wanted_.pitch_rad = attitude_correction_.pitch_rad + off->pitch_rad;
+      attitude_wanted_.height_m = attitude_correction_.height_m + off->height_m;
+      pending_recalibration_ = true;
+      result.calibration_refined = true;
+    }
+    result.calibration_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - attitude_start).count();
+  }
   result.calibration_refinement = refiner_.has_value();
+  result.attitude_refinement = attitude_.has_value();
+  result.attitude_correction = attitude_correction_;
   result.yaw_correction_rad = yaw_correction_;
   for (CameraId id : kAllCameras) {
     if (result.calibration[Index(id)].empty()) continue;

@@ -11,6 +11,7 @@
 
 #include "core/birdseye/stitcher.h"
 #include "core/motion/ego_motion.h"
+#include "core/pipeline/attitude_estimator.h"
 #include "core/pipeline/camera_health.h"
 #include "core/pipeline/extrinsic_refiner.h"
 #include "core/pipeline/flat_memory.h"
@@ -33,6 +34,11 @@ struct PipelineOptions {
   // calibrations that know their cameras in 3-D only).
   bool refine_calibration = true;
   ExtrinsicRefiner::Options refine;
+  // And of the body's attitude against the ground (AttitudeEstimator: a
+  // loaded car), with refine_calibration; calibrations whose cameras can be
+  // carried with the body only (ours; not a ground homography's).
+  bool refine_attitude = true;
+  AttitudeEstimator::Options attitude;
   void Check() const {
     stitch.Check();
     motion.Check();
@@ -41,6 +47,7 @@ struct PipelineOptions {
     obstacles.Check();
     lens.Check();
     refine.Check();
+    attitude.Check();
   }
 };
 
@@ -75,6 +82,14 @@ struct FrameResult {
   std::array<double, 4> yaw_correction_rad = {0, 0, 0, 0};
   bool calibration_refined = false;
   double calibration_ms = 0;  // wall time of the refinement, a rebuild of the tables included [ms]
+  // The attitude refinement (PipelineOptions::refine_attitude): whether it
+  // runs, this frame's measurement (against this frame's tables; measured
+  // false between measurements) and the attitude the tables carry the cameras
+  // by (attitude_correction; a new one found in this frame takes effect in the
+  // next, and calibration_refined says so).
+  bool attitude_refinement = false;
+  AttitudeMeasurement attitude;
+  BodyAttitude attitude_correction;
 };
 
 // The centres of the cameras that see the ego-motion's boxes (left, right,
@@ -108,7 +123,8 @@ class Pipeline {
   // follows from their tables (the pad windows, the refiner's measuring
   // points). The lens monitor keeps the image cells the old tables used
   // (they move by a pixel's worth), the other stages need no camera.
-  void Recalibrate(const std::array<double, 4>& yaw_error_rad);
+  // And with the cameras carried by the body's attitude (when not zero).
+  void Recalibrate(const std::array<double, 4>& yaw_error_rad, const BodyAttitude& attitude);
   // Where the pad finder looks for pads as flat objects: the detector's
   // corner search boxes grown by half a pad (BEV px).
   std::vector<cv::Rect> FlatWindows() const;
@@ -130,7 +146,10 @@ class Pipeline {
   CalibrationMonitor calibration_;
   std::optional<ExtrinsicRefiner> refiner_;
   std::array<double, 4> yaw_correction_ = {0, 0, 0, 0};  // undone in the current tables [rad]
-  bool pending_recalibration_ = false;  // the refiner's last answer, for the next frame
+  std::optional<AttitudeEstimator> attitude_;
+  BodyAttitude attitude_correction_;   // the current tables' ...
+  BodyAttitude attitude_wanted_;       // ... and the next frame's
+  bool pending_recalibration_ = false;  // the refiners' last answers, for the next frame
   bool moving_ = false;       // the car moved over the last frame
   double sweep_m_ = 0;        // how far (turning: 2 m per radian) it moved
   Motion2 last_step_;         // the last motion the stage answered ...

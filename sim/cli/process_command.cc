@@ -395,7 +395,7 @@ void RegisterProcessCommand(CLI::App& app) {
   cmd->add_option("--blend", args->blend, "Seam blending: weighted or narrow")->capture_default_str();
   cmd->add_flag("--no-equalize", args->no_equalize, "Do not equalise exposure between cameras");
   cmd->add_flag("--no-calibration-refinement", args->no_calibration_refinement,
-               "Keep the calibration as given: no online refinement of the cameras' yaw from the overlaps");
+               "Keep the calibration as given: no online refinement of the cameras' yaw, nor of the body's attitude, from the overlaps");
   cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt (videos: instead of their own times)")
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--motion-attitude", args->motion_attitude,

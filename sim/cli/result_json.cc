@@ -46,11 +46,31 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   const nlohmann::json attitude = {{"roll_deg", m.attitude_change[0] * 180 / M_PI},
                                    {"pitch_deg", m.attitude_change[1] * 180 / M_PI},
                                    {"height_mm", 1000 * m.attitude_change[2]}};
+  // The body's attitude (the attitude refinement): the tables' correction,
+  // and this frame's measurement against them where one was made (null
+  // otherwise; a corner without an answer null).
+  auto body = [](const BodyAttitude& a) {
+    return nlohmann::json{{"roll_deg", a.roll_rad * 180 / M_PI}, {"pitch_deg", a.pitch_rad * 180 / M_PI},
+                          {"height_mm", 1000 * a.height_m}};
+  };
+  nlohmann::json measured = nullptr;
+  if (r.attitude.measured) {
+    nlohmann::json heights = nlohmann::json::object();
+    for (Corner c : kAllCorners) {
+      const auto& h = r.attitude.height_m[static_cast<int>(c)];
+      heights[CornerName(c)] = h ? nlohmann::json(1000 * *h) : nlohmann::json(nullptr);
+    }
+    measured = {{"corner_height_mm", heights},
+                {"attitude", r.attitude.attitude ? body(*r.attitude.attitude) : nlohmann::json(nullptr)},
+                {"residual_mm", 1000 * r.attitude.residual_m}};
+  }
   return {{"frame", frame},
           {"t_s", t_s},
           {"cameras", cameras},
           {"calibration", {{"refinement", r.calibration_refinement}, {"yaw_correction_deg", yaw},
-                           {"refined", r.calibration_refined}, {"ms", r.calibration_ms}}},
+                           {"refined", r.calibration_refined}, {"ms", r.calibration_ms},
+                           {"attitude_refinement", r.attitude_refinement},
+                           {"attitude_correction", body(r.attitude_correction)}, {"attitude_measured", measured}}},
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},

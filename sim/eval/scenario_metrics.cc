@@ -23,6 +23,8 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"motion_answer_fraction", "", "fraction of frames after the first with a motion (ok or degraded)"},
       {"motion_drift_percent", "%", "end-point error of the integrated motion, % of the distance travelled"},
       {"motion_ms", "ms", "median wall time of the motion stage per frame"},
+      {"attitude_error_deg", "deg", "last frame: the body attitude the pipeline's tables carry the cameras by against truth, the larger of the pitch and roll errors"},
+      {"attitude_error_mm", "mm", "last frame: the same for the body's height"},
       {"motion_filter_recall", "", "removed on-obstacle features / all on-obstacle features (the paper's Table II; on an obstacle: the surface it shows is over 5 cm high)"},
       {"motion_filter_precision", "", "removed on-obstacle features / all removed features"},
       {"motion_filter_recall_translating", "", "the same over frames turning less than 0.5 deg (the paper's translation case)"},
@@ -276,6 +278,8 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
     if (pad_final_yaw_rad_) v["pad_yaw_error_deg"] = *pad_final_yaw_rad_ * 180.0 / M_PI;
   }
   if (drift_error_m_ >= 0 && drift_distance_m_ > 0.5) v["motion_drift_percent"] = 100.0 * drift_error_m_ / drift_distance_m_;
+  if (attitude_tilt_error_rad_) v["attitude_error_deg"] = *attitude_tilt_error_rad_ * 180.0 / M_PI;
+  if (attitude_height_error_m_) v["attitude_error_mm"] = 1000.0 * *attitude_height_error_m_;
   return v;
 }
 

@@ -40,6 +40,12 @@ class ScenarioMetrics {
   void AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms);
   // End-point error of the integrated motion and the distance the truth travelled.
   void SetDrift(double end_error_m, double distance_m);
+  // The attitude the pipeline's tables carry the cameras by against the body's
+  // true attitude (the last call is the one kept: the clip's last frame).
+  void SetAttitudeError(double tilt_error_rad, double height_error_m) {
+    attitude_tilt_error_rad_ = tilt_error_rad;
+    attitude_height_error_m_ = height_error_m;
+  }
   // Obstacle filter against per-feature truth: a feature is on an obstacle when
   // the surface its BEV pixel shows is more than 5 cm above the ground (a
   // cone's foot moves with the ground); `rotating`: the frame turned 0.5 deg or
@@ -80,6 +86,7 @@ class ScenarioMetrics {
   std::vector<double> trans_err_, yaw_err_, motion_ms_;
   int motion_frames_ = 0, motion_ok_ = 0, motion_wrong_ok_ = 0;
   double drift_error_m_ = -1, drift_distance_m_ = 0;
+  std::optional<double> attitude_tilt_error_rad_, attitude_height_error_m_;
   std::vector<double> under_fill_, under_seen_, under_missed_, under_psnr_, under_shift_, under_ms_;
   std::optional<double> under_psnr_5m_, under_psnr_20m_;
   double under_m_per_px_ = 0.01;

@@ -209,6 +209,16 @@ Eigen::Isometry3d Scenario::WorldFromVehicleAt(double t) const {
   pose.y_m = p.y_m;
   pose.yaw_rad = p.yaw_rad;
   Eigen::Isometry3d world_from_vehicle = ToIsometry(pose);
+  if (!load.Identity()) {
+    const Eigen::Matrix3d r = (Eigen::AngleAxisd(load.pitch_rad, Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(load.roll_rad, Eigen::Vector3d::UnitX()))
+                                  .toRotationMatrix();
+    Eigen::Isometry3d body = Eigen::Isometry3d::Identity();
+    body.linear() = r;
+    const Eigen::Vector3d pivot(load.pivot_x_m, 0, 0);
+    body.translation() = pivot - r * pivot - Eigen::Vector3d(0, 0, load.sink_m);
+    world_from_vehicle = world_from_vehicle * body;
+  }
   if (bounce.pitch_amplitude_rad != 0 || bounce.roll_amplitude_rad != 0) {
     const double phase = 2 * M_PI * t / bounce.period_s;
     // Pitch and roll out of phase, as a car on uneven ground rocks.
@@ -404,6 +414,18 @@ Scenario LoadScenario(const std::string& path) {
     s.bounce.period_s = Positive(*bounce, "period_s", s.bounce.period_s);
     s.bounce.pivot_x_m = bounce->Number("pivot_x_m", s.bounce.pivot_x_m);
     bounce->RejectUnknownKeys();
+  }
+
+  if (const auto load = r.OptionalChild("load")) {
+    load->RequireObject();
+    s.load.pitch_rad = load->Number("pitch_deg", 0) * kDeg;
+    s.load.roll_rad = load->Number("roll_deg", 0) * kDeg;
+    s.load.sink_m = load->Number("sink_m", 0);
+    if (std::abs(s.load.pitch_rad) > 3 * kDeg) load->FailKey("pitch_deg", "must be within +-3 degrees");
+    if (std::abs(s.load.roll_rad) > 3 * kDeg) load->FailKey("roll_deg", "must be within +-3 degrees");
+    if (std::abs(s.load.sink_m) > 0.15) load->FailKey("sink_m", "must be within +-0.15 m");
+    s.load.pivot_x_m = load->Number("pivot_x_m", s.load.pivot_x_m);
+    load->RejectUnknownKeys();
   }
 
   if (const auto faults = r.OptionalChild("faults")) {

@@ -76,6 +76,16 @@ struct BounceSpec {
   double pivot_x_m = 1.4;  // vehicle-frame x of the pitch axis
 };
 
+// The body sitting off its calibrated attitude for the whole clip, as a loaded
+// car does (a full boot: nose up, the rear sunk): a pitch and roll about a
+// point on the ground, then the body lowered. Applied before the bounce.
+struct LoadSpec {
+  double pitch_rad = 0.0, roll_rad = 0.0;  // ISO 8855: positive pitch puts the nose down, positive roll the left side up
+  double sink_m = 0.0;                     // the body this much lower
+  double pivot_x_m = 1.4;                  // vehicle-frame x of the pitch axis
+  bool Identity() const { return pitch_rad == 0 && roll_rad == 0 && sink_m == 0; }
+};
+
 // An injected fault (scenario key "faults"): what happens to a camera's images
 // (or to the frames, or to the calibration the pipeline is given) and when.
 struct FaultSpec {
@@ -130,6 +140,7 @@ struct Scenario {
   EgoBodySpec ego_body;
   std::array<CameraEffectsSpec, 4> camera_effects;  // indexed by CameraId
   BounceSpec bounce;
+  LoadSpec load;
   std::vector<FaultSpec> faults;
   Trajectory trajectory{TrajectoryOptions{}, {}};
   nlohmann::json expect = nlohmann::json::object();  // thresholds, read by the evaluator
@@ -141,7 +152,7 @@ struct Scenario {
   // the rig's images and intrinsics scaled to match.
   void SetResolutionScale(double scale);
   // Exact ego pose: rear-axle centre on the ground, ISO 8855 axes, with the
-  // body's bounce (pitch, roll) when the scenario has one.
+  // body's load and bounce (pitch, roll) when the scenario has them.
   Eigen::Isometry3d WorldFromVehicleAt(double t_s) const;
 };
 
