@@ -12,6 +12,7 @@
 #include "core/birdseye/bilinear_taps.h"
 #include "core/birdseye/stitcher.h"
 #include "core/obstacles/near_obstacles.h"
+#include "core/pipeline/attitude_estimator.h"
 
 namespace {
 
@@ -62,6 +63,25 @@ void Cold(benchmark::State& state, const NearObstacleOptions& options) {
 }
 void BM_NearObstacles(benchmark::State& state) { Cold(state, {}); }
 BENCHMARK(BM_NearObstacles)->Unit(benchmark::kMillisecond)->Iterations(52)->Repetitions(5)->ReportAggregatesOnly(true);
+
+// One measurement of the body's attitude (AttitudeEstimator::Measure: the four
+// corners' plane sweeps and the plane through them), which the pipeline makes
+// every 5th frame, on the same frames.
+void BM_AttitudeMeasure(benchmark::State& state) {
+  cv::setNumThreads(1);
+  const Clip& c = Frames();
+  const NearObstacleDetector detector(c.rig, c.geometry);
+  std::array<Eigen::Vector2d, 4> points;
+  for (Corner k : kAllCorners) points[static_cast<int>(k)] = detector.agreement_point(k);
+  const AttitudeEstimator estimator(c.rig, points);
+  size_t i = 0;
+  for (auto _ : state) {
+    const AttitudeMeasurement m = estimator.Measure(c.images[i % c.images.size()], {true, true, true, true});
+    benchmark::DoNotOptimize(m);
+    ++i;
+  }
+}
+BENCHMARK(BM_AttitudeMeasure)->Unit(benchmark::kMillisecond)->Iterations(13)->Repetitions(5)->ReportAggregatesOnly(true);
 
 // The same without the views past the point softened (session 34's step:
 // NearObstacleOptions::soften_past_min_px), for its cost in one run (with

@@ -142,17 +142,23 @@ TEST(AttitudeEstimator, FindsTheLoadOnTheGroundItsCornersSee) {
   EXPECT_NEAR(m.attitude->height_m, load.height_m, 0.003);
   EXPECT_LT(m.residual_m, 0.003);
 
+  // A standing car's answers repeat themselves: they count once.
+  {
+    AttitudeEstimator standing(rig, Points(rig), options);
+    for (int k = 0; k < 2 * options.window; ++k) EXPECT_FALSE(standing.Update(loaded, all, 0.0)) << k;
+  }
+
   // Update answers once `window` measurements agree, then starts again.
   std::optional<BodyAttitude> found;
   int frames = 0;
   while (!found && frames < 10) {
-    found = estimator.Update(loaded, all);
+    found = estimator.Update(loaded, all, 0.2);
     ++frames;
   }
   ASSERT_TRUE(found);
   EXPECT_EQ(frames, options.window);
   EXPECT_NEAR(found->pitch_rad, load.pitch_rad, 0.05 * kDeg);
-  EXPECT_FALSE(estimator.Update(loaded, all));
+  EXPECT_FALSE(estimator.Update(loaded, all, 0.2));
 
   // A camera out: its two corners have no answer, the other two no plane.
   std::array<bool, 4> no_rear = all;

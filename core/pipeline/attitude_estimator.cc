@@ -28,6 +28,8 @@ void AttitudeEstimatorOptions::Check() const {
   if (window < 1) fail("window must be >= 1");
   if (min_corners < 3 || min_corners > 4) fail("min_corners must be 3 or 4");
   if (!(min_significance >= 0) || !(min_sigma_m > 0)) fail("min_significance must be >= 0 and min_sigma_m > 0");
+  if (!(max_ground_off_m > 0)) fail("max_ground_off_m must be > 0");
+  if (!(min_travel_m >= 0)) fail("min_travel_m must be >= 0");
   if (!(min_tilt_rad >= 0) || !(min_height_m >= 0) || !(max_tilt_rad > min_tilt_rad) || !(max_height_m > min_height_m)) {
     fail("the gates must be >= 0 and each maximum over its minimum");
   }
@@ -212,16 +214,41 @@ AttitudeMeasurement AttitudeEstimator::Measure(const std::array<cv::Mat, 4>& ima
 }
 
 std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 4>& images,
-                                                      const std::array<bool, 4>& available,
+                                                      const std::array<bool, 4>& available, double travelled_m,
                                                       AttitudeMeasurement* measurement) {
   if (measurement) *measurement = AttitudeMeasurement{};
-  if (!enabled_ || options_.every <= 0 || frame_++ % options_.every != 0) return std::nullopt;
+  if (!enabled_ || options_.every <= 0) return std::nullopt;
+  if (std::isfinite(travelled_m) && travelled_m > 0) travelled_m_ += travelled_m;
+  const bool due = frame_++ % options_.every == 0 || burst_;
+  if (!due) return std::nullopt;
   const AttitudeMeasurement m = Measure(images, available);
   if (measurement) *measurement = m;
+  auto past_gates = [&](const BodyAttitude& a) {
+    return std::max(std::abs(a.pitch_rad), std::abs(a.roll_rad)) >= options_.min_tilt_rad ||
+           std::abs(a.height_m) >= options_.min_height_m;
+  };
   // Only whole answers that one plane explains are kept.
   int corners = 0;
   for (const auto& h : m.height_m) corners += h.has_value();
+  burst_ = false;
   if (!m.attitude || (corners == 4 && m.residual_m > options_.max_residual_m)) return std::nullopt;
+  if (corners == 4) {
+    // Confirmed by the last such measurement: the nearer of the two to the
+    // plane, none where they disagree in sign (one stray answer decides nothing).
+    std::array<double, 4> off = {0, 0, 0, 0};
+    for (int c = 0; c < 4; ++c) {
+      const double now = *m.height_m[c];
+      if (last_whole_ && now * (*last_whole_)[c] > 0) off[c] = std::abs(now) < std::abs((*last_whole_)[c]) ? now : (*last_whole_)[c];
+    }
+    if (last_whole_) ground_off_m_ = off;
+    std::array<double, 4> whole;
+    for (int c = 0; c < 4; ++c) whole[c] = *m.height_m[c];
+    last_whole_ = whole;
+  }
+  burst_ = past_gates(*m.attitude);
+  if (counted_ && travelled_m_ < options_.min_travel_m) return std::nullopt;
+  counted_ = true;
+  travelled_m_ = 0;
   for (int c = 0; c < 4; ++c) {
     auto& h = history_[c];
     if (!m.height_m[c]) continue;
@@ -270,9 +297,10 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   const Eigen::Vector3d x(a->pitch_rad, a->roll_rad, a->height_m);
   if (x.dot(normal * x) < options_.min_significance * options_.min_significance) return std::nullopt;
   const double tilt = std::max(std::abs(a->pitch_rad), std::abs(a->roll_rad));
-  if (tilt < options_.min_tilt_rad && std::abs(a->height_m) < options_.min_height_m) return std::nullopt;
+  if (!past_gates(*a)) return std::nullopt;
   if (tilt > options_.max_tilt_rad || std::abs(a->height_m) > options_.max_height_m) return std::nullopt;
   for (auto& h : history_) h.clear();
+  burst_ = false;
   return a;
 }
 

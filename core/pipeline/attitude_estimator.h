@@ -39,7 +39,10 @@
 namespace avm {
 
 struct AttitudeEstimatorOptions {
-  int every = 5;                  // measure every this many frames (the first included); 0: never
+  // Measure every this many frames (the first included; 0: never), and every
+  // frame while the last measurement found an attitude past the gates below
+  // (something to correct: its window fills five times as fast).
+  int every = 5;
   double box_m = 0.6;             // per corner, a square this wide around its measuring point ...
   double step_m = 0.02;           // ... sampled this finely [m]
   double sweep_m = 0.15;          // the planes tried: -sweep_m .. +sweep_m ...
@@ -55,7 +58,14 @@ struct AttitudeEstimatorOptions {
   // ... and this much over both planes peak_steps to either side.
   double min_contrast = 0.1;
   int peak_steps = 3;
-  double max_residual_m = 0.01;   // the four corners' heights fit by one plane to this RMS
+  // The four corners' heights fit by one plane to this RMS (the loaded car:
+  // 0-1.2 mm; a charging pad in one square, 35 mm up there: 8.6 mm).
+  double max_residual_m = 0.005;
+  // An answer counts towards a correction only once the car has moved this
+  // far (turning: 2 m per radian) since the last that counted: a standing
+  // car's answers repeat whatever stands in a square (that pad, five times
+  // alike, made 0.26 degrees of roll) [m].
+  double min_travel_m = 0.15;
   // Corners whose heights hold still before a correction: four, so that the
   // plane is checked (three fit any plane; an obstacle pulling one corner
   // would tilt it) [1..4; 3 lets a rig with a camera out be corrected].
@@ -78,6 +88,12 @@ struct AttitudeEstimatorOptions {
   // ... and larger ones are not a load to correct (the sweep's own range).
   double max_tilt_rad = 3.0 * 3.14159265358979 / 180;
   double max_height_m = 0.12;
+  // A corner whose ground the last measurement one plane explains puts this
+  // far off the tables' plane is unavailable until the tables are corrected:
+  // its views are compared on planes that miss the ground, and the layers'
+  // answers there are not to be trusted (the loaded car: 26 % of its
+  // corner-frames false while the rear corners' ground lay 5-8 cm off).
+  double max_ground_off_m = 0.03;
   void Check() const;
 };
 
@@ -105,8 +121,14 @@ class AttitudeEstimator {
   // One frame's images (BGR 8 bit, per CameraId; `available` false where a
   // camera is out). Returns the attitude to correct by once it is clear, and
   // then forgets its answers (they were of the tables being corrected).
+  // `ground_off_m` (per Corner): the ground's height against the tables'
+  // plane by the last two measurements one plane explained (four corners
+  // within max_residual_m; the nearer of the two, zero where they disagree in
+  // sign), nullopt before two.
+  // `travelled_m`: how far the car moved since the last frame (the pipeline's
+  // sweep: the motion's step, 2 m per radian turned).
   std::optional<BodyAttitude> Update(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
-                                     AttitudeMeasurement* measurement = nullptr);
+                                     double travelled_m, AttitudeMeasurement* measurement = nullptr);
 
   // The measurement alone, on these images.
   AttitudeMeasurement Measure(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available) const;
@@ -135,6 +157,14 @@ class AttitudeEstimator {
   bool enabled_ = false;
   int frame_ = 0;
   std::array<std::vector<double>, 4> history_;  // per Corner, its heights of whole answers, oldest first
+  bool burst_ = false;                          // measure the next frame too
+  double travelled_m_ = 0;                      // since the last answer that counted
+  bool counted_ = false;                        // some answer has counted
+  std::optional<std::array<double, 4>> ground_off_m_;
+  std::optional<std::array<double, 4>> last_whole_;  // the last measurement one plane explained, per Corner
+
+ public:
+  const std::optional<std::array<double, 4>>& ground_off_m() const { return ground_off_m_; }
 };
 
 }  // namespace avm

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 
 namespace avm {
@@ -304,7 +305,10 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   }
   if (attitude_) {
     const auto attitude_start = std::chrono::steady_clock::now();
-    if (const std::optional<BodyAttitude> off = attitude_->Update(images, available, &result.attitude)) {
+    // How far the car moved since the last frame (this frame's motion, or the last one carried on).
+    const Motion2& step = result.motion.status != StageStatus::kUnavailable ? result.motion.motion : last_step_;
+    const double travelled = std::hypot(step.dx_m, step.dy_m) + 2.0 * std::abs(step.dyaw_rad);
+    if (const std::optional<BodyAttitude> off = attitude_->Update(images, available, travelled, &result.attitude)) {
       // Measured against these tables, which carry the cameras by the last
       // correction: the new one adds to it (to first order in the angles).
       attitude_wanted_.roll_rad = attitude_correction_.roll_rad + off->roll_rad;
@@ -314,6 +318,21 @@ FrameResult Pipeline::Process(const FrameInput& input) {
       result.calibration_refined = true;
     }
     result.calibration_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - attitude_start).count();
+  }
+  if (attitude_ && attitude_->ground_off_m()) {
+    // Where the ground lies far off the tables' plane the layers miss it.
+    for (Corner c : kAllCorners) {
+      CornerResult& r = result.obstacles.corners[static_cast<int>(c)];
+      const double off = (*attitude_->ground_off_m())[static_cast<int>(c)];
+      if (r.status == StageStatus::kUnavailable || std::abs(off) <= options_.attitude.max_ground_off_m) continue;
+      r.status = StageStatus::kUnavailable;
+      r.present = false;
+      char reason[160];
+      std::snprintf(reason, sizeof(reason),
+                    "the ground lies %.1f cm %s the calibration's plane here (the body's attitude: being refined)",
+                    std::abs(100 * off), off > 0 ? "above" : "below");
+      r.reason = reason;
+    }
   }
   result.calibration_refinement = refiner_.has_value();
   result.attitude_refinement = attitude_.has_value();
