@@ -95,6 +95,35 @@ TEST(BodyCorrected, GivesTheRealCameraBack) {
   EXPECT_THROW(RigGroundProjector(calibrated.camera(CameraId::kFront)).BodyCorrected({NAN, 0, 0}), std::invalid_argument);
 }
 
+// With the car's own body in the views: the corrected calibration sees a
+// ground point as the calibration sees that point in the body's frame, hidden
+// by the body where it is (the box turns with the body).
+TEST(BodyCorrected, CarriesTheBodyThatHidesTheGround) {
+  const Rig calibrated = DefaultRig();
+  const BodyAttitude load{0.3 * kDeg, -0.6 * kDeg, -0.04};
+  const Eigen::Isometry3d body_from_ground = load.GroundFromBody().inverse();
+  for (CameraId id : kAllCameras) {
+    const RigGroundProjector body_frame(calibrated.camera(id), calibrated.vehicle);
+    const auto corrected = body_frame.BodyCorrected(load);
+    int seen = 0, hidden = 0;
+    for (double x = -4; x <= 6; x += 0.05) {
+      for (double y = -3; y <= 3; y += 0.05) {
+        const auto want = body_frame.PixelOfPoint(body_from_ground * Eigen::Vector3d(x, y, 0));
+        const auto got = corrected->PixelOfGround({x, y});
+        ASSERT_EQ(want.has_value(), got.has_value()) << CameraName(id) << " at " << x << ", " << y;
+        if (!want) {
+          ++hidden;
+          continue;
+        }
+        EXPECT_NEAR((*got - *want).norm(), 0.0, 1e-6) << CameraName(id);
+        ++seen;
+      }
+    }
+    EXPECT_GT(seen, 1000) << CameraName(id);
+    EXPECT_GT(hidden, 1000) << CameraName(id);
+  }
+}
+
 TEST(AttitudeEstimator, FitsThePlaneThroughTheCorners) {
   const std::array<Eigen::Vector2d, 4> points = {Eigen::Vector2d(4.2, 1.5), Eigen::Vector2d(4.2, -1.5),
                                                  Eigen::Vector2d(-2.6, 1.5), Eigen::Vector2d(-2.6, -1.5)};

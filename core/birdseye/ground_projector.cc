@@ -172,7 +172,14 @@ std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfGround(const Eigen::Ve
 }
 
 std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfPoint(const Eigen::Vector3d& point) const {
-  if (body_box_ && SegmentHitsBox(camera_.vehicle_from_camera.translation(), point, *body_box_)) return std::nullopt;
+  if (body_box_) {
+    // (The box is the body's: tested in the body's frame, which a body
+    // correction turns against the vehicle frame.)
+    const Eigen::Vector3d c = camera_.vehicle_from_camera.translation();
+    const bool hidden = body_from_vehicle_ ? SegmentHitsBox(*body_from_vehicle_ * c, *body_from_vehicle_ * point, *body_box_)
+                                           : SegmentHitsBox(c, point, *body_box_);
+    if (hidden) return std::nullopt;
+  }
   return camera_.lens.Project(camera_from_vehicle_ * point);
 }
 
@@ -206,8 +213,10 @@ std::shared_ptr<const GroundProjector> RigGroundProjector::BodyCorrected(const B
                                 std::to_string(a.pitch_rad) + " rad, height " + std::to_string(a.height_m) + " m");
   }
   auto out = std::make_shared<RigGroundProjector>(*this);
-  out->camera_.vehicle_from_camera = a.GroundFromBody() * camera_.vehicle_from_camera;
+  const Eigen::Isometry3d ground_from_body = a.GroundFromBody();
+  out->camera_.vehicle_from_camera = ground_from_body * camera_.vehicle_from_camera;
   out->camera_from_vehicle_ = out->camera_.vehicle_from_camera.inverse();
+  out->body_from_vehicle_ = (body_from_vehicle_ ? *body_from_vehicle_ : Eigen::Isometry3d::Identity()) * ground_from_body.inverse();
   return out;
 }
 

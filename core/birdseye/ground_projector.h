@@ -90,15 +90,16 @@ class RigGroundProjector final : public GroundProjector {
   // occlusion tested against the real rays. Throws std::invalid_argument for
   // an error that is not finite.
   std::shared_ptr<const GroundProjector> YawCorrected(double error_rad) const override;
-  // Exact: the camera's pose carried by the body's; the body's box, which
-  // hides the ground, stays where it was (a millimetre off at a degree).
+  // Exact: the camera's pose carried by the body's, and the body's box, which
+  // hides the ground, with it.
   // Throws std::invalid_argument for an attitude that is not finite.
   std::shared_ptr<const GroundProjector> BodyCorrected(const BodyAttitude& attitude) const override;
 
  private:
   RigCamera camera_;
   Eigen::Isometry3d camera_from_vehicle_;
-  std::optional<Eigen::AlignedBox3d> body_box_;  // vehicle frame
+  std::optional<Eigen::AlignedBox3d> body_box_;  // the body's frame (the vehicle frame until BodyCorrected)
+  std::optional<Eigen::Isometry3d> body_from_vehicle_;  // after BodyCorrected
 };
 
 // A calibration seen as the ground alone: `inner`'s ground points, without its
