@@ -220,6 +220,8 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   if (!enabled_ || options_.every <= 0) return std::nullopt;
   if (std::isfinite(travelled_m) && travelled_m > 0) travelled_m_ += travelled_m;
   const bool due = frame_++ % options_.every == 0 || burst_;
+  // What the last whole measurements said holds for two schedules' worth of frames.
+  if (ground_off_m_ && ++ground_off_age_ > 2 * options_.every) ground_off_m_.reset();
   if (!due) return std::nullopt;
   const AttitudeMeasurement m = Measure(images, available);
   if (measurement) *measurement = m;
@@ -232,20 +234,32 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   for (const auto& h : m.height_m) corners += h.has_value();
   burst_ = false;
   if (!m.attitude || (corners == 4 && m.residual_m > options_.max_residual_m)) return std::nullopt;
+  // Agrees with the last whole measurement: every corner within twice max_spread_m.
+  bool agrees = true;
   if (corners == 4) {
     // Confirmed by the last such measurement: the nearer of the two to the
     // plane, none where they disagree in sign (one stray answer decides nothing).
     std::array<double, 4> off = {0, 0, 0, 0};
     for (int c = 0; c < 4; ++c) {
       const double now = *m.height_m[c];
-      if (last_whole_ && now * (*last_whole_)[c] > 0) off[c] = std::abs(now) < std::abs((*last_whole_)[c]) ? now : (*last_whole_)[c];
+      if (!last_whole_) continue;
+      const double before = (*last_whole_)[c];
+      if (now * before > 0) off[c] = std::abs(now) < std::abs(before) ? now : before;
+      agrees = agrees && std::abs(now - before) <= 2 * options_.max_spread_m;
     }
-    if (last_whole_) ground_off_m_ = off;
+    if (last_whole_) {
+      ground_off_m_ = off;
+      ground_off_age_ = 0;
+    }
     std::array<double, 4> whole;
     for (int c = 0; c < 4; ++c) whole[c] = *m.height_m[c];
     last_whole_ = whole;
   }
-  burst_ = past_gates(*m.attitude);
+  // The next frame too while there is something to correct that holds about
+  // still: a load is found five times as fast, while a body rocking on its
+  // springs (past the gates half the time, its rear corners moving 2-3 cm a
+  // frame) is measured on the schedule.
+  burst_ = past_gates(*m.attitude) && agrees;
   if (counted_ && travelled_m_ < options_.min_travel_m) return std::nullopt;
   counted_ = true;
   travelled_m_ = 0;

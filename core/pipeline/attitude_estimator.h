@@ -41,7 +41,8 @@ namespace avm {
 struct AttitudeEstimatorOptions {
   // Measure every this many frames (the first included; 0: never), and every
   // frame while the last measurement found an attitude past the gates below
-  // (something to correct: its window fills five times as fast).
+  // and every corner within twice max_spread_m of the whole measurement
+  // before it (something to correct that holds about still).
   int every = 5;
   double box_m = 0.6;             // per corner, a square this wide around its measuring point ...
   double step_m = 0.02;           // ... sampled this finely [m]
@@ -124,7 +125,7 @@ class AttitudeEstimator {
   // `ground_off_m` (per Corner): the ground's height against the tables'
   // plane by the last two measurements one plane explained (four corners
   // within max_residual_m; the nearer of the two, zero where they disagree in
-  // sign), nullopt before two.
+  // sign), nullopt before two and once 2 `every` frames old.
   // `travelled_m`: how far the car moved since the last frame (the pipeline's
   // sweep: the motion's step, 2 m per radian turned).
   std::optional<BodyAttitude> Update(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
@@ -162,6 +163,7 @@ class AttitudeEstimator {
   bool counted_ = false;                        // some answer has counted
   std::optional<std::array<double, 4>> ground_off_m_;
   std::optional<std::array<double, 4>> last_whole_;  // the last measurement one plane explained, per Corner
+  int ground_off_age_ = 0;                           // frames since ground_off_m_ was measured
 
  public:
   const std::optional<std::array<double, 4>>& ground_off_m() const { return ground_off_m_; }
