@@ -141,6 +141,8 @@ INSTANTIATE_TEST_SUITE_P(
         BadScenarioCase{"effects_key", R"({"camera_effects": {"middle": {}}})", "$.camera_effects.middle: unknown key"},
         BadScenarioCase{"effects_wb", R"({"camera_effects": {"wb_gain_rgb": [1, 0, 1]}})", "$.camera_effects.wb_gain_rgb: gains must be in (0, 4]"},
         BadScenarioCase{"bounce_range", R"({"bounce": {"pitch_deg": 12}})", "$.bounce.pitch_deg: must be within +-5 degrees"},
+        BadScenarioCase{"load_range", R"({"load": {"sink_m": 0.5}})", "$.load.sink_m: must be within +-0.15 m"},
+        BadScenarioCase{"load_key", R"({"load": {"yaw_deg": 1}})", "$.load.yaw_deg: unknown key"},
         BadScenarioCase{"ego_key", R"({"ego_body": {"colour": [1, 1, 1]}})", "$.ego_body.colour: unknown key"},
         BadScenarioCase{"shadows_type", R"({"lighting": {"shadows": 1}})", "$.lighting.shadows: expected"}),
     [](const testing::TestParamInfo<BadScenarioCase>& param_info) { return param_info.param.name; });

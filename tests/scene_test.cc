@@ -456,5 +456,19 @@ TEST(Bounce, PitchesAndRollsTheBodyAboutThePivot) {
   EXPECT_NEAR(max_roll, 0.5 * kDeg, 0.02 * kDeg);
 }
 
+TEST(Load, SitsTheBodyOffItsAttitudeForTheWholeClip) {
+  const Scenario s = ScenarioFrom("load", {{"load", {{"pitch_deg", -0.6}, {"roll_deg", 0.3}, {"sink_m", 0.03}}}});
+  for (double t : {0.0, 0.5, 1.0}) {
+    const Pose6 p = ToPose6(s.WorldFromVehicleAt(t));
+    EXPECT_NEAR(p.pitch_rad, -0.6 * kDeg, 1e-9);
+    EXPECT_NEAR(p.roll_rad, 0.3 * kDeg, 1e-9);
+    // The pivot on the ground sinks by sink_m; the nose is up (pitch < 0).
+    const Eigen::Vector3d pivot = s.WorldFromVehicleAt(t) * Eigen::Vector3d(s.load.pivot_x_m, 0, 0);
+    EXPECT_NEAR(pivot.z(), -0.03, 1e-9);
+    const Eigen::Vector3d nose = s.WorldFromVehicleAt(t) * Eigen::Vector3d(4.0, 0, 0);
+    EXPECT_GT(nose.z(), pivot.z());
+  }
+}
+
 }  // namespace
 }  // namespace avm::sim
