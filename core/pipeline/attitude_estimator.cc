@@ -137,8 +137,8 @@ std::optional<BodyAttitude> AttitudeEstimator::FitPlane(const std::array<Eigen::
   return out;
 }
 
-AttitudeMeasurement AttitudeEstimator::Measure(const std::array<cv::Mat, 4>& images,
-                                               const std::array<bool, 4>& available) const {
+AttitudeMeasurement AttitudeEstimator::Measure(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
+                                               const std::vector<Footprint>& flat) const {
   AttitudeMeasurement m;
   m.measured = true;
   const int n_planes = static_cast<int>(planes_m_.size());
@@ -155,6 +155,22 @@ AttitudeMeasurement AttitudeEstimator::Measure(const std::array<cv::Mat, 4>& ima
   for (int c = 0; c < 4; ++c) {
     const CornerTable& t = tables_[c];
     if (t.points == 0 || !available[t.cam_a] || !available[t.cam_b]) continue;
+    // A known flat object in the square (or within 5 cm of it) is not the ground.
+    const double half = 0.5 * options_.box_m + 0.05;
+    const Eigen::Vector2d& p = points_[c];
+    const std::vector<cv::Point2f> square = {
+        cv::Point2f(static_cast<float>(p.x() - half), static_cast<float>(p.y() - half)),
+        cv::Point2f(static_cast<float>(p.x() + half), static_cast<float>(p.y() - half)),
+        cv::Point2f(static_cast<float>(p.x() + half), static_cast<float>(p.y() + half)),
+        cv::Point2f(static_cast<float>(p.x() - half), static_cast<float>(p.y() + half))};
+    const bool covered = std::any_of(flat.begin(), flat.end(), [&](const Footprint& f) {
+      if (f.size() < 3) return false;
+      std::vector<cv::Point2f> poly, hull, overlap;
+      for (const Eigen::Vector2d& q : f) poly.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
+      cv::convexHull(poly, hull);
+      return cv::intersectConvexConvex(square, hull, overlap) > 0;
+    });
+    if (covered) continue;
     if (images[t.cam_a].empty() || images[t.cam_b].empty()) continue;
     if (images[t.cam_a].size() != rig_sizes_[t.cam_a] || images[t.cam_b].size() != rig_sizes_[t.cam_b]) continue;
     cv::Mat sa, sb;
@@ -215,7 +231,7 @@ AttitudeMeasurement AttitudeEstimator::Measure(const std::array<cv::Mat, 4>& ima
 
 std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 4>& images,
                                                       const std::array<bool, 4>& available, double travelled_m,
-                                                      AttitudeMeasurement* measurement) {
+                                                      const std::vector<Footprint>& flat, AttitudeMeasurement* measurement) {
   if (measurement) *measurement = AttitudeMeasurement{};
   if (!enabled_ || options_.every <= 0) return std::nullopt;
   if (std::isfinite(travelled_m) && travelled_m > 0) travelled_m_ += travelled_m;
@@ -223,7 +239,7 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   // What the last whole measurements said holds for two schedules' worth of frames.
   if (ground_off_m_ && ++ground_off_age_ > 2 * options_.every) ground_off_m_.reset();
   if (!due) return std::nullopt;
-  const AttitudeMeasurement m = Measure(images, available);
+  const AttitudeMeasurement m = Measure(images, available, flat);
   if (measurement) *measurement = m;
   auto past_gates = [&](const BodyAttitude& a) {
     return std::max(std::abs(a.pitch_rad), std::abs(a.roll_rad)) >= options_.min_tilt_rad ||

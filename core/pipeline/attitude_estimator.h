@@ -127,12 +127,20 @@ class AttitudeEstimator {
   // within max_residual_m; the nearer of the two, zero where they disagree in
   // sign), nullopt before two and once 2 `every` frames old.
   // `travelled_m`: how far the car moved since the last frame (the pipeline's
-  // sweep: the motion's step, 2 m per radian turned).
+  // sweep: the motion's step, 2 m per radian turned). `flat`: footprints of
+  // known flat objects (vehicle frame [m], convex; the charging pads the pad
+  // finder found): a corner whose square reaches one has no answer, since a
+  // pad's top 4.5 cm up under both rear squares is a pitch to the plane fit
+  // (`pad_reverse` at full size: 41 and 49 mm there, the rear corners made
+  // unavailable for 11 frames).
+  using Footprint = std::vector<Eigen::Vector2d>;
   std::optional<BodyAttitude> Update(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
-                                     double travelled_m, AttitudeMeasurement* measurement = nullptr);
+                                     double travelled_m, const std::vector<Footprint>& flat = {},
+                                     AttitudeMeasurement* measurement = nullptr);
 
   // The measurement alone, on these images.
-  AttitudeMeasurement Measure(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available) const;
+  AttitudeMeasurement Measure(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
+                              const std::vector<Footprint>& flat = {}) const;
 
   // The least-squares plane through per-corner heights at `points`: nullopt
   // with fewer than three.

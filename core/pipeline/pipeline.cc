@@ -308,7 +308,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
     // How far the car moved since the last frame (this frame's motion, or the last one carried on).
     const Motion2& step = result.motion.status != StageStatus::kUnavailable ? result.motion.motion : last_step_;
     const double travelled = std::hypot(step.dx_m, step.dy_m) + 2.0 * std::abs(step.dyaw_rad);
-    if (const std::optional<BodyAttitude> off = attitude_->Update(images, available, travelled, &result.attitude)) {
+    if (const std::optional<BodyAttitude> off = attitude_->Update(images, available, travelled, flat, &result.attitude)) {
       // Measured against these tables, which carry the cameras by the last
       // correction: the new one adds to it (to first order in the angles).
       attitude_wanted_.roll_rad = attitude_correction_.roll_rad + off->roll_rad;
