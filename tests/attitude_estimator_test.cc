@@ -189,6 +189,43 @@ TEST(AttitudeEstimator, FindsTheLoadOnTheGroundItsCornersSee) {
   EXPECT_NEAR(found->pitch_rad, load.pitch_rad, 0.05 * kDeg);
   EXPECT_FALSE(estimator.Update(loaded, all, 0.2));
 
+  // Until a correction, two whole measurements in a row say where the ground
+  // lies off the tables' plane (the pipeline makes such corners unavailable),
+  // for at most 2 `every` frames after the last.
+  {
+    AttitudeEstimator::Options o;
+    o.every = 3;
+    AttitudeEstimator fresh(rig, Points(rig), o);
+    EXPECT_FALSE(fresh.ground_off_m());
+    fresh.Update(loaded, all, 0.2);
+    EXPECT_FALSE(fresh.ground_off_m());  // one measurement is not enough
+    fresh.Update(loaded, all, 0.2);      // the next frame is measured too: something to correct
+    ASSERT_TRUE(fresh.ground_off_m());
+    const auto& off = *fresh.ground_off_m();
+    EXPECT_LT(std::abs(off[static_cast<int>(Corner::kFrontLeft)]), 0.03);
+    EXPECT_LT(std::abs(off[static_cast<int>(Corner::kFrontRight)]), 0.03);
+    EXPECT_GT(off[static_cast<int>(Corner::kRearLeft)], 0.04);
+    EXPECT_GT(off[static_cast<int>(Corner::kRearRight)], 0.05);
+    const std::array<bool, 4> none = {false, false, false, false};
+    for (int k = 0; k < 2 * o.every; ++k) fresh.Update(loaded, none, 0.2);
+    EXPECT_TRUE(fresh.ground_off_m());
+    fresh.Update(loaded, none, 0.2);
+    EXPECT_FALSE(fresh.ground_off_m());
+  }
+
+  // A known pad reaching a corner's square: no answer there.
+  {
+    const Eigen::Vector2d p = Points(rig)[static_cast<int>(Corner::kRearLeft)];
+    const AttitudeEstimator::Footprint pad = {p + Eigen::Vector2d(0.2, 0.2), p + Eigen::Vector2d(0.8, 0.2),
+                                              p + Eigen::Vector2d(0.8, 0.7), p + Eigen::Vector2d(0.2, 0.7)};
+    const AttitudeMeasurement with_pad = estimator.Measure(loaded, all, {pad});
+    EXPECT_FALSE(with_pad.height_m[static_cast<int>(Corner::kRearLeft)]);
+    EXPECT_TRUE(with_pad.height_m[static_cast<int>(Corner::kRearRight)]);
+    const AttitudeEstimator::Footprint far = {p + Eigen::Vector2d(2.0, 2.0), p + Eigen::Vector2d(2.5, 2.0),
+                                              p + Eigen::Vector2d(2.5, 2.5)};
+    EXPECT_TRUE(estimator.Measure(loaded, all, {far}).height_m[static_cast<int>(Corner::kRearLeft)]);
+  }
+
   // A camera out: its two corners have no answer, the other two no plane.
   std::array<bool, 4> no_rear = all;
   no_rear[Index(CameraId::kRear)] = false;
