@@ -69,7 +69,7 @@ struct AttitudeEstimatorOptions {
   double min_travel_m = 0.15;
   // Corners whose heights hold still before a correction: four, so that the
   // plane is checked (three fit any plane; an obstacle pulling one corner
-  // would tilt it) [1..4; 3 lets a rig with a camera out be corrected].
+  // would tilt it) [3 or 4; 3 lets a rig with a camera out be corrected].
   int min_corners = 4;
   // Each corner's last this many heights, all but one within max_spread_m of
   // their median, give its height (the median). The sweep's answers scatter by
@@ -89,8 +89,9 @@ struct AttitudeEstimatorOptions {
   // ... and larger ones are not a load to correct (the sweep's own range).
   double max_tilt_rad = 3.0 * 3.14159265358979 / 180;
   double max_height_m = 0.12;
-  // A corner whose ground the last measurement one plane explains puts this
-  // far off the tables' plane is unavailable until the tables are corrected:
+  // A corner whose ground the last two measurements one plane explains put
+  // this far off the tables' plane (ground_off_m) is unavailable until the
+  // tables are corrected:
   // its views are compared on planes that miss the ground, and the layers'
   // answers there are not to be trusted (the loaded car: 26 % of its
   // corner-frames false while the rear corners' ground lay 5-8 cm off).
@@ -122,10 +123,6 @@ class AttitudeEstimator {
   // One frame's images (BGR 8 bit, per CameraId; `available` false where a
   // camera is out). Returns the attitude to correct by once it is clear, and
   // then forgets its answers (they were of the tables being corrected).
-  // `ground_off_m` (per Corner): the ground's height against the tables'
-  // plane by the last two measurements one plane explained (four corners
-  // within max_residual_m; the nearer of the two, zero where they disagree in
-  // sign), nullopt before two and once 2 `every` frames old.
   // `travelled_m`: how far the car moved since the last frame (the pipeline's
   // sweep: the motion's step, 2 m per radian turned). `flat`: footprints of
   // known flat objects (vehicle frame [m], convex; the charging pads the pad
@@ -137,6 +134,12 @@ class AttitudeEstimator {
   std::optional<BodyAttitude> Update(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
                                      double travelled_m, const std::vector<Footprint>& flat = {},
                                      AttitudeMeasurement* measurement = nullptr);
+
+  // Per Corner, the ground's height against the tables' plane by the last two
+  // measurements one plane explained (four corners within max_residual_m; the
+  // nearer of the two, zero where they disagree in sign); nullopt before two
+  // and once 2 `every` frames old.
+  const std::optional<std::array<double, 4>>& ground_off_m() const { return ground_off_m_; }
 
   // The measurement alone, on these images.
   AttitudeMeasurement Measure(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
@@ -172,9 +175,6 @@ class AttitudeEstimator {
   std::optional<std::array<double, 4>> ground_off_m_;
   std::optional<std::array<double, 4>> last_whole_;  // the last measurement one plane explained, per Corner
   int ground_off_age_ = 0;                           // frames since ground_off_m_ was measured
-
- public:
-  const std::optional<std::array<double, 4>>& ground_off_m() const { return ground_off_m_; }
 };
 
 }  // namespace avm
