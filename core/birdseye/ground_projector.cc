@@ -176,9 +176,7 @@ std::optional<Eigen::Vector2d> RigGroundProjector::PixelOfPoint(const Eigen::Vec
     // (The box is the body's: tested in the body's frame, which a body
     // correction turns against the vehicle frame.)
     const Eigen::Vector3d c = camera_.vehicle_from_camera.translation();
-    const bool hidden = body_from_vehicle_ ? SegmentHitsBox(*body_from_vehicle_ * c, *body_from_vehicle_ * point, *body_box_)
-                                           : SegmentHitsBox(c, point, *body_box_);
-    if (hidden) return std::nullopt;
+    if (SegmentHitsBox(body_from_vehicle_ * c, body_from_vehicle_ * point, *body_box_)) return std::nullopt;
   }
   return camera_.lens.Project(camera_from_vehicle_ * point);
 }
@@ -216,7 +214,7 @@ std::shared_ptr<const GroundProjector> RigGroundProjector::BodyCorrected(const B
   const Eigen::Isometry3d ground_from_body = a.GroundFromBody();
   out->camera_.vehicle_from_camera = ground_from_body * camera_.vehicle_from_camera;
   out->camera_from_vehicle_ = out->camera_.vehicle_from_camera.inverse();
-  out->body_from_vehicle_ = (body_from_vehicle_ ? *body_from_vehicle_ : Eigen::Isometry3d::Identity()) * ground_from_body.inverse();
+  out->body_from_vehicle_ = body_from_vehicle_ * ground_from_body.inverse();
   return out;
 }
 

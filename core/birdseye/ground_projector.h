@@ -99,7 +99,7 @@ class RigGroundProjector final : public GroundProjector {
   RigCamera camera_;
   Eigen::Isometry3d camera_from_vehicle_;
   std::optional<Eigen::AlignedBox3d> body_box_;  // the body's frame (the vehicle frame until BodyCorrected)
-  std::optional<Eigen::Isometry3d> body_from_vehicle_;  // after BodyCorrected
+  Eigen::Isometry3d body_from_vehicle_ = Eigen::Isometry3d::Identity();  // turned by BodyCorrected
 };
 
 // A calibration seen as the ground alone: `inner`'s ground points, without its

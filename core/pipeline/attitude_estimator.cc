@@ -12,6 +12,13 @@
 
 namespace avm {
 
+namespace {
+
+// A row of the plane fit z = pitch x - roll y - height in (pitch, roll, height).
+Eigen::Vector3d PlaneRow(const Eigen::Vector2d& p) { return Eigen::Vector3d(p.x(), -p.y(), -1.0); }
+
+}  // namespace
+
 void AttitudeEstimatorOptions::Check() const {
   auto fail = [](const std::string& what) { throw std::invalid_argument("attitude estimator: " + what); };
   if (every < 0) fail("every must be >= 0");
@@ -79,6 +86,13 @@ AttitudeEstimator::AttitudeEstimator(const BevRig& rig, const std::array<Eigen::
     // The whole square (its texture is high-passed over the grid), or the corner is not measured.
     if (static_cast<int>(pa.size()) != side * side) continue;
     t.side = side;
+    // Where a known flat object must not reach: the square and 5 cm around it.
+    const double half = 0.5 * options_.box_m + 0.05;
+    const Eigen::Vector2d& p = points[static_cast<int>(corner)];
+    t.keep_clear = {cv::Point2f(static_cast<float>(p.x() - half), static_cast<float>(p.y() - half)),
+                    cv::Point2f(static_cast<float>(p.x() + half), static_cast<float>(p.y() - half)),
+                    cv::Point2f(static_cast<float>(p.x() + half), static_cast<float>(p.y() + half)),
+                    cv::Point2f(static_cast<float>(p.x() - half), static_cast<float>(p.y() + half))};
     t.points = static_cast<int>(pa.size());
     for (int i = 0; i < t.points; ++i) {
       for (int k = 0; k < n_planes; ++k) {
@@ -120,7 +134,7 @@ std::optional<BodyAttitude> AttitudeEstimator::FitPlane(const std::array<Eigen::
   int n = 0;
   for (int c = 0; c < 4; ++c) {
     if (!height_m[c]) continue;
-    a.row(n) << points[c].x(), -points[c].y(), -1.0;
+    a.row(n) = PlaneRow(points[c]).transpose();
     z(n) = *height_m[c];
     ++n;
   }
@@ -142,6 +156,14 @@ AttitudeMeasurement AttitudeEstimator::Measure(const std::array<cv::Mat, 4>& ima
   AttitudeMeasurement m;
   m.measured = true;
   const int n_planes = static_cast<int>(planes_m_.size());
+  std::vector<std::vector<cv::Point2f>> pads;  // the flat objects' hulls
+  for (const Footprint& f : flat) {
+    if (f.size() < 3) continue;
+    std::vector<cv::Point2f> poly;
+    for (const Eigen::Vector2d& q : f) poly.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
+    pads.emplace_back();
+    cv::convexHull(poly, pads.back());
+  }
   std::array<cv::Mat, 4> grey;  // made when a corner needs it
   auto grey_of = [&](int cam) -> const cv::Mat& {
     if (grey[cam].empty()) {
@@ -156,19 +178,9 @@ AttitudeMeasurement AttitudeEstimator::Measure(const std::array<cv::Mat, 4>& ima
     const CornerTable& t = tables_[c];
     if (t.points == 0 || !available[t.cam_a] || !available[t.cam_b]) continue;
     // A known flat object in the square (or within 5 cm of it) is not the ground.
-    const double half = 0.5 * options_.box_m + 0.05;
-    const Eigen::Vector2d& p = points_[c];
-    const std::vector<cv::Point2f> square = {
-        cv::Point2f(static_cast<float>(p.x() - half), static_cast<float>(p.y() - half)),
-        cv::Point2f(static_cast<float>(p.x() + half), static_cast<float>(p.y() - half)),
-        cv::Point2f(static_cast<float>(p.x() + half), static_cast<float>(p.y() + half)),
-        cv::Point2f(static_cast<float>(p.x() - half), static_cast<float>(p.y() + half))};
-    const bool covered = std::any_of(flat.begin(), flat.end(), [&](const Footprint& f) {
-      if (f.size() < 3) return false;
-      std::vector<cv::Point2f> poly, hull, overlap;
-      for (const Eigen::Vector2d& q : f) poly.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
-      cv::convexHull(poly, hull);
-      return cv::intersectConvexConvex(square, hull, overlap) > 0;
+    const bool covered = std::any_of(pads.begin(), pads.end(), [&](const std::vector<cv::Point2f>& hull) {
+      std::vector<cv::Point2f> overlap;
+      return cv::intersectConvexConvex(t.keep_clear, hull, overlap) > 0;
     });
     if (covered) continue;
     if (images[t.cam_a].empty() || images[t.cam_b].empty()) continue;
@@ -321,7 +333,7 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   Eigen::Matrix3d normal = Eigen::Matrix3d::Zero();
   for (int c = 0; c < 4; ++c) {
     if (!still[c]) continue;
-    const Eigen::Vector3d row(points_[c].x(), -points_[c].y(), -1.0);
+    const Eigen::Vector3d row = PlaneRow(points_[c]);
     normal += row * row.transpose() / (sigma[c] * sigma[c]);
   }
   const Eigen::Vector3d x(a->pitch_rad, a->roll_rad, a->height_m);

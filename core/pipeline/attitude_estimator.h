@@ -158,6 +158,7 @@ class AttitudeEstimator {
     // Per camera, the image pixel of sample i on plane k at [k * points + i]
     // (CV_32FC2, one row, for cv::remap).
     cv::Mat map_a, map_b;
+    std::vector<cv::Point2f> keep_clear;  // vehicle frame [m]: the square grown by 5 cm, which no flat object may reach
   };
 
   Options options_;

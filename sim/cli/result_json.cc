@@ -28,6 +28,10 @@ nlohmann::json CornersJson(const NearObstacleResult& o) {
   return out;
 }
 
+nlohmann::json AttitudeJson(const BodyAttitude& a) {
+  return {{"roll_deg", a.roll_rad * 180 / M_PI}, {"pitch_deg", a.pitch_rad * 180 / M_PI}, {"height_mm", 1000 * a.height_m}};
+}
+
 nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   nlohmann::json gains = nlohmann::json::array();
   for (const cv::Vec3d& g : r.bev.frame.gains) gains.push_back({g[0], g[1], g[2]});
@@ -43,16 +47,10 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   const nlohmann::json predicted =
       std::isfinite(m.predicted_error_mm) ? nlohmann::json(m.predicted_error_mm) : nlohmann::json(nullptr);
   // (--motion-attitude: the body's change since the last frame; zeros when off.)
-  const nlohmann::json attitude = {{"roll_deg", m.attitude_change[0] * 180 / M_PI},
-                                   {"pitch_deg", m.attitude_change[1] * 180 / M_PI},
-                                   {"height_mm", 1000 * m.attitude_change[2]}};
+  const nlohmann::json attitude = AttitudeJson({m.attitude_change[0], m.attitude_change[1], m.attitude_change[2]});
   // The body's attitude (the attitude refinement): the tables' correction,
   // and this frame's measurement against them where one was made (null
   // otherwise; a corner without an answer null).
-  auto body = [](const BodyAttitude& a) {
-    return nlohmann::json{{"roll_deg", a.roll_rad * 180 / M_PI}, {"pitch_deg", a.pitch_rad * 180 / M_PI},
-                          {"height_mm", 1000 * a.height_m}};
-  };
   nlohmann::json measured = nullptr;
   if (r.attitude.measured) {
     nlohmann::json heights = nlohmann::json::object();
@@ -61,7 +59,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
       heights[CornerName(c)] = h ? nlohmann::json(1000 * *h) : nlohmann::json(nullptr);
     }
     measured = {{"corner_height_mm", heights},
-                {"attitude", r.attitude.attitude ? body(*r.attitude.attitude) : nlohmann::json(nullptr)},
+                {"attitude", r.attitude.attitude ? AttitudeJson(*r.attitude.attitude) : nlohmann::json(nullptr)},
                 {"residual_mm", 1000 * r.attitude.residual_m}};
   }
   return {{"frame", frame},
@@ -70,7 +68,7 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
           {"calibration", {{"refinement", r.calibration_refinement}, {"yaw_correction_deg", yaw},
                            {"refined", r.calibration_refined}, {"ms", r.calibration_ms},
                            {"attitude_refinement", r.attitude_refinement},
-                           {"attitude_correction", body(r.attitude_correction)}, {"attitude_measured", measured}}},
+                           {"attitude_correction", AttitudeJson(r.attitude_correction)}, {"attitude_measured", measured}}},
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},

@@ -10,6 +10,8 @@ namespace avm::sim {
 
 // The near-obstacle corners of a frame, by corner name, and the stage's time.
 nlohmann::json CornersJson(const NearObstacleResult& o);
+// A body attitude (or a change of it) as {roll_deg, pitch_deg, height_mm}.
+nlohmann::json AttitudeJson(const BodyAttitude& a);
 // The whole line for frame `frame` captured at `t_s`.
 nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r);
 

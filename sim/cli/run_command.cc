@@ -385,21 +385,14 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
     }
     // The body's attitude against the ground (its load and bounce) and the
     // one the pipeline's tables carry the cameras by.
-    const Eigen::Isometry3d body = PlanarPart(world_from_vehicle).inverse() * world_from_vehicle;
-    BodyAttitude truth_attitude;
-    truth_attitude.pitch_rad = -std::asin(std::clamp(body.linear()(2, 0), -1.0, 1.0));
-    truth_attitude.roll_rad = std::atan2(body.linear()(2, 1), body.linear()(2, 2));
-    truth_attitude.height_m = body.translation().z();
+    const Pose6 body = ToPose6(PlanarPart(world_from_vehicle).inverse() * world_from_vehicle);
+    const BodyAttitude truth_attitude{body.roll_rad, body.pitch_rad, body.z_m};
     const BodyAttitude& tables = result.attitude_correction;
     if (result.attitude_refinement) {
       metrics.SetAttitudeError(std::max(std::abs(tables.pitch_rad - truth_attitude.pitch_rad),
                                         std::abs(tables.roll_rad - truth_attitude.roll_rad)),
                                std::abs(tables.height_m - truth_attitude.height_m));
     }
-    auto attitude_json = [](const BodyAttitude& a) {
-      return nlohmann::json{{"roll_deg", a.roll_rad * 180 / M_PI}, {"pitch_deg", a.pitch_rad * 180 / M_PI},
-                            {"height_mm", 1000 * a.height_m}};
-    };
     estimate = first_truth * result.odometry_from_vehicle;
     estimate_file << TumLine(t, estimate) << "\n";
     eval_file << nlohmann::json{{"frame", f}, {"t_s", t}, {"bev_psnr_db", m.psnr_db}, {"bev_tile_shift_px", m.worst_tile_shift_px},
@@ -409,7 +402,7 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
                                                {"shift_left_mm", -1000 * bev.m_per_px * um.shift.x},
                                                {"travelled_m", travelled_m}}},
                                 {"pad", pad_eval}, {"corners", corner_eval}, {"faults", faults.ActiveAt(t)},
-                                {"attitude", {{"truth", attitude_json(truth_attitude)}, {"tables", attitude_json(tables)}}},
+                                {"attitude", {{"truth", AttitudeJson(truth_attitude)}, {"tables", AttitudeJson(tables)}}},
                                 {"pose_error_m", (estimate.translation() - world_from_vehicle.translation()).head<2>().norm()}}
                      .dump()
               << "\n";

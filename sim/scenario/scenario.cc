@@ -202,6 +202,23 @@ int Scenario::FrameCount() const {
   return static_cast<int>(std::floor(duration_s * frame_rate_hz + 1e-9)) + 1;
 }
 
+namespace {
+
+// The body turned by pitch (about y) and roll (about x) about the point
+// (pivot_x, 0, 0) on the ground.
+Eigen::Isometry3d TurnedAbout(double pitch_rad, double roll_rad, double pivot_x_m) {
+  const Eigen::Matrix3d r =
+      (Eigen::AngleAxisd(pitch_rad, Eigen::Vector3d::UnitY()) * Eigen::AngleAxisd(roll_rad, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
+  Eigen::Isometry3d body = Eigen::Isometry3d::Identity();
+  body.linear() = r;
+  const Eigen::Vector3d pivot(pivot_x_m, 0, 0);
+  body.translation() = pivot - r * pivot;
+  return body;
+}
+
+}  // namespace
+
 Eigen::Isometry3d Scenario::WorldFromVehicleAt(double t) const {
   const PlanarPose p = trajectory.PoseAt(t);
   Pose6 pose;
@@ -210,27 +227,16 @@ Eigen::Isometry3d Scenario::WorldFromVehicleAt(double t) const {
   pose.yaw_rad = p.yaw_rad;
   Eigen::Isometry3d world_from_vehicle = ToIsometry(pose);
   if (!load.Identity()) {
-    const Eigen::Matrix3d r = (Eigen::AngleAxisd(load.pitch_rad, Eigen::Vector3d::UnitY()) *
-                               Eigen::AngleAxisd(load.roll_rad, Eigen::Vector3d::UnitX()))
-                                  .toRotationMatrix();
-    Eigen::Isometry3d body = Eigen::Isometry3d::Identity();
-    body.linear() = r;
-    const Eigen::Vector3d pivot(load.pivot_x_m, 0, 0);
-    body.translation() = pivot - r * pivot - Eigen::Vector3d(0, 0, load.sink_m);
+    Eigen::Isometry3d body = TurnedAbout(load.pitch_rad, load.roll_rad, load.pivot_x_m);
+    body.translation().z() -= load.sink_m;
     world_from_vehicle = world_from_vehicle * body;
   }
   if (bounce.pitch_amplitude_rad != 0 || bounce.roll_amplitude_rad != 0) {
     const double phase = 2 * M_PI * t / bounce.period_s;
     // Pitch and roll out of phase, as a car on uneven ground rocks.
-    const Eigen::Matrix3d r =
-        (Eigen::AngleAxisd(bounce.pitch_amplitude_rad * std::sin(phase), Eigen::Vector3d::UnitY()) *
-         Eigen::AngleAxisd(bounce.roll_amplitude_rad * std::sin(phase + 0.5 * M_PI + 0.3), Eigen::Vector3d::UnitX()))
-            .toRotationMatrix();
-    Eigen::Isometry3d body = Eigen::Isometry3d::Identity();
-    body.linear() = r;
-    const Eigen::Vector3d pivot(bounce.pivot_x_m, 0, 0);
-    body.translation() = pivot - r * pivot;
-    world_from_vehicle = world_from_vehicle * body;
+    world_from_vehicle = world_from_vehicle * TurnedAbout(bounce.pitch_amplitude_rad * std::sin(phase),
+                                                          bounce.roll_amplitude_rad * std::sin(phase + 0.5 * M_PI + 0.3),
+                                                          bounce.pivot_x_m);
   }
   return world_from_vehicle;
 }
