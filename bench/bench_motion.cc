@@ -39,10 +39,9 @@ void BM_EgoMotion(benchmark::State& state) {
   const Frames& f = Drive();
   EgoMotionOptions options;
   options.filter = state.range(0) == 1 ? ObstacleFilter::kHistogram : ObstacleFilter::kMotionField;
-  if (state.range(0) == 2) {  // with the attitude terms (--motion-attitude)
-    options.roi_camera_centres = f.roi_camera_centres;
-    options.attitude_sigma_rad = kAttitudeSigmaRad;
-  }
+  options.roi_camera_centres = f.roi_camera_centres;  // as the pipeline gives them
+  if (state.range(0) == 2) options.attitude_terms = AttitudeTerms::kOn;   // --motion-attitude
+  if (state.range(0) == 3) options.attitude_terms = AttitudeTerms::kOff;  // --no-motion-attitude
   EgoMotionEstimator estimator(f.geometry, options);
   size_t i = 0;
   for (auto _ : state) {
@@ -52,9 +51,10 @@ void BM_EgoMotion(benchmark::State& state) {
     ++i;
   }
 }
-// 0: the motion-field filter (the default), 1: the paper's histogram, 2: the
-// default with the attitude terms.
-BENCHMARK(BM_EgoMotion)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(96)->Repetitions(5)->ReportAggregatesOnly(true);
+// 0: the motion-field filter (the default: the refit with the attitude terms
+// beside the planar one, used while the body rocks), 1: the paper's
+// histogram, 2: the attitude terms in every frame, 3: the planar refit alone.
+BENCHMARK(BM_EgoMotion)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond)->Iterations(96)->Repetitions(5)->ReportAggregatesOnly(true);
 
 }  // namespace
 

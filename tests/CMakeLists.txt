@@ -72,13 +72,17 @@ foreach(scenario ${AVM_FROM_SWEEPS})
   set_tests_properties(closedloop_${stem} PROPERTIES LABELS closedloop)
 endforeach()
 # A body that rocks on its springs (scenes/motion_stress/, found by a sweep):
-# the ego-motion's bars with the attitude terms on (--motion-attitude), run as
-# the sweep ran it (CI size, the first 20 frames; the whole clip misses the yaw
-# bar, docs/motion.md).
-add_test(NAME closedloop_bounce_2026_135_attitude
+# the ego-motion's bars, run as the sweep ran it (CI size, the first 20
+# frames; the whole clip misses the yaw bar, docs/motion.md), by default (the
+# rocking found, the attitude terms used from then on) and with the terms in
+# every frame (--motion-attitude).
+add_test(NAME closedloop_bounce_2026_135
          COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/motion_stress/bounce_2026_135.json --out ${CMAKE_BINARY_DIR}/closedloop
-                 --resolution-scale 0.5 --frames 20 --motion-attitude)
-set_tests_properties(closedloop_bounce_2026_135_attitude PROPERTIES LABELS closedloop)
+                 --resolution-scale 0.5 --frames 20)
+add_test(NAME closedloop_bounce_2026_135_attitude
+         COMMAND avmbench run ${AVM_SOURCE_DIR}/scenes/motion_stress/bounce_2026_135.json
+                 --out ${CMAKE_BINARY_DIR}/closedloop_attitude --resolution-scale 0.5 --frames 20 --motion-attitude)
+set_tests_properties(closedloop_bounce_2026_135 closedloop_bounce_2026_135_attitude PROPERTIES LABELS closedloop)
 # The charging pad with a ground-only calibration (as the open surround-view
 # project's homographies are): the pad, a known flat object, is no obstacle on
 # the ground views either.

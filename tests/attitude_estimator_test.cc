@@ -213,6 +213,29 @@ TEST(AttitudeEstimator, FindsTheLoadOnTheGroundItsCornersSee) {
     EXPECT_FALSE(fresh.ground_off_m());
   }
 
+  // While the body rocks (the ego-motion says so), every frame is measured,
+  // one measurement says where the ground lies, and nothing is corrected.
+  {
+    AttitudeEstimator::Options o;
+    o.every = 3;
+    AttitudeEstimator rocking(rig, Points(rig), o);
+    rocking.SetRocking(true);
+    AttitudeMeasurement seen;
+    for (int k = 0; k < 2 * o.window; ++k) {
+      EXPECT_FALSE(rocking.Update(loaded, all, 0.2, {}, &seen)) << k;
+      EXPECT_TRUE(seen.measured) << k;
+      ASSERT_TRUE(rocking.ground_off_m()) << k;
+      EXPECT_GT((*rocking.ground_off_m())[static_cast<int>(Corner::kRearRight)], 0.05) << k;
+    }
+    // The next frame's ground alone, not the last one's.
+    const std::array<cv::Mat, 4> level_images = GroundImages(calibrated);
+    rocking.Update(level_images, all, 0.2);
+    EXPECT_LT(std::abs((*rocking.ground_off_m())[static_cast<int>(Corner::kRearRight)]), 0.005);
+    rocking.SetRocking(false);
+    rocking.Update(loaded, all, 0.2, {}, &seen);  // (not due on the schedule)
+    EXPECT_FALSE(seen.measured);
+  }
+
   // A known pad reaching a corner's square: no answer there.
   {
     const Eigen::Vector2d p = Points(rig)[static_cast<int>(Corner::kRearLeft)];

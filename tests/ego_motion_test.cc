@@ -330,10 +330,8 @@ TEST(EgoMotion, AttitudeTermsTakeOutTheBodyRocking) {
   double worst[2] = {0, 0};
   for (const bool attitude : {false, true}) {
     EgoMotionOptions options;
-    if (attitude) {
-      options.attitude_sigma_rad = kAttitudeSigmaRad;
-      options.roi_camera_centres = {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
-    }
+    options.attitude_terms = attitude ? AttitudeTerms::kOn : AttitudeTerms::kOff;
+    options.roi_camera_centres = {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
     EgoMotionEstimator estimator(bev, options);
     for (size_t k = 0; k < frames.size(); ++k) {
       const EgoMotionResult r = estimator.Process(frames[k], unknown);
@@ -358,6 +356,63 @@ TEST(EgoMotion, AttitudeTermsTakeOutTheBodyRocking) {
               1000 * worst[1]);
   EXPECT_GT(worst[0], 0.003);  // the rocking is there to be found: past the 3 mm bar
   EXPECT_LT(worst[1], 0.0015);  // half of it, as the predicted-error gate
+}
+
+TEST(EgoMotion, RockingIsFoundAndOnlyThenSolvedFor) {
+  // The default (AttitudeTerms::kWhenRocking): the refit with the attitude
+  // terms runs beside the planar one, and its motion is the answer only while
+  // the chi-squares of the changes it finds say the body rocks. A level drive
+  // (and a turn) keeps the planar motion bit for bit; the rocking drive of the
+  // test above is found and solved for.
+  const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
+  Rocking rocking;
+  rocking.left_camera = {2.0, 1.0, 1.0};
+  rocking.right_camera = {2.0, -1.0, 1.0};
+  rocking.attitude = [](int k) {
+    const double phase = 2 * M_PI * k / 9.0;
+    return Eigen::Vector3d(0.0044 * std::sin(phase + 1.9), 0.0105 * std::sin(phase), 0.008 * std::sin(phase + 0.7));
+  };
+  const std::vector<Eigen::Vector3d> centres = {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
+  const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
+  for (const double dyaw : {0.0, 0.02}) {
+    const auto level = Sequence(bev, 0.10, dyaw, 10);
+    EgoMotionOptions options;
+    options.roi_camera_centres = centres;
+    EgoMotionEstimator by_default(bev, options);
+    options.attitude_terms = AttitudeTerms::kOff;
+    EgoMotionEstimator planar(bev, options);
+    for (size_t k = 0; k < level.size(); ++k) {
+      const EgoMotionResult a = by_default.Process(level[k], unknown), b = planar.Process(level[k], unknown);
+      EXPECT_FALSE(a.rocking) << "level, dyaw " << dyaw << ", frame " << k << ": chi-square " << a.attitude_chi2;
+      EXPECT_EQ(a.motion.dx_m, b.motion.dx_m) << "frame " << k;
+      EXPECT_EQ(a.motion.dy_m, b.motion.dy_m) << "frame " << k;
+      EXPECT_EQ(a.motion.dyaw_rad, b.motion.dyaw_rad) << "frame " << k;
+      EXPECT_FALSE(b.rocking);
+      EXPECT_EQ(b.attitude_chi2, 0.0);  // (no refit with the terms)
+    }
+  }
+  const auto frames = Sequence(bev, 0.10, 0.0, 12, 0.0, &rocking);
+  EgoMotionOptions options;
+  options.roi_camera_centres = centres;
+  EgoMotionEstimator estimator(bev, options);
+  int rocking_frames = 0;
+  double worst = 0;
+  for (size_t k = 0; k < frames.size(); ++k) {
+    const EgoMotionResult r = estimator.Process(frames[k], unknown);
+    if (k == 0) continue;
+    ASSERT_NE(r.status, StageStatus::kUnavailable) << "frame " << k << ": " << r.reason;
+    rocking_frames += r.rocking;
+    EXPECT_EQ(r.attitude_terms, r.rocking);
+    if (k >= 2) {  // (two answers: EgoMotionOptions::rocking_window)
+      EXPECT_TRUE(r.rocking) << "frame " << k << ": chi-square " << r.attitude_chi2;
+      worst = std::max(worst, std::hypot(r.motion.dx_m - 0.10, r.motion.dy_m));
+    }
+  }
+  std::printf("rocking found in %d of %zu frames; from frame 2 the worst translation error %.2f mm\n", rocking_frames,
+              frames.size() - 1, 1000 * worst);
+  EXPECT_LT(worst, 0.0015);
+  options.rocking_window = 1;
+  EXPECT_THROW(options.Check(), std::invalid_argument);
 }
 
 }  // namespace

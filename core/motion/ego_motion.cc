@@ -40,8 +40,11 @@ void EgoMotionOptions::Check() const {
   if (!(max_predicted_error_mm >= 0)) throw std::invalid_argument("motion max_predicted_error_mm must be >= 0");
   if (!(slip_sigma_mm >= 0)) throw std::invalid_argument("motion slip_sigma_mm must be >= 0");
   if (!std::isfinite(slip_axle_x_m)) throw std::invalid_argument("motion slip_axle_x_m must be finite");
-  if (!(attitude_sigma_rad >= 0) || !(attitude_height_sigma_m > 0)) {
-    throw std::invalid_argument("motion attitude_sigma_rad must be >= 0 and attitude_height_sigma_m > 0");
+  if (!(attitude_sigma_rad > 0) || !(attitude_height_sigma_m > 0)) {
+    throw std::invalid_argument("motion attitude_sigma_rad and attitude_height_sigma_m must be > 0");
+  }
+  if (rocking_window < 2 || !(rocking_chi2 >= 0)) {
+    throw std::invalid_argument("motion rocking_window must be >= 2 and rocking_chi2 >= 0");
   }
   if (!roi_camera_centres.empty() && roi_camera_centres.size() != 4) {
     throw std::invalid_argument("motion roi_camera_centres must hold 4 centres (left, right, ahead, behind) or none");
@@ -161,13 +164,14 @@ cv::Matx23d EgoMotionEstimator::PixelsFromMotion(const Motion2& m) const {
 
 Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
                                               const std::vector<uint8_t>& inlier, const std::vector<int>& rois,
-                                              const Motion2& start, double sigma_px, Eigen::Vector3d* attitude) const {
+                                              const Motion2& start, double sigma_px, bool with_attitude,
+                                              Eigen::Vector3d* attitude, double* attitude_chi2) const {
   // In vehicle metres: prev = R(yaw) cur + (dx, dy). The rear axle (a, 0)
   // moves by (a cos(yaw) - a + dx, a sin(yaw) + dy), and the prior's residual
   // is its sideways part: that move's y minus its x times tan(yaw / 2).
   std::vector<Eigen::Vector2d> c, p;
   std::vector<Eigen::Vector3d> centre;
-  const bool with_attitude = options_.attitude_sigma_rad > 0 && !options_.roi_camera_centres.empty();
+  with_attitude = with_attitude && !options_.roi_camera_centres.empty();
   for (size_t k = 0; k < inlier.size(); ++k) {
     if (!inlier[k]) continue;
     c.push_back(bev_.VehicleFromPixel(Eigen::Vector2d(cur[k].x, cur[k].y)));
@@ -182,6 +186,7 @@ Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cu
   using Matrix6d = Eigen::Matrix<double, 6, 6>;
   Vector6d x = Vector6d::Zero();
   x.head<3>() << start.dyaw_rad, start.dx_m, start.dy_m;
+  Matrix6d data_h = Matrix6d::Zero();  // the last iteration's information, without the attitude's prior
   for (int iteration = 0; iteration < 5; ++iteration) {
     const double cs = std::cos(x[0]), sn = std::sin(x[0]);
     Matrix6d h = Matrix6d::Zero();
@@ -214,6 +219,7 @@ Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cu
       h += w_prior * jp * jp.transpose();
       g += w_prior * jp * prior;
     }
+    data_h = h;
     if (with_attitude) {
       const double wa = 1 / (options_.attitude_sigma_rad * options_.attitude_sigma_rad);
       const double wz = 1 / (options_.attitude_height_sigma_m * options_.attitude_height_sigma_m);
@@ -233,6 +239,28 @@ Motion2 EgoMotionEstimator::RefineWithoutSlip(const std::vector<cv::Point2f>& cu
     if (step.norm() < 1e-12) break;
   }
   *attitude = x.tail<3>();
+  *attitude_chi2 = 0;
+  if (with_attitude) {
+    // The change against what the data alone know of it, the motion
+    // marginalised: x_a' (H_aa - H_am H_mm^-1 H_ma) x_a.
+    const Eigen::Matrix3d s = data_h.bottomRightCorner<3, 3>() -
+                              data_h.bottomLeftCorner<3, 3>() * data_h.topLeftCorner<3, 3>().ldlt().solve(data_h.topRightCorner<3, 3>());
+    // The weights took the inliers' scatter under the planar RANSAC model,
+    // which a rocking body inflates: the scatter under this fit's model
+    // instead (the nested models' F test, at the refit's own noise).
+    const double cs = std::cos(x[0]), sn = std::sin(x[0]);
+    double sum = 0;
+    for (size_t i = 0; i < c.size(); ++i) {
+      const Eigen::Vector2d ray = (c[i] - centre[i].head<2>()) / centre[i].z();
+      const Eigen::Vector2d e =
+          Eigen::Vector2d(cs * c[i].x() - sn * c[i].y() + x[1] - p[i].x(), sn * c[i].x() + cs * c[i].y() + x[2] - p[i].y()) +
+          ray * (c[i].y() * x[3] - c[i].x() * x[4] + x[5]);
+      sum += e.squaredNorm();
+    }
+    const double fit_sigma_px = std::max(0.05, std::sqrt(sum / std::max<size_t>(1, 2 * c.size())) / bev_.m_per_px);
+    const double chi2 = x.tail<3>().dot(s * x.tail<3>()) * (sigma_px / fit_sigma_px) * (sigma_px / fit_sigma_px);
+    *attitude_chi2 = std::isfinite(chi2) ? std::max(0.0, chi2) : 0.0;
+  }
   Motion2 m;
   m.dyaw_rad = x[0];
   m.dx_m = x[1];
@@ -559,10 +587,29 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
     r.previous_from_current = cv::Matx23d(std::cos(angle), -std::sin(angle), a.at<double>(0, 2), std::sin(angle),
                                           std::cos(angle), a.at<double>(1, 2));
     r.motion = MotionFromPixels(r.previous_from_current);
-    if (options_.slip_sigma_mm > 0 || options_.attitude_sigma_rad > 0) {
+    const bool attitude_refit = options_.attitude_terms != AttitudeTerms::kOff && !options_.roi_camera_centres.empty();
+    if (options_.slip_sigma_mm > 0 || attitude_refit) {
       // The inliers' scatter under the RANSAC model sets their weight against the prior.
       const double sigma_px = InlierSigmaPx(r.previous_from_current, cur, prev, inlier);
-      r.motion = RefineWithoutSlip(cur, prev, inlier, cur_rois, r.motion, sigma_px, &r.attitude_change);
+      const Motion2 ransac = r.motion;
+      if (options_.attitude_terms != AttitudeTerms::kOn) {
+        Eigen::Vector3d none;
+        double none_chi2;
+        r.motion = RefineWithoutSlip(cur, prev, inlier, cur_rois, ransac, sigma_px, false, &none, &none_chi2);
+      }
+      if (attitude_refit) {
+        const Motion2 with_terms = RefineWithoutSlip(cur, prev, inlier, cur_rois, ransac, sigma_px, true,
+                                                     &r.attitude_change, &r.attitude_chi2);
+        attitude_chi2_.push_back(r.attitude_chi2);
+        while (static_cast<int>(attitude_chi2_.size()) > options_.rocking_window) attitude_chi2_.pop_front();
+        std::vector<double> window(attitude_chi2_.begin(), attitude_chi2_.end());
+        const auto median = window.begin() + (window.size() - 1) / 2;
+        std::nth_element(window.begin(), median, window.end());
+        const int n = static_cast<int>(window.size());
+        r.rocking = n >= 2 && *median > options_.rocking_chi2 * std::max(1.0, static_cast<double>(options_.rocking_window) / n);
+        r.attitude_terms = options_.attitude_terms == AttitudeTerms::kOn || r.rocking;
+        if (r.attitude_terms) r.motion = with_terms;
+      }
       r.previous_from_current = PixelsFromMotion(r.motion);
     }
     // Each track's residual under the accepted motion, for the next frames.

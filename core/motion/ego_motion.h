@@ -24,10 +24,18 @@ enum class ObstacleFilter {
   kMotionField,  // past the paper: keep features that agree with one rigid planar motion
 };
 
-// The prior on a frame's change of roll and pitch that `--motion-attitude`
-// sets (EgoMotionOptions::attitude_sigma_rad): 0.5 degrees, what a car rocking
-// 0.8 degrees with a period of 1 s moves in a tenth of a second [rad].
+// The prior on a frame's change of roll and pitch
+// (EgoMotionOptions::attitude_sigma_rad): 0.5 degrees, what a car rocking 0.8
+// degrees with a period of 1 s moves in a tenth of a second [rad].
 inline constexpr double kAttitudeSigmaRad = 0.0087;
+
+// When the motion solves for the body's change of attitude
+// (EgoMotionOptions::attitude_terms).
+enum class AttitudeTerms {
+  kOff,          // never: the planar motion (the paper's)
+  kOn,           // in every frame (`avmbench run --motion-attitude`)
+  kWhenRocking,  // while the body rocks on its springs (the default)
+};
 
 struct EgoMotionOptions {
   // Regions of interest in the vehicle frame [m]: beside the car, away from the
@@ -103,20 +111,36 @@ struct EgoMotionOptions {
   // a rig that does not say where its rear axle is.
   double slip_sigma_mm = 1.0;
   double slip_axle_x_m = 0.0;
-  // Past the paper, off by default (`avmbench run --motion-attitude`): the
-  // body pitches, rolls and rides up and down on its springs, and between two
-  // frames that change moves each camera's ground projection, which the
-  // planar motion alone reads as travel. With the centres of the cameras that
-  // see the left, right, ahead and behind boxes (vehicle frame [m], set by
-  // the pipeline from a calibration that knows them in 3-D), the refit after
-  // RANSAC also solves for the change of roll, pitch and height, with these
-  // priors (per frame): a rotation about a horizontal axis through the origin
-  // by (roll, pitch) and a rise dz lift the ground point g by roll g.y -
-  // pitch g.x + dz, so the ray of the camera at C that saw it lands that much
-  // over C.z further along (g - C), horizontally. 0: off.
+  // Past the paper: the body pitches, rolls and rides up and down on its
+  // springs, and between two frames that change moves each camera's ground
+  // projection, which the planar motion alone reads as travel. With the
+  // centres of the cameras that see the left, right, ahead and behind boxes
+  // (vehicle frame [m], set by the pipeline from a calibration that knows
+  // them in 3-D), the refit after RANSAC also solves for the change of roll,
+  // pitch and height, with these priors (per frame): a rotation about a
+  // horizontal axis through the origin by (roll, pitch) and a rise dz lift
+  // the ground point g by roll g.y - pitch g.x + dz, so the ray of the camera
+  // at C that saw it lands that much over C.z further along (g - C),
+  // horizontally. Flat ground pays for that freedom (session 40, CI size:
+  // turn_past_cars 0.93 -> 1.74 mm RMS, where parked cars cover one box and
+  // the attitude trades against the yaw), so by default the refit with the
+  // terms runs beside the planar one in every frame and its motion is the
+  // answer only while the body rocks: while the (lower) median of the
+  // change's chi-square against what the inliers alone know of it
+  // (EgoMotionResult::attitude_chi2) over the last rocking_window frames with
+  // an answer stays above rocking_chi2 (with n < rocking_window answers so
+  // far, from two, above rocking_chi2 * rocking_window / n). Seed 2026's
+  // generated scenes, CI size, 20 frames, and the suite and scenes/nod/ at
+  // CI size, that median against its threshold (session 42): the 80 with a
+  // bounce over it in 1428 of their 1439 frames with two answers or more,
+  // the 120 without at most 0.76 of it (the suite 0.60, scenes/nod/ 0.61).
+  // Without camera centres: the planar motion.
   std::vector<Eigen::Vector3d> roi_camera_centres;
-  double attitude_sigma_rad = 0;          // prior on a frame's change of roll and pitch (on: kAttitudeSigmaRad)
-  double attitude_height_sigma_m = 0.01;  // and of height
+  AttitudeTerms attitude_terms = AttitudeTerms::kWhenRocking;
+  double attitude_sigma_rad = kAttitudeSigmaRad;  // prior on a frame's change of roll and pitch [rad]
+  double attitude_height_sigma_m = 0.01;          // and of height [m]
+  int rocking_window = 5;
+  double rocking_chi2 = 60;
   int ransac_iterations = 10;     // paper: 10
   double ransac_threshold_px = 1.0;
   double max_scale_error = 0.02;  // |s - 1| above this: no answer
@@ -151,10 +175,18 @@ struct EgoMotionResult {
   // constrain nothing along them. 0 without an answer; infinity where some
   // direction is not constrained at all (results.jsonl: null).
   double predicted_error_mm = 0;
-  // With the attitude terms (EgoMotionOptions::attitude_sigma_rad): the body's
-  // change of roll and pitch [rad] and height [m] since the last frame that
-  // the refit found; zero otherwise.
+  // The refit with the attitude terms (EgoMotionOptions::attitude_terms): the
+  // body's change of roll and pitch [rad] and height [m] since the last frame
+  // that it found, whether or not its motion is the answer, and that change's
+  // chi-square against what the inliers alone know of it (3 degrees of
+  // freedom: a body standing still reads about 3); zeros where the refit does
+  // not run (terms off, no camera centres, no answer).
   Eigen::Vector3d attitude_change = Eigen::Vector3d::Zero();
+  double attitude_chi2 = 0;
+  // The body rocks (kWhenRocking: the chi-squares' median over the window),
+  // and whether this frame's motion is the refit's with the terms.
+  bool rocking = false;
+  bool attitude_terms = false;
   std::vector<TrackedFeature> features;
   double ms = 0;
 };
@@ -180,12 +212,14 @@ class EgoMotionEstimator {
   Motion2 MotionFromPixels(const cv::Matx23d& previous_from_current) const;
   cv::Matx23d PixelsFromMotion(const Motion2& motion) const;  // the inverse
   // The rigid motion of the inlier pairs (BEV px) by weighted least squares
-  // with the no-slip prior, starting from `start`; with the attitude terms on
-  // (EgoMotionOptions::attitude_sigma_rad) also the change of (roll, pitch,
-  // height) that `attitude` receives (zero when off); rois: each pair's box.
+  // with the no-slip prior, starting from `start`; `with_attitude` (and
+  // camera centres) also the change of (roll, pitch, height) that `attitude`
+  // receives, with its chi-square against the data's information on it
+  // (zeros without); rois: each pair's box.
   Motion2 RefineWithoutSlip(const std::vector<cv::Point2f>& cur, const std::vector<cv::Point2f>& prev,
                             const std::vector<uint8_t>& inlier, const std::vector<int>& rois, const Motion2& start,
-                            double sigma_px, Eigen::Vector3d* attitude) const;
+                            double sigma_px, bool with_attitude, Eigen::Vector3d* attitude,
+                            double* attitude_chi2) const;
 
   BevGeometry bev_;
   EgoMotionOptions options_;
@@ -202,6 +236,7 @@ class EgoMotionEstimator {
   double last_t_s_ = std::numeric_limits<double>::quiet_NaN();  // time of the last frame
   double last_dt_s_ = std::numeric_limits<double>::quiet_NaN();  // the interval the last motion spans
   bool want_end_rois_ = false;  // a side box was covered in the last frame
+  std::deque<double> attitude_chi2_;  // the last rocking_window answers' EgoMotionResult::attitude_chi2
 };
 
 }  // namespace avm

@@ -247,7 +247,7 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   if (measurement) *measurement = AttitudeMeasurement{};
   if (!enabled_ || options_.every <= 0) return std::nullopt;
   if (std::isfinite(travelled_m) && travelled_m > 0) travelled_m_ += travelled_m;
-  const bool due = frame_++ % options_.every == 0 || burst_;
+  const bool due = frame_++ % options_.every == 0 || burst_ || rocking_;
   // What the last whole measurements said holds for two schedules' worth of frames.
   if (ground_off_m_ && ++ground_off_age_ > 2 * options_.every) ground_off_m_.reset();
   if (!due) return std::nullopt;
@@ -261,7 +261,20 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   int corners = 0;
   for (const auto& h : m.height_m) corners += h.has_value();
   burst_ = false;
-  if (!m.attitude || (corners == 4 && m.residual_m > options_.max_residual_m)) return std::nullopt;
+  const bool explained = m.attitude && (corners < 4 || m.residual_m <= options_.max_residual_m);
+  if (rocking_) {
+    // This frame's ground (none known where no plane explains the answers).
+    std::array<double, 4> off = {0, 0, 0, 0};
+    for (int c = 0; c < 4 && explained; ++c) {
+      const Eigen::Vector3d plane(m.attitude->pitch_rad, m.attitude->roll_rad, m.attitude->height_m);
+      off[c] = m.height_m[c] ? *m.height_m[c] : PlaneRow(points_[c]).dot(plane);
+    }
+    ground_off_m_ = off;
+    ground_off_age_ = 0;
+    last_whole_.reset();
+    return std::nullopt;
+  }
+  if (!explained) return std::nullopt;
   // Agrees with the last whole measurement: every corner within twice max_spread_m.
   bool agrees = true;
   if (corners == 4) {

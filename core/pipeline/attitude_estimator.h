@@ -141,6 +141,16 @@ class AttitudeEstimator {
   // and once 2 `every` frames old.
   const std::optional<std::array<double, 4>>& ground_off_m() const { return ground_off_m_; }
 
+  // While the body rocks on its springs (the ego-motion finds it so,
+  // EgoMotionResult::rocking), every frame is measured, a corner's ground
+  // (ground_off_m) is this frame's answer alone, where one plane through
+  // three corners or more explains the answers (a corner without an answer of
+  // its own: the plane's height there), and no answer counts towards a
+  // correction (a rocking body's answers hold no still attitude, and whatever
+  // phase they were taken at would bias one).
+  void SetRocking(bool rocking) { rocking_ = rocking; }
+  bool rocking() const { return rocking_; }
+
   // The measurement alone, on these images.
   AttitudeMeasurement Measure(const std::array<cv::Mat, 4>& images, const std::array<bool, 4>& available,
                               const std::vector<Footprint>& flat = {}) const;
@@ -171,6 +181,7 @@ class AttitudeEstimator {
   int frame_ = 0;
   std::array<std::vector<double>, 4> history_;  // per Corner, its heights of whole answers, oldest first
   bool burst_ = false;                          // measure the next frame too
+  bool rocking_ = false;                        // SetRocking
   double travelled_m_ = 0;                      // since the last answer that counted
   bool counted_ = false;                        // some answer has counted
   std::optional<std::array<double, 4>> ground_off_m_;

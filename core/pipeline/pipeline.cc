@@ -268,6 +268,13 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   result.bev.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() -
                   vignetting_ms - result.calibration_ms;
   result.motion = motion_.Process(result.bev.frame.bgr, result.bev.frame.unknown, input.t_s);
+  if (attitude_) attitude_->SetRocking(result.motion.rocking);
+  if (result.motion.rocking && result.bev.status != StageStatus::kUnavailable) {
+    // The stitch assumes the calibrated attitude: a rocking body's ground
+    // lies off its plane, and the view shifts by centimetres far out.
+    result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + "the body rocks on its springs (not compensated)";
+    result.bev.status = StageStatus::kDegraded;
+  }
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
   auto observer = [this](const Eigen::Vector2d& ground_m) { return ObserverOf(ground_m); };
   if (pad_) {
@@ -329,9 +336,22 @@ FrameResult Pipeline::Process(const FrameInput& input) {
       r.present = false;
       char reason[160];
       std::snprintf(reason, sizeof(reason),
-                    "the ground lies %.1f cm %s the calibration's plane here (the body's attitude: being refined)",
-                    std::abs(100 * off), off > 0 ? "above" : "below");
+                    "the ground lies %.1f cm %s the calibration's plane here (%s)", std::abs(100 * off),
+                    off > 0 ? "above" : "below",
+                    attitude_->rocking() ? "the body rocks on its springs" : "the body's attitude: being refined");
       r.reason = reason;
+    }
+  }
+  if (result.motion.rocking) {
+    // Within the ground's reach the layers still answer, but the ground
+    // moves under them frame to frame: the answers are not to be trusted
+    // as on a level body (seed 2026's 80 bounce scenes, session 42: false
+    // positives in 2.6 % of the negatives whose ground lay within 5 mm of
+    // the plane, 11.7 % at 25-30 mm).
+    for (CornerResult& r : result.obstacles.corners) {
+      if (r.status != StageStatus::kOk) continue;
+      r.status = StageStatus::kDegraded;
+      r.reason = "the body rocks on its springs (not compensated)";
     }
   }
   result.calibration_refinement = refiner_.has_value();

@@ -32,6 +32,7 @@ struct ProcessArgs {
   bool no_equalize = false;
   bool no_calibration_refinement = false;
   bool motion_attitude = false;
+  bool no_motion_attitude = false;
   double fps = 0;           // > 0: frames captured at this rate (without timestamps.txt)
   bool stitch_only = false;  // the bird's-eye view alone, no other stage
   bool overlay = false;      // also OUT/overlay/: what the stages said, drawn on the BEV
@@ -274,7 +275,8 @@ void RunProcess(const ProcessArgs& args) {
   else if (args.blend != "weighted") throw std::invalid_argument("--blend " + args.blend + ": expected weighted or narrow");
   options.stitch.equalize = !args.no_equalize;
   options.refine_calibration = !args.no_calibration_refinement;
-  if (args.motion_attitude) options.motion.attitude_sigma_rad = kAttitudeSigmaRad;
+  if (args.motion_attitude) options.motion.attitude_terms = AttitudeTerms::kOn;
+  if (args.no_motion_attitude) options.motion.attitude_terms = AttitudeTerms::kOff;
   const BevGeometry geometry = ParseBev(args.bev, rig.default_bev);
   if (args.stitch_only && args.overlay) {
     throw std::invalid_argument("--overlay draws what the stages said, and --stitch-only runs none of them");
@@ -399,8 +401,10 @@ void RegisterProcessCommand(CLI::App& app) {
   cmd->add_option("--fps", args->fps, "Frame rate of the recording, where its folder has no timestamps.txt (videos: instead of their own times)")
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--motion-attitude", args->motion_attitude,
-               "Ego-motion: also solve for the body's change of pitch, roll and height each frame (needs camera centres: "
-               "our rig file, or homographies that give them)");
+               "Ego-motion: solve for the body's change of pitch, roll and height in every frame (priors 0.5 degrees and "
+               "1 cm a frame), not only while the body is found rocking on its springs (the default)")
+      ->excludes(cmd->add_flag("--no-motion-attitude", args->no_motion_attitude,
+                               "Ego-motion: the planar motion alone in every frame, rocking or not (the paper's)"));
   cmd->add_flag("--stitch-only", args->stitch_only, "Write the bird's-eye views alone (no other stage, no results)");
   cmd->add_flag("--overlay", args->overlay,
                 "Also write OUT/overlay/NNNNNN.png: the near-obstacle corners, the pad and the stages' status drawn on the BEV");

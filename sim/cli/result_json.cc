@@ -46,7 +46,8 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
   // Infinite (some direction not pinned by the inliers) is written as null.
   const nlohmann::json predicted =
       std::isfinite(m.predicted_error_mm) ? nlohmann::json(m.predicted_error_mm) : nlohmann::json(nullptr);
-  // (--motion-attitude: the body's change since the last frame; zeros when off.)
+  // (The refit with the attitude terms: the body's change since the last
+  // frame, used or not; zeros where it does not run.)
   const nlohmann::json attitude = AttitudeJson({m.attitude_change[0], m.attitude_change[1], m.attitude_change[2]});
   // The body's attitude (the attitude refinement): the tables' correction,
   // and this frame's measurement against them where one was made (null
@@ -72,7 +73,8 @@ nlohmann::json ResultJson(int frame, double t_s, const FrameResult& r) {
           {"bev", {{"status", StatusName(r.bev.status)}, {"reason", r.bev.reason}, {"ms", r.bev.ms}, {"gains_bgr", gains}}},
           {"motion", {{"status", StatusName(m.status)}, {"reason", m.reason}, {"dx_m", m.motion.dx_m},
                       {"dy_m", m.motion.dy_m}, {"dyaw_rad", m.motion.dyaw_rad}, {"tracked", m.tracked},
-                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", predicted}, {"attitude_change", attitude}, {"ms", m.ms}}},
+                      {"after_fb", m.after_fb}, {"after_filter", m.after_filter}, {"inliers", m.inliers}, {"predicted_error_mm", predicted}, {"attitude_change", attitude},
+                      {"attitude_chi2", m.attitude_chi2}, {"rocking", m.rocking}, {"attitude_terms", m.attitude_terms}, {"ms", m.ms}}},
           {"underbody", {{"status", StatusName(r.underbody.status)}, {"reason", r.underbody.reason},
                          {"filled_fraction", r.underbody.filled_fraction}, {"sources", r.underbody.sources},
                          {"ms", r.underbody.ms}}},

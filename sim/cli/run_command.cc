@@ -47,6 +47,7 @@ struct RunArgs {
   bool motion_end_rois = false;
   bool motion_no_slip_prior = false;
   bool motion_attitude = false;
+  bool no_motion_attitude = false;
   bool save_bev = false;
   bool save_overlay = false;
   bool feature_truth = false;
@@ -176,7 +177,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
   else if (args.motion_filter != "motion-field") throw std::invalid_argument("--motion-filter " + args.motion_filter + ": expected histogram or motion-field");
   if (args.motion_end_rois) pipeline_options.motion.end_max_corners = 50;
   if (args.motion_no_slip_prior) pipeline_options.motion.slip_sigma_mm = 0;
-  if (args.motion_attitude) pipeline_options.motion.attitude_sigma_rad = kAttitudeSigmaRad;
+  if (args.motion_attitude) pipeline_options.motion.attitude_terms = AttitudeTerms::kOn;
+  if (args.no_motion_attitude) pipeline_options.motion.attitude_terms = AttitudeTerms::kOff;
   if (args.bev_point_sampling) pipeline_options.stitch.mip_levels = 1;
   if (args.bev_keep_vignetting) pipeline_options.stitch.undo_vignetting = false;
   if (args.no_calibration_refinement) pipeline_options.refine_calibration = false;
@@ -270,7 +272,8 @@ Verdict RunScenario(const std::string& file, const RunArgs& args) {
       const bool answered = result.motion.status != StageStatus::kUnavailable;
       const double te = std::hypot(result.motion.motion.dx_m - truth_step.x_m, result.motion.motion.dy_m - truth_step.y_m);
       const double ye = std::abs(WrapAngle(result.motion.motion.dyaw_rad - truth_step.yaw_rad));
-      metrics.AddMotion(answered, result.motion.status == StageStatus::kOk, te, ye, result.motion.ms);
+      metrics.AddMotion(answered, result.motion.status == StageStatus::kOk, te, ye, result.motion.ms,
+                        result.motion.attitude_terms);
       motion_eval = {{"answered", answered}, {"trans_error_mm", 1000 * te}, {"yaw_error_deg", ye * 180 / M_PI},
                      {"truth_dx_m", truth_step.x_m}, {"truth_dy_m", truth_step.y_m}, {"truth_dyaw_rad", truth_step.yaw_rad}};
     }
@@ -586,8 +589,10 @@ void RegisterRunCommand(CLI::App& app) {
   cmd->add_flag("--motion-no-slip-prior", args->motion_no_slip_prior,
                "Ego-motion: without the prior that the rear axle does not slide sideways (the paper's similarity alone)");
   cmd->add_flag("--motion-attitude", args->motion_attitude,
-               "Ego-motion: also solve for the body's change of pitch, roll and height each frame (a car rocking on its "
-               "springs), priors 0.5 degrees and 1 cm a frame");
+               "Ego-motion: solve for the body's change of pitch, roll and height in every frame (priors 0.5 degrees and "
+               "1 cm a frame), not only while the body is found rocking on its springs (the default)")
+      ->excludes(cmd->add_flag("--no-motion-attitude", args->no_motion_attitude,
+                               "Ego-motion: the planar motion alone in every frame, rocking or not (the paper's)"));
   cmd->add_flag("--bev-point-sampling", args->bev_point_sampling,
                "BEV: one bilinear sample of the full camera image per pixel (no mip levels; aliases the near ground)");
   cmd->add_flag("--bev-keep-vignetting", args->bev_keep_vignetting,

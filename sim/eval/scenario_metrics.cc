@@ -20,6 +20,7 @@ const std::vector<MetricInfo>& KnownMetrics() {
       {"motion_yaw_rms_deg", "deg", "RMS yaw error of the per-frame motion (frames with an answer)"},
       {"motion_ok_fraction", "", "fraction of frames after the first whose motion status is ok"},
       {"motion_wrong_ok_frames", "", "frames whose motion is clearly wrong (over 10 mm or 0.2 deg from truth) and still reported ok"},
+      {"motion_attitude_frames", "", "frames whose motion solved for the body's change of attitude (found rocking, or --motion-attitude)"},
       {"motion_answer_fraction", "", "fraction of frames after the first with a motion (ok or degraded)"},
       {"motion_drift_percent", "%", "end-point error of the integrated motion, % of the distance travelled"},
       {"motion_ms", "ms", "median wall time of the motion stage per frame"},
@@ -116,9 +117,11 @@ void ScenarioMetrics::AddFrame(const BevFrameMetrics& bev, bool bev_ok, double b
   ok_ += bev_ok;
 }
 
-void ScenarioMetrics::AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms) {
+void ScenarioMetrics::AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms,
+                                bool attitude_terms) {
   ++motion_frames_;
   motion_ok_ += ok;
+  motion_attitude_ += attitude_terms;
   if (ok && (trans_error_m > 0.010 || yaw_error_rad > 0.2 * M_PI / 180)) ++motion_wrong_ok_;
   motion_ms_.push_back(ms);
   if (!answered) return;
@@ -211,6 +214,7 @@ std::map<std::string, double> ScenarioMetrics::Values() const {
     }
     v["motion_ok_fraction"] = static_cast<double>(motion_ok_) / motion_frames_;
     v["motion_wrong_ok_frames"] = motion_wrong_ok_;
+    v["motion_attitude_frames"] = motion_attitude_;
     v["motion_answer_fraction"] = static_cast<double>(trans_err_.size()) / motion_frames_;
     v["motion_ms"] = Median(motion_ms_);
   }

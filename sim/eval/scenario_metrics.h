@@ -37,7 +37,9 @@ class ScenarioMetrics {
  public:
   void AddFrame(const BevFrameMetrics& bev, bool bev_ok, double bev_ms);
   // Relative-motion error of one frame (not called for the first frame).
-  void AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms);
+  // `attitude_terms`: the motion solved for the body's change of attitude.
+  void AddMotion(bool answered, bool ok, double trans_error_m, double yaw_error_rad, double ms,
+                 bool attitude_terms = false);
   // End-point error of the integrated motion and the distance the truth travelled.
   void SetDrift(double end_error_m, double distance_m);
   // The attitude the pipeline's tables carry the cameras by against the body's
@@ -84,7 +86,7 @@ class ScenarioMetrics {
   std::vector<double> psnr_, shift_, seen_, ms_;
   int ok_ = 0;
   std::vector<double> trans_err_, yaw_err_, motion_ms_;
-  int motion_frames_ = 0, motion_ok_ = 0, motion_wrong_ok_ = 0;
+  int motion_frames_ = 0, motion_ok_ = 0, motion_wrong_ok_ = 0, motion_attitude_ = 0;
   double drift_error_m_ = -1, drift_distance_m_ = 0;
   std::optional<double> attitude_tilt_error_rad_, attitude_height_error_m_;
   std::vector<double> under_fill_, under_seen_, under_missed_, under_psnr_, under_shift_, under_ms_;
