@@ -43,8 +43,8 @@ void EgoMotionOptions::Check() const {
   if (!(attitude_sigma_rad > 0) || !(attitude_height_sigma_m > 0)) {
     throw std::invalid_argument("motion attitude_sigma_rad and attitude_height_sigma_m must be > 0");
   }
-  if (rocking_window < 2 || !(rocking_chi2 >= 0)) {
-    throw std::invalid_argument("motion rocking_window must be >= 2 and rocking_chi2 >= 0");
+  if (rocking_window < 2 || !(rocking_chi2 >= 0) || !(rocking_min_change_rad >= 0)) {
+    throw std::invalid_argument("motion rocking_window must be >= 2, rocking_chi2 and rocking_min_change_rad >= 0");
   }
   if (!roi_camera_centres.empty() && roi_camera_centres.size() != 4) {
     throw std::invalid_argument("motion roi_camera_centres must hold 4 centres (left, right, ahead, behind) or none");
@@ -601,12 +601,21 @@ EgoMotionResult EgoMotionEstimator::Process(const cv::Mat& bgr_full, const cv::M
         const Motion2 with_terms = RefineWithoutSlip(cur, prev, inlier, cur_rois, ransac, sigma_px, true,
                                                      &r.attitude_change, &r.attitude_chi2);
         attitude_chi2_.push_back(r.attitude_chi2);
-        while (static_cast<int>(attitude_chi2_.size()) > options_.rocking_window) attitude_chi2_.pop_front();
-        std::vector<double> window(attitude_chi2_.begin(), attitude_chi2_.end());
-        const auto median = window.begin() + (window.size() - 1) / 2;
-        std::nth_element(window.begin(), median, window.end());
-        const int n = static_cast<int>(window.size());
-        r.rocking = n >= 2 && *median > options_.rocking_chi2 * std::max(1.0, static_cast<double>(options_.rocking_window) / n);
+        attitude_tilt_.push_back(std::hypot(r.attitude_change[0], r.attitude_change[1]));
+        while (static_cast<int>(attitude_chi2_.size()) > options_.rocking_window) {
+          attitude_chi2_.pop_front();
+          attitude_tilt_.pop_front();
+        }
+        auto lower_median = [](const std::deque<double>& d) {
+          std::vector<double> v(d.begin(), d.end());
+          const auto median = v.begin() + (v.size() - 1) / 2;
+          std::nth_element(v.begin(), median, v.end());
+          return *median;
+        };
+        const int n = static_cast<int>(attitude_chi2_.size());
+        r.rocking = n >= 2 &&
+                    lower_median(attitude_chi2_) > options_.rocking_chi2 * std::max(1.0, static_cast<double>(options_.rocking_window) / n) &&
+                    lower_median(attitude_tilt_) > options_.rocking_min_change_rad;
         r.attitude_terms = options_.attitude_terms == AttitudeTerms::kOn || r.rocking;
         if (r.attitude_terms) r.motion = with_terms;
       }

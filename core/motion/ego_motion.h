@@ -125,22 +125,28 @@ struct EgoMotionOptions {
   // turn_past_cars 0.93 -> 1.74 mm RMS, where parked cars cover one box and
   // the attitude trades against the yaw), so by default the refit with the
   // terms runs beside the planar one in every frame and its motion is the
-  // answer only while the body rocks: while the (lower) median of the
-  // change's chi-square against what the inliers alone know of it
-  // (EgoMotionResult::attitude_chi2) over the last rocking_window frames with
-  // an answer stays above rocking_chi2 (with n < rocking_window answers so
-  // far, from two, above rocking_chi2 * rocking_window / n). Seed 2026's
-  // generated scenes, CI size, 20 frames, and the suite and scenes/nod/ at
-  // CI size, that median against its threshold (session 42): the 80 with a
-  // bounce over it in 1428 of their 1439 frames with two answers or more,
-  // the 120 without at most 0.76 of it (the suite 0.60, scenes/nod/ 0.61).
-  // Without camera centres: the planar motion.
+  // answer only while the body rocks: while, over the last rocking_window
+  // frames with an answer, the (lower) median of the change's chi-square
+  // against what the inliers alone know of it (EgoMotionResult::
+  // attitude_chi2) stays above rocking_chi2 (with n < rocking_window answers
+  // so far, from two, above rocking_chi2 * rocking_window / n), and the
+  // median of the change of roll and pitch, |(roll, pitch)|, above
+  // rocking_min_change_rad. Significance alone grows with the inliers: at
+  // full size a level body's systematic residue (the shadows of nod_shadows)
+  // reached it with changes of 0.02-0.03 degrees a frame; a rocking body
+  // changes by 0.06-0.5. Seed 2026's generated scenes (CI size, 20 frames),
+  // the suite and scenes/nod/ (CI and full size), the nearer of the two
+  // medians to its threshold (session 42; over 1: rocking): the 80 with a
+  // bounce over it in 1427 of their 1439 frames with two answers or more,
+  // the 120 without at most 0.75, the suite 0.53 and 0.35, scenes/nod/ 0.61
+  // and 0.41. Without camera centres: the planar motion.
   std::vector<Eigen::Vector3d> roi_camera_centres;
   AttitudeTerms attitude_terms = AttitudeTerms::kWhenRocking;
   double attitude_sigma_rad = kAttitudeSigmaRad;  // prior on a frame's change of roll and pitch [rad]
   double attitude_height_sigma_m = 0.01;          // and of height [m]
   int rocking_window = 5;
   double rocking_chi2 = 60;
+  double rocking_min_change_rad = 0.05 * 3.14159265358979 / 180;  // a frame (0.5 degrees a second at 10 Hz)
   int ransac_iterations = 10;     // paper: 10
   double ransac_threshold_px = 1.0;
   double max_scale_error = 0.02;  // |s - 1| above this: no answer
@@ -236,7 +242,8 @@ class EgoMotionEstimator {
   double last_t_s_ = std::numeric_limits<double>::quiet_NaN();  // time of the last frame
   double last_dt_s_ = std::numeric_limits<double>::quiet_NaN();  // the interval the last motion spans
   bool want_end_rois_ = false;  // a side box was covered in the last frame
-  std::deque<double> attitude_chi2_;  // the last rocking_window answers' EgoMotionResult::attitude_chi2
+  // The last rocking_window answers' EgoMotionResult::attitude_chi2 and |(roll, pitch)| of attitude_change.
+  std::deque<double> attitude_chi2_, attitude_tilt_;
 };
 
 }  // namespace avm
