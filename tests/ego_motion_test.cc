@@ -24,6 +24,24 @@ struct Rocking {
   Eigen::Vector3d left_camera, right_camera;
 };
 
+// The body pitches (0.6 degrees), rolls (0.25) and bobs (8 mm) with a period
+// of 9 frames, seen by side cameras 1 m up.
+Rocking BodyRocking() {
+  Rocking rocking;
+  rocking.left_camera = {2.0, 1.0, 1.0};
+  rocking.right_camera = {2.0, -1.0, 1.0};
+  rocking.attitude = [](int k) {
+    const double phase = 2 * M_PI * k / 9.0;
+    return Eigen::Vector3d(0.0044 * std::sin(phase + 1.9), 0.0105 * std::sin(phase), 0.008 * std::sin(phase + 0.7));
+  };
+  return rocking;
+}
+
+// The centres the pipeline would give the motion for `rocking`'s cameras (left, right, ahead, behind).
+std::vector<Eigen::Vector3d> Centres(const Rocking& rocking) {
+  return {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
+}
+
 std::vector<cv::Mat> Sequence(const BevGeometry& bev, double dx, double dyaw, int frames, double dy = 0,
                               const Rocking* rocking = nullptr) {
   const cv::Mat texture = sim::MakeAsphaltTexture(5, 2048, 0.005);  // 10 m tile at 5 mm
@@ -318,20 +336,14 @@ TEST(EgoMotion, AttitudeTermsTakeOutTheBodyRocking) {
   // period of 9 frames while the car drives 10 cm a frame: the planar motion
   // reads the rocking as travel, the attitude terms take it out.
   const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
-  Rocking rocking;
-  rocking.left_camera = {2.0, 1.0, 1.0};
-  rocking.right_camera = {2.0, -1.0, 1.0};
-  rocking.attitude = [](int k) {
-    const double phase = 2 * M_PI * k / 9.0;
-    return Eigen::Vector3d(0.0044 * std::sin(phase + 1.9), 0.0105 * std::sin(phase), 0.008 * std::sin(phase + 0.7));
-  };
+  const Rocking rocking = BodyRocking();
   const auto frames = Sequence(bev, 0.10, 0.0, 12, 0.0, &rocking);
   const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
   double worst[2] = {0, 0};
   for (const bool attitude : {false, true}) {
     EgoMotionOptions options;
     options.attitude_terms = attitude ? AttitudeTerms::kOn : AttitudeTerms::kOff;
-    options.roi_camera_centres = {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
+    options.roi_camera_centres = Centres(rocking);
     EgoMotionEstimator estimator(bev, options);
     for (size_t k = 0; k < frames.size(); ++k) {
       const EgoMotionResult r = estimator.Process(frames[k], unknown);
@@ -365,14 +377,8 @@ TEST(EgoMotion, RockingIsFoundAndOnlyThenSolvedFor) {
   // (and a turn) keeps the planar motion bit for bit; the rocking drive of the
   // test above is found and solved for.
   const BevGeometry bev = BevGeometry::Centred(1.375, 0.0, 8.0, 0.01);
-  Rocking rocking;
-  rocking.left_camera = {2.0, 1.0, 1.0};
-  rocking.right_camera = {2.0, -1.0, 1.0};
-  rocking.attitude = [](int k) {
-    const double phase = 2 * M_PI * k / 9.0;
-    return Eigen::Vector3d(0.0044 * std::sin(phase + 1.9), 0.0105 * std::sin(phase), 0.008 * std::sin(phase + 0.7));
-  };
-  const std::vector<Eigen::Vector3d> centres = {rocking.left_camera, rocking.right_camera, {3.9, 0, 0.65}, {-1.0, 0, 0.95}};
+  const Rocking rocking = BodyRocking();
+  const std::vector<Eigen::Vector3d> centres = Centres(rocking);
   const cv::Mat unknown(bev.size(), CV_8U, cv::Scalar(0));
   for (const double dyaw : {0.0, 0.02}) {
     const auto level = Sequence(bev, 0.10, dyaw, 10);
