@@ -402,7 +402,8 @@ void RegisterProcessCommand(CLI::App& app) {
       ->check(CLI::PositiveNumber);
   cmd->add_flag("--motion-attitude", args->motion_attitude,
                "Ego-motion: solve for the body's change of pitch, roll and height in every frame (priors 0.5 degrees and "
-               "1 cm a frame), not only while the body is found rocking on its springs (the default)")
+               "1 cm a frame), not only while the body is found rocking on its springs (the default; either needs the "
+               "cameras' centres: our rig file, or homographies that give them)")
       ->excludes(cmd->add_flag("--no-motion-attitude", args->no_motion_attitude,
                                "Ego-motion: the planar motion alone in every frame, rocking or not (the paper's)"));
   cmd->add_flag("--stitch-only", args->stitch_only, "Write the bird's-eye views alone (no other stage, no results)");
