@@ -185,8 +185,9 @@ struct EgoMotionResult {
   // body's change of roll and pitch [rad] and height [m] since the last frame
   // that it found, whether or not its motion is the answer, and that change's
   // chi-square against what the inliers alone know of it (3 degrees of
-  // freedom: a body standing still reads about 3); zeros where the refit does
-  // not run (terms off, no camera centres, no answer).
+  // freedom; the suite's level body reads a median of 6.5 at CI size, 5.2 at
+  // full size, a rocking one hundreds); zeros where the refit does not run
+  // (terms off, no camera centres, no answer).
   Eigen::Vector3d attitude_change = Eigen::Vector3d::Zero();
   double attitude_chi2 = 0;
   // The body rocks (kWhenRocking: the chi-squares' median over the window),
