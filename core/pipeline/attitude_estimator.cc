@@ -265,9 +265,9 @@ std::optional<BodyAttitude> AttitudeEstimator::Update(const std::array<cv::Mat, 
   if (rocking_) {
     // This frame's ground (none known where no plane explains the answers).
     std::array<double, 4> off = {0, 0, 0, 0};
-    for (int c = 0; c < 4 && explained; ++c) {
+    if (explained) {
       const Eigen::Vector3d plane(m.attitude->pitch_rad, m.attitude->roll_rad, m.attitude->height_m);
-      off[c] = m.height_m[c] ? *m.height_m[c] : PlaneRow(points_[c]).dot(plane);
+      for (int c = 0; c < 4; ++c) off[c] = m.height_m[c] ? *m.height_m[c] : PlaneRow(points_[c]).dot(plane);
     }
     ground_off_m_ = off;
     ground_off_age_ = 0;

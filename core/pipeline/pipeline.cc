@@ -43,6 +43,10 @@ constexpr double kFlatMarginM = 0.06;
 // or ok carries it wrongly (its footprint then hides what stands there) [s].
 constexpr double kFlatKeepS = 1.0;
 
+// Why the BEV and the near-obstacle corners are degraded while the
+// ego-motion finds the body rocking: both assume the calibrated attitude.
+constexpr const char* kRockingNotCompensated = "the body rocks on its springs (not compensated)";
+
 // The footprints of the pads `finder` sees in `windows` of a BEV, their
 // parallax undone (a pad reaching into two windows comes twice; FlatMemory
 // keeps it once).
@@ -272,7 +276,7 @@ FrameResult Pipeline::Process(const FrameInput& input) {
   if (result.motion.rocking && result.bev.status != StageStatus::kUnavailable) {
     // The stitch assumes the calibrated attitude: a rocking body's ground
     // lies off its plane, and the view shifts by centimetres far out.
-    result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + "the body rocks on its springs (not compensated)";
+    result.bev.reason += std::string(result.bev.reason.empty() ? "" : ", ") + kRockingNotCompensated;
     result.bev.status = StageStatus::kDegraded;
   }
   result.underbody = underbody_.Update(input.t_s, result.bev.frame, result.motion);
@@ -326,12 +330,14 @@ FrameResult Pipeline::Process(const FrameInput& input) {
     }
     result.calibration_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - attitude_start).count();
   }
-  if (attitude_ && attitude_->ground_off_m()) {
-    // Where the ground lies far off the tables' plane the layers miss it.
-    for (Corner c : kAllCorners) {
-      CornerResult& r = result.obstacles.corners[static_cast<int>(c)];
-      const double off = (*attitude_->ground_off_m())[static_cast<int>(c)];
-      if (r.status == StageStatus::kUnavailable || std::abs(off) <= options_.attitude.max_ground_off_m) continue;
+  const std::optional<std::array<double, 4>> no_ground_off;
+  const auto& ground_off = attitude_ ? attitude_->ground_off_m() : no_ground_off;
+  for (Corner c : kAllCorners) {
+    CornerResult& r = result.obstacles.corners[static_cast<int>(c)];
+    if (r.status == StageStatus::kUnavailable) continue;
+    const double off = ground_off ? (*ground_off)[static_cast<int>(c)] : 0.0;
+    if (std::abs(off) > options_.attitude.max_ground_off_m) {
+      // Where the ground lies far off the tables' plane the layers miss it.
       r.status = StageStatus::kUnavailable;
       r.present = false;
       char reason[160];
@@ -340,18 +346,14 @@ FrameResult Pipeline::Process(const FrameInput& input) {
                     off > 0 ? "above" : "below",
                     attitude_->rocking() ? "the body rocks on its springs" : "the body's attitude: being refined");
       r.reason = reason;
-    }
-  }
-  if (result.motion.rocking) {
-    // Within the ground's reach the layers still answer, but the ground
-    // moves under them frame to frame: the answers are not to be trusted
-    // as on a level body (seed 2026's 80 bounce scenes, session 42: false
-    // positives in 2.6 % of the negatives whose ground lay within 5 mm of
-    // the plane, 11.7 % at 25-30 mm).
-    for (CornerResult& r : result.obstacles.corners) {
-      if (r.status != StageStatus::kOk) continue;
+    } else if (result.motion.rocking && r.status == StageStatus::kOk) {
+      // Within the ground's reach the layers still answer, but the ground
+      // moves under them frame to frame: the answers are not to be trusted
+      // as on a level body (seed 2026's 80 bounce scenes, session 42: false
+      // positives in 2.6 % of the negatives whose ground lay within 5 mm of
+      // the plane, 11.7 % at 25-30 mm).
       r.status = StageStatus::kDegraded;
-      r.reason = "the body rocks on its springs (not compensated)";
+      r.reason = kRockingNotCompensated;
     }
   }
   result.calibration_refinement = refiner_.has_value();
